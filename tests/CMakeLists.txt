@@ -1,0 +1,33 @@
+# Test suite. Every test reads shared data from HBRB_DATA_DIR (overridable at
+# run time by the environment variable of the same name) and skips with a
+# message where it is absent.
+include(GoogleTest)
+
+add_library(hbrb_test_support STATIC support/test_support.cc)
+target_include_directories(hbrb_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support)
+target_link_libraries(hbrb_test_support PUBLIC hbrb_common GTest::gtest PRIVATE hbrb_warnings)
+target_compile_definitions(hbrb_test_support PRIVATE
+  HBRB_DEFAULT_DATA_DIR="${HBRB_DATA_DIR}"
+  HBRB_BINARY_DIR="${CMAKE_BINARY_DIR}")
+
+# hbrb_add_gtest(NAME SOURCES ... [LIBS ...]): one gtest executable, each test
+# registered with ctest.
+function(hbrb_add_gtest name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE hbrb_test_support GTest::gtest_main hbrb_warnings ${ARG_LIBS})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60
+                       PROPERTIES ENVIRONMENT "HBRB_DATA_DIR=${HBRB_DATA_DIR}")
+endfunction()
+
+foreach(_dir core formats train service)
+  if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${_dir}/CMakeLists.txt")
+    add_subdirectory(${_dir})
+  endif()
+endforeach()
+if(HBRB_BUILD_BENCHMARKS AND EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt")
+  add_subdirectory(bench)
+endif()
+if(HBRB_FUZZ AND EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/fuzz/CMakeLists.txt")
+  add_subdirectory(fuzz)
+endif()

@@ -1,0 +1,149 @@
+#include <gtest/gtest.h>
+
+#include <cstring>
+
+#include "hbrb/error.h"
+#include "hbrb/vocabulary.h"
+#include "test_support.h"
+
+namespace hbrb {
+namespace {
+
+using testing::RandomTreeSpec;
+
+AlignedBuffer ToBuffer(const std::vector<std::uint8_t>& bytes) {
+  AlignedBuffer buffer(bytes.size());
+  if (!bytes.empty()) std::memcpy(buffer.data(), bytes.data(), bytes.size());
+  return buffer;
+}
+
+// Bitwise CRC-32C, independent of the library's table and hardware versions.
+std::uint32_t ReferenceCrc32c(const std::uint8_t* data, std::size_t size) {
+  std::uint32_t crc = 0xFFFFFFFFu;
+  for (std::size_t i = 0; i < size; ++i) {
+    crc ^= data[i];
+    for (int bit = 0; bit < 8; ++bit) crc = (crc >> 1) ^ (0x82F63B78u & (0u - (crc & 1u)));
+  }
+  return ~crc;
+}
+
+// Recomputes both checksums of a native image after an edit.
+void Reseal(std::vector<std::uint8_t>* image) {
+  const std::uint32_t payload = ReferenceCrc32c(image->data() + 128, image->size() - 128);
+  std::memcpy(image->data() + 96, &payload, 4);
+  const std::uint32_t header = ReferenceCrc32c(image->data(), 100);
+  std::memcpy(image->data() + 100, &header, 4);
+}
+
+TEST(NativeFormatTest, RoundTripKeepsEveryNode) {
+  const TreeSpec spec = RandomTreeSpec(7, 4, 11, /*ragged=*/true, 1);
+  const VocabularyPtr original = Vocabulary::FromSpec(spec, "spec");
+  const std::vector<std::uint8_t> image = original->NativeImage();
+  const VocabularyPtr loaded = Vocabulary::FromNativeImage(ToBuffer(image), "voc.hbrb");
+  EXPECT_EQ(loaded->checksum(), original->checksum());
+  EXPECT_EQ(loaded->NativeImage(), image);
+  const TreeSpec back = loaded->ToSpec();
+  ASSERT_EQ(back.nodes.size(), spec.nodes.size());
+  for (std::size_t i = 0; i < spec.nodes.size(); ++i) {
+    EXPECT_EQ(back.nodes[i].id, spec.nodes[i].id);
+    EXPECT_EQ(back.nodes[i].parent, spec.nodes[i].parent);
+    EXPECT_EQ(back.nodes[i].descriptor, spec.nodes[i].descriptor);
+  }
+}
+
+TEST(NativeFormatTest, ChecksumMatchesAnIndependentCrc32c) {
+  const VocabularyPtr vocabulary = Vocabulary::FromSpec(RandomTreeSpec(4, 3, 1), "spec");
+  const std::vector<std::uint8_t> image = vocabulary->NativeImage();
+  EXPECT_EQ(vocabulary->checksum(), ReferenceCrc32c(image.data() + 128, image.size() - 128));
+}
+
+void ExpectCorrupt(const std::vector<std::uint8_t>& image, const std::string& what) {
+  try {
+    Vocabulary::FromNativeImage(ToBuffer(image), "bad.hbrb");
+    FAIL() << "accepted " << what;
+  } catch (const Error& e) {
+    EXPECT_TRUE(e.code() == ErrorCode::kCorrupt || e.code() == ErrorCode::kUnsupported) << e.what();
+    EXPECT_NE(std::string(e.what()).find("bad.hbrb"), std::string::npos) << e.what();
+  }
+}
+
+TEST(NativeFormatTest, EveryTruncationIsRejected) {
+  const std::vector<std::uint8_t> image =
+      Vocabulary::FromSpec(RandomTreeSpec(3, 2, 2), "spec")->NativeImage();
+  for (std::size_t size = 0; size < image.size(); ++size) {
+    ExpectCorrupt(std::vector<std::uint8_t>(image.begin(), image.begin() + size),
+                  "a file truncated to " + std::to_string(size) + " bytes");
+  }
+  std::vector<std::uint8_t> longer = image;
+  longer.push_back(0);
+  ExpectCorrupt(longer, "trailing bytes");
+}
+
+TEST(NativeFormatTest, EveryFlippedByteIsRejected) {
+  const std::vector<std::uint8_t> image =
+      Vocabulary::FromSpec(RandomTreeSpec(3, 2, 3), "spec")->NativeImage();
+  for (std::size_t offset = 0; offset < image.size(); ++offset) {
+    // Reserved header bytes after the header checksum are not covered by it.
+    if (offset >= 104 && offset < 128) continue;
+    std::vector<std::uint8_t> bad = image;
+    bad[offset] ^= 0x10;
+    ExpectCorrupt(bad, "a flipped byte at " + std::to_string(offset));
+  }
+}
+
+TEST(NativeFormatTest, StructuralDamageBehindAValidChecksumIsRejected) {
+  const VocabularyPtr vocabulary = Vocabulary::FromSpec(RandomTreeSpec(3, 3, 4, false, 3), "spec");
+  const std::vector<std::uint8_t> image = vocabulary->NativeImage();
+  std::uint64_t refs_offset, node_ids_offset, blocks_offset;
+  std::memcpy(&blocks_offset, image.data() + 48, 8);
+  std::memcpy(&node_ids_offset, image.data() + 64, 8);
+  std::memcpy(&refs_offset, image.data() + 72, 8);
+  std::uint32_t num_slots;
+  std::memcpy(&num_slots, image.data() + 36, 4);
+  std::mt19937 rng(5);
+  int rejected = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    std::vector<std::uint8_t> bad = image;
+    const std::uint64_t region = std::vector<std::uint64_t>{blocks_offset, node_ids_offset, refs_offset}[trial % 3];
+    const std::uint64_t offset = region + 4 * (rng() % num_slots) ;
+    if (offset + 4 > bad.size()) continue;
+    std::uint32_t value;
+    std::memcpy(&value, bad.data() + offset, 4);
+    const std::uint32_t replacement = value ^ (1u << (rng() % 32));
+    std::memcpy(bad.data() + offset, &replacement, 4);
+    Reseal(&bad);
+    try {
+      Vocabulary::FromNativeImage(ToBuffer(bad), "bad.hbrb");
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::kCorrupt);
+      ++rejected;
+    }
+  }
+  // Nearly every such edit breaks an invariant (a few land in padding).
+  EXPECT_GT(rejected, 200);
+}
+
+TEST(NativeFormatTest, WrongMagicAndVersionAreNamed) {
+  std::vector<std::uint8_t> image = Vocabulary::FromSpec(RandomTreeSpec(3, 2, 6), "spec")->NativeImage();
+  std::vector<std::uint8_t> bad = image;
+  bad[0] = 'X';
+  try {
+    Vocabulary::FromNativeImage(ToBuffer(bad), "bad.hbrb");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("magic"), std::string::npos) << e.what();
+  }
+  bad = image;
+  bad[8] = 9;
+  Reseal(&bad);
+  try {
+    Vocabulary::FromNativeImage(ToBuffer(bad), "bad.hbrb");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kUnsupported);
+    EXPECT_NE(std::string(e.what()).find("version 9"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace hbrb

@@ -1,0 +1,204 @@
+#include <gtest/gtest.h>
+
+#include <tuple>
+
+#include "hbrb/scoring.h"
+#include "hbrb/vocabulary.h"
+#include "oracle.h"
+#include "test_support.h"
+
+namespace hbrb {
+namespace {
+
+using testing::OracleTree;
+using testing::RandomDescriptors;
+using testing::RandomTreeSpec;
+
+// Descriptors near the tree's own node descriptors (a few bits flipped), so
+// that descents are not all alike and ties occur.
+std::vector<std::uint8_t> DescriptorsNearNodes(const TreeSpec& spec, std::size_t n,
+                                               std::uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::vector<std::uint8_t> out(n * kDescriptorBytes);
+  for (std::size_t i = 0; i < n; ++i) {
+    const Descriptor& base = spec.nodes[rng() % spec.nodes.size()].descriptor;
+    std::copy(base.begin(), base.end(), out.begin() + i * kDescriptorBytes);
+    const int flips = static_cast<int>(rng() % 40);
+    for (int f = 0; f < flips; ++f) {
+      const unsigned bit = rng() % 256;
+      out[i * kDescriptorBytes + bit / 8] ^= static_cast<std::uint8_t>(1u << (bit % 8));
+    }
+  }
+  return out;
+}
+
+struct Shape {
+  int k;
+  int L;
+  bool ragged;
+  int min_children;
+};
+
+class TransformOracleTest : public ::testing::TestWithParam<std::tuple<Shape, int>> {};
+
+TEST_P(TransformOracleTest, MatchesBruteForceOracleAtEverySimdLevel) {
+  const auto [shape, weighting_index] = GetParam();
+  const auto weighting = static_cast<WeightingType>(weighting_index);
+  for (int scoring_index = 0; scoring_index < 6; ++scoring_index) {
+    const auto scoring = static_cast<ScoringType>(scoring_index);
+    const std::uint32_t seed = 1000u * shape.k + 10u * shape.L + scoring_index;
+    const TreeSpec spec = RandomTreeSpec(shape.k, shape.L, seed, shape.ragged, shape.min_children,
+                                         0.15, scoring, weighting);
+    const VocabularyPtr vocabulary = Vocabulary::FromSpec(spec, "random tree");
+    const OracleTree oracle(spec);
+    std::vector<std::uint8_t> descriptors = DescriptorsNearNodes(spec, 300, seed + 1);
+    const std::vector<std::uint8_t> random = RandomDescriptors(200, seed + 2);
+    descriptors.insert(descriptors.end(), random.begin(), random.end());
+    for (int levelsup : {0, 1, 2, shape.L, shape.L + 3}) {
+      BowVector expected_bow;
+      FeatureVector expected_fv;
+      oracle.Transform(descriptors, levelsup, &expected_bow, &expected_fv);
+      for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+        if (!CpuSupports(level)) continue;
+        SCOPED_TRACE(::testing::Message() << "k=" << shape.k << " L=" << shape.L
+                                          << " scoring=" << ScoringName(scoring)
+                                          << " levelsup=" << levelsup
+                                          << " simd=" << SimdLevelName(level));
+        BowVector bow;
+        FeatureVector fv;
+        vocabulary->Transform(descriptors.data(), descriptors.size() / kDescriptorBytes, &bow,
+                              &fv, levelsup, level);
+        ASSERT_EQ(bow, expected_bow);
+        ASSERT_EQ(fv, expected_fv);
+      }
+    }
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Shapes, TransformOracleTest,
+    ::testing::Combine(::testing::Values(Shape{10, 3, false, 10}, Shape{10, 4, true, 1},
+                                         Shape{3, 6, true, 2}, Shape{2, 1, false, 1},
+                                         Shape{17, 2, true, 1}),
+                       ::testing::Values(0, 1, 2, 3)));
+
+TEST(QuantizeTest, EverySimdLevelEqualsScalarOnManyDescriptors) {
+  const TreeSpec spec = RandomTreeSpec(10, 5, 77, /*ragged=*/true, 1);
+  const VocabularyPtr vocabulary = Vocabulary::FromSpec(spec, "random tree");
+  const std::vector<std::uint8_t> descriptors = DescriptorsNearNodes(spec, 5000, 78);
+  const std::size_t n = descriptors.size() / kDescriptorBytes;
+  std::vector<WordId> scalar_words(n), words(n);
+  std::vector<NodeId> scalar_nodes(n), nodes(n);
+  vocabulary->Quantize(descriptors.data(), n, scalar_words.data(), scalar_nodes.data(), 2,
+                       SimdLevel::kScalar);
+  for (SimdLevel level : {SimdLevel::kAvx2, SimdLevel::kAvx512, SimdLevel::kBest}) {
+    if (!CpuSupports(level)) continue;
+    vocabulary->Quantize(descriptors.data(), n, words.data(), nodes.data(), 2, level);
+    EXPECT_EQ(words, scalar_words) << SimdLevelName(level);
+    EXPECT_EQ(nodes, scalar_nodes) << SimdLevelName(level);
+  }
+}
+
+TEST(QuantizeTest, BatchedEqualsOneByOne) {
+  const TreeSpec spec = RandomTreeSpec(8, 4, 5, /*ragged=*/true, 1);
+  const VocabularyPtr vocabulary = Vocabulary::FromSpec(spec, "random tree");
+  const std::vector<std::uint8_t> descriptors = DescriptorsNearNodes(spec, 999, 6);
+  const std::size_t n = descriptors.size() / kDescriptorBytes;
+  std::vector<WordId> batch(n);
+  std::vector<NodeId> batch_nodes(n);
+  vocabulary->Quantize(descriptors.data(), n, batch.data(), batch_nodes.data(), 1);
+  for (std::size_t i = 0; i < n; ++i) {
+    WordId word;
+    NodeId node;
+    vocabulary->Quantize(descriptors.data() + i * kDescriptorBytes, 1, &word, &node, 1);
+    ASSERT_EQ(word, batch[i]) << "descriptor " << i;
+    ASSERT_EQ(node, batch_nodes[i]) << "descriptor " << i;
+  }
+}
+
+TEST(TransformTest, TiesGoToTheFirstSibling) {
+  TreeSpec spec;
+  spec.k = 3;
+  spec.L = 1;
+  for (NodeId id = 1; id <= 3; ++id) {
+    NodeRecord node;
+    node.id = id;
+    node.is_leaf = true;
+    node.weight = 1.0;
+    spec.nodes.push_back(node);
+  }
+  spec.nodes[0].descriptor[0] = 0x01;
+  spec.nodes[1].descriptor[0] = 0x02;
+  spec.nodes[2].descriptor[0] = 0x07;
+  AssignWordIdsInFileOrder(&spec);
+  const VocabularyPtr vocabulary = Vocabulary::FromSpec(spec, "three leaves");
+  Descriptor query{};
+  query[0] = 0x03;  // At distance 1 from all three children.
+  for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+    WordId word = 99;
+    vocabulary->Quantize(query.data(), 1, &word, nullptr, 0, level);
+    EXPECT_EQ(word, 0u) << SimdLevelName(level);
+  }
+  // Swapping the sibling order moves the tie.
+  std::swap(spec.nodes[0].descriptor, spec.nodes[1].descriptor);
+  const VocabularyPtr swapped = Vocabulary::FromSpec(spec, "three leaves swapped");
+  WordId word = 99;
+  swapped->Quantize(query.data(), 1, &word);
+  EXPECT_EQ(word, 0u);
+  query[0] = 0x01;
+  swapped->Quantize(query.data(), 1, &word);
+  EXPECT_EQ(word, 1u);
+}
+
+TEST(TransformTest, WordsOfWeightZeroVanishFromBothVectors) {
+  TreeSpec spec = RandomTreeSpec(4, 2, 9, false, 4, 0.0);
+  spec.weighting = WeightingType::kTf;
+  const VocabularyPtr full = Vocabulary::FromSpec(spec, "tree");
+  const std::vector<std::uint8_t> descriptors = RandomDescriptors(400, 10);
+  std::vector<WordId> words(400);
+  full->Quantize(descriptors.data(), 400, words.data());
+  const WordId dead = words[0];
+  for (NodeRecord& node : spec.nodes) {
+    if (node.is_leaf && node.word == dead) node.weight = 0;
+  }
+  const VocabularyPtr with_dead = Vocabulary::FromSpec(spec, "tree");
+  BowVector bow;
+  FeatureVector fv;
+  with_dead->Transform(descriptors.data(), 400, &bow, &fv, 1);
+  for (const BowEntry& e : bow) EXPECT_NE(e.word, dead);
+  std::size_t features = 0;
+  for (const FeatureNode& node : fv) {
+    for (std::uint32_t f : node.features) EXPECT_NE(words[f], dead);
+    features += node.features.size();
+  }
+  EXPECT_EQ(features, static_cast<std::size_t>(std::count_if(
+                          words.begin(), words.end(), [&](WordId w) { return w != dead; })));
+}
+
+TEST(TransformTest, EmptyInputGivesEmptyVectors) {
+  const VocabularyPtr vocabulary = Vocabulary::FromSpec(RandomTreeSpec(5, 3, 1), "tree");
+  BowVector bow{{1, 2.0}};
+  FeatureVector fv{{1, {2}}};
+  vocabulary->Transform(nullptr, 0, &bow, &fv, 2);
+  EXPECT_TRUE(bow.empty());
+  EXPECT_TRUE(fv.empty());
+}
+
+TEST(TransformTest, NormalisedVectorsHaveUnitNorm) {
+  for (ScoringType scoring : {ScoringType::kL1, ScoringType::kL2, ScoringType::kChiSquare}) {
+    const VocabularyPtr vocabulary = Vocabulary::FromSpec(
+        RandomTreeSpec(10, 3, 3, false, 10, 0.0, scoring, WeightingType::kTfIdf), "tree");
+    const std::vector<std::uint8_t> descriptors = RandomDescriptors(500, 4);
+    BowVector bow;
+    vocabulary->Transform(descriptors.data(), 500, &bow);
+    double l1 = 0, l2 = 0;
+    for (const BowEntry& e : bow) {
+      l1 += e.value;
+      l2 += e.value * e.value;
+    }
+    EXPECT_NEAR(scoring == ScoringType::kL2 ? l2 : l1, 1.0, 1e-12);
+  }
+}
+
+}  // namespace
+}  // namespace hbrb
