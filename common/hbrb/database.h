@@ -1,0 +1,111 @@
+// A place database: bag-of-words vectors of images indexed by word, answering
+// "which earlier images look like this one" (DBoW2's Database semantics).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <shared_mutex>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "hbrb/types.h"
+
+namespace hbrb {
+
+using EntryId = std::uint64_t;
+
+// Data kept with an entry for the caller, returned with query results.
+struct EntryMetadata {
+  double timestamp = 0;   // Caller's time stamp (e.g. seconds).
+  std::string data;       // Opaque caller bytes.
+};
+
+struct DatabaseQueryOptions {
+  std::size_t max_results = 10;    // Best results returned (0 returns none).
+  std::optional<EntryId> max_id;   // Only entries with id < max_id (exclusive, as DBoW2).
+  double min_score = 0;            // Results scoring below this are dropped.
+};
+
+struct DatabaseQueryResult {
+  EntryId entry = 0;           // Entry id.
+  double score = 0;            // hbrb::Score(query, entry vector, scoring).
+  std::size_t common_words = 0;  // Words shared by the query and the entry.
+  EntryMetadata metadata;      // The entry's metadata.
+};
+
+// Thread-safe: any number of concurrent queries, adds and erases serialise
+// with each other (a reader-writer lock). Entries are numbered 0, 1, 2, ... in
+// order of addition; erased ids are never reused. Every database belongs to
+// one vocabulary (its checksum); callers must only pass vectors made by it.
+//
+// Mutations are funnelled through Add and Erase, each a self-contained record
+// (see MutationListener), so a write-ahead log can be attached without
+// changing callers.
+class Database {
+ public:
+  // Receives every mutation after it is applied, under the write lock.
+  class MutationListener {
+   public:
+    virtual ~MutationListener() = default;
+    virtual void OnAdd(EntryId id, const BowVector& bow, const EntryMetadata& metadata) = 0;
+    virtual void OnErase(EntryId id) = 0;
+  };
+
+  // `scoring` is the vocabulary's scoring type, used for every query.
+  Database(std::uint32_t vocabulary_checksum, ScoringType scoring);
+  Database(const Database&) = delete;
+  Database& operator=(const Database&) = delete;
+
+  std::uint32_t vocabulary_checksum() const { return vocabulary_checksum_; }
+  ScoringType scoring() const { return scoring_; }
+
+  // Adds a vector (sorted by word, as Transform makes it; validated: throws
+  // Error kInvalidArgument otherwise) and returns its id.
+  EntryId Add(BowVector bow, EntryMetadata metadata = {});
+  // Removes an entry; throws Error (kNotFound) when there is no such entry.
+  void Erase(EntryId id);
+  // Entries sharing at least one word with `query`, best first, ties by
+  // increasing id. Best is the highest score, except for KL (a divergence)
+  // where it is the lowest; min_score does not apply to KL.
+  std::vector<DatabaseQueryResult> Query(const BowVector& query,
+                                         const DatabaseQueryOptions& options = {}) const;
+
+  std::size_t size() const;
+  EntryId next_id() const;
+  bool Contains(EntryId id) const;
+
+  // Installs a listener (nullptr removes it). Not owned.
+  void SetMutationListener(MutationListener* listener);
+
+  // A self-describing snapshot (magic, version, checksum) of the whole
+  // database, and its inverse. Deserialize throws Error (kCorrupt) naming
+  // `source` and the offset at fault.
+  std::vector<std::uint8_t> Serialize() const;
+  static std::unique_ptr<Database> Deserialize(const std::uint8_t* data, std::size_t size,
+                                               const std::string& source);
+
+ private:
+  struct Entry {
+    BowVector bow;
+    EntryMetadata metadata;
+  };
+  struct Posting {
+    EntryId entry;
+    double value;
+  };
+
+  void InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata);
+
+  const std::uint32_t vocabulary_checksum_;
+  const ScoringType scoring_;
+  mutable std::shared_mutex mutex_;
+  std::vector<std::optional<Entry>> entries_;  // Index: entry id; empty once erased.
+  std::unordered_map<WordId, std::vector<Posting>> inverted_;  // Postings by increasing id.
+  std::size_t live_entries_ = 0;
+  MutationListener* listener_ = nullptr;
+};
+
+}  // namespace hbrb

@@ -1,0 +1,260 @@
+#include "hbrb/database.h"
+
+#include <zlib.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <mutex>
+
+#include "hbrb/error.h"
+#include "hbrb/scoring.h"
+
+namespace hbrb {
+namespace {
+
+constexpr char kSnapshotMagic[8] = {'H', 'B', 'R', 'B', 'P', 'D', 'B', '\0'};
+constexpr std::uint32_t kSnapshotVersion = 1;
+
+void ValidateBow(const BowVector& bow) {
+  for (std::size_t i = 0; i < bow.size(); ++i) {
+    if (i > 0 && bow[i].word <= bow[i - 1].word) {
+      throw Error(ErrorCode::kInvalidArgument,
+                  "bow vector entry " + std::to_string(i) + ": word ids must be strictly increasing");
+    }
+    if (!std::isfinite(bow[i].value)) {
+      throw Error(ErrorCode::kInvalidArgument,
+                  "bow vector entry " + std::to_string(i) + ": value is not finite");
+    }
+  }
+}
+
+class Writer {
+ public:
+  template <typename T>
+  void Put(T value) {
+    const auto* bytes = reinterpret_cast<const std::uint8_t*>(&value);
+    out_.insert(out_.end(), bytes, bytes + sizeof(T));
+  }
+  void PutBytes(const void* data, std::size_t size) {
+    const auto* bytes = static_cast<const std::uint8_t*>(data);
+    out_.insert(out_.end(), bytes, bytes + size);
+  }
+  std::vector<std::uint8_t>& bytes() { return out_; }
+
+ private:
+  std::vector<std::uint8_t> out_;
+};
+
+class Reader {
+ public:
+  Reader(const std::uint8_t* data, std::size_t size, const std::string& source)
+      : data_(data), size_(size), source_(source) {}
+  template <typename T>
+  T Get(const char* field) {
+    T value;
+    std::memcpy(&value, Take(sizeof(T), field), sizeof(T));
+    return value;
+  }
+  const std::uint8_t* Take(std::size_t n, const char* field) {
+    if (n > size_ - offset_) {
+      throw Error(ErrorCode::kCorrupt, source_ + ": truncated at offset " +
+                                           std::to_string(offset_) + " reading " + field);
+    }
+    const std::uint8_t* p = data_ + offset_;
+    offset_ += n;
+    return p;
+  }
+  std::size_t offset() const { return offset_; }
+  [[noreturn]] void Fail(const std::string& what) const {
+    throw Error(ErrorCode::kCorrupt, source_ + ": offset " + std::to_string(offset_) + ": " + what);
+  }
+
+ private:
+  const std::uint8_t* data_;
+  std::size_t size_;
+  std::size_t offset_ = 0;
+  const std::string& source_;
+};
+
+}  // namespace
+
+Database::Database(std::uint32_t vocabulary_checksum, ScoringType scoring)
+    : vocabulary_checksum_(vocabulary_checksum), scoring_(scoring) {}
+
+void Database::InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata) {
+  for (const BowEntry& word : bow) inverted_[word.word].push_back(Posting{id, word.value});
+  if (entries_.size() <= id) entries_.resize(id + 1);
+  entries_[id] = Entry{std::move(bow), std::move(metadata)};
+  ++live_entries_;
+}
+
+EntryId Database::Add(BowVector bow, EntryMetadata metadata) {
+  ValidateBow(bow);
+  std::unique_lock lock(mutex_);
+  const EntryId id = entries_.size();
+  InsertLocked(id, std::move(bow), std::move(metadata));
+  if (listener_ != nullptr) listener_->OnAdd(id, entries_[id]->bow, entries_[id]->metadata);
+  return id;
+}
+
+void Database::Erase(EntryId id) {
+  std::unique_lock lock(mutex_);
+  if (id >= entries_.size() || !entries_[id].has_value()) {
+    throw Error(ErrorCode::kNotFound, "entry " + std::to_string(id) + " does not exist");
+  }
+  for (const BowEntry& word : entries_[id]->bow) {
+    auto list = inverted_.find(word.word);
+    if (list == inverted_.end()) continue;
+    auto& postings = list->second;
+    auto it = std::lower_bound(postings.begin(), postings.end(), id,
+                               [](const Posting& p, EntryId value) { return p.entry < value; });
+    if (it != postings.end() && it->entry == id) postings.erase(it);
+    if (postings.empty()) inverted_.erase(list);
+  }
+  entries_[id].reset();
+  --live_entries_;
+  if (listener_ != nullptr) listener_->OnErase(id);
+}
+
+std::vector<DatabaseQueryResult> Database::Query(const BowVector& query,
+                                                 const DatabaseQueryOptions& options) const {
+  ValidateBow(query);
+  std::shared_lock lock(mutex_);
+  std::vector<DatabaseQueryResult> results;
+  if (options.max_results == 0 || entries_.empty()) return results;
+  const EntryId limit = options.max_id.has_value()
+                            ? std::min<EntryId>(*options.max_id, entries_.size())
+                            : entries_.size();
+  std::vector<std::uint32_t> common(limit, 0);
+  for (const BowEntry& word : query) {
+    auto list = inverted_.find(word.word);
+    if (list == inverted_.end()) continue;
+    for (const Posting& posting : list->second) {
+      if (posting.entry >= limit) break;
+      ++common[posting.entry];
+    }
+  }
+  const bool lower_is_better = scoring_ == ScoringType::kKL;
+  for (EntryId id = 0; id < limit; ++id) {
+    if (common[id] == 0) continue;
+    const Entry& entry = *entries_[id];
+    const double score = Score(query, entry.bow, scoring_);
+    if (!lower_is_better && score < options.min_score) continue;
+    results.push_back(DatabaseQueryResult{id, score, common[id], entry.metadata});
+  }
+  auto better = [lower_is_better](const DatabaseQueryResult& a, const DatabaseQueryResult& b) {
+    if (a.score != b.score) return lower_is_better ? a.score < b.score : a.score > b.score;
+    return a.entry < b.entry;
+  };
+  const std::size_t keep = std::min(options.max_results, results.size());
+  std::partial_sort(results.begin(), results.begin() + static_cast<std::ptrdiff_t>(keep),
+                    results.end(), better);
+  results.resize(keep);
+  return results;
+}
+
+std::size_t Database::size() const {
+  std::shared_lock lock(mutex_);
+  return live_entries_;
+}
+
+EntryId Database::next_id() const {
+  std::shared_lock lock(mutex_);
+  return entries_.size();
+}
+
+bool Database::Contains(EntryId id) const {
+  std::shared_lock lock(mutex_);
+  return id < entries_.size() && entries_[id].has_value();
+}
+
+void Database::SetMutationListener(MutationListener* listener) {
+  std::unique_lock lock(mutex_);
+  listener_ = listener;
+}
+
+std::vector<std::uint8_t> Database::Serialize() const {
+  std::shared_lock lock(mutex_);
+  Writer w;
+  w.PutBytes(kSnapshotMagic, sizeof(kSnapshotMagic));
+  w.Put<std::uint32_t>(kSnapshotVersion);
+  w.Put<std::uint32_t>(vocabulary_checksum_);
+  w.Put<std::int32_t>(static_cast<std::int32_t>(scoring_));
+  w.Put<std::uint64_t>(entries_.size());
+  w.Put<std::uint64_t>(live_entries_);
+  for (EntryId id = 0; id < entries_.size(); ++id) {
+    if (!entries_[id].has_value()) continue;
+    const Entry& entry = *entries_[id];
+    w.Put<std::uint64_t>(id);
+    w.Put<double>(entry.metadata.timestamp);
+    w.Put<std::uint32_t>(static_cast<std::uint32_t>(entry.metadata.data.size()));
+    w.PutBytes(entry.metadata.data.data(), entry.metadata.data.size());
+    w.Put<std::uint32_t>(static_cast<std::uint32_t>(entry.bow.size()));
+    for (const BowEntry& word : entry.bow) {
+      w.Put<std::uint32_t>(word.word);
+      w.Put<double>(word.value);
+    }
+  }
+  const auto crc = static_cast<std::uint32_t>(
+      crc32(0L, w.bytes().data(), static_cast<uInt>(w.bytes().size())));
+  w.Put<std::uint32_t>(crc);
+  return std::move(w.bytes());
+}
+
+std::unique_ptr<Database> Database::Deserialize(const std::uint8_t* data, std::size_t size,
+                                                const std::string& source) {
+  Reader r(data, size, source);
+  if (std::memcmp(r.Take(sizeof(kSnapshotMagic), "magic"), kSnapshotMagic,
+                  sizeof(kSnapshotMagic)) != 0) {
+    throw Error(ErrorCode::kCorrupt, source + ": not a place database snapshot (wrong magic)");
+  }
+  const auto version = r.Get<std::uint32_t>("version");
+  if (version != kSnapshotVersion) r.Fail("unsupported version " + std::to_string(version));
+  if (size < 4) r.Fail("truncated");
+  std::uint32_t stored_crc;
+  std::memcpy(&stored_crc, data + size - 4, 4);
+  if (static_cast<std::uint32_t>(crc32(0L, data, static_cast<uInt>(size - 4))) != stored_crc) {
+    throw Error(ErrorCode::kCorrupt, source + ": checksum mismatch");
+  }
+  Reader body(data, size - 4, source);
+  body.Take(sizeof(kSnapshotMagic) + 4, "header");
+  const auto checksum = body.Get<std::uint32_t>("vocabulary checksum");
+  const auto scoring = body.Get<std::int32_t>("scoring");
+  if (scoring < 0 || scoring > static_cast<int>(ScoringType::kDotProduct)) {
+    body.Fail("invalid scoring type " + std::to_string(scoring));
+  }
+  auto db = std::make_unique<Database>(checksum, static_cast<ScoringType>(scoring));
+  const auto next_id = body.Get<std::uint64_t>("next id");
+  const auto count = body.Get<std::uint64_t>("entry count");
+  if (count > next_id) body.Fail("more entries than ids");
+  EntryId previous = 0;
+  for (std::uint64_t i = 0; i < count; ++i) {
+    const auto id = body.Get<std::uint64_t>("entry id");
+    if (id >= next_id || (i > 0 && id <= previous)) body.Fail("entry ids out of order");
+    previous = id;
+    EntryMetadata metadata;
+    metadata.timestamp = body.Get<double>("timestamp");
+    const auto data_size = body.Get<std::uint32_t>("metadata size");
+    const std::uint8_t* bytes = body.Take(data_size, "metadata");
+    metadata.data.assign(reinterpret_cast<const char*>(bytes), data_size);
+    const auto words = body.Get<std::uint32_t>("word count");
+    if (static_cast<std::uint64_t>(words) * 12 > size) body.Fail("word count too large");
+    BowVector bow(words);
+    for (auto& word : bow) {
+      word.word = body.Get<std::uint32_t>("word id");
+      word.value = body.Get<double>("word value");
+    }
+    try {
+      ValidateBow(bow);
+    } catch (const Error& e) {
+      body.Fail(e.what());
+    }
+    db->InsertLocked(id, std::move(bow), std::move(metadata));
+  }
+  if (db->entries_.size() < next_id) db->entries_.resize(next_id);
+  if (body.offset() != size - 4) body.Fail("trailing bytes");
+  return db;
+}
+
+}  // namespace hbrb

@@ -1,0 +1,53 @@
+// Bearer-token authorisation with roles.
+#pragma once
+
+#include <grpcpp/server_context.h>
+#include <grpcpp/support/status.h>
+
+#include <optional>
+#include <string>
+#include <unordered_map>
+
+namespace hbrb::server {
+
+// What a token may do. kAdmin implies every other role.
+enum class Role : unsigned {
+  kRead = 1,   // Info, transforms, scores, database listing and queries.
+  kWrite = 2,  // Database creation, additions and erasures.
+  kTrain = 4,  // Training uploads, watching, cancelling, downloading.
+  kAdmin = 8,  // Activating a vocabulary, dropping a database.
+};
+const char* RoleName(Role role);
+
+// Tokens and their roles, read from a file with one token per line:
+//   <token> <role>[,<role>...]      roles: read, write, train, admin
+// Blank lines and lines starting with '#' are ignored.
+class TokenTable {
+ public:
+  // Throws Error (kNotFound/kIo, or kInvalidArgument naming the line).
+  static TokenTable Load(const std::string& path);
+  // Parses the file's text; `source` names it in errors.
+  static TokenTable Parse(const std::string& text, const std::string& source);
+  // Bit set of roles, or nullopt for an unknown token.
+  std::optional<unsigned> RolesOf(const std::string& token) const;
+  std::size_t size() const { return roles_.size(); }
+
+ private:
+  std::unordered_map<std::string, unsigned> roles_;
+};
+
+// Checks the "authorization: Bearer <token>" metadata of a call. Without a
+// token table every call is allowed.
+class Authorizer {
+ public:
+  explicit Authorizer(std::optional<TokenTable> tokens = std::nullopt)
+      : tokens_(std::move(tokens)) {}
+  // OK, UNAUTHENTICATED (no or unknown token) or PERMISSION_DENIED.
+  grpc::Status Check(const grpc::ServerContextBase& context, Role role) const;
+  bool enabled() const { return tokens_.has_value(); }
+
+ private:
+  std::optional<TokenTable> tokens_;
+};
+
+}  // namespace hbrb::server

@@ -1,0 +1,7 @@
+#include "hbrb_server/trainer.h"
+
+namespace hbrb::server {
+
+TrainerFunction LibraryTrainer() { return {}; }
+
+}  // namespace hbrb::server
