@@ -13,24 +13,19 @@
 #include <thread>
 #include <vector>
 
+#include "hbrb/train.h"
 #include "hbrb/v1/hbrb.pb.h"
 #include "hbrb/vocabulary.h"
 
 namespace hbrb::server {
 
-// Descriptors of the training images, packed and concatenated.
-struct TrainingSet {
-  std::vector<std::uint8_t> descriptors;  // All images, N x 32 bytes.
-  std::vector<std::uint32_t> image_sizes;  // Descriptors per image, in order.
-};
-
-using TrainProgress = std::function<void(double fraction, const std::string& stage)>;
-using TrainCancelled = std::function<bool()>;
-// Trains a vocabulary; throws hbrb::Error (kCancelled when it stopped because
-// `cancelled` returned true).
-using TrainerFunction = std::function<VocabularyPtr(
-    const TrainingSet& data, const v1::TrainOptions& options, const TrainProgress& progress,
-    const TrainCancelled& cancelled)>;
+using JobProgress = std::function<void(double fraction, const std::string& stage)>;
+using JobCancelled = std::function<bool()>;
+// Trains a vocabulary from the images' descriptors (moved in); throws
+// hbrb::Error (kCancelled when it stopped because `cancelled` returned true).
+using TrainerFunction =
+    std::function<VocabularyPtr(TrainingSet data, const v1::TrainOptions& options,
+                                const JobProgress& progress, const JobCancelled& cancelled)>;
 
 struct JobManagerOptions {
   std::size_t max_queued_jobs = 4;                      // Jobs waiting beyond the running one.
@@ -84,6 +79,7 @@ class JobManager {
   struct Job {
     v1::JobStatus status;
     TrainingSet data;
+    std::size_t memory = 0;  // Bytes reserved for data.
     VocabularyPtr result;
     bool cancel_requested = false;
   };

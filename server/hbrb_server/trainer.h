@@ -5,8 +5,11 @@
 
 namespace hbrb::server {
 
-// The library's trainer adapted to the job manager; empty when this build has
-// none (training calls then fail with UNIMPLEMENTED).
-TrainerFunction LibraryTrainer();
+// hbrb::TrainVocabulary adapted to the job manager. `default_threads` is used
+// when a job does not ask for a thread count.
+TrainerFunction LibraryTrainer(int default_threads);
+
+// The library's options for a job's options; throws Error (kInvalidArgument).
+TrainOptions ToTrainOptions(const v1::TrainOptions& options, int default_threads);
 
 }  // namespace hbrb::server

@@ -65,9 +65,10 @@ std::string JobManager::Submit(TrainingSet data, const v1::TrainOptions& options
     job->status.set_job_id(id);
     job->status.set_state(v1::JOB_STATE_QUEUED);
     job->status.set_stage("queued");
-    job->status.set_images(data.image_sizes.size());
+    job->status.set_images(data.num_images());
     job->status.set_descriptors(data.descriptors.size() / 32);
     *job->status.mutable_options() = options;
+    job->memory = data.descriptors.size();
     job->data = std::move(data);
     jobs_.emplace(id, std::move(job));
     order_.push_back(id);
@@ -89,7 +90,8 @@ void JobManager::Discard(const std::string& id) {
     job.status.set_job_id("");
     return;
   }
-  reserved_bytes_ -= std::min(job.data.descriptors.size(), reserved_bytes_);
+  reserved_bytes_ -= std::min(job.memory, reserved_bytes_);
+  job.memory = 0;
   queue_.erase(std::remove(queue_.begin(), queue_.end(), id), queue_.end());
   order_.erase(std::remove(order_.begin(), order_.end(), id), order_.end());
   jobs_.erase(it);
@@ -125,7 +127,8 @@ v1::JobStatus JobManager::Cancel(const std::string& id) {
   job.cancel_requested = true;
   if (job.status.state() == v1::JOB_STATE_QUEUED) {
     queue_.erase(std::remove(queue_.begin(), queue_.end(), id), queue_.end());
-    reserved_bytes_ -= std::min(job.data.descriptors.size(), reserved_bytes_);
+    reserved_bytes_ -= std::min(job.memory, reserved_bytes_);
+  job.memory = 0;
     job.data = TrainingSet{};
     job.status.set_state(v1::JOB_STATE_CANCELLED);
     job.status.set_stage("cancelled");
@@ -219,7 +222,9 @@ void JobManager::WorkerLoop() {
     };
     try {
       if (!trainer_) throw Error(ErrorCode::kUnsupported, "this server has no trainer");
-      result = trainer_(job->data, job->status.options(), progress, is_cancelled);
+      TrainingSet data = std::move(job->data);
+      job->data = TrainingSet{};
+      result = trainer_(std::move(data), job->status.options(), progress, is_cancelled);
       if (is_cancelled()) cancelled = true;
     } catch (const Error& e) {
       cancelled = e.code() == ErrorCode::kCancelled || is_cancelled();
@@ -231,7 +236,8 @@ void JobManager::WorkerLoop() {
     }
 
     lock.lock();
-    reserved_bytes_ -= std::min(job->data.descriptors.size(), reserved_bytes_);
+    reserved_bytes_ -= std::min(job->memory, reserved_bytes_);
+    job->memory = 0;
     job->data = TrainingSet{};
     if (job->status.job_id().empty()) {  // Discarded while running.
       order_.erase(std::remove(order_.begin(), order_.end(), id), order_.end());

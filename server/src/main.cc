@@ -28,6 +28,7 @@ and server reflection.
   --max-upload-mb N       largest training upload (default 1024)
   --train-memory-mb N     training data held at once, all jobs (default 2048)
   --train-queue N         training jobs allowed to wait (default 4)
+  --train-threads N       threads of a training job (default 1)
   --log-level LEVEL       trace, debug, info, warn, error (default info);
                           debug logs one line per call
   --tls-cert FILE         PEM certificate: serve over TLS
@@ -65,6 +66,7 @@ int main(int argc, char** argv) {
   std::string vocab_path;
   std::string tokens_path;
   std::string log_level = "info";
+  int train_threads = 1;
   for (int i = 1; i < argc; ++i) {
     const std::string flag = argv[i];
     if (flag == "--help" || flag == "-h") {
@@ -85,6 +87,7 @@ int main(int argc, char** argv) {
     else if (flag == "--max-upload-mb") options.max_upload_bytes = ParsePositive(flag, value) << 20;
     else if (flag == "--train-memory-mb") options.jobs.memory_limit_bytes = ParsePositive(flag, value) << 20;
     else if (flag == "--train-queue") options.jobs.max_queued_jobs = ParsePositive(flag, value);
+    else if (flag == "--train-threads") train_threads = static_cast<int>(ParsePositive(flag, value));
     else if (flag == "--log-level") log_level = value;
     else if (flag == "--tls-cert") options.tls_cert = value;
     else if (flag == "--tls-key") options.tls_key = value;
@@ -119,7 +122,7 @@ int main(int argc, char** argv) {
                  hbrb::FormatName(loaded.format));
     hbrb::server::Server server(
         hbrb::server::MakeServedVocabulary(loaded.vocabulary, loaded.format, vocab_path),
-        options, hbrb::server::LibraryTrainer());
+        options, hbrb::server::LibraryTrainer(train_threads));
     server.Start();
     spdlog::info("hbrb_server {} listening on {} (port {}){}{}", HBRB_VERSION, options.listen,
                  server.port(), options.tls_cert.empty() ? "" : ", TLS",

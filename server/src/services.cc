@@ -405,6 +405,10 @@ grpc::Status ValidateTrainOptions(const v1::TrainOptions& options) {
     return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
                         "options.k: " + std::to_string(options.k()) + " (must be at least 2)");
   }
+  if (options.k() > 255) {
+    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                        "options.k: " + std::to_string(options.k()) + " (must be at most 255)");
+  }
   if (options.l() < 1 || options.l() > 10) {
     return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
                         "options.L: " + std::to_string(options.l()) + " (must be 1 to 10)");
@@ -483,7 +487,8 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadTrainingRequest> 
     }
     std::size_t bytes = 0;
     for (int i = 0; i < request_.images_size(); ++i) {
-      proto::DescriptorCount(request_.images(i), "images[" + std::to_string(data_.image_sizes.size() + static_cast<std::size_t>(i)) + "]");
+      proto::DescriptorCount(request_.images(i),
+                             "images[" + std::to_string(data_.num_images() + i) + "]");
       bytes += request_.images(i).size();
     }
     if (data_.descriptors.size() + bytes > env_.max_upload_bytes) {
@@ -494,8 +499,7 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadTrainingRequest> 
     env_.jobs->Reserve(bytes);
     reserved_ += bytes;
     for (const std::string& image : request_.images()) {
-      data_.descriptors.insert(data_.descriptors.end(), image.begin(), image.end());
-      data_.image_sizes.push_back(static_cast<std::uint32_t>(image.size() / kDescriptorBytes));
+      data_.AddImage(proto::DescriptorData(image), image.size() / kDescriptorBytes);
     }
     return grpc::Status::OK;
   }
@@ -508,7 +512,7 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadTrainingRequest> 
       return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
                           "upload holds no descriptors to train on");
     }
-    const std::size_t images = data_.image_sizes.size();
+    const std::size_t images = data_.num_images();
     const std::size_t descriptors = data_.descriptors.size() / kDescriptorBytes;
     job_id_ = env_.jobs->Submit(std::move(data_), options_);
     reserved_ = 0;  // Now owned by the job.
