@@ -78,7 +78,8 @@ class Vocabulary {
   WeightingType weighting() const;
   std::size_t num_nodes() const;  // Including the root.
   std::size_t num_words() const;
-  double word_weight(WordId word) const;
+  double word_weight(WordId word) const;  // Throws for an id out of range.
+  const double* word_weights() const;     // All num_words() weights, by word id.
   // CRC-32C of the native payload: equal for equal trees whatever file they
   // came from.
   std::uint32_t checksum() const;

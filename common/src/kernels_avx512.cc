@@ -10,50 +10,30 @@
 
 namespace hbrb::kernels {
 
-namespace {
-
-// Distances of two adjacent children: lane 0 and lane 4 of the result hold the
-// distance of the first and the second.
-inline __m512i PairDistances(__m512i query2, const std::uint8_t* pair) {
-  const __m512i c = _mm512_loadu_si512(pair);
-  __m512i counts = _mm512_popcnt_epi64(_mm512_xor_si512(query2, c));
-  // Sum the four 64-bit counts of each 256-bit half.
-  counts = _mm512_add_epi64(counts, _mm512_shuffle_epi32(counts, _MM_PERM_BADC));
-  counts = _mm512_add_epi64(counts, _mm512_shuffle_i64x2(counts, counts, _MM_SHUFFLE(2, 3, 0, 1)));
-  return counts;
-}
-
-}  // namespace
-
+// Two children per 512-bit register. Each child's distance is formed in
+// lanes 0 and 4 as a key (distance << 32 | index); the minimum key is the
+// nearest child with ties to the lowest index, found without branches.
 std::uint32_t NearestAvx512(const std::uint8_t* query, const std::uint8_t* children,
                             std::uint32_t count) {
   const __m256i q = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(query));
   const __m512i query2 = _mm512_inserti64x4(_mm512_castsi256_si512(q), q, 1);
-  std::uint32_t best = 0;
-  std::int64_t best_distance = 257;
-  std::uint32_t i = 0;
-  alignas(64) std::int64_t lanes[8];
-  for (; i + 2 <= count; i += 2) {
-    _mm512_store_si512(lanes, PairDistances(query2, children + 32 * static_cast<std::size_t>(i)));
-    if (lanes[0] < best_distance) {
-      best_distance = lanes[0];
-      best = i;
-    }
-    if (lanes[4] < best_distance) {
-      best_distance = lanes[4];
-      best = i + 1;
-    }
+  // Index of the first child of the pair in lane 0, of the second in lane 4.
+  __m512i index = _mm512_set_epi64(0, 0, 0, 1, 0, 0, 0, 0);
+  const __m512i step = _mm512_set1_epi64(2);
+  __m512i best = _mm512_set1_epi64(-1);
+  const __mmask8 both = 0x11;
+  for (std::uint32_t i = 0; i < count; i += 2) {
+    const bool pair = i + 1 < count;
+    const __m512i c = pair ? _mm512_loadu_si512(children + 32 * static_cast<std::size_t>(i))
+                           : _mm512_maskz_loadu_epi64(0x0F, children + 32 * static_cast<std::size_t>(i));
+    __m512i counts = _mm512_popcnt_epi64(_mm512_xor_si512(query2, c));
+    counts = _mm512_add_epi64(counts, _mm512_shuffle_epi32(counts, _MM_PERM_BADC));
+    counts = _mm512_add_epi64(counts, _mm512_shuffle_i64x2(counts, counts, _MM_SHUFFLE(2, 3, 0, 1)));
+    const __m512i keys = _mm512_or_si512(_mm512_slli_epi64(counts, 32), index);
+    best = _mm512_mask_min_epu64(best, pair ? both : __mmask8{0x01}, best, keys);
+    index = _mm512_add_epi64(index, step);
   }
-  if (i < count) {
-    const __m256i c = _mm256_loadu_si256(
-        reinterpret_cast<const __m256i*>(children + 32 * static_cast<std::size_t>(i)));
-    const __m256i counts = _mm256_popcnt_epi64(_mm256_xor_si256(q, c));
-    alignas(32) std::int64_t partial[4];
-    _mm256_store_si256(reinterpret_cast<__m256i*>(partial), counts);
-    const std::int64_t distance = partial[0] + partial[1] + partial[2] + partial[3];
-    if (distance < best_distance) best = i;
-  }
-  return best;
+  return static_cast<std::uint32_t>(_mm512_reduce_min_epu64(best) & 0xFFFFFFFFu);
 }
 
 }  // namespace hbrb::kernels

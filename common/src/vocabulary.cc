@@ -185,6 +185,7 @@ double Vocabulary::word_weight(WordId word) const {
   }
   return impl_->weights[word];
 }
+const double* Vocabulary::word_weights() const { return impl_->weights; }
 std::uint32_t Vocabulary::checksum() const { return impl_->header.payload_crc; }
 std::size_t Vocabulary::memory_bytes() const { return impl_->image.size(); }
 
@@ -438,7 +439,7 @@ void Vocabulary::Quantize(const std::uint8_t* descriptors, std::size_t n, WordId
   // Descriptors descend in groups, one level at a time, so that the memory
   // loads of one group's next level overlap (prefetched) with the Hamming work
   // of the others.
-  constexpr std::size_t kGroup = 16;
+  constexpr std::size_t kGroup = 32;
   for (std::size_t base = 0; base < n; base += kGroup) {
     const std::size_t m = std::min(kGroup, n - base);
     std::uint32_t block_of[kGroup];
@@ -467,6 +468,8 @@ void Vocabulary::Quantize(const std::uint8_t* descriptors, std::size_t n, WordId
         }
         if (leaf) {
           words[base + i] = ref & ~kLeafBit;
+          // Transform reads the weight next; fetch it while the others descend.
+          __builtin_prefetch(v.weights + (ref & ~kLeafBit));
         } else {
           block_of[i] = ref;
           __builtin_prefetch(&v.blocks[ref]);
@@ -523,12 +526,13 @@ void BuildBowVector(const Vocabulary& vocabulary, const WordId* words, std::size
   SortKeys(&keys, &scratch);
   bow->clear();
   const WeightingType weighting = vocabulary.weighting();
+  const double* weights = vocabulary.word_weights();
   const bool per_feature = weighting == WeightingType::kTf || weighting == WeightingType::kTfIdf;
   for (std::size_t i = 0; i < n;) {
     const auto word = static_cast<WordId>(keys[i] >> 32);
     std::size_t j = i;
     while (j < n && (keys[j] >> 32) == word) ++j;
-    const double weight = vocabulary.word_weight(word);
+    const double weight = weights[word];
     if (weight > 0) {
       double value = weight;
       if (per_feature) {
