@@ -1,0 +1,1 @@
+hbrb_add_gtest(hbrb_train_test SOURCES train_test.cc features_test.cc)
