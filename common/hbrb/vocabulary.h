@@ -108,6 +108,16 @@ class Vocabulary {
                  FeatureVector* fv = nullptr, int levelsup = 0,
                  SimdLevel level = SimdLevel::kBest) const;
 
+  // Transform of many images in one call (the server's batch path): results
+  // identical to one Transform per image. `fvs` may be null.
+  struct DescriptorSpan {
+    const std::uint8_t* data = nullptr;  // count x 32 packed bytes.
+    std::size_t count = 0;               // Number of descriptors.
+  };
+  void TransformBatch(const std::vector<DescriptorSpan>& images, std::vector<BowVector>* bows,
+                      std::vector<FeatureVector>* fvs = nullptr, int levelsup = 0,
+                      SimdLevel level = SimdLevel::kBest) const;
+
   // The complete native file image (header and payload), for the writer.
   std::vector<std::uint8_t> NativeImage() const;
 

@@ -576,4 +576,15 @@ void Vocabulary::Transform(const std::uint8_t* descriptors, std::size_t n, BowVe
   }
 }
 
+void Vocabulary::TransformBatch(const std::vector<DescriptorSpan>& images,
+                                std::vector<BowVector>* bows, std::vector<FeatureVector>* fvs,
+                                int levelsup, SimdLevel level) const {
+  bows->resize(images.size());
+  if (fvs) fvs->resize(images.size());
+  for (std::size_t i = 0; i < images.size(); ++i) {
+    Transform(images[i].data, images[i].count, &(*bows)[i], fvs ? &(*fvs)[i] : nullptr, levelsup,
+              level);
+  }
+}
+
 }  // namespace hbrb

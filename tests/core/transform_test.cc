@@ -202,3 +202,31 @@ TEST(TransformTest, NormalisedVectorsHaveUnitNorm) {
 
 }  // namespace
 }  // namespace hbrb
+
+namespace hbrb {
+namespace {
+
+TEST(TransformBatchTest, EqualsOneTransformPerImage) {
+  const VocabularyPtr vocabulary =
+      Vocabulary::FromSpec(testing::RandomTreeSpec(6, 4, 21, true, 1), "tree");
+  std::vector<std::vector<std::uint8_t>> images;
+  std::vector<Vocabulary::DescriptorSpan> spans;
+  for (std::uint32_t i = 0; i < 7; ++i) {
+    images.push_back(testing::RandomDescriptors(i * 37, 30 + i));
+  }
+  for (const auto& image : images) spans.push_back({image.data(), image.size() / kDescriptorBytes});
+  std::vector<BowVector> bows;
+  std::vector<FeatureVector> fvs;
+  vocabulary->TransformBatch(spans, &bows, &fvs, 2);
+  ASSERT_EQ(bows.size(), images.size());
+  for (std::size_t i = 0; i < images.size(); ++i) {
+    BowVector bow;
+    FeatureVector fv;
+    vocabulary->Transform(images[i].data(), spans[i].count, &bow, &fv, 2);
+    EXPECT_EQ(bows[i], bow) << i;
+    EXPECT_EQ(fvs[i], fv) << i;
+  }
+}
+
+}  // namespace
+}  // namespace hbrb
