@@ -20,7 +20,7 @@ function(hbrb_add_gtest name)
                        PROPERTIES ENVIRONMENT "HBRB_DATA_DIR=${HBRB_DATA_DIR}")
 endfunction()
 
-foreach(_dir core formats train service)
+foreach(_dir core formats train service loops)
   if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${_dir}/CMakeLists.txt")
     add_subdirectory(${_dir})
   endif()
