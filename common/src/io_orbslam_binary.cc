@@ -174,6 +174,12 @@ std::vector<std::uint8_t> WriteOrbSlamBinary(const Vocabulary& vocabulary) {
   io_internal::AppendU32(static_cast<std::uint32_t>(spec.scoring), &out);
   io_internal::AppendU32(static_cast<std::uint32_t>(spec.weighting), &out);
   for (const NodeRecord& node : spec.nodes) {
+    if (node.is_leaf && !(std::abs(node.weight) <= std::numeric_limits<float>::max())) {
+      throw Error(ErrorCode::kInvalidArgument,
+                  "word " + std::to_string(node.word) + " has weight " +
+                      std::to_string(node.weight) +
+                      ", beyond the 32-bit float of the ORB-SLAM binary format");
+    }
     io_internal::AppendU32(node.parent, &out);
     out.insert(out.end(), node.descriptor.begin(), node.descriptor.end());
     io_internal::AppendF32(node.is_leaf ? static_cast<float>(node.weight) : 0.0f, &out);

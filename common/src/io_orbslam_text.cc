@@ -2,6 +2,7 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
 #include <string>
 #include <string_view>
@@ -75,8 +76,14 @@ class TextCursor {
     SkipSpaces();
     double value = 0;
     auto [ptr, ec] = std::from_chars(p_, end_, value);
-    if (ec == std::errc::result_out_of_range) Fail(std::string(what) + " out of range");
-    if (ec != std::errc()) Fail(std::string("expected ") + what + Found());
+    if (ec == std::errc::result_out_of_range) {
+      // Subnormal values (which DBoW2 can print) are kept as strtod reads them;
+      // overflow gives infinity and fails below.
+      std::string token(p_, ptr);
+      value = std::strtod(token.c_str(), nullptr);
+    } else if (ec != std::errc()) {
+      Fail(std::string("expected ") + what + Found());
+    }
     p_ = ptr;
     EndOfToken(what);
     if (!std::isfinite(value)) Fail(std::string(what) + " is not a finite number");

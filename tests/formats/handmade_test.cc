@@ -275,6 +275,57 @@ TEST(Handmade, TextErrorsNameTheLine) {
   }
 }
 
+std::string Repeat(const std::string& part, int times) {
+  std::string out;
+  for (int i = 0; i < times; ++i) out += part;
+  return out;
+}
+
+TEST(Handmade, YamlErrorsNameTheLine) {
+  const std::string yaml =
+      "%YAML:1.0\n---\nvocabulary:\n   k: 2\n   L: 1\n   scoringType: 0\n"
+      "   weightingType: 0\n   nodes:\n"
+      "      - { nodeId:1, parentId:0, weight:0.5,\n"
+      "          descriptor:\"" + Repeat("200 ", 32) + "\" }\n"
+      "      - { nodeId:2, parentId:0, weight:1.,\n"
+      "          descriptor:\"1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25 "
+      "26 27 28 29 30 31 32 \" }\n"
+      "   words:\n      - { wordId:0, nodeId:1 }\n      - { wordId:1, nodeId:2 }\n";
+  struct Case {
+    std::string from, to;
+    int line;
+  };
+  const Case cases[] = {
+      {Repeat("200 ", 32), "", 9},
+      {"weight:1.", "weight:1.x", 11},
+      {"weight:1.", "weight:.Inf", 11},
+      {"nodeId:2 }", "nodeId:7 }", 15},
+      {"k: 2", "k: two", 4},
+      {"L: 1", "L: 11", 5},
+      {"nodeId:2, parentId:0", "nodeId:2 parentId:0", 11},
+      {"   words:", "   words: 5", 13},
+  };
+  for (const Case& c : cases) {
+    std::string text = yaml;
+    if (!c.from.empty()) text.replace(text.find(c.from), c.from.size(), c.to);
+    try {
+      ReadYaml(reinterpret_cast<const std::uint8_t*>(text.data()), text.size(), "bad.yml");
+      ADD_FAILURE() << "accepted: " << c.to;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::kCorrupt);
+      EXPECT_NE(std::string(e.what()).find("bad.yml: line " + std::to_string(c.line)),
+                std::string::npos)
+          << e.what();
+    }
+  }
+  const std::string& valid = yaml;
+  TreeSpec spec = ReadYaml(reinterpret_cast<const std::uint8_t*>(valid.data()), valid.size(), "ok");
+  ASSERT_EQ(spec.nodes.size(), 2u);
+  EXPECT_EQ(spec.nodes[0].descriptor[31], 200);
+  EXPECT_EQ(spec.nodes[1].descriptor[31], 32);
+  EXPECT_EQ(spec.nodes[1].word, 1u);
+}
+
 TEST(Handmade, BinaryReaderChecksSizes) {
   VocabularyPtr vocabulary = Build(RoundWeightsFor(FullTreeSpec(3, 2, 9),
                                                    VocabularyFormat::kOrbSlamBinary));

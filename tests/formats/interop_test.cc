@@ -1,9 +1,11 @@
 // Real DBoW2 and DBoW3 vocabularies and images from the shared data.
 #include <algorithm>
 #include <filesystem>
+#include <map>
 #include <string>
 #include <vector>
 
+#include <opencv2/core.hpp>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -117,6 +119,53 @@ TEST(Interop, Dbow3Vocabulary) {
   HBRB_REQUIRE_DATA(file, "interop/dbow3-k10L5/vocabulary.yml.gz");
   HBRB_REQUIRE_DATA(images, "interop/dbow3-k10L5/images");
   CheckInterop({10, 5, 10}, file, images);
+}
+
+// Our YAML reader agrees with OpenCV's FileStorage on every field.
+void CompareWithFileStorage(const std::filesystem::path& file) {
+  std::string text = GunzipForTest(ReadFileBytes(file.string()));
+  TreeSpec spec = ReadYaml(reinterpret_cast<const std::uint8_t*>(text.data()), text.size(), "y");
+  cv::FileStorage storage(text, cv::FileStorage::READ | cv::FileStorage::MEMORY);
+  ASSERT_TRUE(storage.isOpened());
+  cv::FileNode vocabulary = storage["vocabulary"];
+  EXPECT_EQ(static_cast<int>(vocabulary["k"]), spec.k);
+  EXPECT_EQ(static_cast<int>(vocabulary["L"]), spec.L);
+  EXPECT_EQ(static_cast<int>(vocabulary["scoringType"]), static_cast<int>(spec.scoring));
+  EXPECT_EQ(static_cast<int>(vocabulary["weightingType"]), static_cast<int>(spec.weighting));
+  cv::FileNode nodes = vocabulary["nodes"];
+  ASSERT_EQ(nodes.size(), spec.nodes.size());
+  std::size_t i = 0;
+  for (auto it = nodes.begin(); it != nodes.end(); ++it, ++i) {
+    const NodeRecord& node = spec.nodes[i];
+    ASSERT_EQ(static_cast<int>((*it)["nodeId"]), static_cast<int>(node.id));
+    ASSERT_EQ(static_cast<int>((*it)["parentId"]), static_cast<int>(node.parent));
+    ASSERT_EQ(static_cast<double>((*it)["weight"]), node.weight) << node.id;
+    std::string descriptor = static_cast<std::string>((*it)["descriptor"]);
+    std::string ours;
+    if (descriptor.rfind("0 32 ", 0) == 0) ours = "0 32 ";
+    for (std::uint8_t b : node.descriptor) ours += std::to_string(b) + " ";
+    ASSERT_EQ(descriptor, ours);
+  }
+  cv::FileNode words = vocabulary["words"];
+  std::size_t leaves = 0;
+  for (const NodeRecord& node : spec.nodes) leaves += node.is_leaf;
+  ASSERT_EQ(words.size(), leaves);
+  std::map<int, std::size_t> index_of;
+  for (std::size_t n = 0; n < spec.nodes.size(); ++n) index_of[spec.nodes[n].id] = n;
+  for (auto it = words.begin(); it != words.end(); ++it) {
+    const int id = static_cast<int>((*it)["nodeId"]);
+    ASSERT_EQ(index_of.count(id), 1u);
+    const NodeRecord& node = spec.nodes[index_of[id]];
+    ASSERT_TRUE(node.is_leaf);
+    ASSERT_EQ(static_cast<int>(node.word), static_cast<int>((*it)["wordId"]));
+  }
+}
+
+TEST(Interop, YamlReaderAgreesWithOpenCv) {
+  HBRB_REQUIRE_DATA(dbow2, "interop/dbow2-k9L3/small_voc.yml.gz");
+  HBRB_REQUIRE_DATA(dbow3, "interop/dbow3-k10L5/vocabulary.yml.gz");
+  CompareWithFileStorage(dbow2);
+  CompareWithFileStorage(dbow3);
 }
 
 TEST(Interop, PlainYamlEqualsGzipped) {

@@ -1,0 +1,63 @@
+// Shared checks of the vocabulary fuzz targets: a reader either throws
+// hbrb::Error or yields a tree that works and survives the writers.
+#pragma once
+
+#include <cstdint>
+#include <cstdlib>
+#include <string>
+#include <vector>
+
+#include "hbrb/error.h"
+#include "hbrb/io.h"
+#include "hbrb/vocabulary.h"
+
+namespace hbrb::fuzzing {
+
+inline void Check(bool condition) {
+  if (!condition) std::abort();
+}
+
+// Quantises a few descriptors and checks that writing the tree in every
+// writable format, reading it back and writing it again gives the same bytes.
+inline void Exercise(const Vocabulary& vocabulary) {
+  std::vector<std::uint8_t> descriptors(8 * kDescriptorBytes);
+  for (std::size_t i = 0; i < descriptors.size(); ++i) {
+    descriptors[i] = static_cast<std::uint8_t>(i * 37 + 11);
+  }
+  BowVector bow;
+  FeatureVector fv;
+  vocabulary.Transform(descriptors.data(), 8, &bow, &fv, 1);
+  for (const BowEntry& entry : bow) Check(entry.word < vocabulary.num_words());
+  for (VocabularyFormat format : {VocabularyFormat::kNative, VocabularyFormat::kOrbSlamText,
+                                  VocabularyFormat::kOrbSlamBinary}) {
+    std::vector<std::uint8_t> first;
+    try {
+      first = SerializeVocabulary(vocabulary, format);
+    } catch (const Error& e) {
+      // A weight beyond a format's range is refused, not written wrongly.
+      Check(e.code() == ErrorCode::kInvalidArgument);
+      continue;
+    }
+    LoadedVocabulary again = ParseVocabulary(first.data(), first.size(), "rewritten");
+    Check(again.format == format);
+    Check(again.vocabulary->num_nodes() == vocabulary.num_nodes());
+    Check(again.vocabulary->num_words() == vocabulary.num_words());
+    Check(SerializeVocabulary(*again.vocabulary, format) == first);
+  }
+}
+
+// Runs `read` (bytes -> TreeSpec) and the checks above on one input.
+template <typename Reader>
+int FuzzReader(const std::uint8_t* data, std::size_t size, Reader read) {
+  VocabularyPtr vocabulary;
+  try {
+    TreeSpec spec = read(data, size);
+    vocabulary = Vocabulary::FromSpec(spec, "fuzz");
+  } catch (const Error&) {
+    return 0;
+  }
+  Exercise(*vocabulary);
+  return 0;
+}
+
+}  // namespace hbrb::fuzzing

@@ -1,0 +1,8 @@
+// libFuzzer target: ORB-SLAM binary reader.
+#include "fuzz_common.h"
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  return hbrb::fuzzing::FuzzReader(data, size, [](const std::uint8_t* d, std::size_t n) {
+    return hbrb::ReadOrbSlamBinary(d, n, "fuzz");
+  });
+}
