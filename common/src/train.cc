@@ -35,7 +35,7 @@ constexpr std::size_t kChunk = 16384;
 constexpr std::size_t kSharedNodeMin = 32768;
 // Nodes at least this large use byte tables (costlier to build) for the real
 // assignment, smaller ones nibble tables.
-constexpr std::size_t kByteTableMin = 4096;
+constexpr std::size_t kByteTableMin = 2048;
 
 std::uint64_t Mix(std::uint64_t z) {
   z += 0x9E3779B97F4A7C15ull;
@@ -297,6 +297,13 @@ class NodeClusterer {
   void AssignRealAndCount(const NodeData& node, bool incremental) {
     const int groups = LaneGroups(k_);
     const bool bytes = node.m >= kByteTableMin;
+    const bool bounded = groups == 1;
+    if (bounded && !incremental) {
+      upper_.assign(node.m, 0.f);
+      lower_.assign(node.m, 0.f);
+      shifts_.assign(k_, std::numeric_limits<float>::infinity());
+      std::fill(node.labels, node.labels + node.m, std::uint8_t{0});
+    }
     const std::size_t per_group = bytes ? train_internal::kByteTableFloatsPerGroup
                                         : kTableFloatsPerGroup;
     tables_.resize(groups * per_group + 16);
@@ -309,7 +316,11 @@ class NodeClusterer {
       BuildNibbleTables(centroids_.data(), k_, tables, bias);
     }
     AssignAndCount(node, incremental, [&](std::size_t begin, std::size_t end) {
-      if (bytes) {
+      if (bounded) {
+        train_internal::AssignRealBounded(Row(node, begin), end - begin, bytes, tables, bias, k_,
+                                          shifts_.data(), node.labels + begin,
+                                          upper_.data() + begin, lower_.data() + begin);
+      } else if (bytes) {
         train_internal::AssignRealBytes(Row(node, begin), end - begin, tables, bias, k_,
                                         node.labels + begin, nullptr);
       } else {
@@ -394,6 +405,7 @@ class NodeClusterer {
       }
       const std::size_t i = farthest.second;
       node.labels[i] = static_cast<std::uint8_t>(empty);
+      if (!upper_.empty() && !binary) upper_[i] = std::numeric_limits<float>::infinity();
       --sizes_[largest];
       ++sizes_[empty];
       AddBits(counts_.data(), Row(node, i), largest, -1);
@@ -440,6 +452,9 @@ class NodeClusterer {
           centroids_[c * 256 + i] = mean;
         }
         max_shift = std::max(max_shift, shift);
+        if (!shifts_.empty()) {
+          shifts_[c] = static_cast<float>(std::sqrt(shift) * (1.0 + 1e-6)) + 1e-6f;
+        }
       }
       if (++iteration >= max_iterations || max_shift <= options_.tolerance) break;
       AssignRealAndCount(node, true);
@@ -544,6 +559,9 @@ class NodeClusterer {
   std::vector<std::uint32_t> counts_;
   std::vector<std::uint32_t> chunk_counts_;
   std::vector<std::size_t> sizes_;
+  std::vector<float> upper_;   // Bounded assignment: distance bound to the own centre.
+  std::vector<float> lower_;   // ... and to every other centre.
+  std::vector<float> shifts_;  // Centre shifts since the bounds were set.
 };
 
 // A node of the tree under construction; ids are creation order (level by level).

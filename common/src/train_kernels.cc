@@ -1,4 +1,5 @@
 #include <array>
+#include <cmath>
 #include <cstring>
 #include <limits>
 
@@ -217,6 +218,84 @@ void AssignRealBytes(const std::uint8_t* descriptors, std::size_t m, const float
     labels[i] = static_cast<std::uint8_t>(best_label);
     if (best != nullptr) best[i] = best_distance;
   }
+}
+
+__attribute__((target_clones("avx512f", "avx2", "default")))
+std::size_t AssignRealBounded(const std::uint8_t* descriptors, std::size_t m, bool byte_tables,
+                              const float* tables, const float* bias, int k, const float* shifts,
+                              std::uint8_t* labels, float* upper, float* lower) {
+  // Largest and second largest centre shift, for the lower bounds.
+  int top = 0;
+  for (int c = 1; c < k; ++c) {
+    if (shifts[c] > shifts[top]) top = c;
+  }
+  float top_shift = shifts[top], next_shift = 0.f;
+  for (int c = 0; c < k; ++c) {
+    if (c != top && shifts[c] > next_shift) next_shift = shifts[c];
+  }
+  constexpr float kMargin = 1e-3f;
+  const Lanes16* table = reinterpret_cast<const Lanes16*>(tables);
+  Lanes16 group_bias;
+  std::memcpy(&group_bias, bias, sizeof(group_bias));
+  // Pass 1: update the bounds, list the members that need their distances.
+  constexpr std::size_t kBatch = 512;
+  std::uint32_t pending[kBatch + 1];
+  std::size_t computed = 0;
+  for (std::size_t start = 0; start < m; start += kBatch) {
+    const std::size_t end = start + kBatch < m ? start + kBatch : m;
+    std::size_t count = 0;
+    for (std::size_t i = start; i < end; ++i) {
+      const int own = labels[i];
+      const float u = upper[i] + shifts[own];
+      const float l = lower[i] - (own == top ? next_shift : top_shift);
+      upper[i] = u;
+      lower[i] = l;
+      pending[count] = static_cast<std::uint32_t>(i);
+      count += !(u + kMargin < l);
+    }
+    computed += count;
+    // Pass 2: full distances of the listed members.
+    for (std::size_t p = 0; p < count; ++p) {
+      const std::size_t i = pending[p];
+      const std::uint8_t* x = descriptors + i * 32;
+      Lanes16 distance;
+      if (byte_tables) {
+        Lanes16 a0 = {}, a1 = {};
+#pragma GCC unroll 16
+        for (int b = 0; b < 32; b += 2) {
+          a0 += table[b * 256 + x[b]];
+          a1 += table[(b + 1) * 256 + x[b + 1]];
+        }
+        distance = (a0 + a1) + group_bias;
+      } else {
+        Lanes16 a0 = {}, a1 = {}, a2 = {}, a3 = {};
+#pragma GCC unroll 16
+        for (int b = 0; b < 32; b += 2) {
+          a0 += table[(2 * b) * 16 + (x[b] >> 4)];
+          a1 += table[(2 * b + 1) * 16 + (x[b] & 15)];
+          a2 += table[(2 * b + 2) * 16 + (x[b + 1] >> 4)];
+          a3 += table[(2 * b + 3) * 16 + (x[b + 1] & 15)];
+        }
+        distance = ((a0 + a1) + (a2 + a3)) + group_bias;
+      }
+      float values[kLanes];
+      std::memcpy(values, &distance, sizeof(values));
+      int label = 0;
+      float best = values[0], second = std::numeric_limits<float>::infinity();
+      for (int lane = 1; lane < k; ++lane) {
+        const float v = values[lane];
+        const bool below_best = v < best;
+        const bool below_second = v < second;
+        second = below_best ? best : (below_second ? v : second);
+        best = below_best ? v : best;
+        label = below_best ? lane : label;
+      }
+      labels[i] = static_cast<std::uint8_t>(label);
+      upper[i] = std::sqrt(best > 0.f ? best : 0.f);
+      lower[i] = std::sqrt(second > 0.f ? second : 0.f);
+    }
+  }
+  return computed;
 }
 
 __attribute__((target_clones("popcnt", "default")))
