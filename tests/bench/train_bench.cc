@@ -1,0 +1,157 @@
+// Vocabulary training on real ORB descriptors from the shared training images:
+//  - k=10, L=4 on ~270k descriptors (the first 300 images of imagenet-sample);
+//  - k=10, L=6 on all of train/ (~1.4M descriptors);
+//  - the whole hbrb_train pipeline on train/ (listing, ORB extraction, training,
+//    writing the vocabulary).
+// Descriptors are extracted once and cached in descriptor files under the temp
+// folder. Time is the clustering time the trainer reports (manual time);
+// peak_rss is the process peak during the run (the peak is reset before it),
+// rss_budget the allowed 64 B per descriptor + the tree + 200 MB.
+// Run one benchmark per process for a clean peak, e.g.
+//   train_bench --benchmark_filter=BM_TrainK10L6
+#include <benchmark/benchmark.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <map>
+
+#include "bench_support.h"
+#include "hbrb/descriptor_file.h"
+#include "hbrb/error.h"
+#include "hbrb/features.h"
+#include "hbrb/io.h"
+#include "hbrb/train.h"
+#include "test_support.h"
+
+namespace hbrb {
+namespace {
+
+namespace fs = std::filesystem;
+
+void ResetPeakRss() { std::ofstream("/proc/self/clear_refs") << "5"; }
+
+// Cached descriptors of the first `limit` images (0 = all) of a data folder.
+const TrainingSet* CachedSet(const std::string& relative, std::size_t limit) {
+  static std::map<std::string, TrainingSet> cache;
+  const std::string key = relative + "#" + std::to_string(limit);
+  auto it = cache.find(key);
+  if (it != cache.end()) return &it->second;
+  const fs::path folder = testing::DataPath(relative);
+  if (folder.empty()) return nullptr;
+  std::string name = relative + "-" + std::to_string(limit);
+  for (char& c : name) {
+    if (c == '/') c = '_';
+  }
+  const fs::path file = fs::temp_directory_path() / ("hbrb-bench-train-" + name + ".desc");
+  TrainingSet set;
+  try {
+    set = ReadDescriptorFile(file.string());
+  } catch (const Error&) {
+    std::vector<std::string> paths = ListImages({folder.string()});
+    if (limit > 0 && paths.size() > limit) paths.resize(limit);
+    set = ExtractTrainingSet(paths, OrbOptions(), 0, nullptr);
+    WriteDescriptorFile(file.string(), set);
+  }
+  return &cache.emplace(key, std::move(set)).first->second;
+}
+
+void Train(benchmark::State& state, const TrainingSet* set, int L) {
+  if (set == nullptr) {
+    state.SkipWithError("shared data missing: train/ (set HBRB_DATA_DIR)");
+    return;
+  }
+  TrainOptions options;
+  options.k = 10;
+  options.L = L;
+  options.clusterer = static_cast<Clusterer>(state.range(0));
+  options.threads = 2;
+  TrainStats stats;
+  std::size_t peak = 0;
+  for (auto _ : state) {
+    TrainingSet copy = *set;
+    ResetPeakRss();
+    const std::size_t base = bench::CurrentRssBytes();
+    TrainResult result = TrainVocabulary(std::move(copy), options);
+    stats = result.stats;
+    peak = bench::PeakRssBytes();
+    state.SetIterationTime(stats.clustering_seconds);
+    state.counters["peak_rss_MB"] = static_cast<double>(peak) / 1048576.0;
+    state.counters["rss_above_start_MB"] = static_cast<double>(peak - std::min(peak, base)) / 1048576.0;
+    state.counters["rss_budget_MB"] =
+        (64.0 * set->size() + result.vocabulary->memory_bytes() + 200.0 * 1048576.0) / 1048576.0;
+  }
+  state.SetLabel(ClustererName(options.clusterer));
+  state.counters["descriptors"] = static_cast<double>(set->size());
+  state.counters["words"] = static_cast<double>(stats.words);
+  state.counters["dead_words"] = static_cast<double>(stats.dead_words);
+  state.counters["mismatch"] = static_cast<double>(stats.mismatched) / stats.descriptors;
+  state.counters["weighting_s"] = stats.weighting_seconds;
+}
+
+void BM_TrainK10L4_270k(benchmark::State& state) {
+  Train(state, CachedSet("train/imagenet-sample", 300), 4);
+}
+BENCHMARK(BM_TrainK10L4_270k)
+    ->ArgName("clusterer")
+    ->DenseRange(0, 3)
+    ->UseManualTime()
+    ->Iterations(1)
+    ->Unit(benchmark::kMillisecond);
+
+void BM_TrainK10L6_All(benchmark::State& state) {
+  Train(state, CachedSet("train", 0), 6);
+}
+BENCHMARK(BM_TrainK10L6_All)
+    ->ArgName("clusterer")
+    ->DenseRange(0, 3)
+    ->UseManualTime()
+    ->Iterations(1)
+    ->Unit(benchmark::kMillisecond);
+
+// The hbrb_train pipeline on all 1500 training images, extraction included.
+void BM_HbrbTrainPipeline_All(benchmark::State& state) {
+  const fs::path folder = testing::DataPath("train");
+  if (folder.empty()) {
+    state.SkipWithError("shared data missing: train/ (set HBRB_DATA_DIR)");
+    return;
+  }
+  const fs::path out = fs::temp_directory_path() / "hbrb-bench-train-pipeline.bin";
+  double extraction = 0, clustering = 0;
+  for (auto _ : state) {
+    ResetPeakRss();
+    const auto start = std::chrono::steady_clock::now();
+    ExtractionReport report;
+    TrainingSet set = ExtractTrainingSet(ListImages({folder.string()}), OrbOptions(), 2, &report);
+    TrainOptions options;
+    options.k = 10;
+    options.L = 6;
+    options.threads = 2;
+    options.clusterer = static_cast<Clusterer>(state.range(0));
+    TrainResult result = TrainVocabulary(std::move(set), options);
+    SaveVocabulary(*result.vocabulary, out.string(), VocabularyFormat::kOrbSlamBinary);
+    const double seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    state.SetIterationTime(seconds);
+    extraction = report.seconds;
+    clustering = result.stats.clustering_seconds;
+    state.counters["peak_rss_MB"] = static_cast<double>(bench::PeakRssBytes()) / 1048576.0;
+    state.counters["descriptors"] = static_cast<double>(report.descriptors);
+  }
+  state.SetLabel(ClustererName(static_cast<Clusterer>(state.range(0))));
+  state.counters["extraction_s"] = extraction;
+  state.counters["clustering_s"] = clustering;
+  fs::remove(out);
+}
+BENCHMARK(BM_HbrbTrainPipeline_All)
+    ->ArgName("clusterer")
+    ->Arg(0)
+    ->Arg(3)
+    ->UseManualTime()
+    ->Iterations(1)
+    ->Unit(benchmark::kMillisecond);
+
+}  // namespace
+}  // namespace hbrb
+
+BENCHMARK_MAIN();
