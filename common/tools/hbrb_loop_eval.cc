@@ -1,0 +1,265 @@
+// hbrb_loop_eval: loop detection and place recognition of one or more
+// vocabularies on the shared real sequences, as one comparison table.
+#include <algorithm>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "hbrb/error.h"
+#include "hbrb/io.h"
+#include "hbrb/loop_eval.h"
+
+namespace {
+
+constexpr const char* kUsage = R"(usage: hbrb_loop_eval --vocab FILE... [options]
+
+Runs data/eval/rtabmap-loops through loop detection (precision, recall, recall at
+100% precision, raw top-1 retrieval curve) and data/eval/kitti07 as place
+recognition (even frames the map, odd frames the queries: recall@1, recall@5
+within 5 m) for every vocabulary, and prints one markdown table.
+
+  --vocab FILE...        vocabulary files (any readable format)
+  --data DIR             shared data folder ($HBRB_DATA_DIR, else ../shared/data)
+  -o, --out DIR          output folder for CSV and PNG files (loop_eval)
+  --threads N            feature extraction threads, 0 = all (0)
+  --features N           ORB features per image (1000)
+  --levelsup N           FeatureVector level of the geometric check (2)
+  --consistency N        consecutive consistent queries needed (3)
+  --min-inliers N        RANSAC inliers needed (12)
+  --alpha X              minimum normalised score of the operating point (0.3)
+  --radius X             place recognition radius in metres (5)
+  --help                 this text
+)";
+
+[[noreturn]] void Usage(const std::string& message) {
+  std::cerr << "hbrb_loop_eval: " << message << "\n\n" << kUsage;
+  std::exit(2);
+}
+
+struct Args {
+  std::vector<std::string> vocabularies;
+  std::string data;
+  std::string out = "loop_eval";
+  int threads = 0;
+  int features = 1000;
+  int levelsup = 2;
+  int consistency = 3;
+  int min_inliers = 12;
+  double alpha = 0.3;
+  double radius = 5;
+};
+
+double ParseNumber(const std::string& flag, const std::string& text) {
+  try {
+    std::size_t used = 0;
+    const double value = std::stod(text, &used);
+    if (used == text.size()) return value;
+  } catch (const std::exception&) {
+  }
+  Usage(flag + ": '" + text + "' is not a number");
+}
+
+int ParseInt(const std::string& flag, const std::string& text) {
+  const double value = ParseNumber(flag, text);
+  if (value != static_cast<int>(value)) Usage(flag + ": '" + text + "' is not an integer");
+  return static_cast<int>(value);
+}
+
+Args ParseArgs(int argc, char** argv) {
+  Args args;
+  for (int i = 1; i < argc; ++i) {
+    std::string flag = argv[i];
+    if (flag == "--help") {
+      std::cout << kUsage;
+      std::exit(0);
+    }
+    if (flag == "-o") flag = "--out";
+    if (flag == "--vocab") {
+      while (i + 1 < argc && std::string(argv[i + 1]).rfind("--", 0) != 0 &&
+             std::string(argv[i + 1]) != "-o") {
+        args.vocabularies.push_back(argv[++i]);
+      }
+      continue;
+    }
+    if (i + 1 >= argc) Usage(flag + " needs a value");
+    const std::string value = argv[++i];
+    if (flag == "--data") {
+      args.data = value;
+    } else if (flag == "--out") {
+      args.out = value;
+    } else if (flag == "--threads") {
+      args.threads = ParseInt(flag, value);
+    } else if (flag == "--features") {
+      args.features = ParseInt(flag, value);
+    } else if (flag == "--levelsup") {
+      args.levelsup = ParseInt(flag, value);
+    } else if (flag == "--consistency") {
+      args.consistency = ParseInt(flag, value);
+    } else if (flag == "--min-inliers") {
+      args.min_inliers = ParseInt(flag, value);
+    } else if (flag == "--alpha") {
+      args.alpha = ParseNumber(flag, value);
+    } else if (flag == "--radius") {
+      args.radius = ParseNumber(flag, value);
+    } else {
+      Usage("unknown option '" + flag + "'");
+    }
+  }
+  if (args.vocabularies.empty()) Usage("--vocab needs at least one file");
+  if (args.features < 1) Usage("--features must be >= 1");
+  if (args.min_inliers < 1) Usage("--min-inliers must be >= 1");
+  if (args.data.empty()) {
+    const char* env = std::getenv("HBRB_DATA_DIR");
+    args.data = env && *env ? env : "../shared/data";
+  }
+  return args;
+}
+
+// A short name: the file name up to its first dot, made unique.
+std::vector<std::string> VocabularyNames(const std::vector<std::string>& paths) {
+  std::vector<std::string> names;
+  for (const std::string& path : paths) {
+    std::string name = std::filesystem::path(path).filename().string();
+    name = name.substr(0, name.find('.'));
+    if (name.empty()) name = "vocabulary";
+    std::string unique = name;
+    for (int n = 2; std::find(names.begin(), names.end(), unique) != names.end(); ++n) {
+      unique = name + "-" + std::to_string(n);
+    }
+    names.push_back(unique);
+  }
+  return names;
+}
+
+std::string Fixed(double value) {
+  char text[32];
+  std::snprintf(text, sizeof(text), "%.3f", value);
+  return text;
+}
+
+void WriteCurveCsv(const std::string& path, const hbrb::SequenceEvalResult& result) {
+  std::ofstream out(path);
+  if (!out) throw hbrb::Error(hbrb::ErrorCode::kIo, path + ": cannot write");
+  out << "curve,threshold,predictions,true_positives,precision,recall\n";
+  auto write = [&out](const char* curve, const std::vector<hbrb::PrPoint>& points) {
+    for (const hbrb::PrPoint& p : points) {
+      out << curve << ',' << p.threshold << ',' << p.predictions << ',' << p.true_positives << ','
+          << p.precision << ',' << p.recall << '\n';
+    }
+  };
+  write("detector", result.detector_curve);
+  write("top1", result.retrieval_curve);
+  if (!out) throw hbrb::Error(hbrb::ErrorCode::kIo, path + ": write failed");
+}
+
+int Run(const Args& args) {
+  namespace fs = std::filesystem;
+  const fs::path data = args.data;
+  const fs::path rtabmap = data / "eval/rtabmap-loops";
+  const fs::path kitti = data / "eval/kitti07";
+  fs::create_directories(args.out);
+
+  hbrb::OrbOptions orb;
+  orb.max_features = args.features;
+  std::cerr << "extracting " << rtabmap.string() << "\n";
+  const hbrb::LoopGroundTruth truth = hbrb::ReadLoopGroundTruth((rtabmap / "ground_truth.bmp").string());
+  const std::vector<hbrb::Frame> sequence = hbrb::ExtractFrames(
+      hbrb::ListNumberedImages((rtabmap / "images").string()), orb, args.threads);
+  std::cerr << "extracting " << kitti.string() << "\n";
+  std::vector<std::string> kitti_images = hbrb::ListNumberedImages((kitti / "image_0").string());
+  const std::vector<std::array<double, 3>> positions =
+      hbrb::ReadPoseTranslations((kitti / "poses.txt").string());
+  if (kitti_images.size() > positions.size()) kitti_images.resize(positions.size());
+  const std::vector<hbrb::Frame> kitti_frames = hbrb::ExtractFrames(kitti_images, orb, args.threads);
+
+  hbrb::SequenceEvalOptions sequence_options;
+  sequence_options.detector.geometry.levelsup = args.levelsup;
+  sequence_options.detector.temporal_consistency = args.consistency;
+  sequence_options.detector.geometry.min_inliers = static_cast<std::size_t>(args.min_inliers);
+  sequence_options.detector.min_normalized_score = args.alpha;
+  hbrb::PlaceRecognitionOptions place_options;
+  place_options.radius = args.radius;
+
+  const std::vector<std::string> names = VocabularyNames(args.vocabularies);
+  struct Row {
+    std::string name;
+    std::vector<std::pair<std::string, double>> metrics;  // ("dataset/metric", value)
+  };
+  std::vector<Row> rows;
+  std::vector<hbrb::NamedCurve> all_curves;
+  for (std::size_t v = 0; v < args.vocabularies.size(); ++v) {
+    std::cerr << "evaluating " << args.vocabularies[v] << "\n";
+    const hbrb::VocabularyPtr vocabulary = hbrb::LoadVocabulary(args.vocabularies[v]).vocabulary;
+    const hbrb::SequenceEvalResult loops =
+        hbrb::EvaluateLoopSequence(vocabulary, sequence, truth, sequence_options);
+    const hbrb::PlaceRecognitionResult place =
+        hbrb::EvaluatePlaceRecognition(*vocabulary, kitti_frames, positions, place_options);
+    std::cerr << "  rtabmap statuses:";
+    for (int s = 0; s < 5; ++s) {
+      std::cerr << ' ' << hbrb::LoopStatusName(static_cast<hbrb::LoopStatus>(s)) << '='
+                << loops.status_counts[static_cast<std::size_t>(s)];
+    }
+    std::cerr << "; detections " << loops.detections << ", right " << loops.true_positives
+              << " of " << loops.frames_with_loops << " revisiting frames\n";
+    const std::string base = (fs::path(args.out) / names[v]).string();
+    WriteCurveCsv(base + "_rtabmap_pr.csv", loops);
+    hbrb::WritePrCurvePng(base + "_rtabmap_pr.png", "rtabmap-loops: " + names[v],
+                          {{"loop detector (min normalised score)", loops.detector_curve},
+                           {"raw top-1 retrieval (score)", loops.retrieval_curve}});
+    all_curves.push_back({names[v] + " detector", loops.detector_curve});
+    all_curves.push_back({names[v] + " top-1", loops.retrieval_curve});
+    rows.push_back({names[v],
+                    {{"rtabmap precision", loops.precision},
+                     {"rtabmap recall", loops.recall},
+                     {"rtabmap recall@100%P", loops.recall_at_full_precision},
+                     {"rtabmap top-1 recall@100%P", loops.retrieval_recall_at_full_precision},
+                     {"kitti07 recall@1", place.recall_at_1},
+                     {"kitti07 recall@" + std::to_string(place_options.top), place.recall_at_n},
+                     {"kitti07 top-1-distance-m", place.mean_top_distance}}});
+  }
+  hbrb::WritePrCurvePng((fs::path(args.out) / "rtabmap_pr_all.png").string(),
+                        "rtabmap-loops: all vocabularies", all_curves);
+
+  const std::string csv_path = (fs::path(args.out) / "loop_eval.csv").string();
+  std::ofstream csv(csv_path);
+  if (!csv) throw hbrb::Error(hbrb::ErrorCode::kIo, csv_path + ": cannot write");
+  csv << "vocabulary,dataset,metric,value\n";
+  std::cout << "| vocabulary |";
+  for (const auto& [metric, value] : rows.front().metrics) std::cout << ' ' << metric << " |";
+  std::cout << "\n|---|";
+  for (std::size_t m = 0; m < rows.front().metrics.size(); ++m) std::cout << "---|";
+  std::cout << '\n';
+  for (const Row& row : rows) {
+    std::cout << "| " << row.name << " |";
+    for (const auto& [metric, value] : row.metrics) {
+      std::cout << ' ' << Fixed(value) << " |";
+      const std::size_t space = metric.find(' ');
+      csv << row.name << ',' << metric.substr(0, space) << ',' << metric.substr(space + 1) << ','
+          << value << '\n';
+    }
+    std::cout << '\n';
+  }
+  if (!csv) throw hbrb::Error(hbrb::ErrorCode::kIo, csv_path + ": write failed");
+  std::cerr << "wrote " << csv_path << " and the PR curves in " << args.out << "\n";
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const Args args = ParseArgs(argc, argv);
+  try {
+    return Run(args);
+  } catch (const hbrb::Error& e) {
+    std::cerr << "hbrb_loop_eval: " << hbrb::ErrorCodeName(e.code()) << ": " << e.what() << "\n";
+    return 1;
+  } catch (const std::exception& e) {
+    std::cerr << "hbrb_loop_eval: " << e.what() << "\n";
+    return 1;
+  }
+}
