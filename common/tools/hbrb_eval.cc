@@ -161,8 +161,8 @@ int main(int argc, char** argv) {
       return Fixed(std::strtod(it->second.c_str(), nullptr) * scale, digits);
     };
     std::cout << "| vocabulary | clusterer | L | train s | peak MB | words | dead % | distortion "
-                 "| mismatch % | word rep | word coll | FV rep | FV coll | R@1 | R@5 | R@10 | MRR |\n"
-              << "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+                 "| mismatch % | entropy | word rep | word coll | FV rep | FV coll | R@1 | R@5 | R@10 | MRR |\n"
+              << "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for (const Row& row : rows) {
       const hbrb::EvalResult& r = row.result;
       const bool has_fv = r.fv_depth >= 1;
@@ -171,7 +171,8 @@ int main(int argc, char** argv) {
                 << stat(row, "peak_rss_bytes", 1.0 / 1048576.0, 0) << " | " << r.words << " | "
                 << Fixed(100.0 * r.dead_words / r.words, 2) << " | "
                 << Fixed(r.mean_distortion, 2) << " | " << stat(row, "mismatch_share", 100, 2)
-                << " | " << Fixed(r.word_repeatability, 4) << " | " << Fixed(r.word_collision, 5)
+                << " | " << Fixed(r.occupancy_entropy_bits, 2) << " | "
+                << Fixed(r.word_repeatability, 4) << " | " << Fixed(r.word_collision, 5)
                 << " | "
                 << (has_fv ? Fixed(r.level_repeatability[r.fv_depth - 1], 4) : std::string("-"))
                 << " | "
