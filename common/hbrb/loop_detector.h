@@ -36,6 +36,9 @@ struct GeometryOptions {
   bool check_orientation = true;     // Keep matches in the 3 dominant angle-difference bins.
   int orientation_bins = 30;         // Bins of the angle-difference histogram (360 / bins deg).
   std::size_t min_inliers = 12;      // RANSAC inliers needed to accept a loop.
+  // Share of the putative matches that must be inliers: with hundreds of
+  // matches, 12 chance inliers are likely; true revisits keep well over half.
+  double min_inlier_ratio = 0.25;
   double ransac_threshold = 2.0;     // Largest epipolar distance of an inlier, pixels.
   double ransac_confidence = 0.99;   // RANSAC confidence.
   int ransac_max_iterations = 500;   // RANSAC iteration cap.
@@ -157,7 +160,7 @@ std::vector<FeatureMatch> MatchFeatures(const IndexedFrame& query, const Indexed
                                         const GeometryOptions& options);
 
 struct GeometryResult {
-  bool verified = false;               // At least min_inliers inliers.
+  bool verified = false;               // At least min_inliers inliers, and min_inlier_ratio.
   std::size_t matches = 0;             // Putative matches.
   std::size_t inliers = 0;             // RANSAC inliers (0 when RANSAC did not run).
   std::array<double, 9> fundamental{};  // As LoopResult::fundamental.

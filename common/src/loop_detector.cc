@@ -46,6 +46,8 @@ void ValidateOptions(const LoopDetectorOptions& options) {
   Require(geometry.ratio > 0 && geometry.ratio <= 1, "geometry.ratio", "in (0, 1]");
   Require(geometry.orientation_bins >= 1, "geometry.orientation_bins", ">= 1");
   Require(geometry.min_inliers >= 1, "geometry.min_inliers", ">= 1");
+  Require(geometry.min_inlier_ratio >= 0 && geometry.min_inlier_ratio <= 1,
+          "geometry.min_inlier_ratio", "in [0, 1]");
   Require(geometry.ransac_threshold > 0, "geometry.ransac_threshold", "> 0");
   Require(geometry.ransac_confidence > 0 && geometry.ransac_confidence < 1,
           "geometry.ransac_confidence", "in (0, 1)");
@@ -242,7 +244,9 @@ GeometryResult VerifyGeometry(const IndexedFrame& query, const IndexedFrame& mat
       result.fundamental[static_cast<std::size_t>(3 * r + c)] = fundamental.at<double>(r, c);
     }
   }
-  result.verified = result.inliers >= options.min_inliers;
+  result.verified = result.inliers >= options.min_inliers &&
+                    static_cast<double>(result.inliers) >=
+                        options.min_inlier_ratio * static_cast<double>(result.matches);
   return result;
 }
 
@@ -296,7 +300,9 @@ LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
       metadata.timestamp = frame.timestamp.value_or(0);
       result.query_id = database_->Add(bow, std::move(metadata));
       result.added = true;
-      if (!indexed.frame.keypoints.empty()) geometry_[result.query_id] = std::move(indexed);
+      if (indexed.frame.keypoints.size() * kDescriptorBytes == indexed.frame.descriptors.size()) {
+        geometry_[result.query_id] = std::move(indexed);
+      }
     }
     return result;
   };

@@ -1,0 +1,1 @@
+hbrb_add_gtest(hbrb_loops_test SOURCES loop_detector_test.cc loop_eval_test.cc loops_test_util.cc)
