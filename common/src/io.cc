@@ -5,6 +5,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cctype>
 #include <cerrno>
@@ -55,7 +56,7 @@ std::vector<std::uint8_t> Gunzip(const std::uint8_t* data, std::size_t size,
   // A limit against decompression bombs; real vocabularies are far smaller.
   constexpr std::size_t kMaxInflated = std::size_t{4} << 30;
   std::vector<std::uint8_t> out;
-  out.resize(size < (std::size_t{1} << 20) ? std::size_t{4} << 20 : size * 4);
+  out.resize(std::max<std::size_t>(size * 4, std::size_t{1} << 16));
   z_stream stream{};
   if (inflateInit2(&stream, 16 + MAX_WBITS) != Z_OK) {
     throw Error(ErrorCode::kInternal, source + ": cannot initialise zlib");

@@ -161,7 +161,8 @@ TreeSpec ReadOrbSlamBinary(const std::uint8_t* data, std::size_t size,
 }
 
 std::vector<std::uint8_t> WriteOrbSlamBinary(const Vocabulary& vocabulary) {
-  TreeSpec spec = OrderForOrbSlam(vocabulary.ToSpec());
+  TreeSpec spec = vocabulary.ToSpec();
+  if (!IsOrbSlamOrdered(spec)) spec = OrderForOrbSlam(spec);
   if (spec.nodes.size() + 1 > std::numeric_limits<std::uint32_t>::max()) {
     throw Error(ErrorCode::kInvalidArgument, "tree too large for the ORB-SLAM binary format");
   }

@@ -60,6 +60,31 @@ class TextCursor {
     return value;
   }
 
+  // Parses the 32 descriptor bytes (decimals 0..255). The hot loop of the
+  // reader: works on a local pointer, which stores to `out` cannot alias.
+  void DescriptorBytes(Descriptor* out) {
+    const char* p = p_;
+    const char* const end = end_;
+    for (std::size_t b = 0; b < kDescriptorBytes; ++b) {
+      while (p != end && (*p == ' ' || *p == '\t' || *p == '\r')) ++p;
+      unsigned value = 0;
+      int digits = 0;
+      while (p != end && static_cast<unsigned>(*p - '0') < 10 && digits < 4) {
+        value = value * 10 + static_cast<unsigned>(*p - '0');
+        ++p;
+        ++digits;
+      }
+      if (digits == 0 || value > 255 ||
+          (p != end && *p != ' ' && *p != '\t' && *p != '\r' && *p != '\n')) {
+        p_ = p;
+        Fail(digits == 0 ? "expected descriptor byte " + std::to_string(b) + Found()
+                         : "descriptor byte " + std::to_string(b) + " is not a decimal 0..255");
+      }
+      (*out)[b] = static_cast<std::uint8_t>(value);
+    }
+    p_ = p;
+  }
+
   // Parses a signed decimal for the header (range-checked by the caller).
   long long Signed(const char* what) {
     SkipSpaces();
@@ -175,9 +200,7 @@ TreeSpec ReadOrbSlamText(std::string_view text, const std::string& source) {
                   std::to_string(node.id) + " is a leaf");
     }
     node.is_leaf = cursor.Unsigned(1, "leaf flag (0 or 1)") == 1;
-    for (std::size_t b = 0; b < kDescriptorBytes; ++b) {
-      node.descriptor[b] = static_cast<std::uint8_t>(cursor.Unsigned(255, "descriptor byte"));
-    }
+    cursor.DescriptorBytes(&node.descriptor);
     node.weight = cursor.Real("weight");
     cursor.EndOfLine();
     if (node.is_leaf) node.word = next_word++;
@@ -187,9 +210,10 @@ TreeSpec ReadOrbSlamText(std::string_view text, const std::string& source) {
 }
 
 std::string WriteOrbSlamText(const Vocabulary& vocabulary) {
-  TreeSpec spec = OrderForOrbSlam(vocabulary.ToSpec());
+  TreeSpec spec = vocabulary.ToSpec();
+  if (!IsOrbSlamOrdered(spec)) spec = OrderForOrbSlam(spec);
   std::string out;
-  out.reserve(32 + spec.nodes.size() * 120);
+  out.reserve(32 + spec.nodes.size() * 160);
   AppendUnsigned(static_cast<std::uint64_t>(spec.k), &out);
   out += ' ';
   AppendUnsigned(static_cast<std::uint64_t>(spec.L), &out);
