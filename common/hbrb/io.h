@@ -53,7 +53,19 @@ std::vector<std::uint8_t> SerializeVocabulary(const Vocabulary& vocabulary,
                                               VocabularyFormat format);
 
 // Per-format parsers of in-memory files. Each throws Error (kCorrupt, or
-// kUnsupported) naming `source` and the line or byte offset at fault.
+// kUnsupported) naming `source` and the line or byte offset at fault, checks
+// every count against the file size before allocating, and leaves the tree
+// checks (ids, cycles, word ids, depth) to Vocabulary::FromSpec.
+//  - ORB-SLAM text and binary: node n is the n-th record, words numbered by
+//    leaf order; blank lines are ignored (no phantom node); the binary reader
+//    wants exactly nb_nodes - 1 records, no more, no less.
+//  - YAML: the DBoW2/DBoW3 subset written by cv::FileStorage (block mappings,
+//    sequences of "- { ... }" items), gzipped or not, descriptors with or
+//    without DBoW3's "0 32 " prefix; explicit node and word ids.
+//  - FBoW: nodes numbered in DBoW2 order (a block's children consecutive,
+//    then depth first); word ids as stored; L is the deepest leaf; scoring L1
+//    and weighting TF-IDF, which is what FBoW uses.
+//  - DBoW3: explicit ids; compressed files throw kUnsupported.
 TreeSpec ReadOrbSlamText(std::string_view text, const std::string& source);
 TreeSpec ReadOrbSlamBinary(const std::uint8_t* data, std::size_t size,
                            const std::string& source);

@@ -93,6 +93,31 @@ TEST(Corrupt, SamplesAreValid) {
   }
 }
 
+TEST(Corrupt, GzippedFilesOfAnyFormat) {
+  std::vector<Sample> samples = Samples();
+  for (std::size_t i : {0, 1, 2}) {
+    std::string raw(samples[i].bytes.begin(), samples[i].bytes.end());
+    std::vector<std::uint8_t> packed = Gzip(raw);
+    LoadedVocabulary plain = ParseVocabulary(samples[i].bytes.data(), samples[i].bytes.size(), "p");
+    LoadedVocabulary unpacked = ParseVocabulary(packed.data(), packed.size(), "z");
+    EXPECT_EQ(unpacked.format, plain.format);
+    EXPECT_EQ(unpacked.vocabulary->checksum(), plain.vocabulary->checksum());
+  }
+  std::vector<std::uint8_t> bad = Gzip("not a vocabulary at all");
+  EXPECT_THROW(ParseVocabulary(bad.data(), bad.size(), "bad.gz"), Error);
+}
+
+TEST(Corrupt, DirectoryIsNotAFile) {
+  TempDir dir;
+  try {
+    LoadVocabulary(dir.path().string());
+    ADD_FAILURE();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kIo);
+    EXPECT_NE(std::string(e.what()).find(dir.path().string()), std::string::npos);
+  }
+}
+
 TEST(Corrupt, EmptyFile) {
   std::vector<std::uint8_t> empty;
   try {

@@ -105,6 +105,21 @@ void CheckInterop(const InteropCase& c, const std::filesystem::path& file,
     }
     EXPECT_EQ(fv, fv_text);
   }
+  // The binary format (f32 weights) keeps the words too.
+  std::vector<std::uint8_t> bin_file =
+      SerializeVocabulary(vocabulary, VocabularyFormat::kOrbSlamBinary);
+  VocabularyPtr from_bin =
+      ParseVocabulary(bin_file.data(), bin_file.size(), "converted.bin").vocabulary;
+  for (const auto& image : descriptors) {
+    BowVector bow, bow_bin;
+    vocabulary.Transform(image.data(), image.size() / 32, &bow);
+    from_bin->Transform(image.data(), image.size() / 32, &bow_bin);
+    ASSERT_EQ(bow.size(), bow_bin.size());
+    for (std::size_t i = 0; i < bow.size(); ++i) {
+      EXPECT_EQ(bow[i].word, bow_bin[i].word);
+      EXPECT_NEAR(bow[i].value, bow_bin[i].value, 1e-6 * bow[i].value);
+    }
+  }
   // And back through text again: byte-identical.
   EXPECT_EQ(SerializeVocabulary(*from_text, VocabularyFormat::kOrbSlamText), text_file);
 }
