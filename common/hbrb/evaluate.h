@@ -24,13 +24,13 @@ struct EvalOptions {
   double max_rotation_degrees = 30;   // Revisit rotation drawn from +-this.
   double min_scale = 0.6;             // Revisit scale drawn from [min_scale, max_scale].
   double max_scale = 1.4;             // See min_scale.
-  double perspective = 0.6;           // Perspective strength: corner displacement share up to this / 4.
-  double max_blur_sigma = 1.5;        // Gaussian blur sigma drawn from [0, this].
-  int min_jpeg_quality = 30;          // JPEG re-compression quality drawn from [min, max].
-  int max_jpeg_quality = 80;          // See min_jpeg_quality.
-  double max_brightness = 30;         // Brightness offset drawn from +-this (grey levels).
-  double contrast_range = 0.3;        // Contrast gain drawn from 1 +- this.
-  double noise_sigma = 4;             // Gaussian pixel noise (grey levels).
+  double perspective = 1.0;           // Projective terms drawn from +-this / (2 max(w, h)).
+  double max_blur_sigma = 2.0;        // Gaussian blur sigma drawn from [0, this].
+  int min_jpeg_quality = 20;          // JPEG re-compression quality drawn from [min, max].
+  int max_jpeg_quality = 60;          // See min_jpeg_quality.
+  double max_brightness = 40;         // Brightness offset drawn from +-this (grey levels).
+  double contrast_range = 0.4;        // Contrast gain drawn from 1 +- this.
+  double noise_sigma = 8;             // Gaussian pixel noise (grey levels).
 };
 
 // Everything about the held-out images that does not depend on a vocabulary.

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <deque>
 #include <limits>
 #include <memory>
 #include <mutex>
@@ -569,9 +570,8 @@ struct BuildNode {
   std::uint32_t parent = 0;
   std::uint32_t first_child = 0;
   std::uint32_t num_children = 0;
-  int depth = 0;
-  std::size_t begin = 0;  // Members: [begin, end) of the work arrays.
-  std::size_t end = 0;
+  std::uint32_t begin = 0;  // Members: [begin, end) of the work arrays.
+  std::uint32_t end = 0;
   std::uint64_t key = 0;
   Descriptor descriptor{};
 };
@@ -724,8 +724,10 @@ TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
   std::vector<std::uint8_t> labels(n), prev_labels(n);
   std::vector<std::uint32_t> distances(n);
 
-  std::vector<BuildNode> nodes(1);
-  nodes[0].end = n;
+  // A deque grows without copying, so the tree under construction never
+  // needs twice its size.
+  std::deque<BuildNode> nodes(1);
+  nodes[0].end = static_cast<std::uint32_t>(n);
   nodes[0].key = Mix(options.seed ^ 0x6862726276ull);
   const bool consistent = options.clusterer == Clusterer::kConsistent;
 
@@ -817,10 +819,9 @@ TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
       for (std::size_t c = 0; c < split.children.size(); ++c) {
         BuildNode child;
         child.parent = static_cast<std::uint32_t>(id);
-        child.depth = depth + 1;
-        child.begin = position;
+        child.begin = static_cast<std::uint32_t>(position);
         position += split.sizes[c];
-        child.end = position;
+        child.end = static_cast<std::uint32_t>(position);
         child.key = Mix(parent_key + 0x632BE59BD9B4E019ull * (c + 1));
         child.descriptor = split.children[c];
         nodes.push_back(child);
@@ -874,13 +875,13 @@ TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
   std::vector<std::uint32_t> build_of_id(nodes.size(), 0);
   for (std::size_t id = 1; id < nodes.size(); ++id) build_of_id[new_id[id]] = static_cast<std::uint32_t>(id);
   std::vector<WordId> word_of_build(nodes.size(), 0);
-  std::vector<Descriptor> word_descriptors;
+  std::vector<std::uint32_t> word_record;  // Index in spec.nodes of each word.
   WordId words = 0;
   for (NodeRecord& record : spec.nodes) {
     if (!record.is_leaf) continue;
     record.word = words;
     word_of_build[build_of_id[record.id]] = words;
-    word_descriptors.push_back(record.descriptor);
+    word_record.push_back(record.id - 1);
     ++words;
   }
   result.stats.clustering_seconds = monitor.Seconds();
@@ -914,7 +915,7 @@ TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
     std::size_t mm = 0;
     for (std::size_t i = begin; i < end; ++i) {
       d += static_cast<std::uint64_t>(
-          HammingDistance(work + i * 32, word_descriptors[query_work[i]].data()));
+          HammingDistance(work + i * 32, spec.nodes[word_record[query_work[i]]].descriptor.data()));
       mm += query_work[i] != train_word_work[i];
     }
     distortion[c] = d;

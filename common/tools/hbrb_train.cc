@@ -217,14 +217,14 @@ int main(int argc, char** argv) {
     }
     for (const std::string& file : args.Has("--descriptors") ? args.values.at("--descriptors")
                                                              : std::vector<std::string>{}) {
-      const hbrb::TrainingSet more = hbrb::ReadDescriptorFile(file);
+      hbrb::TrainingSet more = hbrb::ReadDescriptorFile(file);
+      if (!quiet) std::cerr << file << ": " << more.num_images() << " images, " << more.size()
+                            << " descriptors\n";
       if (data.size() == 0) {
-        data = more;
+        data = std::move(more);
       } else {
         hbrb::AppendTrainingSet(&data, more);
       }
-      if (!quiet) std::cerr << file << ": " << more.num_images() << " images, " << more.size()
-                            << " descriptors\n";
     }
     if (data.size() == 0) throw hbrb::Error(hbrb::ErrorCode::kInvalidArgument, "no descriptors to train on");
     if (args.Has("--save-descriptors")) {
