@@ -88,11 +88,10 @@ class Client {
   v1::InfoResponse Info();
   TransformResult Transform(const std::uint8_t* descriptors, std::size_t n,
                             bool with_features = false, int levelsup = 0);
+  // The bytes are sent as they are (a length that is not a multiple of 32 is
+  // the server's to reject).
   TransformResult Transform(const std::vector<std::uint8_t>& descriptors,
-                            bool with_features = false, int levelsup = 0) {
-    return Transform(descriptors.data(), descriptors.size() / kDescriptorBytes, with_features,
-                     levelsup);
-  }
+                            bool with_features = false, int levelsup = 0);
   TransformResult Transform(const cv::Mat& descriptors, bool with_features = false,
                             int levelsup = 0);
   std::vector<TransformResult> TransformBatch(

@@ -27,10 +27,6 @@ std::string ReadText(const std::string& path) {
   return std::string(bytes.begin(), bytes.end());
 }
 
-void SetDescriptors(const std::uint8_t* data, std::size_t n, std::string* field) {
-  field->assign(reinterpret_cast<const char*>(data), n * kDescriptorBytes);
-}
-
 TransformResult FromResponse(const v1::TransformResponse& response) {
   TransformResult result;
   result.bow = proto::FromProto(response.bow(), "response.bow");
@@ -140,8 +136,14 @@ v1::InfoResponse Client::Info() {
 
 TransformResult Client::Transform(const std::uint8_t* descriptors, std::size_t n,
                                   bool with_features, int levelsup) {
+  return Transform(std::vector<std::uint8_t>(descriptors, descriptors + n * kDescriptorBytes),
+                   with_features, levelsup);
+}
+
+TransformResult Client::Transform(const std::vector<std::uint8_t>& descriptors,
+                                  bool with_features, int levelsup) {
   v1::TransformRequest request;
-  SetDescriptors(descriptors, n, request.mutable_descriptors());
+  request.set_descriptors(descriptors.data(), descriptors.size());
   request.set_with_features(with_features);
   request.set_levelsup(static_cast<std::uint32_t>(levelsup));
   v1::TransformResponse response;
@@ -160,7 +162,7 @@ std::vector<TransformResult> Client::TransformBatch(
   v1::TransformBatchRequest request;
   for (const auto& image : images) {
     v1::TransformRequest* one = request.add_images();
-    SetDescriptors(image.data(), image.size() / kDescriptorBytes, one->mutable_descriptors());
+    one->set_descriptors(image.data(), image.size());
     one->set_with_features(with_features);
     one->set_levelsup(static_cast<std::uint32_t>(levelsup));
   }
@@ -245,7 +247,7 @@ void SetMetadata(const EntryMetadata& metadata, v1::AddEntryRequest* request) {
 void SetQueryOptions(const DatabaseQueryOptions& options, bool with_metadata,
                      v1::QueryRequest* request) {
   request->set_max_results(static_cast<std::uint32_t>(options.max_results));
-  if (options.max_id.has_value()) request->set_max_id(*options.max_id);
+  if (options.max_id.has_value()) request->set_max_id(*options.max_id);  // Never 0 here.
   request->set_min_score(options.min_score);
   request->set_with_metadata(with_metadata);
 }
@@ -301,6 +303,7 @@ std::vector<QueryHit> Hits(const v1::QueryResponse& response) {
 std::vector<QueryHit> Client::Query(const std::string& database,
                                     const std::vector<std::uint8_t>& descriptors,
                                     const DatabaseQueryOptions& options, bool with_metadata) {
+  if (options.max_id.has_value() && *options.max_id == 0) return {};  // No id is below 0.
   v1::QueryRequest request;
   request.set_database(database);
   request.set_descriptors(descriptors.data(), descriptors.size());
@@ -314,6 +317,7 @@ std::vector<QueryHit> Client::Query(const std::string& database,
 
 std::vector<QueryHit> Client::Query(const std::string& database, const BowVector& bow,
                                     const DatabaseQueryOptions& options, bool with_metadata) {
+  if (options.max_id.has_value() && *options.max_id == 0) return {};  // No id is below 0.
   v1::QueryRequest request;
   request.set_database(database);
   proto::ToProto(bow, request.mutable_bow());

@@ -51,6 +51,8 @@ class JobManager {
   void Release(std::size_t bytes);
   // Throws Error (kResourceExhausted) when the queue is full.
   void CheckQueueSpace() const;
+  // Bytes of training data held now (uploads in progress and pending jobs).
+  std::size_t reserved_bytes() const;
 
   // Queues a job; its memory (data.descriptors.size(), already reserved) is
   // released when the job ends. Throws Error (kResourceExhausted) when full.

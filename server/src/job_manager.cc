@@ -42,6 +42,11 @@ void JobManager::Release(std::size_t bytes) {
   reserved_bytes_ -= std::min(bytes, reserved_bytes_);
 }
 
+std::size_t JobManager::reserved_bytes() const {
+  std::lock_guard lock(mutex_);
+  return reserved_bytes_;
+}
+
 void JobManager::CheckQueueSpace() const {
   std::lock_guard lock(mutex_);
   if (queue_.size() >= options_.max_queued_jobs) {

@@ -381,7 +381,7 @@ class DatabaseServiceImpl final : public v1::PlaceDatabaseService::CallbackServi
       const BowVector bow = RequestVector(*request, *target.served->vocabulary);
       DatabaseQueryOptions options;
       options.max_results = request->max_results() == 0 ? 10 : request->max_results();
-      if (request->has_max_id()) options.max_id = request->max_id();
+      if (request->max_id() > 0) options.max_id = request->max_id();
       options.min_score = request->min_score();
       for (const DatabaseQueryResult& hit : target.database->Query(bow, options)) {
         v1::QueryResult* result = response->add_results();

@@ -1,0 +1,177 @@
+// The place database on its own: inverted index queries against a brute-force
+// scan with hbrb::Score, erasure, max_id, min_score, snapshots, concurrency.
+#include "hbrb/database.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <random>
+#include <thread>
+
+#include "hbrb/error.h"
+#include "hbrb/scoring.h"
+#include "hbrb/vocabulary.h"
+#include "test_support.h"
+
+namespace hbrb {
+namespace {
+
+class DatabaseTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    vocabulary_ = Vocabulary::FromSpec(testing::RandomTreeSpec(6, 3, 11), "random");
+  }
+  BowVector Image(std::uint32_t seed, std::size_t n = 150) const {
+    const std::vector<std::uint8_t> descriptors = testing::RandomDescriptors(n, seed);
+    BowVector bow;
+    vocabulary_->Transform(descriptors.data(), n, &bow);
+    return bow;
+  }
+  VocabularyPtr vocabulary_;
+};
+
+// Every entry sharing a word, scored with hbrb::Score, best first, ties by id.
+std::vector<std::pair<EntryId, double>> BruteForce(const std::vector<BowVector>& entries,
+                                                   const std::vector<bool>& erased,
+                                                   const BowVector& query, ScoringType scoring,
+                                                   const DatabaseQueryOptions& options) {
+  std::vector<std::pair<EntryId, double>> all;
+  for (EntryId id = 0; id < entries.size(); ++id) {
+    if (erased[id] || (options.max_id && id >= *options.max_id)) continue;
+    bool shares = false;
+    for (const BowEntry& a : query) {
+      for (const BowEntry& b : entries[id]) shares = shares || a.word == b.word;
+    }
+    if (!shares) continue;
+    const double score = Score(query, entries[id], scoring);
+    if (score >= options.min_score) all.emplace_back(id, score);
+  }
+  std::sort(all.begin(), all.end(), [](const auto& a, const auto& b) {
+    return a.second != b.second ? a.second > b.second : a.first < b.first;
+  });
+  if (all.size() > options.max_results) all.resize(options.max_results);
+  return all;
+}
+
+TEST_F(DatabaseTest, QueryMatchesBruteForceScoring) {
+  Database database(vocabulary_->checksum(), vocabulary_->scoring());
+  std::vector<BowVector> entries;
+  std::vector<bool> erased;
+  for (std::uint32_t i = 0; i < 60; ++i) {
+    entries.push_back(Image(100 + i, 20 + i % 7 * 10));
+    erased.push_back(false);
+    EXPECT_EQ(database.Add(entries.back(), {static_cast<double>(i), "frame"}), i);
+  }
+  for (EntryId id : {3u, 17u, 42u}) {
+    database.Erase(id);
+    erased[id] = true;
+  }
+  EXPECT_EQ(database.size(), 57u);
+  EXPECT_EQ(database.next_id(), 60u);
+  EXPECT_FALSE(database.Contains(17));
+  EXPECT_THROW(database.Erase(17), Error);
+
+  for (std::uint32_t q = 0; q < 5; ++q) {
+    const BowVector query = Image(100 + q * 11, 40);
+    for (const DatabaseQueryOptions& options :
+         {DatabaseQueryOptions{}, DatabaseQueryOptions{5, EntryId{30}, 0.0},
+          DatabaseQueryOptions{100, std::nullopt, 0.05}}) {
+      const auto expected = BruteForce(entries, erased, query, database.scoring(), options);
+      const auto results = database.Query(query, options);
+      ASSERT_EQ(results.size(), expected.size());
+      for (std::size_t i = 0; i < results.size(); ++i) {
+        EXPECT_EQ(results[i].entry, expected[i].first);
+        EXPECT_EQ(results[i].score, expected[i].second);
+        if (options.max_id) {
+          EXPECT_LT(results[i].entry, *options.max_id);
+        }
+        EXPECT_GE(results[i].common_words, 1u);
+        EXPECT_EQ(results[i].metadata.timestamp, static_cast<double>(results[i].entry));
+      }
+    }
+  }
+}
+
+TEST_F(DatabaseTest, IdenticalImageRanksFirst) {
+  Database database(vocabulary_->checksum(), vocabulary_->scoring());
+  for (std::uint32_t i = 0; i < 20; ++i) database.Add(Image(500 + i));
+  const auto results = database.Query(Image(507));
+  ASSERT_FALSE(results.empty());
+  EXPECT_EQ(results[0].entry, 7u);
+  EXPECT_DOUBLE_EQ(results[0].score, 1.0);
+}
+
+TEST_F(DatabaseTest, RejectsUnsortedVectors) {
+  Database database(1, ScoringType::kL1);
+  EXPECT_THROW(database.Add(BowVector{{5, 0.5}, {2, 0.5}}), Error);
+  EXPECT_THROW(database.Query(BowVector{{5, 0.5}, {5, 0.5}}), Error);
+}
+
+TEST_F(DatabaseTest, SnapshotRoundTripsAndRejectsCorruption) {
+  Database database(vocabulary_->checksum(), vocabulary_->scoring());
+  for (std::uint32_t i = 0; i < 10; ++i) {
+    database.Add(Image(i), {i * 0.5, "meta" + std::to_string(i)});
+  }
+  database.Erase(4);
+  const std::vector<std::uint8_t> bytes = database.Serialize();
+  auto copy = Database::Deserialize(bytes.data(), bytes.size(), "snapshot");
+  EXPECT_EQ(copy->vocabulary_checksum(), database.vocabulary_checksum());
+  EXPECT_EQ(copy->size(), 9u);
+  EXPECT_EQ(copy->next_id(), 10u);
+  EXPECT_FALSE(copy->Contains(4));
+  const BowVector query = Image(6);
+  const auto a = database.Query(query);
+  const auto b = copy->Query(query);
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].entry, b[i].entry);
+    EXPECT_EQ(a[i].score, b[i].score);
+    EXPECT_EQ(a[i].metadata.data, b[i].metadata.data);
+  }
+  EXPECT_EQ(copy->Add(Image(99)), 10u);
+
+  std::vector<std::uint8_t> flipped = bytes;
+  flipped[bytes.size() / 2] ^= 0x40;
+  EXPECT_THROW(Database::Deserialize(flipped.data(), flipped.size(), "flipped"), Error);
+  EXPECT_THROW(Database::Deserialize(bytes.data(), bytes.size() - 9, "short"), Error);
+  EXPECT_THROW(Database::Deserialize(bytes.data(), 6, "tiny"), Error);
+}
+
+TEST_F(DatabaseTest, ConcurrentAddsAndQueries) {
+  Database database(vocabulary_->checksum(), vocabulary_->scoring());
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t) {
+    threads.emplace_back([&, t] {
+      for (std::uint32_t i = 0; i < 50; ++i) {
+        database.Add(Image(t * 1000 + i, 30));
+        database.Query(Image(t * 7 + i, 30));
+      }
+    });
+  }
+  for (auto& thread : threads) thread.join();
+  EXPECT_EQ(database.size(), 200u);
+  EXPECT_EQ(database.next_id(), 200u);
+}
+
+class CountingListener : public Database::MutationListener {
+ public:
+  void OnAdd(EntryId, const BowVector&, const EntryMetadata&) override { ++adds; }
+  void OnErase(EntryId) override { ++erases; }
+  int adds = 0;
+  int erases = 0;
+};
+
+TEST_F(DatabaseTest, ListenerSeesEveryMutation) {
+  Database database(1, ScoringType::kL1);
+  CountingListener listener;
+  database.SetMutationListener(&listener);
+  database.Add(Image(1));
+  database.Add(Image(2));
+  database.Erase(0);
+  EXPECT_THROW(database.Erase(0), Error);
+  EXPECT_EQ(listener.adds, 2);
+  EXPECT_EQ(listener.erases, 1);
+}
+
+}  // namespace
+}  // namespace hbrb

@@ -1,0 +1,206 @@
+// The real executables: hbrb_server started as a process on a free port, and
+// hbrb_client's commands and exit codes against it.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <fstream>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <regex>
+#include <sstream>
+
+#include "hbrb/io.h"
+#include "hbrb_client/client.h"
+#include "test_support.h"
+
+extern char** environ;
+
+namespace hbrb {
+namespace {
+
+std::string ServerBinary() { return (testing::BinaryDir() / "server" / "hbrb_server").string(); }
+std::string ClientBinary() { return (testing::BinaryDir() / "client" / "hbrb_client").string(); }
+
+// A child process whose stdout and stderr are read through one pipe.
+class Process {
+ public:
+  explicit Process(std::vector<std::string> args) {
+    int fds[2];
+    if (pipe(fds) != 0) throw std::runtime_error("pipe failed");
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_adddup2(&actions, fds[1], 1);
+    posix_spawn_file_actions_adddup2(&actions, fds[1], 2);
+    posix_spawn_file_actions_addclose(&actions, fds[0]);
+    std::vector<char*> argv;
+    for (auto& arg : args) argv.push_back(arg.data());
+    argv.push_back(nullptr);
+    if (posix_spawn(&pid_, argv[0], &actions, nullptr, argv.data(), environ) != 0) {
+      throw std::runtime_error("cannot start " + args[0]);
+    }
+    posix_spawn_file_actions_destroy(&actions);
+    close(fds[1]);
+    output_ = fdopen(fds[0], "r");
+  }
+  ~Process() {
+    if (pid_ > 0) {
+      kill(pid_, SIGKILL);
+      Wait();
+    }
+    if (output_ != nullptr) fclose(output_);
+  }
+  // Reads lines until one matches; returns the match's first group.
+  std::string ReadUntil(const std::regex& pattern) {
+    char line[4096];
+    while (fgets(line, sizeof(line), output_) != nullptr) {
+      log_ += line;
+      std::cmatch match;
+      if (std::regex_search(line, match, pattern)) return match.size() > 1 ? match[1].str() : "";
+    }
+    return "";
+  }
+  std::string RestOfOutput() {
+    char buffer[4096];
+    std::size_t n;
+    while ((n = fread(buffer, 1, sizeof(buffer), output_)) > 0) log_.append(buffer, n);
+    return log_;
+  }
+  void Signal(int signal) { kill(pid_, signal); }
+  int Wait() {
+    int status = 0;
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  }
+
+ private:
+  pid_t pid_ = -1;
+  FILE* output_ = nullptr;
+  std::string log_;
+};
+
+// Runs a command to completion; returns its exit code and output.
+std::pair<int, std::string> RunCommand(std::vector<std::string> args) {
+  Process process(std::move(args));
+  std::string output = process.RestOfOutput();
+  return {process.Wait(), output};
+}
+
+class ServerProcess {
+ public:
+  ServerProcess(const std::string& vocabulary, const std::string& data_dir)
+      : process_({ServerBinary(), "--vocab", vocabulary, "--listen", "127.0.0.1:0", "--data-dir",
+                  data_dir, "--log-level", "debug"}) {
+    port_ = process_.ReadUntil(std::regex("listening on .*\\(port ([0-9]+)\\)"));
+  }
+  std::string address() const { return "127.0.0.1:" + port_; }
+  bool started() const { return !port_.empty(); }
+  int Stop() {
+    process_.Signal(SIGTERM);
+    return process_.Wait();
+  }
+  Process& process() { return process_; }
+
+ private:
+  Process process_;
+  std::string port_;
+};
+
+class ProcessTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    vocabulary_ = Vocabulary::FromSpec(testing::RandomTreeSpec(8, 3, 5), "random");
+    vocab_path_ = (dir_.path() / "vocab.hbrb").string();
+    SaveVocabulary(*vocabulary_, vocab_path_, VocabularyFormat::kNative);
+    // Noise has corners everywhere: ORB finds its full quota in it.
+    for (int i = 0; i < 3; ++i) {
+      cv::Mat image(240, 320, CV_8UC1);
+      cv::randu(image, 0, 255);
+      const std::string path = (dir_.path() / ("frame" + std::to_string(i) + ".png")).string();
+      cv::imwrite(path, image);
+      images_.push_back(path);
+    }
+  }
+  testing::TempDir dir_;
+  VocabularyPtr vocabulary_;
+  std::string vocab_path_;
+  std::vector<std::string> images_;
+};
+
+TEST_F(ProcessTest, HelpAndStartupErrors) {
+  auto [help_code, help] = RunCommand({ServerBinary(), "--help"});
+  EXPECT_EQ(help_code, 0);
+  EXPECT_NE(help.find("--vocab"), std::string::npos);
+  EXPECT_NE(help.find("--tls-client-ca"), std::string::npos);
+
+  auto [missing_code, missing] = RunCommand({ServerBinary()});
+  EXPECT_EQ(missing_code, 2);
+  EXPECT_NE(missing.find("--vocab"), std::string::npos);
+
+  const std::string bad = (dir_.path() / "bad.bin").string();
+  std::ofstream(bad) << "this is not a vocabulary";
+  auto [bad_code, bad_output] = RunCommand({ServerBinary(), "--vocab", bad, "--listen", "127.0.0.1:0"});
+  EXPECT_EQ(bad_code, 1);
+  EXPECT_NE(bad_output.find(bad), std::string::npos);
+
+  auto [nofile_code, nofile] = RunCommand({ServerBinary(), "--vocab", bad + ".absent"});
+  EXPECT_EQ(nofile_code, 1);
+
+  auto [client_help_code, client_help] = RunCommand({ClientBinary(), "--help"});
+  EXPECT_EQ(client_help_code, 0);
+  EXPECT_NE(client_help.find("loops"), std::string::npos);
+  EXPECT_EQ(RunCommand({ClientBinary(), "frobnicate"}).first, 2);
+}
+
+TEST_F(ProcessTest, ClientCommandsAndDatabasesSurviveARestart) {
+  const std::string data_dir = (dir_.path() / "data").string();
+  ServerProcess server(vocab_path_, data_dir);
+  ASSERT_TRUE(server.started());
+  const std::string address = server.address();
+  auto client = [&](std::vector<std::string> args) {
+    args.insert(args.begin(), {ClientBinary(), "--server", address});
+    return RunCommand(args);
+  };
+  auto [info_code, info] = client({"info"});
+  EXPECT_EQ(info_code, 0);
+  char checksum[16];
+  std::snprintf(checksum, sizeof(checksum), "%08x", vocabulary_->checksum());
+  EXPECT_NE(info.find(checksum), std::string::npos);
+  EXPECT_EQ(client({"health"}).first, 0);
+
+  auto [transform_code, transform] = client({"transform", images_[0]});
+  EXPECT_EQ(transform_code, 0);
+  EXPECT_NE(transform.find(" descriptors, "), std::string::npos) << transform;
+
+  EXPECT_EQ(client({"db", "create", "map"}).first, 0);
+  auto [add_code, added] = client({"db", "add", "map", images_[0], images_[1], images_[2]});
+  EXPECT_EQ(add_code, 0);
+  EXPECT_EQ(added, "0\n1\n2\n");
+  EXPECT_EQ(client({"db", "info", "map"}).second, "3\n");
+  auto [query_code, query] = client({"db", "query", "map", images_[1], "--top", "1"});
+  EXPECT_EQ(query_code, 0);
+  EXPECT_EQ(query.rfind("1  1  ", 0), 0u) << query;
+  EXPECT_EQ(client({"db", "create", "map"}).first, 1);
+  EXPECT_EQ(client({"db", "query", "absent", images_[0]}).first, 1);
+  EXPECT_EQ(client({"transform", images_[0] + ".absent"}).first, 5);
+  EXPECT_EQ(RunCommand({ClientBinary(), "--server", "127.0.0.1:1", "--deadline-ms", "2000", "info"}).first,
+            3);
+
+  EXPECT_EQ(server.Stop(), 0);
+
+  ServerProcess restarted(vocab_path_, data_dir);
+  ASSERT_TRUE(restarted.started());
+  client::ClientOptions options;
+  options.server = restarted.address();
+  client::Client again(options);
+  EXPECT_EQ(again.GetDatabase("map").entries(), 3u);
+  EXPECT_EQ(again.GetDatabase("map").next_entry_id(), 3u);
+  EXPECT_EQ(restarted.Stop(), 0);
+}
+
+}  // namespace
+}  // namespace hbrb
