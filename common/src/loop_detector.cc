@@ -272,6 +272,7 @@ LoopDetector::LoopDetector(VocabularyPtr vocabulary, const LoopDetectorOptions& 
                     std::to_string(database_->vocabulary_checksum()) + ", vocabulary " +
                     std::to_string(vocabulary_->checksum()) + ")");
   }
+  postings_.resize(vocabulary_->num_words());
 }
 
 IndexedFrame LoopDetector::Index(const Frame& frame, BowVector* bow) const {
@@ -280,6 +281,84 @@ IndexedFrame LoopDetector::Index(const Frame& frame, BowVector* bow) const {
   vocabulary_->Transform(frame.descriptors.data(), frame.descriptors.size() / kDescriptorBytes,
                          bow, &indexed.features, options_.geometry.levelsup);
   return indexed;
+}
+
+void LoopDetector::StoreLocked(EntryId id, BowVector bow, IndexedFrame indexed,
+                               std::optional<double> timestamp) {
+  auto existing = frames_.find(id);
+  if (existing != frames_.end()) {
+    for (const BowEntry& word : existing->second.bow) {
+      std::erase_if(postings_[word.word], [id](const Posting& p) { return p.entry == id; });
+    }
+  }
+  for (const BowEntry& word : bow) postings_[word.word].push_back(Posting{id, word.value});
+  frames_[id] = StoredFrame{std::move(indexed), std::move(bow), timestamp};
+}
+
+std::vector<std::pair<EntryId, double>> LoopDetector::QueryLocked(const BowVector& bow,
+                                                                  EntryId max_id) {
+  std::vector<EntryId> touched;
+  // The terms of hbrb::Score, summed per entry in the same (increasing word) order.
+  auto accumulate = [&](auto term) {
+    for (const BowEntry& word : bow) {
+      if (word.word >= postings_.size()) continue;
+      for (const Posting& posting : postings_[word.word]) {
+        if (posting.entry >= max_id) continue;
+        if (posting.entry >= accumulator_.size()) {
+          accumulator_.resize(posting.entry + 1, 0.0);
+          touched_.resize(posting.entry + 1, 0);
+        }
+        if (!touched_[posting.entry]) {
+          touched_[posting.entry] = 1;
+          touched.push_back(posting.entry);
+        }
+        accumulator_[posting.entry] += term(word.value, posting.value);
+      }
+    }
+  };
+  switch (vocabulary_->scoring()) {
+    case ScoringType::kL1:
+      accumulate([](double v, double w) { return std::fabs(v - w) - std::fabs(v) - std::fabs(w); });
+      break;
+    case ScoringType::kL2:
+    case ScoringType::kDotProduct:
+      accumulate([](double v, double w) { return v * w; });
+      break;
+    case ScoringType::kChiSquare:
+      accumulate([](double v, double w) { return v + w != 0.0 ? v * w / (v + w) : 0.0; });
+      break;
+    case ScoringType::kBhattacharyya:
+      accumulate([](double v, double w) { return std::sqrt(v * w); });
+      break;
+    case ScoringType::kKL:
+      break;
+  }
+  std::vector<std::pair<EntryId, double>> scored;
+  scored.reserve(touched.size());
+  for (EntryId id : touched) {
+    const double sum = accumulator_[id];
+    accumulator_[id] = 0;
+    touched_[id] = 0;
+    double score = sum;
+    switch (vocabulary_->scoring()) {
+      case ScoringType::kL1: score = -sum / 2.0; break;
+      case ScoringType::kL2: score = sum >= 1 ? 1.0 : 1.0 - std::sqrt(1.0 - sum); break;
+      case ScoringType::kChiSquare: score = 2.0 * sum; break;
+      default: break;
+    }
+    if (score >= options_.min_score) scored.emplace_back(id, score);
+  }
+  auto better = [](const std::pair<EntryId, double>& a, const std::pair<EntryId, double>& b) {
+    if (a.second != b.second) return a.second > b.second;
+    return a.first < b.first;
+  };
+  std::sort(scored.begin(), scored.end(), better);
+  std::vector<std::pair<EntryId, double>> results;
+  for (const auto& candidate : scored) {
+    if (results.size() == options_.max_results) break;
+    if (database_->Contains(candidate.first)) results.push_back(candidate);
+  }
+  return results;
 }
 
 LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
@@ -300,22 +379,17 @@ LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
       metadata.timestamp = frame.timestamp.value_or(0);
       result.query_id = database_->Add(bow, std::move(metadata));
       result.added = true;
-      if (indexed.frame.keypoints.size() * kDescriptorBytes == indexed.frame.descriptors.size()) {
-        geometry_[result.query_id] = std::move(indexed);
-      }
+      StoreLocked(result.query_id, std::move(bow), std::move(indexed), frame.timestamp);
     }
     return result;
   };
 
   if (result.query_id <= options_.recent_exclusion) return finish(LoopStatus::kTooEarly);
-  DatabaseQueryOptions query_options;
-  query_options.max_results = options_.max_results;
-  query_options.max_id = result.query_id - options_.recent_exclusion;
-  query_options.min_score = options_.min_score;
-  const std::vector<DatabaseQueryResult> found = database_->Query(bow, query_options);
+  const std::vector<std::pair<EntryId, double>> found =
+      QueryLocked(bow, result.query_id - options_.recent_exclusion);
   if (found.empty()) return finish(LoopStatus::kNoCandidate);
-  result.top_entry = found.front().entry;
-  result.top_score = found.front().score;
+  result.top_entry = found.front().first;
+  result.top_score = found.front().second;
 
   double divisor = 1;
   if (options_.normalize_scores) {
@@ -325,36 +399,36 @@ LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
     divisor = result.prior_score;
   }
   std::vector<std::pair<EntryId, double>> candidates;
-  for (const DatabaseQueryResult& r : found) {
-    const double normalized = r.score / divisor;
-    if (normalized >= options_.min_normalized_score) candidates.emplace_back(r.entry, normalized);
+  for (const auto& [entry, score] : found) {
+    const double normalized = score / divisor;
+    if (normalized >= options_.min_normalized_score) candidates.emplace_back(entry, normalized);
   }
   const std::vector<Island> islands =
       ComputeIslands(std::move(candidates), options_.island_gap, options_.min_island_size);
   if (islands.empty()) return finish(LoopStatus::kNoCandidate);
 
   const Island& best = islands.front();
+  const StoredFrame& stored = frames_.at(best.best);
   result.match = best.best;
   result.normalized_score = best.best_score;
   result.score = best.best_score * divisor;
+  for (const auto& [entry, score] : found) {
+    if (entry == best.best) result.score = score;
+  }
   result.island_first = best.first;
   result.island_last = best.last;
   result.island_score = best.score;
-  for (const DatabaseQueryResult& r : found) {
-    if (r.entry == best.best) {
-      result.score = r.score;
-      result.match_timestamp = r.metadata.timestamp;
-    }
-  }
+  result.match_timestamp = stored.timestamp;
   result.consistent_queries = consistency_.Update(result.query_id, best.first, best.last);
   if (result.consistent_queries < options_.temporal_consistency) {
     return finish(LoopStatus::kNotConsistent);
   }
   if (!options_.verify_geometry) return finish(LoopStatus::kLoop);
-
-  const auto stored = geometry_.find(best.best);
-  if (stored == geometry_.end()) return finish(LoopStatus::kFailedGeometry);
-  const GeometryResult geometry = VerifyGeometry(indexed, stored->second, options_.geometry);
+  if (stored.indexed.frame.keypoints.size() * kDescriptorBytes !=
+      stored.indexed.frame.descriptors.size()) {
+    return finish(LoopStatus::kFailedGeometry);
+  }
+  const GeometryResult geometry = VerifyGeometry(indexed, stored.indexed, options_.geometry);
   result.matches = geometry.matches;
   result.inliers = geometry.inliers;
   result.fundamental = geometry.fundamental;
@@ -362,14 +436,14 @@ LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
 }
 
 void LoopDetector::AttachGeometry(EntryId id, const Frame& frame) {
-  ValidateFrame(frame, true);
+  ValidateFrame(frame, options_.verify_geometry);
   if (!database_->Contains(id)) {
     throw Error(ErrorCode::kNotFound, "LoopDetector: no database entry " + std::to_string(id));
   }
   BowVector bow;
   IndexedFrame indexed = Index(frame, &bow);
   std::lock_guard lock(mutex_);
-  geometry_[id] = std::move(indexed);
+  StoreLocked(id, std::move(bow), std::move(indexed), frame.timestamp);
 }
 
 void LoopDetector::ResetSequence() {
@@ -380,7 +454,7 @@ void LoopDetector::ResetSequence() {
 
 std::size_t LoopDetector::frames_with_geometry() const {
   std::lock_guard lock(mutex_);
-  return geometry_.size();
+  return frames_.size();
 }
 
 }  // namespace hbrb

@@ -288,6 +288,17 @@ TEST_F(RealData, RecentFramesAreNeverCandidates) {
       ASSERT_TRUE(result.top_entry.has_value()) << "frame " << i;
       ++with_candidates;
       EXPECT_GT(i - *result.top_entry, options.recent_exclusion);
+      // The detector's index scores exactly as the database does.
+      BowVector bow;
+      vocabulary_->Transform(frames[i].descriptors.data(),
+                             frames[i].descriptors.size() / kDescriptorBytes, &bow);
+      DatabaseQueryOptions query;
+      query.max_results = 1;
+      query.max_id = i - options.recent_exclusion;
+      const std::vector<DatabaseQueryResult> expected = detector.database()->Query(bow, query);
+      ASSERT_EQ(expected.size(), 1u);
+      EXPECT_EQ(expected[0].entry, *result.top_entry);
+      EXPECT_EQ(expected[0].score, result.top_score);
       EXPECT_GT(i - result.island_last, options.recent_exclusion);
     }
     const LoopResult open_result = unrestricted.Detect(frames[i], true);
