@@ -180,11 +180,11 @@ class NodeClusterer {
     switch (options_.clusterer) {
       case Clusterer::kHbrb: {
         RealKMeans(node);
-        return SplitFromCounts(node);
+        return SplitFromCounts();
       }
       case Clusterer::kLocalBrb: {
         RealKMeans(node);
-        Split split = SplitFromCounts(node);
+        Split split = SplitFromCounts();
         RegroupHamming(node, &split);
         return split;
       }
@@ -194,7 +194,7 @@ class NodeClusterer {
       }
       case Clusterer::kConsistent: {
         RealKMeans(node);
-        Split split = SplitFromCounts(node);
+        Split split = SplitFromCounts();
         return HammingLloyd(node, std::move(split.children), options_.polish_iterations, true);
       }
     }
@@ -463,8 +463,7 @@ class NodeClusterer {
   }
 
   // Children from the current real clusters: binarised means (>= 0.5).
-  Split SplitFromCounts(const NodeData& node) const {
-    (void)node;
+  Split SplitFromCounts() const {
     Split split;
     split.children.resize(k_);
     split.sizes.assign(sizes_.begin(), sizes_.end());

@@ -6,10 +6,14 @@
 // Descriptors are extracted once and cached in descriptor files under the temp
 // folder. Time is the clustering time the trainer reports (manual time);
 // peak_rss is the process peak during the run (the peak is reset before it),
-// rss_budget the allowed 64 B per descriptor + the tree + 200 MB.
+// rss_budget the allowed 64 B per descriptor + the tree + 200 MB (the peak
+// includes the benchmark's own cached copy of the input, 32 B per descriptor);
+// process_cpu_s the CPU time of all threads, a better measure than wall time on
+// a machine shared with other work.
 // Run one benchmark per process for a clean peak, e.g.
 //   train_bench --benchmark_filter=BM_TrainK10L6
 #include <benchmark/benchmark.h>
+#include <sys/resource.h>
 
 #include <chrono>
 #include <filesystem>
@@ -30,6 +34,14 @@ namespace {
 namespace fs = std::filesystem;
 
 void ResetPeakRss() { std::ofstream("/proc/self/clear_refs") << "5"; }
+
+// User plus system CPU time of the whole process (all threads), seconds.
+double ProcessCpuSeconds() {
+  struct rusage usage {};
+  getrusage(RUSAGE_SELF, &usage);
+  return static_cast<double>(usage.ru_utime.tv_sec + usage.ru_stime.tv_sec) +
+         1e-6 * static_cast<double>(usage.ru_utime.tv_usec + usage.ru_stime.tv_usec);
+}
 
 // Cached descriptors of the first `limit` images (0 = all) of a data folder.
 const TrainingSet* CachedSet(const std::string& relative, std::size_t limit) {
@@ -72,7 +84,9 @@ void Train(benchmark::State& state, const TrainingSet* set, int L) {
     TrainingSet copy = *set;
     ResetPeakRss();
     const std::size_t base = bench::CurrentRssBytes();
+    const double cpu_start = ProcessCpuSeconds();
     TrainResult result = TrainVocabulary(std::move(copy), options);
+    state.counters["process_cpu_s"] = ProcessCpuSeconds() - cpu_start;
     stats = result.stats;
     peak = bench::PeakRssBytes();
     state.SetIterationTime(stats.clustering_seconds);
@@ -120,6 +134,7 @@ void BM_HbrbTrainPipeline_All(benchmark::State& state) {
   double extraction = 0, clustering = 0;
   for (auto _ : state) {
     ResetPeakRss();
+    const double cpu_start = ProcessCpuSeconds();
     const auto start = std::chrono::steady_clock::now();
     ExtractionReport report;
     TrainingSet set = ExtractTrainingSet(ListImages({folder.string()}), OrbOptions(), 2, &report);
@@ -133,6 +148,7 @@ void BM_HbrbTrainPipeline_All(benchmark::State& state) {
     const double seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     state.SetIterationTime(seconds);
+    state.counters["process_cpu_s"] = ProcessCpuSeconds() - cpu_start;
     extraction = report.seconds;
     clustering = result.stats.clustering_seconds;
     state.counters["peak_rss_MB"] = static_cast<double>(bench::PeakRssBytes()) / 1048576.0;
