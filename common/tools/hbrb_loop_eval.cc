@@ -23,7 +23,8 @@ Runs data/eval/rtabmap-loops through loop detection (precision, recall, recall a
 recognition (even frames the map, odd frames the queries: recall@1, recall@5
 within 5 m) for every vocabulary, and prints one markdown table.
 
-  --vocab FILE...        vocabulary files (any readable format)
+  --vocab [NAME=]FILE... vocabulary files (any readable format), optionally named
+                         (default name: the file name up to its first dot)
   --data DIR             shared data folder ($HBRB_DATA_DIR, else ../shared/data)
   -o, --out DIR          output folder for CSV and PNG files (loop_eval)
   --threads N            feature extraction threads, 0 = all (0)
@@ -120,20 +121,27 @@ Args ParseArgs(int argc, char** argv) {
   return args;
 }
 
-// A short name: the file name up to its first dot, made unique.
-std::vector<std::string> VocabularyNames(const std::vector<std::string>& paths) {
-  std::vector<std::string> names;
-  for (const std::string& path : paths) {
-    std::string name = std::filesystem::path(path).filename().string();
-    name = name.substr(0, name.find('.'));
+// Splits "NAME=FILE" (a NAME without '/'); names default to the file name up
+// to its first dot, made unique.
+void SplitNames(std::vector<std::string>* paths, std::vector<std::string>* names) {
+  for (std::string& path : *paths) {
+    std::string name;
+    const std::size_t equals = path.find('=');
+    if (equals != std::string::npos && equals > 0 &&
+        path.substr(0, equals).find('/') == std::string::npos) {
+      name = path.substr(0, equals);
+      path = path.substr(equals + 1);
+    } else {
+      name = std::filesystem::path(path).filename().string();
+      name = name.substr(0, name.find('.'));
+    }
     if (name.empty()) name = "vocabulary";
     std::string unique = name;
-    for (int n = 2; std::find(names.begin(), names.end(), unique) != names.end(); ++n) {
+    for (int n = 2; std::find(names->begin(), names->end(), unique) != names->end(); ++n) {
       unique = name + "-" + std::to_string(n);
     }
-    names.push_back(unique);
+    names->push_back(unique);
   }
-  return names;
 }
 
 std::string Fixed(double value) {
@@ -185,16 +193,18 @@ int Run(const Args& args) {
   hbrb::PlaceRecognitionOptions place_options;
   place_options.radius = args.radius;
 
-  const std::vector<std::string> names = VocabularyNames(args.vocabularies);
+  std::vector<std::string> paths = args.vocabularies;
+  std::vector<std::string> names;
+  SplitNames(&paths, &names);
   struct Row {
     std::string name;
     std::vector<std::pair<std::string, double>> metrics;  // ("dataset/metric", value)
   };
   std::vector<Row> rows;
   std::vector<hbrb::NamedCurve> all_curves;
-  for (std::size_t v = 0; v < args.vocabularies.size(); ++v) {
-    std::cerr << "evaluating " << args.vocabularies[v] << "\n";
-    const hbrb::VocabularyPtr vocabulary = hbrb::LoadVocabulary(args.vocabularies[v]).vocabulary;
+  for (std::size_t v = 0; v < paths.size(); ++v) {
+    std::cerr << "evaluating " << names[v] << " (" << paths[v] << ")\n";
+    const hbrb::VocabularyPtr vocabulary = hbrb::LoadVocabulary(paths[v]).vocabulary;
     const hbrb::SequenceEvalResult loops =
         hbrb::EvaluateLoopSequence(vocabulary, sequence, truth, sequence_options);
     const hbrb::PlaceRecognitionResult place =

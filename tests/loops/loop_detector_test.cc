@@ -361,5 +361,26 @@ TEST_F(RealData, QueryWithoutAddLeavesTheDatabaseAlone) {
             ErrorCode::kNotFound);
 }
 
+TEST_F(RealData, ErasedEntriesStopBeingCandidates) {
+  const std::vector<Frame>& frames = testing::RtabmapFrames();
+  LoopDetectorOptions options;
+  options.recent_exclusion = 0;
+  options.temporal_consistency = 1;
+  options.min_normalized_score = 0;
+  LoopDetector detector(vocabulary_, options);
+  for (std::size_t i = 0; i < 20; ++i) detector.Detect(frames[i], true);
+  const Frame& query = frames[3];
+  const LoopResult before = detector.Detect(query, false);
+  ASSERT_TRUE(before.top_entry.has_value());
+  EXPECT_EQ(*before.top_entry, 3u);  // The frame itself is in the database.
+  EXPECT_TRUE(before.detected());
+  detector.database()->Erase(3);
+  const LoopResult after = detector.Detect(query, false);
+  ASSERT_TRUE(after.top_entry.has_value());
+  EXPECT_NE(*after.top_entry, 3u);
+  EXPECT_NE(after.match, 3u);
+  EXPECT_LT(after.top_score, before.top_score);
+}
+
 }  // namespace
 }  // namespace hbrb
