@@ -117,6 +117,35 @@ void Database::Erase(EntryId id) {
   if (listener_ != nullptr) listener_->OnErase(id);
 }
 
+namespace {
+
+// The per-word term of hbrb::Score for the types whose score is a sum over the
+// common words, and the final step applied to that sum. Accumulating the terms
+// of one entry in increasing word order gives Score's result bit for bit (the
+// tests compare the two).
+double Term(ScoringType type, double v, double w) {
+  switch (type) {
+    case ScoringType::kL1: return std::fabs(v - w) - std::fabs(v) - std::fabs(w);
+    case ScoringType::kL2:
+    case ScoringType::kDotProduct: return v * w;
+    case ScoringType::kChiSquare: return v + w != 0.0 ? v * w / (v + w) : 0.0;
+    case ScoringType::kBhattacharyya: return std::sqrt(v * w);
+    case ScoringType::kKL: break;
+  }
+  return 0;
+}
+
+double Finish(ScoringType type, double sum) {
+  switch (type) {
+    case ScoringType::kL1: return -sum / 2.0;
+    case ScoringType::kL2: return sum >= 1 ? 1.0 : 1.0 - std::sqrt(1.0 - sum);
+    case ScoringType::kChiSquare: return 2.0 * sum;
+    default: return sum;
+  }
+}
+
+}  // namespace
+
 std::vector<DatabaseQueryResult> Database::Query(const BowVector& query,
                                                  const DatabaseQueryOptions& options) const {
   ValidateBow(query);
@@ -126,22 +155,28 @@ std::vector<DatabaseQueryResult> Database::Query(const BowVector& query,
   const EntryId limit = options.max_id.has_value()
                             ? std::min<EntryId>(*options.max_id, entries_.size())
                             : entries_.size();
+  // One pass over the posting lists of the query's words, in increasing word
+  // order: common word counts and, except for KL, the score sums.
+  const bool summed = scoring_ != ScoringType::kKL;
   std::vector<std::uint32_t> common(limit, 0);
+  std::vector<double> sums(summed ? limit : 0, 0.0);
   for (const BowEntry& word : query) {
     auto list = inverted_.find(word.word);
     if (list == inverted_.end()) continue;
     for (const Posting& posting : list->second) {
       if (posting.entry >= limit) break;
       ++common[posting.entry];
+      if (summed) sums[posting.entry] += Term(scoring_, word.value, posting.value);
     }
   }
-  const bool lower_is_better = scoring_ == ScoringType::kKL;
+  const bool lower_is_better = !summed;
   for (EntryId id = 0; id < limit; ++id) {
     if (common[id] == 0) continue;
     const Entry& entry = *entries_[id];
-    const double score = Score(query, entry.bow, scoring_);
+    const double score =
+        summed ? Finish(scoring_, sums[id]) : Score(query, entry.bow, scoring_);
     if (!lower_is_better && score < options.min_score) continue;
-    results.push_back(DatabaseQueryResult{id, score, common[id], entry.metadata});
+    results.push_back(DatabaseQueryResult{id, score, common[id], {}});
   }
   auto better = [lower_is_better](const DatabaseQueryResult& a, const DatabaseQueryResult& b) {
     if (a.score != b.score) return lower_is_better ? a.score < b.score : a.score > b.score;
@@ -151,6 +186,7 @@ std::vector<DatabaseQueryResult> Database::Query(const BowVector& query,
   std::partial_sort(results.begin(), results.begin() + static_cast<std::ptrdiff_t>(keep),
                     results.end(), better);
   results.resize(keep);
+  for (DatabaseQueryResult& result : results) result.metadata = entries_[result.entry]->metadata;
   return results;
 }
 

@@ -92,6 +92,41 @@ TEST_F(DatabaseTest, QueryMatchesBruteForceScoring) {
   }
 }
 
+TEST_F(DatabaseTest, EveryScoringTypeEqualsScore) {
+  for (ScoringType type : {ScoringType::kL1, ScoringType::kL2, ScoringType::kChiSquare,
+                           ScoringType::kKL, ScoringType::kBhattacharyya,
+                           ScoringType::kDotProduct}) {
+    Database database(1, type);
+    std::vector<BowVector> entries;
+    for (std::uint32_t i = 0; i < 25; ++i) {
+      BowVector bow = Image(900 + i, 60);
+      NormalizeForScoring(&bow, type);
+      entries.push_back(bow);
+      database.Add(bow);
+    }
+    BowVector query = Image(905, 60);
+    NormalizeForScoring(&query, type);
+    DatabaseQueryOptions options;
+    options.max_results = 100;
+    options.min_score = -1e300;
+    const auto results = database.Query(query, options);
+    ASSERT_FALSE(results.empty()) << ScoringName(type);
+    for (std::size_t i = 0; i < results.size(); ++i) {
+      EXPECT_EQ(results[i].score, Score(query, entries[results[i].entry], type)) << ScoringName(type);
+      if (i == 0) continue;
+      if (type == ScoringType::kKL) {
+        EXPECT_LE(results[i - 1].score, results[i].score);
+      } else {
+        EXPECT_GE(results[i - 1].score, results[i].score);
+      }
+    }
+    // Every normalised score but the dot product is best for the image itself.
+    if (type != ScoringType::kDotProduct) {
+      EXPECT_EQ(results[0].entry, 5u) << ScoringName(type);
+    }
+  }
+}
+
 TEST_F(DatabaseTest, IdenticalImageRanksFirst) {
   Database database(vocabulary_->checksum(), vocabulary_->scoring());
   for (std::uint32_t i = 0; i < 20; ++i) database.Add(Image(500 + i));
