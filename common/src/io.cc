@@ -54,7 +54,7 @@ bool IsGzip(const std::uint8_t* data, std::size_t size) {
 std::vector<std::uint8_t> Gunzip(const std::uint8_t* data, std::size_t size,
                                  const std::string& source) {
   // A limit against decompression bombs; real vocabularies are far smaller.
-  constexpr std::size_t kMaxInflated = std::size_t{4} << 30;
+  constexpr std::size_t kMaxInflated = std::size_t{1} << 30;
   std::vector<std::uint8_t> out;
   out.resize(std::max<std::size_t>(size * 4, std::size_t{1} << 16));
   z_stream stream{};
