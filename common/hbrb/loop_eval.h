@@ -121,6 +121,8 @@ PlaceRecognitionResult EvaluatePlaceRecognition(const Vocabulary& vocabulary,
 struct NamedCurve {
   std::string name;             // Legend text.
   std::vector<PrPoint> points;  // Any order; drawn by increasing recall.
+  int color = -1;               // Palette index (10 colours, cycled); -1: the curve's position.
+  bool thin = false;            // Thin line and hollow markers (e.g. a baseline).
 };
 
 // Draws precision against recall (both 0..1) with axes, ticks, legend and

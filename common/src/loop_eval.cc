@@ -438,11 +438,17 @@ void WritePrCurvePng(const std::string& path, const std::string& title,
   rotated.copyTo(image(cv::Rect(8, top + plot_height / 2 - 60, rotated.cols, rotated.rows)));
   cv::putText(image, title, cv::Point(left, 35), font, 0.7, black, 2, cv::LINE_AA);
 
-  const std::vector<cv::Scalar> colors = {{200, 60, 20},  {20, 20, 210}, {30, 150, 30},
-                                          {160, 30, 160}, {0, 140, 220}, {90, 90, 90}};
+  const std::vector<cv::Scalar> colors = {{200, 60, 20},  {20, 20, 210},  {30, 150, 30},
+                                          {160, 30, 160}, {0, 140, 230},  {90, 90, 90},
+                                          {180, 170, 0},  {60, 60, 140},  {140, 100, 255},
+                                          {0, 90, 40}};
+  const int legend_rows = static_cast<int>(curves.size());
   // Drawn last to first so that the first curve stays on top.
   for (std::size_t c = curves.size(); c-- > 0;) {
-    const cv::Scalar color = colors[c % colors.size()];
+    const std::size_t color_index =
+        curves[c].color >= 0 ? static_cast<std::size_t>(curves[c].color) : c;
+    const cv::Scalar color = colors[color_index % colors.size()];
+    const int thickness = curves[c].thin ? 1 : 2;
     std::vector<PrPoint> points = curves[c].points;
     std::stable_sort(points.begin(), points.end(), [](const PrPoint& a, const PrPoint& b) {
       if (a.recall != b.recall) return a.recall < b.recall;
@@ -451,15 +457,19 @@ void WritePrCurvePng(const std::string& path, const std::string& title,
     for (std::size_t i = 0; i < points.size(); ++i) {
       const cv::Point p = to_pixel(points[i].recall, points[i].precision);
       if (i > 0) {
-        cv::line(image, to_pixel(points[i - 1].recall, points[i - 1].precision), p, color, 2,
-                 cv::LINE_AA);
+        cv::line(image, to_pixel(points[i - 1].recall, points[i - 1].precision), p, color,
+                 thickness, cv::LINE_AA);
       }
-      cv::circle(image, p, c == 0 ? 5 : 3, color, cv::FILLED, cv::LINE_AA);
+      if (curves[c].thin) {
+        cv::rectangle(image, p - cv::Point(3, 3), p + cv::Point(3, 3), color, 1, cv::LINE_AA);
+      } else {
+        cv::circle(image, p, 4, color, cv::FILLED, cv::LINE_AA);
+      }
     }
-    const int from_bottom = static_cast<int>(curves.size() - c);
-    const cv::Point legend(left + 20, top + plot_height - 24 * from_bottom);
-    cv::line(image, legend, legend + cv::Point(30, 0), color, 3, cv::LINE_AA);
-    cv::putText(image, curves[c].name, legend + cv::Point(38, 5), font, 0.5, black, 1,
+    const int row = static_cast<int>(c);
+    const cv::Point legend(left + 20, top + plot_height - 20 * (legend_rows - row));
+    cv::line(image, legend, legend + cv::Point(30, 0), color, thickness + 1, cv::LINE_AA);
+    cv::putText(image, curves[c].name, legend + cv::Point(38, 5), font, 0.45, black, 1,
                 cv::LINE_AA);
   }
   bool written = false;

@@ -219,10 +219,11 @@ int Run(const Args& args) {
     const std::string base = (fs::path(args.out) / names[v]).string();
     WriteCurveCsv(base + "_rtabmap_pr.csv", loops);
     hbrb::WritePrCurvePng(base + "_rtabmap_pr.png", "rtabmap-loops: " + names[v],
-                          {{"loop detector (min normalised score)", loops.detector_curve},
-                           {"raw top-1 retrieval (score)", loops.retrieval_curve}});
-    all_curves.push_back({names[v] + " detector", loops.detector_curve});
-    all_curves.push_back({names[v] + " top-1", loops.retrieval_curve});
+                          {{"loop detector (min normalised score)", loops.detector_curve, 0},
+                           {"raw top-1 retrieval (score)", loops.retrieval_curve, 1, true}});
+    all_curves.push_back({names[v] + " detector", loops.detector_curve, static_cast<int>(v)});
+    all_curves.push_back(
+        {names[v] + " raw top-1", loops.retrieval_curve, static_cast<int>(v), true});
     rows.push_back({names[v],
                     {{"rtabmap precision", loops.precision},
                      {"rtabmap recall", loops.recall},
