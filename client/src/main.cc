@@ -41,8 +41,10 @@ Commands:
   job JOB | cancel JOB | activate JOB
   download [--job JOB] --out FILE   download a vocabulary (format from the extension:
                                 .txt ORB-SLAM text, .bin ORB-SLAM binary, else native)
-  loops --images DIR [--gap 10] [--alpha 0.3] [--top 3] [--keep]
-                                add each frame in order, query, print candidate revisits
+  loops --images DIR [--gap 10] [--alpha 1.0] [--top 3] [--keep]
+                                add each frame in order, query, print candidate revisits:
+                                earlier frames (more than --gap back) whose score divided
+                                by the score with the previous frame is at least --alpha
 
 Global options:
   --server HOST:PORT   server address (default 127.0.0.1:50051)
@@ -335,7 +337,7 @@ int RunLoops(Client& client, const Arguments& args) {
   const std::string folder = args.Get("--images", "");
   if (folder.empty()) throw UsageError("usage: hbrb_client loops --images DIR [options]");
   const long gap = args.Number("--gap", 10);
-  const double alpha = args.Real("--alpha", 0.3);
+  const double alpha = args.Real("--alpha", 1.0);
   const std::size_t top = static_cast<std::size_t>(args.Number("--top", 3));
   const std::vector<std::string> paths = hbrb::client::ListImageFiles(folder);
   const std::string db = "loops-" + std::to_string(::getpid());
