@@ -35,15 +35,15 @@ struct EvalOptions {
 
 // Everything about the held-out images that does not depend on a vocabulary.
 struct EvalSet {
-  TrainingSet originals;   // Descriptors of each held-out image (the database).
-  TrainingSet revisits;    // Descriptors of each image's synthetic revisit (the queries).
-  TrainingSet distractors; // Extra database images no query revisits.
+  TrainingSet originals;    // Descriptors of each held-out image (the database).
+  TrainingSet revisits;     // Descriptors of each image's synthetic revisit (the queries).
+  TrainingSet distractors;  // Extra database images no query revisits.
   // True correspondences: (index in originals, index in revisits), keypoints
   // that the known warp maps onto each other within match_radius.
   std::vector<std::pair<std::uint32_t, std::uint32_t>> true_pairs;
   // Random pairs of descriptors of different images.
   std::vector<std::pair<std::uint32_t, std::uint32_t>> random_pairs;
-  double seconds = 0;      // Time taken to prepare it.
+  double seconds = 0;  // Time taken to prepare it.
 };
 
 // Extracts the held-out images, renders one revisit of each (random
@@ -67,12 +67,12 @@ struct EvalResult {
   double word_collision = 0;          // Random pairs in the same word.
   std::vector<double> level_repeatability;  // Index d-1: true pairs in the same node at depth d.
   std::vector<double> level_collision;      // Index d-1: random pairs in the same node at depth d.
-  int fv_depth = 0;                   // Depth of the FeatureVector level.
-  std::size_t true_pairs = 0;         // Pairs measured.
-  std::size_t random_pairs = 0;       // Pairs measured.
-  std::size_t queries = 0;            // Revisits queried.
-  std::size_t database = 0;           // Database entries (originals and distractors).
-  double seconds = 0;                 // Time taken.
+  int fv_depth = 0;                         // Depth of the FeatureVector level.
+  std::size_t true_pairs = 0;               // Pairs measured.
+  std::size_t random_pairs = 0;             // Pairs measured.
+  std::size_t queries = 0;                  // Revisits queried.
+  std::size_t database = 0;                 // Database entries (originals and distractors).
+  double seconds = 0;                       // Time taken.
 };
 
 EvalResult EvaluateVocabulary(const Vocabulary& vocabulary, const EvalSet& set,

@@ -15,15 +15,15 @@ namespace hbrb {
 // The parameters of cv::ORB::create, with the defaults the HBRB reference used,
 // plus a keypoint distribution in the style of ORB-SLAM's extractor.
 struct OrbOptions {
-  int max_features = 1000;     // Keypoints kept per image (nfeatures).
-  float scale_factor = 1.2f;   // Pyramid decimation ratio (> 1).
-  int levels = 8;              // Pyramid levels.
-  int edge_threshold = 31;     // Border in pixels where no keypoint is detected.
-  int first_level = 0;         // Pyramid level of the source image.
-  int wta_k = 2;               // Points compared per descriptor element (2 gives ORB bits).
-  bool harris_score = true;    // Rank keypoints by Harris score (else FAST score).
-  int patch_size = 31;         // Size of the oriented BRIEF patch.
-  int fast_threshold = 20;     // FAST threshold (the initial one when distributing).
+  int max_features = 1000;    // Keypoints kept per image (nfeatures).
+  float scale_factor = 1.2f;  // Pyramid decimation ratio (> 1).
+  int levels = 8;             // Pyramid levels.
+  int edge_threshold = 31;    // Border in pixels where no keypoint is detected.
+  int first_level = 0;        // Pyramid level of the source image.
+  int wta_k = 2;              // Points compared per descriptor element (2 gives ORB bits).
+  bool harris_score = true;   // Rank keypoints by Harris score (else FAST score).
+  int patch_size = 31;        // Size of the oriented BRIEF patch.
+  int fast_threshold = 20;    // FAST threshold (the initial one when distributing).
   // ORB-SLAM-style extraction: features per level by the scale factor, FAST in
   // a grid of cells per level (falling back to min_fast_threshold in cells
   // without corners), a quadtree keeping the strongest keypoint per node.
@@ -43,7 +43,7 @@ struct Keypoint {
 };
 
 struct ImageFeatures {
-  std::vector<Keypoint> keypoints;       // One per descriptor.
+  std::vector<Keypoint> keypoints;        // One per descriptor.
   std::vector<std::uint8_t> descriptors;  // keypoints.size() x 32 packed bytes.
 };
 
@@ -62,12 +62,12 @@ ImageFeatures ExtractOrbFromFile(const std::string& path, const OrbOptions& opti
 std::vector<std::string> ListImages(const std::vector<std::string>& sources);
 
 struct ExtractionReport {
-  std::size_t images_listed = 0;       // Paths given.
-  std::size_t images_used = 0;         // Images that gave descriptors.
+  std::size_t images_listed = 0;            // Paths given.
+  std::size_t images_used = 0;              // Images that gave descriptors.
   std::size_t images_without_features = 0;  // Readable images that gave none.
-  std::vector<std::string> skipped;    // "path: reason" of each unreadable image.
-  std::size_t descriptors = 0;         // Descriptors extracted.
-  double seconds = 0;                  // Wall time.
+  std::vector<std::string> skipped;         // "path: reason" of each unreadable image.
+  std::size_t descriptors = 0;              // Descriptors extracted.
+  double seconds = 0;                       // Wall time.
 };
 
 // Extracts every image on `threads` threads (0: all), keeping the input order.

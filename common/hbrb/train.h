@@ -49,9 +49,10 @@ Clusterer ParseClusterer(const std::string& name);
 
 // Packed descriptors grouped by the image they came from.
 struct TrainingSet {
-  std::vector<std::uint8_t> descriptors;     // size() x 32 bytes, images one after another.
-  std::vector<std::size_t> image_offsets{0};  // Image i holds descriptors [offsets[i], offsets[i+1]).
-  std::vector<std::string> image_names;      // Optional, one per image.
+  std::vector<std::uint8_t> descriptors;  // size() x 32 bytes, images one after another.
+  std::vector<std::size_t> image_offsets{
+      0};                                // Image i holds descriptors [offsets[i], offsets[i+1]).
+  std::vector<std::string> image_names;  // Optional, one per image.
 
   std::size_t size() const { return descriptors.size() / kDescriptorBytes; }
   std::size_t num_images() const { return image_offsets.empty() ? 0 : image_offsets.size() - 1; }
@@ -60,29 +61,29 @@ struct TrainingSet {
 };
 
 struct TrainOptions {
-  int k = 10;                                     // Branching factor (2..255).
-  int L = 6;                                      // Depth of the tree (1..10).
-  Clusterer clusterer = Clusterer::kHbrb;         // Clustering algorithm.
-  int max_iterations = 100;                       // Cap on k-means / k-majority iterations per node.
-  double tolerance = 1e-8;                        // Real k-means stops when the largest squared centre shift is <= this.
-  int seeding_candidates = 3;                     // k-means++ candidates per centre (real k-means; OpenCV uses 3).
-  int polish_iterations = 100;                    // Cap on the binary polishing iterations of kConsistent.
-  std::uint64_t seed = 0;                         // Seed of every random choice.
-  int threads = 0;                                // Worker threads; 0 = all hardware threads.
+  int k = 10;                              // Branching factor (2..255).
+  int L = 6;                               // Depth of the tree (1..10).
+  Clusterer clusterer = Clusterer::kHbrb;  // Clustering algorithm.
+  int max_iterations = 100;                // Cap on k-means / k-majority iterations per node.
+  double tolerance = 1e-8;  // Real k-means stops when the largest squared centre shift is <= this.
+  int seeding_candidates = 3;   // k-means++ candidates per centre (real k-means; OpenCV uses 3).
+  int polish_iterations = 100;  // Cap on the binary polishing iterations of kConsistent.
+  std::uint64_t seed = 0;       // Seed of every random choice.
+  int threads = 0;              // Worker threads; 0 = all hardware threads.
   WeightingType weighting = WeightingType::kTfIdf;  // Weighting of the vocabulary.
-  ScoringType scoring = ScoringType::kL1;         // Scoring of the vocabulary.
-  bool record_training_words = true;              // Keep each descriptor's training word in the result.
+  ScoringType scoring = ScoringType::kL1;           // Scoring of the vocabulary.
+  bool record_training_words = true;  // Keep each descriptor's training word in the result.
 };
 
 // A snapshot of a running build.
 struct TrainProgress {
-  std::string stage;                     // "clustering" or "weighting".
-  int level = 0;                         // Depth whose nodes are being created (1..L).
-  std::size_t nodes_done = 0;            // Tree nodes created so far.
-  std::size_t descriptors_processed = 0; // Descriptor-levels clustered so far.
-  std::size_t descriptors_total = 0;     // Descriptor-levels to cluster (upper bound: n x L).
-  double elapsed_seconds = 0;            // Since the build started.
-  double remaining_seconds = -1;         // Estimate; negative while unknown.
+  std::string stage;                      // "clustering" or "weighting".
+  int level = 0;                          // Depth whose nodes are being created (1..L).
+  std::size_t nodes_done = 0;             // Tree nodes created so far.
+  std::size_t descriptors_processed = 0;  // Descriptor-levels clustered so far.
+  std::size_t descriptors_total = 0;      // Descriptor-levels to cluster (upper bound: n x L).
+  double elapsed_seconds = 0;             // Since the build started.
+  double remaining_seconds = -1;          // Estimate; negative while unknown.
 };
 
 struct TrainCallbacks {
@@ -96,24 +97,25 @@ struct TrainCallbacks {
 };
 
 struct TrainStats {
-  std::size_t descriptors = 0;       // Training descriptors.
-  std::size_t images = 0;            // Training images.
-  std::size_t nodes = 0;             // Nodes including the root.
-  std::size_t words = 0;             // Leaves.
-  std::size_t dead_words = 0;        // Words no training descriptor reaches at query time.
-  std::size_t zero_weight_words = 0; // Words of weight 0 (dead, or in every image).
-  std::size_t mismatched = 0;        // Descriptors whose query-time word is not their training word.
-  double clustering_seconds = 0;     // Building the tree.
-  double weighting_seconds = 0;      // Quantising the training set and setting idf.
-  double total_seconds = 0;          // The whole call.
-  std::size_t peak_rss_bytes = 0;    // Peak resident memory of the process at the end.
-  double mean_distortion = 0;        // Mean Hamming distance of training descriptors to their query-time word.
+  std::size_t descriptors = 0;        // Training descriptors.
+  std::size_t images = 0;             // Training images.
+  std::size_t nodes = 0;              // Nodes including the root.
+  std::size_t words = 0;              // Leaves.
+  std::size_t dead_words = 0;         // Words no training descriptor reaches at query time.
+  std::size_t zero_weight_words = 0;  // Words of weight 0 (dead, or in every image).
+  std::size_t mismatched = 0;      // Descriptors whose query-time word is not their training word.
+  double clustering_seconds = 0;   // Building the tree.
+  double weighting_seconds = 0;    // Quantising the training set and setting idf.
+  double total_seconds = 0;        // The whole call.
+  std::size_t peak_rss_bytes = 0;  // Peak resident memory of the process at the end.
+  double mean_distortion =
+      0;  // Mean Hamming distance of training descriptors to their query-time word.
 };
 
 struct TrainResult {
-  VocabularyPtr vocabulary;           // The trained tree.
-  std::vector<WordId> training_words; // Per descriptor (input order): the word it was trained in.
-  TrainStats stats;                   // What the build measured.
+  VocabularyPtr vocabulary;            // The trained tree.
+  std::vector<WordId> training_words;  // Per descriptor (input order): the word it was trained in.
+  TrainStats stats;                    // What the build measured.
 };
 
 // Trains a vocabulary. Takes the set by value so that a caller that moves it in

@@ -30,8 +30,7 @@ std::uint64_t Get64(const std::uint8_t* p) {
 }
 
 [[noreturn]] void Corrupt(const std::string& source, std::size_t offset, const std::string& what) {
-  throw Error(ErrorCode::kCorrupt,
-              source + ": offset " + std::to_string(offset) + ": " + what);
+  throw Error(ErrorCode::kCorrupt, source + ": offset " + std::to_string(offset) + ": " + what);
 }
 
 }  // namespace
@@ -80,7 +79,8 @@ TrainingSet ParseDescriptorFile(const std::uint8_t* data, std::size_t size,
   const std::uint64_t images = Get64(data + 16);
   const std::uint64_t count = Get64(data + 24);
   const std::size_t body_end = size - 4;
-  if (images > body_end / 8) Corrupt(source, 16, "image count " + std::to_string(images) + " too large");
+  if (images > body_end / 8)
+    Corrupt(source, 16, "image count " + std::to_string(images) + " too large");
   if (count > body_end / kDescriptorBytes) {
     Corrupt(source, 24, "descriptor count " + std::to_string(count) + " exceeds the file size");
   }
@@ -90,12 +90,14 @@ TrainingSet ParseDescriptorFile(const std::uint8_t* data, std::size_t size,
   std::size_t offset = kHeaderBytes;
   std::uint64_t total = 0;
   for (std::uint64_t i = 0; i < images; ++i) {
-    if (offset + 8 > body_end) Corrupt(source, offset, "truncated image record " + std::to_string(i));
+    if (offset + 8 > body_end)
+      Corrupt(source, offset, "truncated image record " + std::to_string(i));
     const std::uint32_t n = Get32(data + offset);
     const std::uint32_t name_length = Get32(data + offset + 4);
     if (name_length > body_end - offset - 8) {
-      Corrupt(source, offset + 4, "name length " + std::to_string(name_length) + " of image " +
-                                      std::to_string(i) + " runs past the end");
+      Corrupt(source, offset + 4,
+              "name length " + std::to_string(name_length) + " of image " + std::to_string(i) +
+                  " runs past the end");
     }
     set.image_names.emplace_back(reinterpret_cast<const char*>(data + offset + 8), name_length);
     total += n;
@@ -106,12 +108,14 @@ TrainingSet ParseDescriptorFile(const std::uint8_t* data, std::size_t size,
     offset += 8 + name_length;
   }
   if (total != count) {
-    Corrupt(source, offset, "image counts sum to " + std::to_string(total) + ", header says " +
-                                std::to_string(count));
+    Corrupt(
+        source, offset,
+        "image counts sum to " + std::to_string(total) + ", header says " + std::to_string(count));
   }
   if (body_end - offset != count * kDescriptorBytes) {
-    Corrupt(source, offset, "payload of " + std::to_string(body_end - offset) +
-                                " bytes, expected " + std::to_string(count * kDescriptorBytes));
+    Corrupt(source, offset,
+            "payload of " + std::to_string(body_end - offset) + " bytes, expected " +
+                std::to_string(count * kDescriptorBytes));
   }
   set.descriptors.assign(data + offset, data + body_end);
   return set;

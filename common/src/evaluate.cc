@@ -52,8 +52,8 @@ cv::Matx33d RandomHomography(int width, int height, const EvalOptions& o, cv::RN
 cv::Mat RenderRevisit(const cv::Mat& gray, const cv::Matx33d& h, const EvalOptions& o,
                       cv::RNG* rng) {
   cv::Mat warped;
-  cv::warpPerspective(gray, warped, cv::Mat(h), gray.size(), cv::INTER_LINEAR,
-                      cv::BORDER_CONSTANT, cv::Scalar(0));
+  cv::warpPerspective(gray, warped, cv::Mat(h), gray.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT,
+                      cv::Scalar(0));
   const double sigma = rng->uniform(0.0, o.max_blur_sigma);
   if (sigma > 0.2) cv::GaussianBlur(warped, warped, cv::Size(0, 0), sigma);
   const double gain = rng->uniform(1.0 - o.contrast_range, 1.0 + o.contrast_range);
@@ -176,8 +176,8 @@ EvalSet PrepareEvalSet(const std::vector<std::string>& images,
       o.original = ExtractOrb(gray.data, gray.cols, gray.rows, gray.step, options.orb);
       o.revisit = ExtractOrb(revisit.data, revisit.cols, revisit.rows, revisit.step, options.orb);
       if (o.original.keypoints.empty() || o.revisit.keypoints.empty()) return;
-      o.pairs = Correspondences(o.original.keypoints, o.revisit.keypoints, h,
-                                options.match_radius, gray.cols, gray.rows);
+      o.pairs = Correspondences(o.original.keypoints, o.revisit.keypoints, h, options.match_radius,
+                                gray.cols, gray.rows);
       o.ok = true;
     });
   }
@@ -207,9 +207,10 @@ EvalSet PrepareEvalSet(const std::vector<std::string>& images,
   const std::size_t images_count = set.originals.num_images();
   for (std::size_t p = 0; p < options.random_pairs; ++p) {
     const std::size_t a = rng() % set.originals.size();
-    const std::size_t image_a = static_cast<std::size_t>(
-        std::upper_bound(set.originals.image_offsets.begin(), set.originals.image_offsets.end(), a) -
-        set.originals.image_offsets.begin() - 1);
+    const std::size_t image_a =
+        static_cast<std::size_t>(std::upper_bound(set.originals.image_offsets.begin(),
+                                                  set.originals.image_offsets.end(), a) -
+                                 set.originals.image_offsets.begin() - 1);
     std::size_t image_b = rng() % (images_count - 1);
     if (image_b >= image_a) ++image_b;
     const std::size_t begin = set.revisits.image_offsets[image_b];

@@ -26,7 +26,8 @@ constexpr int kHalfPatch = 15;
 
 bool IsImageFile(const fs::path& path) {
   std::string ext = path.extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return std::tolower(c); });
   return ext == ".jpg" || ext == ".jpeg" || ext == ".png" || ext == ".bmp" || ext == ".tif" ||
          ext == ".tiff" || ext == ".pgm" || ext == ".ppm" || ext == ".webp";
 }
@@ -95,8 +96,10 @@ std::vector<cv::KeyPoint> DistributeQuadtree(const std::vector<cv::KeyPoint>& po
   std::erase_if(cells, [](const QuadNode& n) { return n.members.empty(); });
   auto split = [&](const QuadNode& node, std::vector<QuadNode>* out) {
     const float mx = 0.5f * (node.x0 + node.x1), my = 0.5f * (node.y0 + node.y1);
-    QuadNode q[4] = {{node.x0, node.y0, mx, my, {}}, {mx, node.y0, node.x1, my, {}},
-                     {node.x0, my, mx, node.y1, {}}, {mx, my, node.x1, node.y1, {}}};
+    QuadNode q[4] = {{node.x0, node.y0, mx, my, {}},
+                     {mx, node.y0, node.x1, my, {}},
+                     {node.x0, my, mx, node.y1, {}},
+                     {mx, my, node.x1, node.y1, {}}};
     for (int i : node.members) {
       const cv::Point2f& p = points[i].pt;
       q[(p.x >= mx ? 1 : 0) + (p.y >= my ? 2 : 0)].members.push_back(i);
@@ -287,12 +290,14 @@ std::vector<std::string> ListImages(const std::vector<std::string>& sources) {
     if (fs::is_directory(source, ec)) {
       std::vector<std::string> found;
       for (const auto& entry : fs::recursive_directory_iterator(source, ec)) {
-        if (entry.is_regular_file() && IsImageFile(entry.path())) found.push_back(entry.path().string());
+        if (entry.is_regular_file() && IsImageFile(entry.path()))
+          found.push_back(entry.path().string());
       }
       if (ec) throw Error(ErrorCode::kIo, source + ": cannot list folder: " + ec.message());
       if (found.empty()) {
-        throw Error(ErrorCode::kNotFound,
-                    source + ": folder holds no images (.jpg .jpeg .png .bmp .tif .tiff .pgm .ppm .webp)");
+        throw Error(
+            ErrorCode::kNotFound,
+            source + ": folder holds no images (.jpg .jpeg .png .bmp .tif .tiff .pgm .ppm .webp)");
       }
       std::sort(found.begin(), found.end());
       images.insert(images.end(), found.begin(), found.end());

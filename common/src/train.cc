@@ -113,9 +113,7 @@ class Monitor {
     Check();
   }
 
-  double Seconds() const {
-    return std::chrono::duration<double>(Clock::now() - start_).count();
-  }
+  double Seconds() const { return std::chrono::duration<double>(Clock::now() - start_).count(); }
   void SetLevel(int level) { level_.store(level); }
   void SetNodes(std::size_t nodes) { nodes_.store(nodes); }
   void SetStage(const std::string& stage) {
@@ -248,8 +246,7 @@ class NodeClusterer {
       std::uint64_t best_sum = std::numeric_limits<std::uint64_t>::max();
       for (int t = 0; t < trials; ++t) {
         const std::size_t candidate = PickWeighted(node, sum, rng);
-        const std::uint64_t s =
-            trials == 1 ? 0 : MinDistanceSum(node, Row(node, candidate), false);
+        const std::uint64_t s = trials == 1 ? 0 : MinDistanceSum(node, Row(node, candidate), false);
         if (s < best_sum) {
           best_sum = s;
           best = candidate;
@@ -283,9 +280,8 @@ class NodeClusterer {
       }
       std::memcpy(node.prev_labels + begin, node.labels + begin, end - begin);
       assign(begin, end);
-      changed[c] = train_internal::UpdateBitsForChanged(Row(node, begin), end - begin,
-                                                        node.labels + begin,
-                                                        node.prev_labels + begin, k_, counts);
+      changed[c] = train_internal::UpdateBitsForChanged(
+          Row(node, begin), end - begin, node.labels + begin, node.prev_labels + begin, k_, counts);
     });
     ReduceCounts(node, chunks);
     std::size_t total = 0;
@@ -305,8 +301,8 @@ class NodeClusterer {
       shifts_.assign(k_, std::numeric_limits<float>::infinity());
       std::fill(node.labels, node.labels + node.m, std::uint8_t{0});
     }
-    const std::size_t per_group = bytes ? train_internal::kByteTableFloatsPerGroup
-                                        : kTableFloatsPerGroup;
+    const std::size_t per_group =
+        bytes ? train_internal::kByteTableFloatsPerGroup : kTableFloatsPerGroup;
     tables_.resize(groups * per_group + 16);
     bias_.resize(groups * 16 + 16);
     float* tables = Aligned(tables_.data());
@@ -515,8 +511,8 @@ class NodeClusterer {
       monitor_->Tick();
       const std::size_t total_changed =
           AssignAndCount(node, iteration > 0, [&](std::size_t begin, std::size_t end) {
-            AssignHamming(Row(node, begin), end - begin, centres[0].data(), k_,
-                          node.labels + begin, nullptr);
+            AssignHamming(Row(node, begin), end - begin, centres[0].data(), k_, node.labels + begin,
+                          nullptr);
           });
       const bool fixed = FixEmptyClusters(node, true, &centres);
       if (iteration > 0 && total_changed == 0 && !fixed) {
@@ -623,9 +619,9 @@ void Validate(const TrainingSet& data, const TrainOptions& options) {
     throw Error(ErrorCode::kInvalidArgument, "TrainOptions.max_iterations must be >= 1");
   }
   if (data.descriptors.size() % kDescriptorBytes != 0) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "TrainingSet.descriptors: size " + std::to_string(data.descriptors.size()) +
-                    " is not a multiple of 32");
+    throw Error(ErrorCode::kInvalidArgument, "TrainingSet.descriptors: size " +
+                                                 std::to_string(data.descriptors.size()) +
+                                                 " is not a multiple of 32");
   }
   if (data.size() == 0) {
     throw Error(ErrorCode::kInvalidArgument, "TrainingSet holds no descriptors");
@@ -659,8 +655,8 @@ const char* ClustererName(Clusterer clusterer) {
 }
 
 Clusterer ParseClusterer(const std::string& name) {
-  for (Clusterer c : {Clusterer::kHbrb, Clusterer::kKMajority, Clusterer::kLocalBrb,
-                      Clusterer::kConsistent}) {
+  for (Clusterer c :
+       {Clusterer::kHbrb, Clusterer::kKMajority, Clusterer::kLocalBrb, Clusterer::kConsistent}) {
     if (name == ClustererName(c)) return c;
   }
   throw Error(ErrorCode::kInvalidArgument,
@@ -872,7 +868,8 @@ TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
   }
   // Words in node-id order; the build node of each.
   std::vector<std::uint32_t> build_of_id(nodes.size(), 0);
-  for (std::size_t id = 1; id < nodes.size(); ++id) build_of_id[new_id[id]] = static_cast<std::uint32_t>(id);
+  for (std::size_t id = 1; id < nodes.size(); ++id)
+    build_of_id[new_id[id]] = static_cast<std::uint32_t>(id);
   std::vector<WordId> word_of_build(nodes.size(), 0);
   std::vector<std::uint32_t> word_record;  // Index in spec.nodes of each word.
   WordId words = 0;
@@ -952,8 +949,8 @@ TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
     }
   }
   const double images = static_cast<double>(data.num_images());
-  const bool idf = options.weighting == WeightingType::kTfIdf ||
-                   options.weighting == WeightingType::kIdf;
+  const bool idf =
+      options.weighting == WeightingType::kTfIdf || options.weighting == WeightingType::kIdf;
   for (NodeRecord& record : spec.nodes) {
     if (!record.is_leaf) continue;
     if (!idf) {

@@ -42,12 +42,11 @@ void AssignReal(const std::uint8_t* descriptors, std::size_t m, const float* tab
 void AssignRealBytes(const std::uint8_t* descriptors, std::size_t m, const float* tables,
                      const float* bias, int k, std::uint8_t* labels, float* best);
 
-// AssignRealBytes (byte_tables) or AssignReal for k <= 16 that skips the members whose labels cannot
-// change: upper[i] bounds the distance (not squared) to the member's centre,
-// lower[i] the distance to every other centre; shifts[c] is how far centre c
-// moved since the bounds were set. A member is recomputed unless
-// upper + shift < lower - shift by a margin far above float rounding, so the
-// labels equal those of the full computation. Returns the members recomputed.
+// AssignRealBytes (byte_tables) or AssignReal for k <= 16 that skips the members whose labels
+// cannot change: upper[i] bounds the distance (not squared) to the member's centre, lower[i] the
+// distance to every other centre; shifts[c] is how far centre c moved since the bounds were set. A
+// member is recomputed unless upper + shift < lower - shift by a margin far above float rounding,
+// so the labels equal those of the full computation. Returns the members recomputed.
 std::size_t AssignRealBounded(const std::uint8_t* descriptors, std::size_t m, bool byte_tables,
                               const float* tables, const float* bias, int k, const float* shifts,
                               std::uint8_t* labels, float* upper, float* lower);

@@ -120,9 +120,9 @@ void BuildByteTables(const float* centroids, int k, float* tables, float* bias) 
   }
 }
 
-__attribute__((target_clones("avx512f", "avx2", "default")))
-void AssignReal(const std::uint8_t* descriptors, std::size_t m, const float* tables,
-                const float* bias, int k, std::uint8_t* labels, float* best) {
+__attribute__((target_clones("avx512f", "avx2", "default"))) void AssignReal(
+    const std::uint8_t* descriptors, std::size_t m, const float* tables, const float* bias, int k,
+    std::uint8_t* labels, float* best) {
   const int groups = LaneGroups(k);
   for (std::size_t i = 0; i < m; ++i) {
     const std::uint8_t* x = descriptors + i * 32;
@@ -156,9 +156,9 @@ void AssignReal(const std::uint8_t* descriptors, std::size_t m, const float* tab
   }
 }
 
-__attribute__((target_clones("avx512f", "avx2", "default")))
-void AssignRealBytes(const std::uint8_t* descriptors, std::size_t m, const float* tables,
-                     const float* bias, int k, std::uint8_t* labels, float* best) {
+__attribute__((target_clones("avx512f", "avx2", "default"))) void AssignRealBytes(
+    const std::uint8_t* descriptors, std::size_t m, const float* tables, const float* bias, int k,
+    std::uint8_t* labels, float* best) {
   const int groups = LaneGroups(k);
   std::size_t i = 0;
   if (groups == 1) {
@@ -195,7 +195,8 @@ void AssignRealBytes(const std::uint8_t* descriptors, std::size_t m, const float
     float best_distance = std::numeric_limits<float>::infinity();
     int best_label = 0;
     for (int g = 0; g < groups; ++g) {
-      const Lanes16* table = reinterpret_cast<const Lanes16*>(tables + g * kByteTableFloatsPerGroup);
+      const Lanes16* table =
+          reinterpret_cast<const Lanes16*>(tables + g * kByteTableFloatsPerGroup);
       Lanes16 a0 = {}, a1 = {};
 #pragma GCC unroll 16
       for (int b = 0; b < 32; b += 2) {
@@ -220,10 +221,10 @@ void AssignRealBytes(const std::uint8_t* descriptors, std::size_t m, const float
   }
 }
 
-__attribute__((target_clones("avx512f", "avx2", "default")))
-std::size_t AssignRealBounded(const std::uint8_t* descriptors, std::size_t m, bool byte_tables,
-                              const float* tables, const float* bias, int k, const float* shifts,
-                              std::uint8_t* labels, float* upper, float* lower) {
+__attribute__((target_clones("avx512f", "avx2", "default"))) std::size_t AssignRealBounded(
+    const std::uint8_t* descriptors, std::size_t m, bool byte_tables, const float* tables,
+    const float* bias, int k, const float* shifts, std::uint8_t* labels, float* upper,
+    float* lower) {
   // Largest and second largest centre shift, for the lower bounds.
   int top = 0;
   for (int c = 1; c < k; ++c) {
@@ -298,9 +299,9 @@ std::size_t AssignRealBounded(const std::uint8_t* descriptors, std::size_t m, bo
   return computed;
 }
 
-__attribute__((target_clones("popcnt", "default")))
-void AssignHamming(const std::uint8_t* descriptors, std::size_t m, const std::uint8_t* centres,
-                   int k, std::uint8_t* labels, std::uint32_t* distances) {
+__attribute__((target_clones("popcnt", "default"))) void AssignHamming(
+    const std::uint8_t* descriptors, std::size_t m, const std::uint8_t* centres, int k,
+    std::uint8_t* labels, std::uint32_t* distances) {
   for (std::size_t i = 0; i < m; ++i) {
     const std::uint8_t* x = descriptors + i * 32;
     const std::uint64_t x0 = Load64(x), x1 = Load64(x + 8), x2 = Load64(x + 16),
@@ -322,9 +323,9 @@ void AssignHamming(const std::uint8_t* descriptors, std::size_t m, const std::ui
   }
 }
 
-__attribute__((target_clones("popcnt", "default")))
-void HammingToPoint(const std::uint8_t* descriptors, std::size_t m, const std::uint8_t* point,
-                    std::uint32_t* distances) {
+__attribute__((target_clones("popcnt", "default"))) void HammingToPoint(
+    const std::uint8_t* descriptors, std::size_t m, const std::uint8_t* point,
+    std::uint32_t* distances) {
   const std::uint64_t y0 = Load64(point), y1 = Load64(point + 8), y2 = Load64(point + 16),
                       y3 = Load64(point + 24);
   for (std::size_t i = 0; i < m; ++i) {
@@ -356,7 +357,8 @@ void AccumulateBits(const std::uint8_t* descriptors, std::size_t m, const std::u
       std::uint32_t* out = counts + static_cast<std::size_t>(c) * 256;
       for (int b = 0; b < 32; ++b) {
         const std::uint64_t v = packed[c][b];
-        for (int j = 0; j < 8; ++j) out[8 * b + j] += static_cast<std::uint32_t>((v >> (8 * j)) & 0xFF);
+        for (int j = 0; j < 8; ++j)
+          out[8 * b + j] += static_cast<std::uint32_t>((v >> (8 * j)) & 0xFF);
       }
     }
   }
@@ -393,13 +395,15 @@ std::size_t UpdateBitsForChanged(const std::uint8_t* descriptors, std::size_t m,
       if (touched_add[c] != 0) {
         for (int b = 0; b < 32; ++b) {
           const std::uint64_t v = added[c][b];
-          for (int j = 0; j < 8; ++j) out[8 * b + j] += static_cast<std::uint32_t>((v >> (8 * j)) & 0xFF);
+          for (int j = 0; j < 8; ++j)
+            out[8 * b + j] += static_cast<std::uint32_t>((v >> (8 * j)) & 0xFF);
         }
       }
       if (touched_remove[c] != 0) {
         for (int b = 0; b < 32; ++b) {
           const std::uint64_t v = removed[c][b];
-          for (int j = 0; j < 8; ++j) out[8 * b + j] -= static_cast<std::uint32_t>((v >> (8 * j)) & 0xFF);
+          for (int j = 0; j < 8; ++j)
+            out[8 * b + j] -= static_cast<std::uint32_t>((v >> (8 * j)) & 0xFF);
         }
       }
     }

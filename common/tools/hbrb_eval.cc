@@ -117,16 +117,15 @@ int main(int argc, char** argv) {
     std::vector<std::string> images = hbrb::ListImages(args.at("--images"));
     const long limit = Number(args, "--limit", 0);
     if (limit > 0 && images.size() > static_cast<std::size_t>(limit)) images.resize(limit);
-    const std::vector<std::string> distractors =
-        args.count("--distractors") ? hbrb::ListImages(args.at("--distractors"))
-                                    : std::vector<std::string>{};
+    const std::vector<std::string> distractors = args.count("--distractors")
+                                                     ? hbrb::ListImages(args.at("--distractors"))
+                                                     : std::vector<std::string>{};
     std::cerr << "preparing " << images.size() << " held-out images, their revisits and "
               << distractors.size() << " distractors...\n";
     const hbrb::EvalSet set = hbrb::PrepareEvalSet(images, distractors, options);
     std::cerr << set.originals.num_images() << " images, " << set.originals.size()
               << " descriptors, " << set.true_pairs.size() << " true pairs, "
-              << set.random_pairs.size() << " random pairs (" << Fixed(set.seconds, 1)
-              << " s)\n";
+              << set.random_pairs.size() << " random pairs (" << Fixed(set.seconds, 1) << " s)\n";
 
     struct Row {
       std::string name, clusterer;
@@ -161,7 +160,8 @@ int main(int argc, char** argv) {
       return Fixed(std::strtod(it->second.c_str(), nullptr) * scale, digits);
     };
     std::cout << "| vocabulary | clusterer | L | train s | peak MB | words | dead % | distortion "
-                 "| mismatch % | entropy | word rep | word coll | FV rep | FV coll | R@1 | R@5 | R@10 | MRR |\n"
+                 "| mismatch % | entropy | word rep | word coll | FV rep | FV coll | R@1 | R@5 | "
+                 "R@10 | MRR |\n"
               << "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for (const Row& row : rows) {
       const hbrb::EvalResult& r = row.result;
@@ -169,18 +169,18 @@ int main(int argc, char** argv) {
       std::cout << "| " << row.name << " | " << row.clusterer << " | " << row.L << " | "
                 << stat(row, "clustering_seconds", 1, 2) << " | "
                 << stat(row, "peak_rss_bytes", 1.0 / 1048576.0, 0) << " | " << r.words << " | "
-                << Fixed(100.0 * r.dead_words / r.words, 2) << " | "
-                << Fixed(r.mean_distortion, 2) << " | " << stat(row, "mismatch_share", 100, 2)
-                << " | " << Fixed(r.occupancy_entropy_bits, 2) << " | "
-                << Fixed(r.word_repeatability, 4) << " | " << Fixed(r.word_collision, 5)
-                << " | "
+                << Fixed(100.0 * r.dead_words / r.words, 2) << " | " << Fixed(r.mean_distortion, 2)
+                << " | " << stat(row, "mismatch_share", 100, 2) << " | "
+                << Fixed(r.occupancy_entropy_bits, 2) << " | " << Fixed(r.word_repeatability, 4)
+                << " | " << Fixed(r.word_collision, 5) << " | "
                 << (has_fv ? Fixed(r.level_repeatability[r.fv_depth - 1], 4) : std::string("-"))
                 << " | "
                 << (has_fv ? Fixed(r.level_collision[r.fv_depth - 1], 5) : std::string("-"))
                 << " | " << Fixed(r.recall_at_1, 3) << " | " << Fixed(r.recall_at_5, 3) << " | "
                 << Fixed(r.recall_at_10, 3) << " | " << Fixed(r.mrr, 4) << " |\n";
     }
-    std::cout << "\n" << (rows.empty() ? 0 : rows[0].result.true_pairs) << " true pairs, "
+    std::cout << "\n"
+              << (rows.empty() ? 0 : rows[0].result.true_pairs) << " true pairs, "
               << (rows.empty() ? 0 : rows[0].result.random_pairs) << " random pairs, "
               << (rows.empty() ? 0 : rows[0].result.queries) << " queries against "
               << (rows.empty() ? 0 : rows[0].result.database) << " database images.\n";

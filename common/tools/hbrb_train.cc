@@ -19,7 +19,8 @@
 
 namespace {
 
-constexpr const char* kUsage = R"(usage: hbrb_train [--images DIR_OR_LIST...] [--descriptors FILE...] -o OUT [options]
+constexpr const char* kUsage =
+    R"(usage: hbrb_train [--images DIR_OR_LIST...] [--descriptors FILE...] -o OUT [options]
 
 inputs (at least one):
   --images DIR_OR_LIST...    image folders (searched recursively) or list files
@@ -197,12 +198,11 @@ int main(int argc, char** argv) {
     if (args.Has("--images")) {
       const std::vector<std::string> paths = hbrb::ListImages(args.values.at("--images"));
       hbrb::ExtractionReport report;
-      data = hbrb::ExtractTrainingSet(paths, orb, options.threads, &report,
-                                      [&](std::size_t done, std::size_t total) {
-                                        line.Show("extracting ORB " + Bar(double(done) / total) +
-                                                  " " + std::to_string(done) + "/" +
-                                                  std::to_string(total) + " images");
-                                      });
+      data = hbrb::ExtractTrainingSet(
+          paths, orb, options.threads, &report, [&](std::size_t done, std::size_t total) {
+            line.Show("extracting ORB " + Bar(double(done) / total) + " " + std::to_string(done) +
+                      "/" + std::to_string(total) + " images");
+          });
       line.Done();
       extraction_seconds = report.seconds;
       for (const std::string& skipped : report.skipped) {
@@ -211,22 +211,24 @@ int main(int argc, char** argv) {
       if (!quiet) {
         std::cerr << "images: " << report.images_listed << " listed, " << report.images_used
                   << " used, " << report.skipped.size() << " unreadable, "
-                  << report.images_without_features << " without features; "
-                  << report.descriptors << " descriptors in " << report.seconds << " s\n";
+                  << report.images_without_features << " without features; " << report.descriptors
+                  << " descriptors in " << report.seconds << " s\n";
       }
     }
-    for (const std::string& file : args.Has("--descriptors") ? args.values.at("--descriptors")
-                                                             : std::vector<std::string>{}) {
+    for (const std::string& file :
+         args.Has("--descriptors") ? args.values.at("--descriptors") : std::vector<std::string>{}) {
       hbrb::TrainingSet more = hbrb::ReadDescriptorFile(file);
-      if (!quiet) std::cerr << file << ": " << more.num_images() << " images, " << more.size()
-                            << " descriptors\n";
+      if (!quiet)
+        std::cerr << file << ": " << more.num_images() << " images, " << more.size()
+                  << " descriptors\n";
       if (data.size() == 0) {
         data = std::move(more);
       } else {
         hbrb::AppendTrainingSet(&data, more);
       }
     }
-    if (data.size() == 0) throw hbrb::Error(hbrb::ErrorCode::kInvalidArgument, "no descriptors to train on");
+    if (data.size() == 0)
+      throw hbrb::Error(hbrb::ErrorCode::kInvalidArgument, "no descriptors to train on");
     if (args.Has("--save-descriptors")) {
       hbrb::WriteDescriptorFile(args.Get("--save-descriptors", ""), data);
     }
@@ -236,13 +238,13 @@ int main(int argc, char** argv) {
       const double fraction =
           p.descriptors_total == 0 ? 0 : double(p.descriptors_processed) / p.descriptors_total;
       char text[200];
-      std::snprintf(text, sizeof(text), "%s level %d %s %zu nodes, %.1f s elapsed%s",
-                    p.stage.c_str(), p.level, Bar(fraction).c_str(), p.nodes_done,
-                    p.elapsed_seconds,
-                    p.remaining_seconds >= 0
-                        ? (", ~" + std::to_string(static_cast<int>(p.remaining_seconds + 0.5)) +
-                           " s left").c_str()
-                        : "");
+      std::snprintf(
+          text, sizeof(text), "%s level %d %s %zu nodes, %.1f s elapsed%s", p.stage.c_str(),
+          p.level, Bar(fraction).c_str(), p.nodes_done, p.elapsed_seconds,
+          p.remaining_seconds >= 0
+              ? (", ~" + std::to_string(static_cast<int>(p.remaining_seconds + 0.5)) + " s left")
+                    .c_str()
+              : "");
       line.Show(text);
     };
     const std::size_t images = data.num_images();

@@ -91,7 +91,8 @@ void Train(benchmark::State& state, const TrainingSet* set, int L) {
     peak = bench::PeakRssBytes();
     state.SetIterationTime(stats.clustering_seconds);
     state.counters["peak_rss_MB"] = static_cast<double>(peak) / 1048576.0;
-    state.counters["rss_above_start_MB"] = static_cast<double>(peak - std::min(peak, base)) / 1048576.0;
+    state.counters["rss_above_start_MB"] =
+        static_cast<double>(peak - std::min(peak, base)) / 1048576.0;
     state.counters["rss_budget_MB"] =
         (64.0 * set->size() + result.vocabulary->memory_bytes() + 200.0 * 1048576.0) / 1048576.0;
   }
@@ -113,9 +114,7 @@ BENCHMARK(BM_TrainK10L4_270k)
     ->Iterations(1)
     ->Unit(benchmark::kMillisecond);
 
-void BM_TrainK10L6_All(benchmark::State& state) {
-  Train(state, CachedSet("train", 0), 6);
-}
+void BM_TrainK10L6_All(benchmark::State& state) { Train(state, CachedSet("train", 0), 6); }
 BENCHMARK(BM_TrainK10L6_All)
     ->ArgName("clusterer")
     ->DenseRange(0, 3)

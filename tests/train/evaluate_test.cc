@@ -1,7 +1,8 @@
 // Tests of the vocabulary evaluation.
+#include "hbrb/evaluate.h"
+
 #include <gtest/gtest.h>
 
-#include "hbrb/evaluate.h"
 #include "hbrb/features.h"
 #include "hbrb/train.h"
 #include "test_support.h"

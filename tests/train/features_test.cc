@@ -1,4 +1,6 @@
 // Tests of ORB extraction, image lists and descriptor files.
+#include "hbrb/features.h"
+
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -8,7 +10,6 @@
 
 #include "hbrb/descriptor_file.h"
 #include "hbrb/error.h"
-#include "hbrb/features.h"
 #include "hbrb/io.h"
 #include "test_support.h"
 
@@ -56,8 +57,9 @@ TEST(DescriptorFile, CorruptFilesGiveClearErrors) {
 
   std::vector<std::uint8_t> flipped = good;
   flipped[good.size() - 40] ^= 0x10;  // A descriptor byte.
-  EXPECT_EQ(CodeOf([&] { ParseDescriptorFile(flipped.data(), flipped.size(), "x.desc"); }, &message),
-            ErrorCode::kCorrupt);
+  EXPECT_EQ(
+      CodeOf([&] { ParseDescriptorFile(flipped.data(), flipped.size(), "x.desc"); }, &message),
+      ErrorCode::kCorrupt);
   EXPECT_NE(message.find("x.desc"), std::string::npos) << message;
   EXPECT_NE(message.find("checksum"), std::string::npos) << message;
 
@@ -75,8 +77,9 @@ TEST(DescriptorFile, CorruptFilesGiveClearErrors) {
 
   testing::TempDir dir;
   const std::string path = (dir.path() / "broken.desc").string();
-  std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(flipped.data()),
-                                              static_cast<std::streamsize>(flipped.size()));
+  std::ofstream(path, std::ios::binary)
+      .write(reinterpret_cast<const char*>(flipped.data()),
+             static_cast<std::streamsize>(flipped.size()));
   EXPECT_EQ(CodeOf([&] { ReadDescriptorFile(path); }, &message), ErrorCode::kCorrupt);
   EXPECT_NE(message.find(path), std::string::npos) << message;
 }

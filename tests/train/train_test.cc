@@ -1,4 +1,6 @@
 // Tests of the vocabulary trainer.
+#include "hbrb/train.h"
+
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -11,7 +13,6 @@
 
 #include "hbrb/error.h"
 #include "hbrb/features.h"
-#include "hbrb/train.h"
 #include "test_support.h"
 
 namespace hbrb {
@@ -20,7 +21,9 @@ namespace {
 constexpr Clusterer kAllClusterers[] = {Clusterer::kHbrb, Clusterer::kKMajority,
                                         Clusterer::kLocalBrb, Clusterer::kConsistent};
 
-void FlipBit(std::uint8_t* d, int bit) { d[bit / 8] ^= static_cast<std::uint8_t>(1u << (7 - bit % 8)); }
+void FlipBit(std::uint8_t* d, int bit) {
+  d[bit / 8] ^= static_cast<std::uint8_t>(1u << (7 - bit % 8));
+}
 
 // `clusters` random centres, `per_cluster` members each with `flips` random
 // bits flipped; one image per member. truth[i] is the cluster of member i.
@@ -216,7 +219,8 @@ TEST(Train, ConsistentHasNoMismatchAndNoDeadWords) {
   result.vocabulary->Quantize(set.descriptors.data(), set.size(), words.data());
   hbrb.vocabulary->Quantize(set.descriptors.data(), set.size(), words.data());
   std::size_t hbrb_mismatched = 0;
-  for (std::size_t i = 0; i < set.size(); ++i) hbrb_mismatched += words[i] != hbrb.training_words[i];
+  for (std::size_t i = 0; i < set.size(); ++i)
+    hbrb_mismatched += words[i] != hbrb.training_words[i];
   EXPECT_EQ(hbrb_mismatched, hbrb.stats.mismatched);
 }
 
