@@ -1,10 +1,14 @@
 // Compiled with AVX-512 F/VL/BW/VPOPCNTDQ; called only where the CPU has them.
 // GCC 12 reports its own _mm512_undefined_* helpers as uninitialised.
+#if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wuninitialized"
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 #include <immintrin.h>
+#if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic pop
+#endif
 
 #include "kernels.h"
 
