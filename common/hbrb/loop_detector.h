@@ -79,7 +79,7 @@ struct LoopResult {
   LoopStatus status = LoopStatus::kNoCandidate;  // Outcome.
   EntryId query_id = 0;          // Id the frame got (when added) or would have got.
   bool added = false;            // The frame was added to the database.
-  // Raw retrieval: the best candidate outside the exclusion, if any.
+  // Raw retrieval: the best database result outside the exclusion, if any.
   std::optional<EntryId> top_entry;  // Its id.
   double top_score = 0;          // Its raw score.
   double prior_score = 0;        // Score of the query against the previous frame (0 if none).
@@ -171,11 +171,11 @@ GeometryResult VerifyGeometry(const IndexedFrame& query, const IndexedFrame& mat
                               const GeometryOptions& options);
 
 // The detector. Detect serialises on an internal mutex (one writer; other
-// readers of the database may run concurrently). The database holds the
-// entries (ids, vectors, metadata); loop candidates are the entries whose
-// frames the detector holds (added through Detect or AttachGeometry), scored
-// through the detector's own inverted index of them, with the same scores as
-// Database::Query. Entries erased from the database stop being candidates.
+// readers of the database may run concurrently). Candidates come from
+// Database::Query; the detector keeps the geometry (keypoints, descriptors,
+// FeatureVector) of the frames added through Detect or AttachGeometry, and an
+// entry without geometry (added to the database by others, or recovered from
+// disk before AttachGeometry) fails the geometric check as a match.
 class LoopDetector {
  public:
   // Uses `database` when given (it must belong to `vocabulary`: same checksum
@@ -193,9 +193,9 @@ class LoopDetector {
   // geometric check is on.
   LoopResult Detect(const Frame& frame, bool add = true);
 
-  // Makes an entry already in the database (e.g. one recovered from disk) a
-  // candidate with this frame's geometry (replacing any it had). Throws Error
-  // (kNotFound) when there is no such entry, (kInvalidArgument) as Detect.
+  // Stores the geometry of an entry already in the database (e.g. one
+  // recovered from disk), replacing any it had. Throws Error (kNotFound) when
+  // there is no such entry, (kInvalidArgument) as Detect.
   void AttachGeometry(EntryId id, const Frame& frame);
 
   // Forgets the previous frame and the temporal window (a new sequence).
@@ -207,31 +207,19 @@ class LoopDetector {
   std::size_t frames_with_geometry() const;
 
  private:
-  struct Posting {
-    EntryId entry;
-    double value;
-  };
   struct StoredFrame {
     IndexedFrame indexed;
-    BowVector bow;
     std::optional<double> timestamp;
   };
 
   IndexedFrame Index(const Frame& frame, BowVector* bow) const;
-  void StoreLocked(EntryId id, BowVector bow, IndexedFrame indexed,
-                   std::optional<double> timestamp);
-  // Stored frames with id < max_id sharing a word with `bow`, best first (ties
-  // by id), at most `max_results`, scoring at least `min_score`.
-  std::vector<std::pair<EntryId, double>> QueryLocked(const BowVector& bow, EntryId max_id);
+  void StoreLocked(EntryId id, IndexedFrame indexed, std::optional<double> timestamp);
 
   const VocabularyPtr vocabulary_;
   const LoopDetectorOptions options_;
   const std::shared_ptr<Database> database_;
   mutable std::mutex mutex_;
   std::unordered_map<EntryId, StoredFrame> frames_;
-  std::vector<std::vector<Posting>> postings_;  // By word id.
-  std::vector<double> accumulator_;             // Scratch of QueryLocked, by entry id.
-  std::vector<std::uint8_t> touched_;           // Scratch: accumulator_ entry in use.
   std::optional<BowVector> previous_;
   TemporalConsistency consistency_;
 };

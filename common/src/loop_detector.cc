@@ -272,7 +272,6 @@ LoopDetector::LoopDetector(VocabularyPtr vocabulary, const LoopDetectorOptions& 
                     std::to_string(database_->vocabulary_checksum()) + ", vocabulary " +
                     std::to_string(vocabulary_->checksum()) + ")");
   }
-  postings_.resize(vocabulary_->num_words());
 }
 
 IndexedFrame LoopDetector::Index(const Frame& frame, BowVector* bow) const {
@@ -283,82 +282,9 @@ IndexedFrame LoopDetector::Index(const Frame& frame, BowVector* bow) const {
   return indexed;
 }
 
-void LoopDetector::StoreLocked(EntryId id, BowVector bow, IndexedFrame indexed,
+void LoopDetector::StoreLocked(EntryId id, IndexedFrame indexed,
                                std::optional<double> timestamp) {
-  auto existing = frames_.find(id);
-  if (existing != frames_.end()) {
-    for (const BowEntry& word : existing->second.bow) {
-      std::erase_if(postings_[word.word], [id](const Posting& p) { return p.entry == id; });
-    }
-  }
-  for (const BowEntry& word : bow) postings_[word.word].push_back(Posting{id, word.value});
-  frames_[id] = StoredFrame{std::move(indexed), std::move(bow), timestamp};
-}
-
-std::vector<std::pair<EntryId, double>> LoopDetector::QueryLocked(const BowVector& bow,
-                                                                  EntryId max_id) {
-  std::vector<EntryId> touched;
-  // The terms of hbrb::Score, summed per entry in the same (increasing word) order.
-  auto accumulate = [&](auto term) {
-    for (const BowEntry& word : bow) {
-      if (word.word >= postings_.size()) continue;
-      for (const Posting& posting : postings_[word.word]) {
-        if (posting.entry >= max_id) continue;
-        if (posting.entry >= accumulator_.size()) {
-          accumulator_.resize(posting.entry + 1, 0.0);
-          touched_.resize(posting.entry + 1, 0);
-        }
-        if (!touched_[posting.entry]) {
-          touched_[posting.entry] = 1;
-          touched.push_back(posting.entry);
-        }
-        accumulator_[posting.entry] += term(word.value, posting.value);
-      }
-    }
-  };
-  switch (vocabulary_->scoring()) {
-    case ScoringType::kL1:
-      accumulate([](double v, double w) { return std::fabs(v - w) - std::fabs(v) - std::fabs(w); });
-      break;
-    case ScoringType::kL2:
-    case ScoringType::kDotProduct:
-      accumulate([](double v, double w) { return v * w; });
-      break;
-    case ScoringType::kChiSquare:
-      accumulate([](double v, double w) { return v + w != 0.0 ? v * w / (v + w) : 0.0; });
-      break;
-    case ScoringType::kBhattacharyya:
-      accumulate([](double v, double w) { return std::sqrt(v * w); });
-      break;
-    case ScoringType::kKL:
-      break;
-  }
-  std::vector<std::pair<EntryId, double>> scored;
-  scored.reserve(touched.size());
-  for (EntryId id : touched) {
-    const double sum = accumulator_[id];
-    accumulator_[id] = 0;
-    touched_[id] = 0;
-    double score = sum;
-    switch (vocabulary_->scoring()) {
-      case ScoringType::kL1: score = -sum / 2.0; break;
-      case ScoringType::kL2: score = sum >= 1 ? 1.0 : 1.0 - std::sqrt(1.0 - sum); break;
-      case ScoringType::kChiSquare: score = 2.0 * sum; break;
-      default: break;
-    }
-    if (score >= options_.min_score) scored.emplace_back(id, score);
-  }
-  auto better = [](const std::pair<EntryId, double>& a, const std::pair<EntryId, double>& b) {
-    if (a.second != b.second) return a.second > b.second;
-    return a.first < b.first;
-  };
-  std::sort(scored.begin(), scored.end(), better);
-  std::vector<std::pair<EntryId, double>> results;
-  for (const auto& candidate : scored) {
-    if (results.size() == options_.max_results) break;
-    if (database_->Contains(candidate.first)) results.push_back(candidate);
-  }
-  return results;
+  frames_[id] = StoredFrame{std::move(indexed), timestamp};
 }
 
 LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
@@ -379,17 +305,20 @@ LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
       metadata.timestamp = frame.timestamp.value_or(0);
       result.query_id = database_->Add(bow, std::move(metadata));
       result.added = true;
-      StoreLocked(result.query_id, std::move(bow), std::move(indexed), frame.timestamp);
+      StoreLocked(result.query_id, std::move(indexed), frame.timestamp);
     }
     return result;
   };
 
   if (result.query_id <= options_.recent_exclusion) return finish(LoopStatus::kTooEarly);
-  const std::vector<std::pair<EntryId, double>> found =
-      QueryLocked(bow, result.query_id - options_.recent_exclusion);
+  DatabaseQueryOptions query;
+  query.max_results = options_.max_results;
+  query.max_id = result.query_id - options_.recent_exclusion;
+  query.min_score = options_.min_score;
+  const std::vector<DatabaseQueryResult> found = database_->Query(bow, query);
   if (found.empty()) return finish(LoopStatus::kNoCandidate);
-  result.top_entry = found.front().first;
-  result.top_score = found.front().second;
+  result.top_entry = found.front().entry;
+  result.top_score = found.front().score;
 
   double divisor = 1;
   if (options_.normalize_scores) {
@@ -399,36 +328,40 @@ LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
     divisor = result.prior_score;
   }
   std::vector<std::pair<EntryId, double>> candidates;
-  for (const auto& [entry, score] : found) {
-    const double normalized = score / divisor;
-    if (normalized >= options_.min_normalized_score) candidates.emplace_back(entry, normalized);
+  for (const DatabaseQueryResult& r : found) {
+    const double normalized = r.score / divisor;
+    if (normalized >= options_.min_normalized_score) candidates.emplace_back(r.entry, normalized);
   }
   const std::vector<Island> islands =
       ComputeIslands(std::move(candidates), options_.island_gap, options_.min_island_size);
   if (islands.empty()) return finish(LoopStatus::kNoCandidate);
 
   const Island& best = islands.front();
-  const StoredFrame& stored = frames_.at(best.best);
   result.match = best.best;
   result.normalized_score = best.best_score;
   result.score = best.best_score * divisor;
-  for (const auto& [entry, score] : found) {
-    if (entry == best.best) result.score = score;
+  const auto stored = frames_.find(best.best);
+  for (const DatabaseQueryResult& r : found) {
+    if (r.entry != best.best) continue;
+    result.score = r.score;
+    result.match_timestamp =
+        stored != frames_.end() ? stored->second.timestamp : r.metadata.timestamp;
   }
   result.island_first = best.first;
   result.island_last = best.last;
   result.island_score = best.score;
-  result.match_timestamp = stored.timestamp;
   result.consistent_queries = consistency_.Update(result.query_id, best.first, best.last);
   if (result.consistent_queries < options_.temporal_consistency) {
     return finish(LoopStatus::kNotConsistent);
   }
   if (!options_.verify_geometry) return finish(LoopStatus::kLoop);
-  if (stored.indexed.frame.keypoints.size() * kDescriptorBytes !=
-      stored.indexed.frame.descriptors.size()) {
+  if (stored == frames_.end() || stored->second.indexed.frame.keypoints.size() *
+                                         kDescriptorBytes !=
+                                     stored->second.indexed.frame.descriptors.size()) {
     return finish(LoopStatus::kFailedGeometry);
   }
-  const GeometryResult geometry = VerifyGeometry(indexed, stored.indexed, options_.geometry);
+  const GeometryResult geometry =
+      VerifyGeometry(indexed, stored->second.indexed, options_.geometry);
   result.matches = geometry.matches;
   result.inliers = geometry.inliers;
   result.fundamental = geometry.fundamental;
@@ -443,7 +376,7 @@ void LoopDetector::AttachGeometry(EntryId id, const Frame& frame) {
   BowVector bow;
   IndexedFrame indexed = Index(frame, &bow);
   std::lock_guard lock(mutex_);
-  StoreLocked(id, std::move(bow), std::move(indexed), frame.timestamp);
+  StoreLocked(id, std::move(indexed), frame.timestamp);
 }
 
 void LoopDetector::ResetSequence() {
