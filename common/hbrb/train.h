@@ -103,11 +103,12 @@ struct TrainStats {
   std::size_t words = 0;              // Leaves.
   std::size_t dead_words = 0;         // Words no training descriptor reaches at query time.
   std::size_t zero_weight_words = 0;  // Words of weight 0 (dead, or in every image).
-  std::size_t mismatched = 0;      // Descriptors whose query-time word is not their training word.
-  double clustering_seconds = 0;   // Building the tree.
-  double weighting_seconds = 0;    // Quantising the training set and setting idf.
-  double total_seconds = 0;        // The whole call.
-  std::size_t peak_rss_bytes = 0;  // Peak resident memory of the process at the end.
+  std::size_t mismatched = 0;     // Descriptors whose query-time word is not their training word.
+  double clustering_seconds = 0;  // Building the tree.
+  double clustering_cpu_seconds = 0;  // Process CPU time (all threads) while building.
+  double weighting_seconds = 0;       // Quantising the training set and setting idf.
+  double total_seconds = 0;           // The whole call.
+  std::size_t peak_rss_bytes = 0;     // Peak resident memory of the process at the end.
   double mean_distortion =
       0;  // Mean Hamming distance of training descriptors to their query-time word.
 };

@@ -693,6 +693,17 @@ Descriptor BinarizeCentroid(const float* centroid) {
   return d;
 }
 
+namespace {
+
+double ProcessCpuSeconds() {
+  struct rusage usage {};
+  getrusage(RUSAGE_SELF, &usage);
+  return static_cast<double>(usage.ru_utime.tv_sec + usage.ru_stime.tv_sec) +
+         1e-6 * static_cast<double>(usage.ru_utime.tv_usec + usage.ru_stime.tv_usec);
+}
+
+}  // namespace
+
 std::size_t PeakResidentBytes() {
   struct rusage usage {};
   getrusage(RUSAGE_SELF, &usage);
@@ -706,6 +717,7 @@ TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
   const int k = options.k;
   const int L = options.L;
   Monitor monitor(callbacks, n * static_cast<std::size_t>(L));
+  const double cpu_start = ProcessCpuSeconds();
   WorkerPool pool(options.threads);
   TrainResult result;
   result.stats.descriptors = n;
@@ -881,6 +893,7 @@ TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
     ++words;
   }
   result.stats.clustering_seconds = monitor.Seconds();
+  result.stats.clustering_cpu_seconds = ProcessCpuSeconds() - cpu_start;
   result.stats.nodes = nodes.size();
   result.stats.words = words;
 

@@ -143,8 +143,9 @@ int main(int argc, char** argv) {
       if (stats_file) {
         std::stringstream text;
         text << stats_file.rdbuf();
-        for (const char* key : {"clusterer", "mismatch_share", "clustering_seconds",
-                                "total_seconds", "peak_rss_bytes", "dead_words"}) {
+        for (const char* key :
+             {"clusterer", "mismatch_share", "clustering_seconds", "clustering_cpu_seconds",
+              "total_seconds", "peak_rss_bytes", "dead_words"}) {
           if (auto v = JsonValue(text.str(), key)) row.stats[key] = *v;
         }
       }
@@ -159,15 +160,17 @@ int main(int argc, char** argv) {
       if (it == row.stats.end()) return std::string("-");
       return Fixed(std::strtod(it->second.c_str(), nullptr) * scale, digits);
     };
-    std::cout << "| vocabulary | clusterer | L | train s | peak MB | words | dead % | distortion "
+    std::cout << "| vocabulary | clusterer | L | train s | train CPU s | peak MB | words | dead % "
+                 "| distortion "
                  "| mismatch % | entropy | word rep | word coll | FV rep | FV coll | R@1 | R@5 | "
                  "R@10 | MRR |\n"
-              << "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+              << "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for (const Row& row : rows) {
       const hbrb::EvalResult& r = row.result;
       const bool has_fv = r.fv_depth >= 1;
       std::cout << "| " << row.name << " | " << row.clusterer << " | " << row.L << " | "
                 << stat(row, "clustering_seconds", 1, 2) << " | "
+                << stat(row, "clustering_cpu_seconds", 1, 2) << " | "
                 << stat(row, "peak_rss_bytes", 1.0 / 1048576.0, 0) << " | " << r.words << " | "
                 << Fixed(100.0 * r.dead_words / r.words, 2) << " | " << Fixed(r.mean_distortion, 2)
                 << " | " << stat(row, "mismatch_share", 100, 2) << " | "
@@ -206,7 +209,8 @@ int main(int argc, char** argv) {
 
     const std::string csv_path = args.count("--csv") ? args.at("--csv").back() : "hbrb_eval.csv";
     std::ofstream csv(csv_path);
-    csv << "vocabulary,clusterer,L,clustering_seconds,total_train_seconds,peak_rss_bytes,words,"
+    csv << "vocabulary,clusterer,L,clustering_seconds,clustering_cpu_seconds,total_train_seconds,"
+           "peak_rss_bytes,words,"
            "dead_words,dead_share,mean_distortion,mismatch_share,occupancy_entropy_bits,"
            "unused_word_share,word_repeatability,word_collision,fv_depth,fv_repeatability,"
            "fv_collision,recall_at_1,recall_at_5,recall_at_10,mrr,true_pairs,random_pairs,"
@@ -221,11 +225,12 @@ int main(int argc, char** argv) {
         return it == row.stats.end() ? std::string() : it->second;
       };
       csv << row.name << "," << row.clusterer << "," << row.L << "," << raw("clustering_seconds")
-          << "," << raw("total_seconds") << "," << raw("peak_rss_bytes") << "," << r.words << ","
-          << r.dead_words << "," << double(r.dead_words) / r.words << "," << r.mean_distortion
-          << "," << raw("mismatch_share") << "," << r.occupancy_entropy_bits << ","
-          << r.unused_word_share << "," << r.word_repeatability << "," << r.word_collision << ","
-          << r.fv_depth << "," << (has_fv ? r.level_repeatability[r.fv_depth - 1] : 1.0) << ","
+          << "," << raw("clustering_cpu_seconds") << "," << raw("total_seconds") << ","
+          << raw("peak_rss_bytes") << "," << r.words << "," << r.dead_words << ","
+          << double(r.dead_words) / r.words << "," << r.mean_distortion << ","
+          << raw("mismatch_share") << "," << r.occupancy_entropy_bits << "," << r.unused_word_share
+          << "," << r.word_repeatability << "," << r.word_collision << "," << r.fv_depth << ","
+          << (has_fv ? r.level_repeatability[r.fv_depth - 1] : 1.0) << ","
           << (has_fv ? r.level_collision[r.fv_depth - 1] : 1.0) << "," << r.recall_at_1 << ","
           << r.recall_at_5 << "," << r.recall_at_10 << "," << r.mrr << "," << r.true_pairs << ","
           << r.random_pairs << "," << r.queries << "," << r.database;

@@ -271,6 +271,7 @@ int main(int argc, char** argv) {
            << "  \"training_distortion\": " << s.mean_distortion << ",\n"
            << "  \"extraction_seconds\": " << extraction_seconds << ",\n"
            << "  \"clustering_seconds\": " << s.clustering_seconds << ",\n"
+           << "  \"clustering_cpu_seconds\": " << s.clustering_cpu_seconds << ",\n"
            << "  \"weighting_seconds\": " << s.weighting_seconds << ",\n"
            << "  \"total_seconds\": " << total_seconds << ",\n"
            << "  \"peak_rss_bytes\": " << peak << "\n}\n";
