@@ -11,8 +11,9 @@ namespace hbrb::client {
 // name, or the file itself; throws Error (kNotFound) when there are none.
 std::vector<std::string> ListImageFiles(const std::string& path);
 
-// ORB descriptors of an image (OpenCV ORB with the HBRB reference settings),
-// packed N x 32. Throws Error (kNotFound / kCorrupt) naming the file.
+// ORB descriptors of an image, extracted as hbrb_train extracts them
+// (hbrb::ExtractOrbFromFile, the HBRB reference settings), packed N x 32.
+// Throws Error (kNotFound / kCorrupt) naming the file.
 std::vector<std::uint8_t> ImageDescriptors(const std::string& path, int max_features = 1000);
 
 }  // namespace hbrb::client

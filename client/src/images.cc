@@ -2,10 +2,9 @@
 
 #include <algorithm>
 #include <filesystem>
-#include <opencv2/features2d.hpp>
-#include <opencv2/imgcodecs.hpp>
 
 #include "hbrb/error.h"
+#include "hbrb/features.h"
 #include "hbrb_client/client.h"
 
 namespace hbrb::client {
@@ -68,18 +67,9 @@ std::vector<std::string> ListImageFiles(const std::string& path) {
 }
 
 std::vector<std::uint8_t> ImageDescriptors(const std::string& path, int max_features) {
-  std::error_code ec;
-  if (!std::filesystem::exists(path, ec)) {
-    throw Error(ErrorCode::kNotFound, path + ": no such image");
-  }
-  const cv::Mat image = cv::imread(path, cv::IMREAD_GRAYSCALE);
-  if (image.empty()) throw Error(ErrorCode::kCorrupt, path + ": not an image OpenCV can read");
-  cv::Ptr<cv::ORB> orb =
-      cv::ORB::create(max_features, 1.2f, 8, 31, 0, 2, cv::ORB::HARRIS_SCORE, 31, 20);
-  std::vector<cv::KeyPoint> keypoints;
-  cv::Mat descriptors;
-  orb->detectAndCompute(image, cv::noArray(), keypoints, descriptors);
-  return DescriptorsFromMat(descriptors);
+  OrbOptions options;
+  options.max_features = max_features;
+  return ExtractOrbFromFile(path, options).descriptors;
 }
 
 }  // namespace hbrb::client

@@ -4,6 +4,9 @@
 #include <grpcpp/grpcpp.h>
 #include <grpcpp/health_check_service_interface.h>
 #include <spdlog/spdlog.h>
+#include <unistd.h>
+
+#include <filesystem>
 
 #include "hbrb/error.h"
 #include "hbrb/io.h"
@@ -72,6 +75,13 @@ Server::~Server() {
 
 void Server::Start() {
   if (!options_.data_dir.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(options_.data_dir, ec);
+    if (ec || access(options_.data_dir.c_str(), W_OK) != 0) {
+      throw Error(ErrorCode::kIo, "--data-dir " + options_.data_dir +
+                                      ": not a writable directory" +
+                                      (ec ? " (" + ec.message() + ")" : std::string()));
+    }
     const std::size_t loaded = databases_.LoadSnapshots(options_.data_dir);
     if (loaded > 0) spdlog::info("loaded {} databases from {}", loaded, options_.data_dir);
   }
