@@ -30,18 +30,18 @@ struct Frame {
 };
 
 struct GeometryOptions {
-  int levelsup = 2;                  // FeatureVector level: features match within these nodes.
-  int max_hamming = 50;              // Largest Hamming distance of an accepted match.
-  double ratio = 0.75;               // Best distance must be below ratio x the second best.
-  bool check_orientation = true;     // Keep matches in the 3 dominant angle-difference bins.
-  int orientation_bins = 30;         // Bins of the angle-difference histogram (360 / bins deg).
-  std::size_t min_inliers = 12;      // RANSAC inliers needed to accept a loop.
+  int levelsup = 2;               // FeatureVector level: features match within these nodes.
+  int max_hamming = 50;           // Largest Hamming distance of an accepted match.
+  double ratio = 0.75;            // Best distance must be below ratio x the second best.
+  bool check_orientation = true;  // Keep matches in the 3 dominant angle-difference bins.
+  int orientation_bins = 30;      // Bins of the angle-difference histogram (360 / bins deg).
+  std::size_t min_inliers = 12;   // RANSAC inliers needed to accept a loop.
   // Share of the putative matches that must be inliers: with hundreds of
   // matches, 12 chance inliers are likely; true revisits keep well over half.
   double min_inlier_ratio = 0.25;
-  double ransac_threshold = 2.0;     // Largest epipolar distance of an inlier, pixels.
-  double ransac_confidence = 0.99;   // RANSAC confidence.
-  int ransac_max_iterations = 500;   // RANSAC iteration cap.
+  double ransac_threshold = 2.0;    // Largest epipolar distance of an inlier, pixels.
+  double ransac_confidence = 0.99;  // RANSAC confidence.
+  int ransac_max_iterations = 500;  // RANSAC iteration cap.
 };
 
 // Defaults follow DLoopDetector (algorithm.md section 5).
@@ -50,18 +50,18 @@ struct LoopDetectorOptions {
   // recent_exclusion) are never candidates; a query before any entry is that
   // far back is answered kTooEarly.
   std::size_t recent_exclusion = 20;
-  std::size_t max_results = 50;        // Database results considered per query.
-  double min_score = 0;                // Raw scores below this are dropped.
-  bool normalize_scores = true;        // Divide scores by the score against the previous frame.
-  double min_prior_score = 0.005;      // Below this prior score, no normalisation: no candidate.
-  double min_normalized_score = 0.3;   // Normalised scores below this are dropped (alpha).
-  EntryId island_gap = 3;              // Results whose ids differ by less than this share an island.
-  std::size_t min_island_size = 1;     // Islands with fewer results are dropped.
-  int temporal_consistency = 3;        // Consecutive consistent queries needed (k; 1 disables).
-  EntryId max_island_distance = 3;     // Islands of consecutive queries this close are consistent.
-  EntryId max_query_gap = 2;           // Queries further apart than this break the consistency.
-  bool verify_geometry = true;         // Run the geometric check (else accept consistent islands).
-  GeometryOptions geometry;            // The geometric check.
+  std::size_t max_results = 50;       // Database results considered per query.
+  double min_score = 0;               // Raw scores below this are dropped.
+  bool normalize_scores = true;       // Divide scores by the score against the previous frame.
+  double min_prior_score = 0.005;     // Below this prior score, no normalisation: no candidate.
+  double min_normalized_score = 0.3;  // Normalised scores below this are dropped (alpha).
+  EntryId island_gap = 3;             // Results whose ids differ by less than this share an island.
+  std::size_t min_island_size = 1;    // Islands with fewer results are dropped.
+  int temporal_consistency = 3;       // Consecutive consistent queries needed (k; 1 disables).
+  EntryId max_island_distance = 3;    // Islands of consecutive queries this close are consistent.
+  EntryId max_query_gap = 2;          // Queries further apart than this break the consistency.
+  bool verify_geometry = true;        // Run the geometric check (else accept consistent islands).
+  GeometryOptions geometry;           // The geometric check.
 };
 
 enum class LoopStatus {
@@ -77,23 +77,23 @@ const char* LoopStatusName(LoopStatus status);
 
 struct LoopResult {
   LoopStatus status = LoopStatus::kNoCandidate;  // Outcome.
-  EntryId query_id = 0;          // Id the frame got (when added) or would have got.
-  bool added = false;            // The frame was added to the database.
+  EntryId query_id = 0;                          // Id the frame got (when added) or would have got.
+  bool added = false;                            // The frame was added to the database.
   // Raw retrieval: the best database result outside the exclusion, if any.
   std::optional<EntryId> top_entry;  // Its id.
-  double top_score = 0;          // Its raw score.
-  double prior_score = 0;        // Score of the query against the previous frame (0 if none).
+  double top_score = 0;              // Its raw score.
+  double prior_score = 0;            // Score of the query against the previous frame (0 if none).
   // The best island (meaningful from kNotConsistent on).
-  EntryId match = 0;             // Best entry of the island: the loop's matched entry.
-  double score = 0;              // Raw score of `match`.
-  double normalized_score = 0;   // Score of `match` divided by the prior (= score without it).
-  EntryId island_first = 0;      // Lowest id of the island.
-  EntryId island_last = 0;       // Highest id of the island.
-  double island_score = 0;       // Summed (normalised) scores of the island.
-  int consistent_queries = 0;    // Consecutive consistent queries, this one included.
+  EntryId match = 0;            // Best entry of the island: the loop's matched entry.
+  double score = 0;             // Raw score of `match`.
+  double normalized_score = 0;  // Score of `match` divided by the prior (= score without it).
+  EntryId island_first = 0;     // Lowest id of the island.
+  EntryId island_last = 0;      // Highest id of the island.
+  double island_score = 0;      // Summed (normalised) scores of the island.
+  int consistent_queries = 0;   // Consecutive consistent queries, this one included.
   // Geometric check (meaningful for kLoop and kFailedGeometry).
-  std::size_t matches = 0;       // Putative feature matches.
-  std::size_t inliers = 0;       // RANSAC inliers.
+  std::size_t matches = 0;  // Putative feature matches.
+  std::size_t inliers = 0;  // RANSAC inliers.
   // Fundamental matrix, row-major: x_match^T F x_query = 0 in pixels; the
   // relative geometry estimate. Zero unless the check ran and found one.
   std::array<double, 9> fundamental{};
@@ -104,12 +104,12 @@ struct LoopResult {
 
 // A group of database results with close ids.
 struct Island {
-  EntryId first = 0;        // Lowest id.
-  EntryId last = 0;         // Highest id.
-  EntryId best = 0;         // Id of the best-scoring member.
-  double best_score = 0;    // Its score.
-  double score = 0;         // Summed scores of the members.
-  std::size_t size = 0;     // Members.
+  EntryId first = 0;      // Lowest id.
+  EntryId last = 0;       // Highest id.
+  EntryId best = 0;       // Id of the best-scoring member.
+  double best_score = 0;  // Its score.
+  double score = 0;       // Summed scores of the members.
+  std::size_t size = 0;   // Members.
 };
 
 // Groups (id, score) pairs into islands: sorted by id, a result joins the
@@ -143,8 +143,8 @@ class TemporalConsistency {
 
 // A frame with its FeatureVector, as stored for geometric checks.
 struct IndexedFrame {
-  Frame frame;              // Descriptors and keypoints.
-  FeatureVector features;   // Feature indices grouped by node at GeometryOptions::levelsup.
+  Frame frame;             // Descriptors and keypoints.
+  FeatureVector features;  // Feature indices grouped by node at GeometryOptions::levelsup.
 };
 
 struct FeatureMatch {
@@ -160,9 +160,9 @@ std::vector<FeatureMatch> MatchFeatures(const IndexedFrame& query, const Indexed
                                         const GeometryOptions& options);
 
 struct GeometryResult {
-  bool verified = false;               // At least min_inliers inliers, and min_inlier_ratio.
-  std::size_t matches = 0;             // Putative matches.
-  std::size_t inliers = 0;             // RANSAC inliers (0 when RANSAC did not run).
+  bool verified = false;                // At least min_inliers inliers, and min_inlier_ratio.
+  std::size_t matches = 0;              // Putative matches.
+  std::size_t inliers = 0;              // RANSAC inliers (0 when RANSAC did not run).
   std::array<double, 9> fundamental{};  // As LoopResult::fundamental.
 };
 

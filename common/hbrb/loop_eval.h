@@ -64,7 +64,7 @@ struct PrPoint {
 double RecallAtFullPrecision(const std::vector<PrPoint>& curve, double* threshold = nullptr);
 
 struct SequenceEvalOptions {
-  LoopDetectorOptions detector;    // Detector options of the reported operating point.
+  LoopDetectorOptions detector;  // Detector options of the reported operating point.
   // min_normalized_score values (min_score when normalisation is off) of the
   // detector curve; each is a full run of the sequence.
   std::vector<double> thresholds = {0,   0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8,
@@ -72,19 +72,19 @@ struct SequenceEvalOptions {
 };
 
 struct SequenceEvalResult {
-  std::size_t frames = 0;              // Frames run through the detector.
-  std::size_t frames_with_loops = 0;   // Frames the ground truth gives a revisit.
-  std::size_t detections = 0;          // Verified loops at the operating point.
-  std::size_t true_positives = 0;      // ... confirmed by the ground truth.
-  double precision = 1;                // At the operating point.
-  double recall = 0;                   // At the operating point.
+  std::size_t frames = 0;                  // Frames run through the detector.
+  std::size_t frames_with_loops = 0;       // Frames the ground truth gives a revisit.
+  std::size_t detections = 0;              // Verified loops at the operating point.
+  std::size_t true_positives = 0;          // ... confirmed by the ground truth.
+  double precision = 1;                    // At the operating point.
+  double recall = 0;                       // At the operating point.
   double recall_at_full_precision = 0;     // Best recall at precision 1 along detector_curve.
   double threshold_at_full_precision = 0;  // Its threshold.
   std::vector<PrPoint> detector_curve;     // One point per SequenceEvalOptions::thresholds.
   std::vector<PrPoint> retrieval_curve;    // Raw top-1 retrieval, every distinct top score.
   double retrieval_recall_at_full_precision = 0;  // Best recall at precision 1 along it.
-  std::vector<LoopResult> results;     // Per frame, at the operating point.
-  std::array<std::size_t, 5> status_counts{};  // Per LoopStatus value, at the operating point.
+  std::vector<LoopResult> results;                // Per frame, at the operating point.
+  std::array<std::size_t, 5> status_counts{};     // Per LoopStatus value, at the operating point.
 };
 
 // Runs the frames in order through a fresh detector per threshold (each frame
@@ -102,11 +102,11 @@ struct PlaceRecognitionOptions {
 };
 
 struct PlaceRecognitionResult {
-  std::size_t map_frames = 0;   // Database entries.
-  std::size_t queries = 0;      // Queries with at least one map frame within the radius.
-  double recall_at_1 = 0;       // Queries whose best match is within the radius.
-  double recall_at_n = 0;       // Queries with a match within the radius among the best top.
-  double mean_top_distance = 0; // Mean distance from a query to its best match.
+  std::size_t map_frames = 0;    // Database entries.
+  std::size_t queries = 0;       // Queries with at least one map frame within the radius.
+  double recall_at_1 = 0;        // Queries whose best match is within the radius.
+  double recall_at_n = 0;        // Queries with a match within the radius among the best top.
+  double mean_top_distance = 0;  // Mean distance from a query to its best match.
 };
 
 // Map frames are those whose index is a multiple of `stride` (the even frames

@@ -1,12 +1,11 @@
 #include "hbrb/loop_detector.h"
 
-#include <opencv2/calib3d.hpp>
-#include <opencv2/core.hpp>
-
 #include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core.hpp>
 #include <string>
 
 #include "hbrb/error.h"
@@ -77,7 +76,8 @@ void KeepDominantOrientations(const IndexedFrame& query, const IndexedFrame& mat
   std::vector<bool> keep(static_cast<std::size_t>(bins), false);
   const std::size_t top = counts[static_cast<std::size_t>(order[0])];
   for (int rank = 0; rank < std::min(3, bins); ++rank) {
-    const std::size_t count = counts[static_cast<std::size_t>(order[static_cast<std::size_t>(rank)])];
+    const std::size_t count =
+        counts[static_cast<std::size_t>(order[static_cast<std::size_t>(rank)])];
     if (count == 0 || (rank > 0 && 10 * count < top)) break;
     keep[static_cast<std::size_t>(order[static_cast<std::size_t>(rank)])] = true;
   }
@@ -97,8 +97,8 @@ void ValidateFrame(const Frame& frame, bool need_keypoints) {
   const std::size_t n = frame.descriptors.size() / kDescriptorBytes;
   if ((need_keypoints || !frame.keypoints.empty()) && frame.keypoints.size() != n) {
     throw Error(ErrorCode::kInvalidArgument,
-                "Frame.keypoints: " + std::to_string(frame.keypoints.size()) +
-                    " keypoints for " + std::to_string(n) + " descriptors");
+                "Frame.keypoints: " + std::to_string(frame.keypoints.size()) + " keypoints for " +
+                    std::to_string(n) + " descriptors");
   }
 }
 
@@ -106,11 +106,16 @@ void ValidateFrame(const Frame& frame, bool need_keypoints) {
 
 const char* LoopStatusName(LoopStatus status) {
   switch (status) {
-    case LoopStatus::kLoop: return "loop";
-    case LoopStatus::kTooEarly: return "too_early";
-    case LoopStatus::kNoCandidate: return "no_candidate";
-    case LoopStatus::kNotConsistent: return "not_consistent";
-    case LoopStatus::kFailedGeometry: return "failed_geometry";
+    case LoopStatus::kLoop:
+      return "loop";
+    case LoopStatus::kTooEarly:
+      return "too_early";
+    case LoopStatus::kNoCandidate:
+      return "no_candidate";
+    case LoopStatus::kNotConsistent:
+      return "not_consistent";
+    case LoopStatus::kFailedGeometry:
+      return "failed_geometry";
   }
   return "unknown";
 }
@@ -143,7 +148,8 @@ TemporalConsistency::TemporalConsistency(EntryId max_query_gap, EntryId max_isla
     : max_query_gap_(max_query_gap), max_island_distance_(max_island_distance) {}
 
 int TemporalConsistency::Update(EntryId query_id, EntryId first, EntryId last) {
-  bool consistent = count_ > 0 && query_id >= last_query_ && query_id - last_query_ <= max_query_gap_;
+  bool consistent =
+      count_ > 0 && query_id >= last_query_ && query_id - last_query_ <= max_query_gap_;
   if (consistent) {
     EntryId distance = 0;
     if (first > last_last_) {
@@ -255,9 +261,9 @@ LoopDetector::LoopDetector(VocabularyPtr vocabulary, const LoopDetectorOptions& 
     : vocabulary_(std::move(vocabulary)),
       options_(options),
       database_(database ? std::move(database)
-                         : std::make_shared<Database>(vocabulary_ ? vocabulary_->checksum() : 0,
-                                                      vocabulary_ ? vocabulary_->scoring()
-                                                                  : ScoringType::kL1)),
+                         : std::make_shared<Database>(
+                               vocabulary_ ? vocabulary_->checksum() : 0,
+                               vocabulary_ ? vocabulary_->scoring() : ScoringType::kL1)),
       consistency_(options.max_query_gap, options.max_island_distance) {
   if (!vocabulary_) throw Error(ErrorCode::kInvalidArgument, "LoopDetector: no vocabulary");
   ValidateOptions(options_);
@@ -277,13 +283,12 @@ LoopDetector::LoopDetector(VocabularyPtr vocabulary, const LoopDetectorOptions& 
 IndexedFrame LoopDetector::Index(const Frame& frame, BowVector* bow) const {
   IndexedFrame indexed;
   indexed.frame = frame;
-  vocabulary_->Transform(frame.descriptors.data(), frame.descriptors.size() / kDescriptorBytes,
-                         bow, &indexed.features, options_.geometry.levelsup);
+  vocabulary_->Transform(frame.descriptors.data(), frame.descriptors.size() / kDescriptorBytes, bow,
+                         &indexed.features, options_.geometry.levelsup);
   return indexed;
 }
 
-void LoopDetector::StoreLocked(EntryId id, IndexedFrame indexed,
-                               std::optional<double> timestamp) {
+void LoopDetector::StoreLocked(EntryId id, IndexedFrame indexed, std::optional<double> timestamp) {
   frames_[id] = StoredFrame{std::move(indexed), timestamp};
 }
 
@@ -355,8 +360,7 @@ LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
     return finish(LoopStatus::kNotConsistent);
   }
   if (!options_.verify_geometry) return finish(LoopStatus::kLoop);
-  if (stored == frames_.end() || stored->second.indexed.frame.keypoints.size() *
-                                         kDescriptorBytes !=
+  if (stored == frames_.end() || stored->second.indexed.frame.keypoints.size() * kDescriptorBytes !=
                                      stored->second.indexed.frame.descriptors.size()) {
     return finish(LoopStatus::kFailedGeometry);
   }

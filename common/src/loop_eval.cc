@@ -1,9 +1,5 @@
 #include "hbrb/loop_eval.h"
 
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
-
 #include <algorithm>
 #include <atomic>
 #include <cctype>
@@ -13,6 +9,9 @@
 #include <fstream>
 #include <limits>
 #include <mutex>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <sstream>
 #include <thread>
 
@@ -32,8 +31,7 @@ std::uint16_t ReadU16(const std::uint8_t* p) {
 }
 
 [[noreturn]] void Corrupt(const std::string& source, std::size_t offset, const std::string& what) {
-  throw Error(ErrorCode::kCorrupt,
-              source + ": offset " + std::to_string(offset) + ": " + what);
+  throw Error(ErrorCode::kCorrupt, source + ": offset " + std::to_string(offset) + ": " + what);
 }
 
 double Distance(const std::array<double, 3>& a, const std::array<double, 3>& b) {
@@ -49,12 +47,12 @@ PrPoint MakePoint(double threshold, std::size_t predictions, std::size_t true_po
   point.threshold = threshold;
   point.predictions = predictions;
   point.true_positives = true_positives;
-  point.precision = predictions == 0 ? 1.0
-                                     : static_cast<double>(true_positives) /
-                                           static_cast<double>(predictions);
-  point.recall = frames_with_loops == 0 ? 0.0
-                                        : static_cast<double>(true_positives) /
-                                              static_cast<double>(frames_with_loops);
+  point.precision = predictions == 0
+                        ? 1.0
+                        : static_cast<double>(true_positives) / static_cast<double>(predictions);
+  point.recall = frames_with_loops == 0
+                     ? 0.0
+                     : static_cast<double>(true_positives) / static_cast<double>(frames_with_loops);
   return point;
 }
 
@@ -133,8 +131,9 @@ LoopGroundTruth ParseLoopGroundTruthBmp(const std::uint8_t* data, std::size_t si
   const std::size_t rows = static_cast<std::size_t>(height < 0 ? -height : height);
   const std::size_t columns = static_cast<std::size_t>(width);
   if (rows != columns) {
-    Corrupt(source, 18, "loop matrix must be square, not " + std::to_string(columns) + " x " +
-                            std::to_string(rows));
+    Corrupt(source, 18,
+            "loop matrix must be square, not " + std::to_string(columns) + " x " +
+                std::to_string(rows));
   }
   if (colors == 0) colors = 256;
   if (colors > 256) Corrupt(source, 46, std::to_string(colors) + " palette colours");
@@ -149,9 +148,9 @@ LoopGroundTruth ParseLoopGroundTruthBmp(const std::uint8_t* data, std::size_t si
   }
   const std::size_t stride = (columns + 3) / 4 * 4;
   if (pixel_offset < palette_offset || pixel_offset + stride * rows > size) {
-    Corrupt(source, 10, "pixel data at " + std::to_string(pixel_offset) + " (" +
-                            std::to_string(stride * rows) + " bytes) outside the file of " +
-                            std::to_string(size) + " bytes");
+    Corrupt(source, 10,
+            "pixel data at " + std::to_string(pixel_offset) + " (" + std::to_string(stride * rows) +
+                " bytes) outside the file of " + std::to_string(size) + " bytes");
   }
   LoopGroundTruth truth;
   truth.size = static_cast<int>(rows);
@@ -162,8 +161,8 @@ LoopGroundTruth ParseLoopGroundTruthBmp(const std::uint8_t* data, std::size_t si
     for (std::size_t c = 0; c < columns; ++c) {
       if (line[c] >= colors) {
         Corrupt(source, static_cast<std::size_t>(line - data) + c,
-                "palette index " + std::to_string(line[c]) + " beyond " +
-                    std::to_string(colors) + " colours");
+                "palette index " + std::to_string(line[c]) + " beyond " + std::to_string(colors) +
+                    " colours");
       }
       truth.positive[r * columns + c] = white[line[c]] ? 1 : 0;
     }
@@ -220,14 +219,14 @@ std::vector<std::string> ListNumberedImages(const std::string& folder) {
     std::string extension = entry.path().extension().string();
     std::transform(extension.begin(), extension.end(), extension.begin(),
                    [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
-    if (extension != ".png" && extension != ".jpg" && extension != ".jpeg" &&
-        extension != ".bmp" && extension != ".pgm" && extension != ".ppm") {
+    if (extension != ".png" && extension != ".jpg" && extension != ".jpeg" && extension != ".bmp" &&
+        extension != ".pgm" && extension != ".ppm") {
       continue;
     }
     const std::string stem = entry.path().stem().string();
-    const bool numbered = !stem.empty() && stem.size() < 18 &&
-                          std::all_of(stem.begin(), stem.end(),
-                                      [](unsigned char c) { return std::isdigit(c) != 0; });
+    const bool numbered =
+        !stem.empty() && stem.size() < 18 &&
+        std::all_of(stem.begin(), stem.end(), [](unsigned char c) { return std::isdigit(c) != 0; });
     images.push_back({numbered, numbered ? std::stoll(stem) : 0, entry.path().string()});
   }
   if (images.empty()) throw Error(ErrorCode::kNotFound, folder + ": no images");
@@ -348,8 +347,8 @@ PlaceRecognitionResult EvaluatePlaceRecognition(const Vocabulary& vocabulary,
   }
   if (positions.size() < frames.size()) {
     throw Error(ErrorCode::kInvalidArgument,
-                "EvaluatePlaceRecognition: " + std::to_string(positions.size()) +
-                    " poses for " + std::to_string(frames.size()) + " frames");
+                "EvaluatePlaceRecognition: " + std::to_string(positions.size()) + " poses for " +
+                    std::to_string(frames.size()) + " frames");
   }
   Database database(vocabulary.checksum(), vocabulary.scoring());
   std::vector<std::size_t> map_frame;  // Entry id -> frame index.
@@ -429,8 +428,8 @@ void WritePrCurvePng(const std::string& path, const std::string& title,
     }
   }
   cv::rectangle(image, to_pixel(0, 1), to_pixel(1, 0), black, 1);
-  cv::putText(image, "recall", cv::Point(left + plot_width / 2 - 30, height - 25), font, 0.7,
-              black, 1, cv::LINE_AA);
+  cv::putText(image, "recall", cv::Point(left + plot_width / 2 - 30, height - 25), font, 0.7, black,
+              1, cv::LINE_AA);
   cv::Mat label(30, 120, CV_8UC3, cv::Scalar(255, 255, 255));
   cv::putText(label, "precision", cv::Point(5, 22), font, 0.7, black, 1, cv::LINE_AA);
   cv::Mat rotated;
@@ -438,10 +437,9 @@ void WritePrCurvePng(const std::string& path, const std::string& title,
   rotated.copyTo(image(cv::Rect(8, top + plot_height / 2 - 60, rotated.cols, rotated.rows)));
   cv::putText(image, title, cv::Point(left, 35), font, 0.7, black, 2, cv::LINE_AA);
 
-  const std::vector<cv::Scalar> colors = {{200, 60, 20},  {20, 20, 210},  {30, 150, 30},
-                                          {160, 30, 160}, {0, 140, 230},  {90, 90, 90},
-                                          {180, 170, 0},  {60, 60, 140},  {140, 100, 255},
-                                          {0, 90, 40}};
+  const std::vector<cv::Scalar> colors = {
+      {200, 60, 20}, {20, 20, 210}, {30, 150, 30}, {160, 30, 160},  {0, 140, 230},
+      {90, 90, 90},  {180, 170, 0}, {60, 60, 140}, {140, 100, 255}, {0, 90, 40}};
   const int legend_rows = static_cast<int>(curves.size());
   // Drawn last to first so that the first curve stays on top.
   for (std::size_t c = curves.size(); c-- > 0;) {

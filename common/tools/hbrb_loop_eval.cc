@@ -175,7 +175,8 @@ int Run(const Args& args) {
   hbrb::OrbOptions orb;
   orb.max_features = args.features;
   std::cerr << "extracting " << rtabmap.string() << "\n";
-  const hbrb::LoopGroundTruth truth = hbrb::ReadLoopGroundTruth((rtabmap / "ground_truth.bmp").string());
+  const hbrb::LoopGroundTruth truth =
+      hbrb::ReadLoopGroundTruth((rtabmap / "ground_truth.bmp").string());
   const std::vector<hbrb::Frame> sequence = hbrb::ExtractFrames(
       hbrb::ListNumberedImages((rtabmap / "images").string()), orb, args.threads);
   std::cerr << "extracting " << kitti.string() << "\n";
@@ -183,7 +184,8 @@ int Run(const Args& args) {
   const std::vector<std::array<double, 3>> positions =
       hbrb::ReadPoseTranslations((kitti / "poses.txt").string());
   if (kitti_images.size() > positions.size()) kitti_images.resize(positions.size());
-  const std::vector<hbrb::Frame> kitti_frames = hbrb::ExtractFrames(kitti_images, orb, args.threads);
+  const std::vector<hbrb::Frame> kitti_frames =
+      hbrb::ExtractFrames(kitti_images, orb, args.threads);
 
   hbrb::SequenceEvalOptions sequence_options;
   sequence_options.detector.geometry.levelsup = args.levelsup;
@@ -214,8 +216,8 @@ int Run(const Args& args) {
       std::cerr << ' ' << hbrb::LoopStatusName(static_cast<hbrb::LoopStatus>(s)) << '='
                 << loops.status_counts[static_cast<std::size_t>(s)];
     }
-    std::cerr << "; detections " << loops.detections << ", right " << loops.true_positives
-              << " of " << loops.frames_with_loops << " revisiting frames\n";
+    std::cerr << "; detections " << loops.detections << ", right " << loops.true_positives << " of "
+              << loops.frames_with_loops << " revisiting frames\n";
     const std::string base = (fs::path(args.out) / names[v]).string();
     WriteCurveCsv(base + "_rtabmap_pr.csv", loops);
     hbrb::WritePrCurvePng(base + "_rtabmap_pr.png", "rtabmap-loops: " + names[v],

@@ -61,8 +61,8 @@ const LoopBenchData& Data() {
 
 double Percentile(std::vector<double> values, double share) {
   if (values.empty()) return 0;
-  const std::size_t at = std::min(values.size() - 1,
-                                  static_cast<std::size_t>(share * static_cast<double>(values.size())));
+  const std::size_t at = std::min(
+      values.size() - 1, static_cast<std::size_t>(share * static_cast<double>(values.size())));
   std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(at), values.end());
   return values[at];
 }
@@ -80,7 +80,7 @@ void BM_DetectLoopWithGeometry(benchmark::State& state) {
     return;
   }
   LoopDetectorOptions options;
-  options.recent_exclusion = 0;     // Neighbours are the revisits here.
+  options.recent_exclusion = 0;      // Neighbours are the revisits here.
   options.temporal_consistency = 1;  // Every query with a candidate reaches the check.
   options.verify_geometry = true;
   LoopDetector detector(data.vocabulary, options);
@@ -115,8 +115,9 @@ void BM_DetectLoopWithGeometry(benchmark::State& state) {
     const auto stop = std::chrono::steady_clock::now();
     benchmark::DoNotOptimize(result);
     milliseconds.push_back(std::chrono::duration<double, std::milli>(stop - start).count());
-    checked += (result.status == LoopStatus::kLoop ||
-                result.status == LoopStatus::kFailedGeometry) ? 1 : 0;
+    checked += (result.status == LoopStatus::kLoop || result.status == LoopStatus::kFailedGeometry)
+                   ? 1
+                   : 0;
     verified += result.detected() ? 1 : 0;
   }
   const double iterations = static_cast<double>(milliseconds.size());
@@ -124,8 +125,7 @@ void BM_DetectLoopWithGeometry(benchmark::State& state) {
   state.counters["p90_ms"] = Percentile(milliseconds, 0.9);
   state.counters["checked_share"] = static_cast<double>(checked) / iterations;
   state.counters["verified_share"] = static_cast<double>(verified) / iterations;
-  state.counters["features"] =
-      static_cast<double>(features) / static_cast<double>(queries.size());
+  state.counters["features"] = static_cast<double>(features) / static_cast<double>(queries.size());
   state.counters["entries"] = static_cast<double>(detector.database()->size());
 }
 BENCHMARK(BM_DetectLoopWithGeometry)->Arg(0)->Arg(5000)->Unit(benchmark::kMillisecond);

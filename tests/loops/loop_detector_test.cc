@@ -1,20 +1,20 @@
 // Tests of the loop detector: islands, temporal consistency, geometric
 // verification, recent-frame exclusion and a real sequence.
-#include <gtest/gtest.h>
+#include "hbrb/loop_detector.h"
 
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
+#include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <random>
 #include <string>
 #include <vector>
 
 #include "hbrb/error.h"
-#include "hbrb/loop_detector.h"
 #include "hbrb/loop_eval.h"
 #include "loops_test_util.h"
 #include "test_support.h"
@@ -38,8 +38,8 @@ IndexedFrame IndexFrame(const Vocabulary& vocabulary, Frame frame, int levelsup)
   indexed.frame = std::move(frame);
   BowVector bow;
   vocabulary.Transform(indexed.frame.descriptors.data(),
-                       indexed.frame.descriptors.size() / kDescriptorBytes, &bow,
-                       &indexed.features, levelsup);
+                       indexed.frame.descriptors.size() / kDescriptorBytes, &bow, &indexed.features,
+                       levelsup);
   return indexed;
 }
 
@@ -53,8 +53,8 @@ Frame FrameOfImage(const cv::Mat& gray) {
 }
 
 TEST(Islands, GroupCloseIdsAndRankBySummedScore) {
-  const std::vector<std::pair<EntryId, double>> results = {
-      {20, 0.2}, {4, 0.3}, {1, 0.5}, {10, 0.9}, {24, 0.2}, {2, 0.4}, {22, 0.2}};
+  const std::vector<std::pair<EntryId, double>> results = {{20, 0.2}, {4, 0.3}, {1, 0.5}, {10, 0.9},
+                                                           {24, 0.2}, {2, 0.4}, {22, 0.2}};
   const std::vector<Island> islands = ComputeIslands(results, 3, 1);
   ASSERT_EQ(islands.size(), 3u);
   EXPECT_EQ(islands[0].first, 1u);
@@ -79,11 +79,11 @@ TEST(Islands, GroupCloseIdsAndRankBySummedScore) {
 TEST(TemporalConsistency, CountsConsecutiveCloseIslands) {
   TemporalConsistency window(/*max_query_gap=*/2, /*max_island_distance=*/3);
   EXPECT_EQ(window.Update(10, 0, 2), 1);
-  EXPECT_EQ(window.Update(11, 1, 3), 2);   // Overlaps.
-  EXPECT_EQ(window.Update(12, 6, 6), 3);   // 3 away from [1, 3].
-  EXPECT_EQ(window.Update(13, 10, 11), 1); // 4 away: starts again.
-  EXPECT_EQ(window.Update(15, 8, 9), 2);   // Query gap 2, island 1 below.
-  EXPECT_EQ(window.Update(18, 8, 9), 1);   // Query gap 3 breaks it.
+  EXPECT_EQ(window.Update(11, 1, 3), 2);    // Overlaps.
+  EXPECT_EQ(window.Update(12, 6, 6), 3);    // 3 away from [1, 3].
+  EXPECT_EQ(window.Update(13, 10, 11), 1);  // 4 away: starts again.
+  EXPECT_EQ(window.Update(15, 8, 9), 2);    // Query gap 2, island 1 below.
+  EXPECT_EQ(window.Update(18, 8, 9), 1);    // Query gap 3 breaks it.
   window.Reset();
   EXPECT_EQ(window.count(), 0);
   EXPECT_EQ(window.Update(19, 8, 9), 1);
@@ -102,7 +102,8 @@ TEST(TemporalConsistency, SyntheticScoreSequenceFindsTheWalkingRevisit) {
   for (int q = 0; q < 12; ++q) {
     std::vector<std::pair<EntryId, double>> scores;
     for (int d = 0; d < 4; ++d) {
-      scores.emplace_back(static_cast<EntryId>(distractor_id(random) * 4), distractor_score(random));
+      scores.emplace_back(static_cast<EntryId>(distractor_id(random) * 4),
+                          distractor_score(random));
     }
     if (q >= 4) {  // The revisit starts at the fifth query.
       const EntryId centre = static_cast<EntryId>(30 + (q - 4));
@@ -111,8 +112,8 @@ TEST(TemporalConsistency, SyntheticScoreSequenceFindsTheWalkingRevisit) {
     }
     const std::vector<Island> islands = ComputeIslands(scores, 3, 1);
     ASSERT_FALSE(islands.empty());
-    const int count = window.Update(static_cast<EntryId>(100 + q), islands[0].first,
-                                    islands[0].last);
+    const int count =
+        window.Update(static_cast<EntryId>(100 + q), islands[0].first, islands[0].last);
     if (q >= 4) {
       EXPECT_EQ(islands[0].best, static_cast<EntryId>(30 + (q - 4)));
     }
@@ -213,9 +214,9 @@ TEST_F(RealData, GeometryAcceptsAnImageAndItsWarpedCopy) {
       continue;
     }
     cv::Mat line = f * (cv::Mat_<double>(3, 1) << q.x, q.y, 1);
-    const double distance = std::abs(line.at<double>(0) * s.x + line.at<double>(1) * s.y +
-                                     line.at<double>(2)) /
-                            std::hypot(line.at<double>(0), line.at<double>(1));
+    const double distance =
+        std::abs(line.at<double>(0) * s.x + line.at<double>(1) * s.y + line.at<double>(2)) /
+        std::hypot(line.at<double>(0), line.at<double>(1));
     residuals.push_back(distance);
   }
   ASSERT_FALSE(residuals.empty());
@@ -237,8 +238,8 @@ TEST_F(RealData, GeometryRejectsRandomPairings) {
   std::shuffle(shuffled.keypoints.begin(), shuffled.keypoints.end(), random);
   const GeometryResult shuffled_result =
       VerifyGeometry(IndexFrame(*vocabulary_, shuffled, options.levelsup), stored, options);
-  EXPECT_FALSE(shuffled_result.verified) << shuffled_result.inliers << " inliers of "
-                                         << shuffled_result.matches;
+  EXPECT_FALSE(shuffled_result.verified)
+      << shuffled_result.inliers << " inliers of " << shuffled_result.matches;
 
   // Only the positions shuffled: the descriptors and angles still agree.
   Frame moved = FrameOfImage(warped);
@@ -253,8 +254,8 @@ TEST_F(RealData, GeometryRejectsRandomPairings) {
   const GeometryResult moved_result =
       VerifyGeometry(IndexFrame(*vocabulary_, moved, options.levelsup), stored, options);
   EXPECT_GE(moved_result.matches, options.min_inliers);
-  EXPECT_FALSE(moved_result.verified) << moved_result.inliers << " inliers of "
-                                      << moved_result.matches;
+  EXPECT_FALSE(moved_result.verified)
+      << moved_result.inliers << " inliers of " << moved_result.matches;
 
   // A different place: the first frame of another data set.
   HBRB_REQUIRE_DATA(other_path, "eval/kitti07/image_0/000000.png");

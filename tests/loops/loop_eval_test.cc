@@ -1,16 +1,16 @@
 // Tests of the loop evaluation: ground-truth BMP parser, pose files, image
 // order, PR curves and both real-data evaluations.
-#include <gtest/gtest.h>
+#include "hbrb/loop_eval.h"
 
-#include <opencv2/imgcodecs.hpp>
+#include <gtest/gtest.h>
 
 #include <filesystem>
 #include <fstream>
+#include <opencv2/imgcodecs.hpp>
 #include <string>
 #include <vector>
 
 #include "hbrb/error.h"
-#include "hbrb/loop_eval.h"
 #include "loops_test_util.h"
 #include "test_support.h"
 
@@ -52,8 +52,8 @@ std::vector<std::uint8_t> MakeBmp(const std::vector<std::vector<std::uint8_t>>& 
   PutU32(&bmp, 10, static_cast<std::uint32_t>(pixel_offset));
   PutU32(&bmp, 14, 40);
   PutU32(&bmp, 18, static_cast<std::uint32_t>(width));
-  const std::int32_t signed_height = top_down ? -static_cast<std::int32_t>(height)
-                                              : static_cast<std::int32_t>(height);
+  const std::int32_t signed_height =
+      top_down ? -static_cast<std::int32_t>(height) : static_cast<std::int32_t>(height);
   PutU32(&bmp, 22, static_cast<std::uint32_t>(signed_height));
   PutU16(&bmp, 26, 1);
   PutU16(&bmp, 28, 8);
@@ -148,9 +148,9 @@ TEST(PoseFile, ReadsTranslationsAndNamesBadLines) {
   ASSERT_GE(positions.size(), 160u);
   for (double v : positions[0]) EXPECT_NEAR(v, 0, 1e-9);
   for (std::size_t i = 1; i < 160; ++i) {
-    const double step = std::hypot(positions[i][0] - positions[i - 1][0],
-                                   positions[i][1] - positions[i - 1][1],
-                                   positions[i][2] - positions[i - 1][2]);
+    const double step =
+        std::hypot(positions[i][0] - positions[i - 1][0], positions[i][1] - positions[i - 1][1],
+                   positions[i][2] - positions[i - 1][2]);
     EXPECT_LT(step, 3.0) << "frame " << i;
   }
 
@@ -175,8 +175,8 @@ TEST(ImageOrder, NumberedNamesSortByNumber) {
 }
 
 TEST(PrCurve, RecallAtFullPrecisionAndPng) {
-  std::vector<PrPoint> curve = {{0.9, 2, 2, 1.0, 0.2}, {0.5, 6, 6, 1.0, 0.6},
-                                {0.3, 10, 8, 0.8, 0.8}, {1.5, 0, 0, 1.0, 0.0}};
+  std::vector<PrPoint> curve = {
+      {0.9, 2, 2, 1.0, 0.2}, {0.5, 6, 6, 1.0, 0.6}, {0.3, 10, 8, 0.8, 0.8}, {1.5, 0, 0, 1.0, 0.0}};
   double threshold = -1;
   EXPECT_DOUBLE_EQ(RecallAtFullPrecision(curve, &threshold), 0.6);
   EXPECT_DOUBLE_EQ(threshold, 0.5);
@@ -251,9 +251,9 @@ TEST(PlaceRecognition, KittiEvenMapOddQueries) {
 
   // A radius below any frame spacing leaves no query with a positive.
   options.radius = 1e-6;
-  EXPECT_EQ(EvaluatePlaceRecognition(*testing::InteropVocabulary(), frames, positions, options)
-                .queries,
-            0u);
+  EXPECT_EQ(
+      EvaluatePlaceRecognition(*testing::InteropVocabulary(), frames, positions, options).queries,
+      0u);
 }
 
 }  // namespace
