@@ -7,6 +7,7 @@
 #include <atomic>
 #include <cstdlib>
 #include <fstream>
+#include <opencv2/core.hpp>
 #include <thread>
 
 #include "convert.h"
@@ -169,6 +170,19 @@ TEST_F(ServiceTest, TransformEqualsTheLibrary) {
     }
   }
   EXPECT_TRUE(client_->Transform(std::vector<std::uint8_t>{}).bow.empty());
+}
+
+TEST_F(ServiceTest, DescriptorsFromCvMat) {
+  const std::vector<std::uint8_t> descriptors = testing::RandomDescriptors(64, 12);
+  cv::Mat mat(64, 32, CV_8UC1);
+  std::copy(descriptors.begin(), descriptors.end(), mat.data);
+  EXPECT_EQ(client::DescriptorsFromMat(mat), descriptors);
+  EXPECT_EQ(client_->Transform(mat).bow, LibraryTransform(descriptors));
+  // A view of part of the rows is packed row by row.
+  const cv::Mat rows = mat(cv::Range(0, 64), cv::Range::all()).rowRange(0, 32);
+  EXPECT_EQ(client::DescriptorsFromMat(rows).size(), 32u * 32u);
+  EXPECT_THROW(client::DescriptorsFromMat(cv::Mat(4, 16, CV_8UC1)), Error);
+  EXPECT_THROW(client::DescriptorsFromMat(cv::Mat(4, 32, CV_32FC1)), Error);
 }
 
 TEST_F(ServiceTest, TransformBatchAndStreamEqualSingleTransforms) {
