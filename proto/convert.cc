@@ -36,15 +36,15 @@ void ToProto(const FeatureVector& fv, v1::FeatureVector* out) {
 
 BowVector FromProto(const v1::BowVector& bow, const std::string& field) {
   if (bow.words_size() != bow.values_size()) {
-    throw Error(ErrorCode::kInvalidArgument,
-                field + ": " + std::to_string(bow.words_size()) + " words but " +
-                    std::to_string(bow.values_size()) + " values");
+    throw Error(ErrorCode::kInvalidArgument, field + ": " + std::to_string(bow.words_size()) +
+                                                 " words but " + std::to_string(bow.values_size()) +
+                                                 " values");
   }
   BowVector result(static_cast<std::size_t>(bow.words_size()));
   for (int i = 0; i < bow.words_size(); ++i) {
     if (i > 0 && bow.words(i) <= bow.words(i - 1)) {
-      throw Error(ErrorCode::kInvalidArgument,
-                  field + ".words[" + std::to_string(i) + "]: word ids must be strictly increasing");
+      throw Error(ErrorCode::kInvalidArgument, field + ".words[" + std::to_string(i) +
+                                                   "]: word ids must be strictly increasing");
     }
     if (!std::isfinite(bow.values(i))) {
       throw Error(ErrorCode::kInvalidArgument,
@@ -74,12 +74,18 @@ v1::Weighting ToProto(WeightingType weighting) {
 
 v1::VocabularyFormat ToProto(VocabularyFormat format) {
   switch (format) {
-    case VocabularyFormat::kNative: return v1::VOCABULARY_FORMAT_NATIVE;
-    case VocabularyFormat::kOrbSlamText: return v1::VOCABULARY_FORMAT_ORBSLAM_TEXT;
-    case VocabularyFormat::kOrbSlamBinary: return v1::VOCABULARY_FORMAT_ORBSLAM_BINARY;
-    case VocabularyFormat::kYaml: return v1::VOCABULARY_FORMAT_YAML;
-    case VocabularyFormat::kFbow: return v1::VOCABULARY_FORMAT_FBOW;
-    case VocabularyFormat::kDbow3: return v1::VOCABULARY_FORMAT_DBOW3;
+    case VocabularyFormat::kNative:
+      return v1::VOCABULARY_FORMAT_NATIVE;
+    case VocabularyFormat::kOrbSlamText:
+      return v1::VOCABULARY_FORMAT_ORBSLAM_TEXT;
+    case VocabularyFormat::kOrbSlamBinary:
+      return v1::VOCABULARY_FORMAT_ORBSLAM_BINARY;
+    case VocabularyFormat::kYaml:
+      return v1::VOCABULARY_FORMAT_YAML;
+    case VocabularyFormat::kFbow:
+      return v1::VOCABULARY_FORMAT_FBOW;
+    case VocabularyFormat::kDbow3:
+      return v1::VOCABULARY_FORMAT_DBOW3;
   }
   return v1::VOCABULARY_FORMAT_UNSPECIFIED;
 }
@@ -104,14 +110,22 @@ std::optional<WeightingType> FromProto(v1::Weighting weighting) {
 
 std::optional<VocabularyFormat> FromProto(v1::VocabularyFormat format) {
   switch (format) {
-    case v1::VOCABULARY_FORMAT_UNSPECIFIED: return std::nullopt;
-    case v1::VOCABULARY_FORMAT_NATIVE: return VocabularyFormat::kNative;
-    case v1::VOCABULARY_FORMAT_ORBSLAM_TEXT: return VocabularyFormat::kOrbSlamText;
-    case v1::VOCABULARY_FORMAT_ORBSLAM_BINARY: return VocabularyFormat::kOrbSlamBinary;
-    case v1::VOCABULARY_FORMAT_YAML: return VocabularyFormat::kYaml;
-    case v1::VOCABULARY_FORMAT_FBOW: return VocabularyFormat::kFbow;
-    case v1::VOCABULARY_FORMAT_DBOW3: return VocabularyFormat::kDbow3;
-    default: break;
+    case v1::VOCABULARY_FORMAT_UNSPECIFIED:
+      return std::nullopt;
+    case v1::VOCABULARY_FORMAT_NATIVE:
+      return VocabularyFormat::kNative;
+    case v1::VOCABULARY_FORMAT_ORBSLAM_TEXT:
+      return VocabularyFormat::kOrbSlamText;
+    case v1::VOCABULARY_FORMAT_ORBSLAM_BINARY:
+      return VocabularyFormat::kOrbSlamBinary;
+    case v1::VOCABULARY_FORMAT_YAML:
+      return VocabularyFormat::kYaml;
+    case v1::VOCABULARY_FORMAT_FBOW:
+      return VocabularyFormat::kFbow;
+    case v1::VOCABULARY_FORMAT_DBOW3:
+      return VocabularyFormat::kDbow3;
+    default:
+      break;
   }
   throw Error(ErrorCode::kInvalidArgument,
               "format: unknown value " + std::to_string(static_cast<int>(format)));
@@ -120,16 +134,36 @@ std::optional<VocabularyFormat> FromProto(v1::VocabularyFormat format) {
 grpc::Status ToStatus(const Error& error) {
   grpc::StatusCode code = grpc::StatusCode::INTERNAL;
   switch (error.code()) {
-    case ErrorCode::kInvalidArgument: code = grpc::StatusCode::INVALID_ARGUMENT; break;
-    case ErrorCode::kNotFound: code = grpc::StatusCode::NOT_FOUND; break;
-    case ErrorCode::kAlreadyExists: code = grpc::StatusCode::ALREADY_EXISTS; break;
-    case ErrorCode::kCorrupt: code = grpc::StatusCode::INVALID_ARGUMENT; break;
-    case ErrorCode::kUnsupported: code = grpc::StatusCode::UNIMPLEMENTED; break;
-    case ErrorCode::kIo: code = grpc::StatusCode::UNAVAILABLE; break;
-    case ErrorCode::kResourceExhausted: code = grpc::StatusCode::RESOURCE_EXHAUSTED; break;
-    case ErrorCode::kCancelled: code = grpc::StatusCode::CANCELLED; break;
-    case ErrorCode::kFailedPrecondition: code = grpc::StatusCode::FAILED_PRECONDITION; break;
-    case ErrorCode::kInternal: code = grpc::StatusCode::INTERNAL; break;
+    case ErrorCode::kInvalidArgument:
+      code = grpc::StatusCode::INVALID_ARGUMENT;
+      break;
+    case ErrorCode::kNotFound:
+      code = grpc::StatusCode::NOT_FOUND;
+      break;
+    case ErrorCode::kAlreadyExists:
+      code = grpc::StatusCode::ALREADY_EXISTS;
+      break;
+    case ErrorCode::kCorrupt:
+      code = grpc::StatusCode::INVALID_ARGUMENT;
+      break;
+    case ErrorCode::kUnsupported:
+      code = grpc::StatusCode::UNIMPLEMENTED;
+      break;
+    case ErrorCode::kIo:
+      code = grpc::StatusCode::UNAVAILABLE;
+      break;
+    case ErrorCode::kResourceExhausted:
+      code = grpc::StatusCode::RESOURCE_EXHAUSTED;
+      break;
+    case ErrorCode::kCancelled:
+      code = grpc::StatusCode::CANCELLED;
+      break;
+    case ErrorCode::kFailedPrecondition:
+      code = grpc::StatusCode::FAILED_PRECONDITION;
+      break;
+    case ErrorCode::kInternal:
+      code = grpc::StatusCode::INTERNAL;
+      break;
   }
   return grpc::Status(code, error.what());
 }
@@ -137,18 +171,27 @@ grpc::Status ToStatus(const Error& error) {
 ErrorCode ErrorCodeFromStatus(grpc::StatusCode code) {
   switch (code) {
     case grpc::StatusCode::INVALID_ARGUMENT:
-    case grpc::StatusCode::OUT_OF_RANGE: return ErrorCode::kInvalidArgument;
-    case grpc::StatusCode::NOT_FOUND: return ErrorCode::kNotFound;
-    case grpc::StatusCode::ALREADY_EXISTS: return ErrorCode::kAlreadyExists;
-    case grpc::StatusCode::UNIMPLEMENTED: return ErrorCode::kUnsupported;
+    case grpc::StatusCode::OUT_OF_RANGE:
+      return ErrorCode::kInvalidArgument;
+    case grpc::StatusCode::NOT_FOUND:
+      return ErrorCode::kNotFound;
+    case grpc::StatusCode::ALREADY_EXISTS:
+      return ErrorCode::kAlreadyExists;
+    case grpc::StatusCode::UNIMPLEMENTED:
+      return ErrorCode::kUnsupported;
     case grpc::StatusCode::UNAVAILABLE:
-    case grpc::StatusCode::DEADLINE_EXCEEDED: return ErrorCode::kIo;
-    case grpc::StatusCode::RESOURCE_EXHAUSTED: return ErrorCode::kResourceExhausted;
-    case grpc::StatusCode::CANCELLED: return ErrorCode::kCancelled;
+    case grpc::StatusCode::DEADLINE_EXCEEDED:
+      return ErrorCode::kIo;
+    case grpc::StatusCode::RESOURCE_EXHAUSTED:
+      return ErrorCode::kResourceExhausted;
+    case grpc::StatusCode::CANCELLED:
+      return ErrorCode::kCancelled;
     case grpc::StatusCode::FAILED_PRECONDITION:
     case grpc::StatusCode::PERMISSION_DENIED:
-    case grpc::StatusCode::UNAUTHENTICATED: return ErrorCode::kFailedPrecondition;
-    default: return ErrorCode::kInternal;
+    case grpc::StatusCode::UNAUTHENTICATED:
+      return ErrorCode::kFailedPrecondition;
+    default:
+      return ErrorCode::kInternal;
   }
 }
 

@@ -2,6 +2,8 @@
 // calls, TLS and bearer tokens, descriptors from raw bytes or cv::Mat.
 #pragma once
 
+#include <grpcpp/support/status.h>
+
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
@@ -10,8 +12,6 @@
 #include <optional>
 #include <string>
 #include <vector>
-
-#include <grpcpp/support/status.h>
 
 #include "hbrb/database.h"
 #include "hbrb/error.h"
@@ -30,12 +30,12 @@ class Channel;
 namespace hbrb::client {
 
 struct ClientOptions {
-  std::string server = "127.0.0.1:50051";     // host:port of hbrb_server.
-  std::chrono::milliseconds deadline{30000};  // Per-call deadline (streams: whole stream).
-  int max_attempts = 3;                       // Tries of an idempotent call on UNAVAILABLE.
+  std::string server = "127.0.0.1:50051";        // host:port of hbrb_server.
+  std::chrono::milliseconds deadline{30000};     // Per-call deadline (streams: whole stream).
+  int max_attempts = 3;                          // Tries of an idempotent call on UNAVAILABLE.
   std::chrono::milliseconds retry_backoff{200};  // First retry delay, doubled each time.
-  std::string token;                          // Bearer token; empty = none sent.
-  bool tls = false;                           // Connect over TLS.
+  std::string token;                             // Bearer token; empty = none sent.
+  bool tls = false;                              // Connect over TLS.
   std::string tls_ca;                         // PEM CA file for the server; empty = system roots.
   std::string tls_cert;                       // PEM client certificate (mTLS).
   std::string tls_key;                        // PEM key of tls_cert.
@@ -56,17 +56,17 @@ class RpcError : public Error {
 
 // A Transform result.
 struct TransformResult {
-  BowVector bow;                         // Bag-of-words vector.
-  FeatureVector features;                // When requested.
+  BowVector bow;                          // Bag-of-words vector.
+  FeatureVector features;                 // When requested.
   std::uint32_t vocabulary_checksum = 0;  // Vocabulary that made it.
 };
 
 // One query hit.
 struct QueryHit {
-  EntryId entry = 0;      // Entry id.
-  double score = 0;       // Score.
-  double timestamp = 0;   // Entry time stamp.
-  std::string metadata;   // Entry metadata (when asked for).
+  EntryId entry = 0;     // Entry id.
+  double score = 0;      // Score.
+  double timestamp = 0;  // Entry time stamp.
+  std::string metadata;  // Entry metadata (when asked for).
 };
 
 // Descriptor bytes of a CV_8U matrix with 32 columns (one row per feature);
@@ -94,9 +94,8 @@ class Client {
                             bool with_features = false, int levelsup = 0);
   TransformResult Transform(const cv::Mat& descriptors, bool with_features = false,
                             int levelsup = 0);
-  std::vector<TransformResult> TransformBatch(
-      const std::vector<std::vector<std::uint8_t>>& images, bool with_features = false,
-      int levelsup = 0);
+  std::vector<TransformResult> TransformBatch(const std::vector<std::vector<std::uint8_t>>& images,
+                                              bool with_features = false, int levelsup = 0);
   double Score(const BowVector& a, const BowVector& b,
                std::optional<ScoringType> scoring = std::nullopt);
   double ScoreDescriptors(const std::vector<std::uint8_t>& a, const std::vector<std::uint8_t>& b,
@@ -113,11 +112,9 @@ class Client {
   void EraseEntry(const std::string& database, EntryId entry);
   std::vector<QueryHit> Query(const std::string& database,
                               const std::vector<std::uint8_t>& descriptors,
-                              const DatabaseQueryOptions& options = {},
-                              bool with_metadata = false);
+                              const DatabaseQueryOptions& options = {}, bool with_metadata = false);
   std::vector<QueryHit> Query(const std::string& database, const BowVector& bow,
-                              const DatabaseQueryOptions& options = {},
-                              bool with_metadata = false);
+                              const DatabaseQueryOptions& options = {}, bool with_metadata = false);
 
   // Streams the images' descriptors (one message per `batch_images`) and
   // returns the job id. `progress` (optional) is told images sent so far.
@@ -133,8 +130,7 @@ class Client {
   v1::JobStatus WatchJob(const std::string& job_id,
                          const std::function<void(const v1::JobStatus&)>& update = {});
   // The job's (empty: the served) vocabulary as a file in `format`.
-  std::vector<std::uint8_t> DownloadVocabulary(const std::string& job_id,
-                                               VocabularyFormat format);
+  std::vector<std::uint8_t> DownloadVocabulary(const std::string& job_id, VocabularyFormat format);
   v1::InfoResponse ActivateVocabulary(const std::string& job_id);
 
   std::shared_ptr<grpc::Channel> channel() const;

@@ -13,11 +13,23 @@ namespace hbrb::client {
 namespace {
 
 std::string StatusName(grpc::StatusCode code) {
-  static const char* const kNames[] = {
-      "OK", "CANCELLED", "UNKNOWN", "INVALID_ARGUMENT", "DEADLINE_EXCEEDED", "NOT_FOUND",
-      "ALREADY_EXISTS", "PERMISSION_DENIED", "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION",
-      "ABORTED", "OUT_OF_RANGE", "UNIMPLEMENTED", "INTERNAL", "UNAVAILABLE", "DATA_LOSS",
-      "UNAUTHENTICATED"};
+  static const char* const kNames[] = {"OK",
+                                       "CANCELLED",
+                                       "UNKNOWN",
+                                       "INVALID_ARGUMENT",
+                                       "DEADLINE_EXCEEDED",
+                                       "NOT_FOUND",
+                                       "ALREADY_EXISTS",
+                                       "PERMISSION_DENIED",
+                                       "RESOURCE_EXHAUSTED",
+                                       "FAILED_PRECONDITION",
+                                       "ABORTED",
+                                       "OUT_OF_RANGE",
+                                       "UNIMPLEMENTED",
+                                       "INTERNAL",
+                                       "UNAVAILABLE",
+                                       "DATA_LOSS",
+                                       "UNAUTHENTICATED"};
   const int index = static_cast<int>(code);
   return index >= 0 && index < 17 ? kNames[index] : std::to_string(index);
 }
@@ -39,8 +51,7 @@ TransformResult FromResponse(const v1::TransformResponse& response) {
 
 RpcError::RpcError(const std::string& method, const grpc::Status& status)
     : Error(proto::ErrorCodeFromStatus(status.error_code()),
-            method + ": " + status.error_message() + " [" + StatusName(status.error_code()) +
-                "]"),
+            method + ": " + status.error_message() + " [" + StatusName(status.error_code()) + "]"),
       status_code_(status.error_code()) {}
 
 std::vector<std::uint8_t> DescriptorsFromMat(const cv::Mat& descriptors) {
@@ -140,8 +151,8 @@ TransformResult Client::Transform(const std::uint8_t* descriptors, std::size_t n
                    with_features, levelsup);
 }
 
-TransformResult Client::Transform(const std::vector<std::uint8_t>& descriptors,
-                                  bool with_features, int levelsup) {
+TransformResult Client::Transform(const std::vector<std::uint8_t>& descriptors, bool with_features,
+                                  int levelsup) {
   v1::TransformRequest request;
   request.set_descriptors(descriptors.data(), descriptors.size());
   request.set_with_features(with_features);
@@ -293,8 +304,8 @@ namespace {
 std::vector<QueryHit> Hits(const v1::QueryResponse& response) {
   std::vector<QueryHit> hits;
   for (const auto& result : response.results()) {
-    hits.push_back(QueryHit{result.entry_id(), result.score(), result.timestamp(),
-                            result.metadata()});
+    hits.push_back(
+        QueryHit{result.entry_id(), result.score(), result.timestamp(), result.metadata()});
   }
   return hits;
 }

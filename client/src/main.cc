@@ -142,19 +142,26 @@ std::string Hex(std::uint32_t value) {
 
 const char* Name(hbrb::v1::JobState state) {
   switch (state) {
-    case hbrb::v1::JOB_STATE_QUEUED: return "queued";
-    case hbrb::v1::JOB_STATE_RUNNING: return "running";
-    case hbrb::v1::JOB_STATE_SUCCEEDED: return "succeeded";
-    case hbrb::v1::JOB_STATE_FAILED: return "failed";
-    case hbrb::v1::JOB_STATE_CANCELLED: return "cancelled";
-    default: return "unknown";
+    case hbrb::v1::JOB_STATE_QUEUED:
+      return "queued";
+    case hbrb::v1::JOB_STATE_RUNNING:
+      return "running";
+    case hbrb::v1::JOB_STATE_SUCCEEDED:
+      return "succeeded";
+    case hbrb::v1::JOB_STATE_FAILED:
+      return "failed";
+    case hbrb::v1::JOB_STATE_CANCELLED:
+      return "cancelled";
+    default:
+      return "unknown";
   }
 }
 
 void PrintJob(const hbrb::v1::JobStatus& job) {
-  std::cout << job.job_id() << "  " << Name(job.state()) << "  " << static_cast<int>(job.progress() * 100)
-            << "%  " << job.images() << " images, " << job.descriptors() << " descriptors, k="
-            << job.options().k() << " L=" << job.options().l();
+  std::cout << job.job_id() << "  " << Name(job.state()) << "  "
+            << static_cast<int>(job.progress() * 100) << "%  " << job.images() << " images, "
+            << job.descriptors() << " descriptors, k=" << job.options().k()
+            << " L=" << job.options().l();
   if (job.state() == hbrb::v1::JOB_STATE_SUCCEEDED) {
     std::cout << ", " << job.num_words() << " words, checksum " << Hex(job.vocabulary_checksum());
   }
@@ -167,9 +174,9 @@ void ProgressBar(const std::string& label, double fraction, const std::string& d
   if (!isatty(STDERR_FILENO)) return;
   const int width = 30;
   const int filled = static_cast<int>(std::clamp(fraction, 0.0, 1.0) * width);
-  std::fprintf(stderr, "\r%-10s [%s%s] %3d%% %-30s", label.c_str(), std::string(filled, '#').c_str(),
-               std::string(width - filled, '.').c_str(), static_cast<int>(fraction * 100),
-               detail.c_str());
+  std::fprintf(stderr, "\r%-10s [%s%s] %3d%% %-30s", label.c_str(),
+               std::string(filled, '#').c_str(), std::string(width - filled, '.').c_str(),
+               static_cast<int>(fraction * 100), detail.c_str());
   std::fflush(stderr);
 }
 void EndProgress() {
@@ -229,7 +236,8 @@ int RunDb(Client& client, const Arguments& args) {
   const std::string& name = args.positional[1];
   if (action == "create") {
     const auto db = client.CreateDatabase(name);
-    std::cout << "created " << db.name() << " (vocabulary " << Hex(db.vocabulary_checksum()) << ")\n";
+    std::cout << "created " << db.name() << " (vocabulary " << Hex(db.vocabulary_checksum())
+              << ")\n";
   } else if (action == "drop") {
     client.DropDatabase(name);
     std::cout << "dropped " << name << "\n";
@@ -253,7 +261,8 @@ int RunDb(Client& client, const Arguments& args) {
     Need(args, 3, "hbrb_client db query NAME IMAGE [--top N]");
     hbrb::DatabaseQueryOptions options;
     options.max_results = static_cast<std::size_t>(args.Number("--top", 10));
-    if (args.Has("--max-id")) options.max_id = static_cast<hbrb::EntryId>(args.Number("--max-id", 0));
+    if (args.Has("--max-id"))
+      options.max_id = static_cast<hbrb::EntryId>(args.Number("--max-id", 0));
     options.min_score = args.Real("--min-score", 0);
     for (const auto& hit : client.Query(name, hbrb::client::ImageDescriptors(args.positional[2]),
                                         options, /*with_metadata=*/true)) {
@@ -319,9 +328,8 @@ int RunTrain(Client& client, const Arguments& args) {
   std::cout << "job " << job_id << "\n";
   if (args.Has("--no-wait")) return 0;
 
-  const hbrb::v1::JobStatus final_status = client.WatchJob(job_id, [](const hbrb::v1::JobStatus& s) {
-    ProgressBar("train", s.progress(), s.stage());
-  });
+  const hbrb::v1::JobStatus final_status = client.WatchJob(
+      job_id, [](const hbrb::v1::JobStatus& s) { ProgressBar("train", s.progress(), s.stage()); });
   EndProgress();
   PrintJob(final_status);
   if (final_status.state() != hbrb::v1::JOB_STATE_SUCCEEDED) return 1;
@@ -346,8 +354,7 @@ int RunLoops(Client& client, const Arguments& args) {
   hbrb::BowVector previous;
   try {
     for (std::size_t i = 0; i < paths.size(); ++i) {
-      const hbrb::BowVector bow =
-          client.Transform(hbrb::client::ImageDescriptors(paths[i])).bow;
+      const hbrb::BowVector bow = client.Transform(hbrb::client::ImageDescriptors(paths[i])).bow;
       // DLoopDetector's normalisation: the score with the previous frame.
       const double prior = previous.empty() ? 0 : client.Score(bow, previous);
       if (static_cast<long>(i) > gap && prior >= 0.005) {
@@ -377,8 +384,10 @@ int RunLoops(Client& client, const Arguments& args) {
     throw;
   }
   std::cerr << revisits << " of " << paths.size() << " frames have candidate revisits\n";
-  if (!args.Has("--keep")) client.DropDatabase(db);
-  else std::cerr << "kept database " << db << "\n";
+  if (!args.Has("--keep"))
+    client.DropDatabase(db);
+  else
+    std::cerr << "kept database " << db << "\n";
   return 0;
 }
 
@@ -436,12 +445,18 @@ int main(int argc, char** argv) {
       }
       if (i + 1 >= all.size()) throw UsageError(flag + " needs a value");
       const std::string& value = all[++i];
-      if (flag == "--server") options.server = value;
-      else if (flag == "--token") options.token = value;
-      else if (flag == "--tls-ca") options.tls = true, options.tls_ca = value;
-      else if (flag == "--tls-cert") options.tls = true, options.tls_cert = value;
-      else if (flag == "--tls-key") options.tls = true, options.tls_key = value;
-      else if (flag == "--tls-server-name") options.tls_server_name = value;
+      if (flag == "--server")
+        options.server = value;
+      else if (flag == "--token")
+        options.token = value;
+      else if (flag == "--tls-ca")
+        options.tls = true, options.tls_ca = value;
+      else if (flag == "--tls-cert")
+        options.tls = true, options.tls_cert = value;
+      else if (flag == "--tls-key")
+        options.tls = true, options.tls_key = value;
+      else if (flag == "--tls-server-name")
+        options.tls_server_name = value;
       else if (flag == "--deadline-ms") {
         Arguments deadline;
         deadline.flags.emplace(flag, value);
@@ -470,8 +485,10 @@ int main(int argc, char** argv) {
       case grpc::StatusCode::UNAUTHENTICATED:
         std::cerr << "pass a token with --token or $HBRB_TOKEN\n";
         return 4;
-      case grpc::StatusCode::PERMISSION_DENIED: return 4;
-      default: return 1;
+      case grpc::StatusCode::PERMISSION_DENIED:
+        return 4;
+      default:
+        return 1;
     }
   } catch (const hbrb::Error& e) {
     std::cerr << "hbrb_client: " << e.what() << "\n";

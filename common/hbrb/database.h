@@ -19,21 +19,21 @@ using EntryId = std::uint64_t;
 
 // Data kept with an entry for the caller, returned with query results.
 struct EntryMetadata {
-  double timestamp = 0;   // Caller's time stamp (e.g. seconds).
-  std::string data;       // Opaque caller bytes.
+  double timestamp = 0;  // Caller's time stamp (e.g. seconds).
+  std::string data;      // Opaque caller bytes.
 };
 
 struct DatabaseQueryOptions {
-  std::size_t max_results = 10;    // Best results returned (0 returns none).
-  std::optional<EntryId> max_id;   // Only entries with id < max_id (exclusive, as DBoW2).
-  double min_score = 0;            // Results scoring below this are dropped.
+  std::size_t max_results = 10;   // Best results returned (0 returns none).
+  std::optional<EntryId> max_id;  // Only entries with id < max_id (exclusive, as DBoW2).
+  double min_score = 0;           // Results scoring below this are dropped.
 };
 
 struct DatabaseQueryResult {
-  EntryId entry = 0;           // Entry id.
-  double score = 0;            // hbrb::Score(query, entry vector, scoring).
+  EntryId entry = 0;             // Entry id.
+  double score = 0;              // hbrb::Score(query, entry vector, scoring).
   std::size_t common_words = 0;  // Words shared by the query and the entry.
-  EntryMetadata metadata;      // The entry's metadata.
+  EntryMetadata metadata;        // The entry's metadata.
 };
 
 // Thread-safe: any number of concurrent queries, adds and erases serialise

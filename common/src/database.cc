@@ -19,8 +19,8 @@ constexpr std::uint32_t kSnapshotVersion = 1;
 void ValidateBow(const BowVector& bow) {
   for (std::size_t i = 0; i < bow.size(); ++i) {
     if (i > 0 && bow[i].word <= bow[i - 1].word) {
-      throw Error(ErrorCode::kInvalidArgument,
-                  "bow vector entry " + std::to_string(i) + ": word ids must be strictly increasing");
+      throw Error(ErrorCode::kInvalidArgument, "bow vector entry " + std::to_string(i) +
+                                                   ": word ids must be strictly increasing");
     }
     if (!std::isfinite(bow[i].value)) {
       throw Error(ErrorCode::kInvalidArgument,
@@ -125,22 +125,31 @@ namespace {
 // tests compare the two).
 double Term(ScoringType type, double v, double w) {
   switch (type) {
-    case ScoringType::kL1: return std::fabs(v - w) - std::fabs(v) - std::fabs(w);
+    case ScoringType::kL1:
+      return std::fabs(v - w) - std::fabs(v) - std::fabs(w);
     case ScoringType::kL2:
-    case ScoringType::kDotProduct: return v * w;
-    case ScoringType::kChiSquare: return v + w != 0.0 ? v * w / (v + w) : 0.0;
-    case ScoringType::kBhattacharyya: return std::sqrt(v * w);
-    case ScoringType::kKL: break;
+    case ScoringType::kDotProduct:
+      return v * w;
+    case ScoringType::kChiSquare:
+      return v + w != 0.0 ? v * w / (v + w) : 0.0;
+    case ScoringType::kBhattacharyya:
+      return std::sqrt(v * w);
+    case ScoringType::kKL:
+      break;
   }
   return 0;
 }
 
 double Finish(ScoringType type, double sum) {
   switch (type) {
-    case ScoringType::kL1: return -sum / 2.0;
-    case ScoringType::kL2: return sum >= 1 ? 1.0 : 1.0 - std::sqrt(1.0 - sum);
-    case ScoringType::kChiSquare: return 2.0 * sum;
-    default: return sum;
+    case ScoringType::kL1:
+      return -sum / 2.0;
+    case ScoringType::kL2:
+      return sum >= 1 ? 1.0 : 1.0 - std::sqrt(1.0 - sum);
+    case ScoringType::kChiSquare:
+      return 2.0 * sum;
+    default:
+      return sum;
   }
 }
 
@@ -173,8 +182,7 @@ std::vector<DatabaseQueryResult> Database::Query(const BowVector& query,
   for (EntryId id = 0; id < limit; ++id) {
     if (common[id] == 0) continue;
     const Entry& entry = *entries_[id];
-    const double score =
-        summed ? Finish(scoring_, sums[id]) : Score(query, entry.bow, scoring_);
+    const double score = summed ? Finish(scoring_, sums[id]) : Score(query, entry.bow, scoring_);
     if (!lower_is_better && score < options.min_score) continue;
     results.push_back(DatabaseQueryResult{id, score, common[id], {}});
   }
@@ -232,8 +240,8 @@ std::vector<std::uint8_t> Database::Serialize() const {
       w.Put<double>(word.value);
     }
   }
-  const auto crc = static_cast<std::uint32_t>(
-      crc32(0L, w.bytes().data(), static_cast<uInt>(w.bytes().size())));
+  const auto crc =
+      static_cast<std::uint32_t>(crc32(0L, w.bytes().data(), static_cast<uInt>(w.bytes().size())));
   w.Put<std::uint32_t>(crc);
   return std::move(w.bytes());
 }

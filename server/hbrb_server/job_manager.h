@@ -28,9 +28,9 @@ using TrainerFunction =
                                 const JobProgress& progress, const JobCancelled& cancelled)>;
 
 struct JobManagerOptions {
-  std::size_t max_queued_jobs = 4;                      // Jobs waiting beyond the running one.
+  std::size_t max_queued_jobs = 4;                        // Jobs waiting beyond the running one.
   std::size_t memory_limit_bytes = std::size_t{2} << 30;  // Training data held, all jobs.
-  std::size_t max_kept_jobs = 32;                       // Finished jobs remembered (oldest go).
+  std::size_t max_kept_jobs = 32;                         // Finished jobs remembered (oldest go).
 };
 
 class JobManager {

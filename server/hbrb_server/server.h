@@ -37,19 +37,19 @@ struct ServerOptions {
 
 // Request counters, for the periodic summary.
 struct ServerStats {
-  std::atomic<std::uint64_t> requests{0};      // Calls finished.
-  std::atomic<std::uint64_t> errors{0};        // Calls finished with a non-OK status.
-  std::atomic<std::uint64_t> busy_micros{0};   // Summed handler time of unary calls.
+  std::atomic<std::uint64_t> requests{0};     // Calls finished.
+  std::atomic<std::uint64_t> errors{0};       // Calls finished with a non-OK status.
+  std::atomic<std::uint64_t> busy_micros{0};  // Summed handler time of unary calls.
 };
 
 // Everything the services share.
 struct ServiceContext {
-  VocabularyHolder* vocabulary = nullptr;    // Served vocabulary.
-  DatabaseRegistry* databases = nullptr;     // Place databases.
-  JobManager* jobs = nullptr;                // Training jobs.
-  const Authorizer* authorizer = nullptr;    // Token checks.
-  ServerStats* stats = nullptr;              // Counters.
-  std::size_t max_upload_bytes = 1u << 30;   // Training upload limit.
+  VocabularyHolder* vocabulary = nullptr;   // Served vocabulary.
+  DatabaseRegistry* databases = nullptr;    // Place databases.
+  JobManager* jobs = nullptr;               // Training jobs.
+  const Authorizer* authorizer = nullptr;   // Token checks.
+  ServerStats* stats = nullptr;             // Counters.
+  std::size_t max_upload_bytes = 1u << 30;  // Training upload limit.
 };
 
 class Server {

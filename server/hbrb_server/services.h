@@ -2,9 +2,9 @@
 // authorises and hands over to the library.
 #pragma once
 
-#include <memory>
-
 #include <grpcpp/impl/service_type.h>
+
+#include <memory>
 
 #include "hbrb_server/server.h"
 

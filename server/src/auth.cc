@@ -9,10 +9,14 @@ namespace hbrb::server {
 
 const char* RoleName(Role role) {
   switch (role) {
-    case Role::kRead: return "read";
-    case Role::kWrite: return "write";
-    case Role::kTrain: return "train";
-    case Role::kAdmin: return "admin";
+    case Role::kRead:
+      return "read";
+    case Role::kWrite:
+      return "write";
+    case Role::kTrain:
+      return "train";
+    case Role::kAdmin:
+      return "admin";
   }
   return "?";
 }
@@ -34,17 +38,20 @@ TokenTable TokenTable::Parse(const std::string& text, const std::string& source)
     if (!(fields >> token) || token[0] == '#') continue;
     const std::string where = source + ":" + std::to_string(line_number);
     if (!(fields >> roles) || (fields >> extra)) {
-      throw Error(ErrorCode::kInvalidArgument,
-                  where + ": expected '<token> <role>[,<role>...]'");
+      throw Error(ErrorCode::kInvalidArgument, where + ": expected '<token> <role>[,<role>...]'");
     }
     unsigned bits = 0;
     std::istringstream role_list(roles);
     std::string name;
     while (std::getline(role_list, name, ',')) {
-      if (name == "read") bits |= static_cast<unsigned>(Role::kRead);
-      else if (name == "write") bits |= static_cast<unsigned>(Role::kWrite);
-      else if (name == "train") bits |= static_cast<unsigned>(Role::kTrain);
-      else if (name == "admin") bits |= static_cast<unsigned>(Role::kAdmin);
+      if (name == "read")
+        bits |= static_cast<unsigned>(Role::kRead);
+      else if (name == "write")
+        bits |= static_cast<unsigned>(Role::kWrite);
+      else if (name == "train")
+        bits |= static_cast<unsigned>(Role::kTrain);
+      else if (name == "admin")
+        bits |= static_cast<unsigned>(Role::kAdmin);
       else {
         throw Error(ErrorCode::kInvalidArgument,
                     where + ": unknown role '" + name + "' (read, write, train, admin)");

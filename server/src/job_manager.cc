@@ -30,8 +30,7 @@ void JobManager::Reserve(std::size_t bytes) {
   std::lock_guard lock(mutex_);
   if (reserved_bytes_ + bytes > options_.memory_limit_bytes) {
     throw Error(ErrorCode::kResourceExhausted,
-                "training memory limit of " +
-                    std::to_string(options_.memory_limit_bytes >> 20) +
+                "training memory limit of " + std::to_string(options_.memory_limit_bytes >> 20) +
                     " MiB reached (raise --train-memory-mb or wait for running jobs)");
   }
   reserved_bytes_ += bytes;
@@ -50,9 +49,9 @@ std::size_t JobManager::reserved_bytes() const {
 void JobManager::CheckQueueSpace() const {
   std::lock_guard lock(mutex_);
   if (queue_.size() >= options_.max_queued_jobs) {
-    throw Error(ErrorCode::kResourceExhausted,
-                "training queue is full (" + std::to_string(queue_.size()) +
-                    " jobs waiting); try again later");
+    throw Error(ErrorCode::kResourceExhausted, "training queue is full (" +
+                                                   std::to_string(queue_.size()) +
+                                                   " jobs waiting); try again later");
   }
 }
 
@@ -61,9 +60,9 @@ std::string JobManager::Submit(TrainingSet data, const v1::TrainOptions& options
   {
     std::lock_guard lock(mutex_);
     if (queue_.size() >= options_.max_queued_jobs) {
-      throw Error(ErrorCode::kResourceExhausted,
-                  "training queue is full (" + std::to_string(queue_.size()) +
-                      " jobs waiting); try again later");
+      throw Error(ErrorCode::kResourceExhausted, "training queue is full (" +
+                                                     std::to_string(queue_.size()) +
+                                                     " jobs waiting); try again later");
     }
     id = "job-" + std::to_string(next_job_++);
     auto job = std::make_unique<Job>();
@@ -133,7 +132,7 @@ v1::JobStatus JobManager::Cancel(const std::string& id) {
   if (job.status.state() == v1::JOB_STATE_QUEUED) {
     queue_.erase(std::remove(queue_.begin(), queue_.end(), id), queue_.end());
     reserved_bytes_ -= std::min(job.memory, reserved_bytes_);
-  job.memory = 0;
+    job.memory = 0;
     job.data = TrainingSet{};
     job.status.set_state(v1::JOB_STATE_CANCELLED);
     job.status.set_stage("cancelled");
@@ -146,9 +145,9 @@ VocabularyPtr JobManager::Result(const std::string& id) const {
   std::lock_guard lock(mutex_);
   const Job& job = FindLocked(id);
   if (job.status.state() != v1::JOB_STATE_SUCCEEDED) {
-    throw Error(ErrorCode::kFailedPrecondition,
-                "training job '" + id + "' has no vocabulary (state " +
-                    v1::JobState_Name(job.status.state()) + ")");
+    throw Error(ErrorCode::kFailedPrecondition, "training job '" + id +
+                                                    "' has no vocabulary (state " +
+                                                    v1::JobState_Name(job.status.state()) + ")");
   }
   return job.result;
 }

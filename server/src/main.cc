@@ -79,21 +79,36 @@ int main(int argc, char** argv) {
     }
     if (i + 1 >= argc) UsageError("unknown flag or missing value: " + flag);
     const std::string value = argv[++i];
-    if (flag == "--vocab") vocab_path = value;
-    else if (flag == "--listen") options.listen = value;
-    else if (flag == "--data-dir") options.data_dir = value;
-    else if (flag == "--threads") options.threads = static_cast<int>(ParsePositive(flag, value));
-    else if (flag == "--max-message-mb") options.max_message_bytes = ParsePositive(flag, value) << 20;
-    else if (flag == "--max-upload-mb") options.max_upload_bytes = ParsePositive(flag, value) << 20;
-    else if (flag == "--train-memory-mb") options.jobs.memory_limit_bytes = ParsePositive(flag, value) << 20;
-    else if (flag == "--train-queue") options.jobs.max_queued_jobs = ParsePositive(flag, value);
-    else if (flag == "--train-threads") train_threads = static_cast<int>(ParsePositive(flag, value));
-    else if (flag == "--log-level") log_level = value;
-    else if (flag == "--tls-cert") options.tls_cert = value;
-    else if (flag == "--tls-key") options.tls_key = value;
-    else if (flag == "--tls-client-ca") options.tls_client_ca = value;
-    else if (flag == "--tokens") tokens_path = value;
-    else UsageError("unknown flag " + flag);
+    if (flag == "--vocab")
+      vocab_path = value;
+    else if (flag == "--listen")
+      options.listen = value;
+    else if (flag == "--data-dir")
+      options.data_dir = value;
+    else if (flag == "--threads")
+      options.threads = static_cast<int>(ParsePositive(flag, value));
+    else if (flag == "--max-message-mb")
+      options.max_message_bytes = ParsePositive(flag, value) << 20;
+    else if (flag == "--max-upload-mb")
+      options.max_upload_bytes = ParsePositive(flag, value) << 20;
+    else if (flag == "--train-memory-mb")
+      options.jobs.memory_limit_bytes = ParsePositive(flag, value) << 20;
+    else if (flag == "--train-queue")
+      options.jobs.max_queued_jobs = ParsePositive(flag, value);
+    else if (flag == "--train-threads")
+      train_threads = static_cast<int>(ParsePositive(flag, value));
+    else if (flag == "--log-level")
+      log_level = value;
+    else if (flag == "--tls-cert")
+      options.tls_cert = value;
+    else if (flag == "--tls-key")
+      options.tls_key = value;
+    else if (flag == "--tls-client-ca")
+      options.tls_client_ca = value;
+    else if (flag == "--tokens")
+      tokens_path = value;
+    else
+      UsageError("unknown flag " + flag);
   }
   if (vocab_path.empty()) UsageError("--vocab FILE is required");
   const spdlog::level::level_enum level = spdlog::level::from_str(log_level);
@@ -121,8 +136,8 @@ int main(int argc, char** argv) {
                  hbrb::WeightingName(vocabulary.weighting()), vocabulary.checksum(),
                  hbrb::FormatName(loaded.format));
     hbrb::server::Server server(
-        hbrb::server::MakeServedVocabulary(loaded.vocabulary, loaded.format, vocab_path),
-        options, hbrb::server::LibraryTrainer(train_threads));
+        hbrb::server::MakeServedVocabulary(loaded.vocabulary, loaded.format, vocab_path), options,
+        hbrb::server::LibraryTrainer(train_threads));
     server.Start();
     spdlog::info("hbrb_server {} listening on {} (port {}){}{}", HBRB_VERSION, options.listen,
                  server.port(), options.tls_cert.empty() ? "" : ", TLS",

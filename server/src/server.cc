@@ -69,17 +69,14 @@ Server::Server(ServedVocabularyPtr vocabulary, ServerOptions options, TrainerFun
   context_.max_upload_bytes = options_.max_upload_bytes;
 }
 
-Server::~Server() {
-  Shutdown(std::chrono::milliseconds(0));
-}
+Server::~Server() { Shutdown(std::chrono::milliseconds(0)); }
 
 void Server::Start() {
   if (!options_.data_dir.empty()) {
     std::error_code ec;
     std::filesystem::create_directories(options_.data_dir, ec);
     if (ec || access(options_.data_dir.c_str(), W_OK) != 0) {
-      throw Error(ErrorCode::kIo, "--data-dir " + options_.data_dir +
-                                      ": not a writable directory" +
+      throw Error(ErrorCode::kIo, "--data-dir " + options_.data_dir + ": not a writable directory" +
                                       (ec ? " (" + ec.message() + ")" : std::string()));
     }
     const std::size_t loaded = databases_.LoadSnapshots(options_.data_dir);
@@ -90,8 +87,8 @@ void Server::Start() {
     spdlog::warn("listening on {} beyond loopback {}: anyone who can reach it can use it{}",
                  options_.listen,
                  !tls && !authorizer_.enabled() ? "without TLS or tokens"
-                 : !tls                          ? "without TLS (tokens travel in clear)"
-                                                 : "without tokens",
+                 : !tls                         ? "without TLS (tokens travel in clear)"
+                                                : "without tokens",
                  "; pass --tls-cert/--tls-key and --tokens");
   }
 

@@ -47,8 +47,8 @@ class CallRecord {
     if (!status.ok()) stats_->errors.fetch_add(1, std::memory_order_relaxed);
     if (spdlog::should_log(spdlog::level::debug)) {
       spdlog::debug("{} {} -> {} ({} us){}{}", context_->peer(), method_,
-                    static_cast<int>(status.error_code()), micros,
-                    status.ok() ? "" : ": ", status.error_message());
+                    static_cast<int>(status.error_code()), micros, status.ok() ? "" : ": ",
+                    status.error_message());
     }
   }
 
@@ -111,10 +111,10 @@ void TransformOne(const Vocabulary& vocabulary, const v1::TransformRequest& requ
 // Word ids of a client vector must exist in the vocabulary.
 void CheckWords(const BowVector& bow, const Vocabulary& vocabulary, const std::string& field) {
   if (!bow.empty() && bow.back().word >= vocabulary.num_words()) {
-    throw Error(ErrorCode::kInvalidArgument,
-                field + ": word id " + std::to_string(bow.back().word) +
-                    " is not below the vocabulary's " + std::to_string(vocabulary.num_words()) +
-                    " words");
+    throw Error(ErrorCode::kInvalidArgument, field + ": word id " +
+                                                 std::to_string(bow.back().word) +
+                                                 " is not below the vocabulary's " +
+                                                 std::to_string(vocabulary.num_words()) + " words");
   }
 }
 
@@ -427,16 +427,19 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadTrainingRequest> 
  public:
   UploadReactor(const ServiceContext& env, grpc::CallbackServerContext* context,
                 v1::UploadTrainingResponse* response)
-      : env_(env), context_(context), response_(response),
+      : env_(env),
+        context_(context),
+        response_(response),
         record_(env.stats, "UploadTraining", context) {
     grpc::Status status = env_.authorizer->Check(*context, Role::kTrain);
     if (status.ok() && !env_.jobs->has_trainer()) {
       status = grpc::Status(grpc::StatusCode::UNIMPLEMENTED, "this server has no trainer");
     }
-    if (status.ok()) status = Guarded([&] {
-      env_.jobs->CheckQueueSpace();
-      return grpc::Status::OK;
-    });
+    if (status.ok())
+      status = Guarded([&] {
+        env_.jobs->CheckQueueSpace();
+        return grpc::Status::OK;
+      });
     if (!status.ok()) {
       End(status);
       return;
@@ -551,8 +554,8 @@ class WatchReactor : public grpc::ServerWriteReactor<v1::JobStatus> {
     grpc::Status status = env_.authorizer->Check(*context, Role::kTrain);
     if (status.ok()) {
       status = Guarded([&] {
-        subscription_ = env_.jobs->Subscribe(
-            job_id, [this](const v1::JobStatus& update) { OnUpdate(update); });
+        subscription_ =
+            env_.jobs->Subscribe(job_id, [this](const v1::JobStatus& update) { OnUpdate(update); });
         return grpc::Status::OK;
       });
     }
@@ -626,9 +629,8 @@ class DownloadReactor : public grpc::ServerWriteReactor<v1::VocabularyChunk> {
     grpc::Status status = env.authorizer->Check(*context, Role::kTrain);
     if (status.ok()) {
       status = Guarded([&] {
-        VocabularyPtr vocabulary = request.job_id().empty()
-                                       ? env.vocabulary->Get()->vocabulary
-                                       : env.jobs->Result(request.job_id());
+        VocabularyPtr vocabulary = request.job_id().empty() ? env.vocabulary->Get()->vocabulary
+                                                            : env.jobs->Result(request.job_id());
         const VocabularyFormat format =
             proto::FromProto(request.format()).value_or(VocabularyFormat::kNative);
         if (format != VocabularyFormat::kNative && format != VocabularyFormat::kOrbSlamText &&
@@ -744,8 +746,8 @@ class TrainingServiceImpl final : public v1::TrainingService::CallbackService {
                                                v1::InfoResponse* response) override {
     return Unary(env_, context, "ActivateVocabulary", Role::kAdmin, [&] {
       VocabularyPtr vocabulary = env_.jobs->Result(request->job_id());
-      ServedVocabularyPtr next = MakeServedVocabulary(vocabulary, VocabularyFormat::kNative,
-                                                      "job:" + request->job_id());
+      ServedVocabularyPtr next =
+          MakeServedVocabulary(vocabulary, VocabularyFormat::kNative, "job:" + request->job_id());
       ServedVocabularyPtr previous = env_.vocabulary->Swap(next);
       env_.jobs->SetActive(request->job_id());
       spdlog::info("now serving vocabulary {:08x} from {} (was {:08x})", vocabulary->checksum(),

@@ -13,11 +13,20 @@ TrainOptions ToTrainOptions(const v1::TrainOptions& options, int default_threads
   result.L = static_cast<int>(options.l());
   switch (options.clusterer()) {
     case v1::CLUSTERER_UNSPECIFIED:
-    case v1::CLUSTERER_HBRB: result.clusterer = Clusterer::kHbrb; break;
-    case v1::CLUSTERER_KMAJORITY: result.clusterer = Clusterer::kKMajority; break;
-    case v1::CLUSTERER_LOCAL_BRB: result.clusterer = Clusterer::kLocalBrb; break;
-    case v1::CLUSTERER_CONSISTENT: result.clusterer = Clusterer::kConsistent; break;
-    default: throw Error(ErrorCode::kInvalidArgument, "options.clusterer: unknown value");
+    case v1::CLUSTERER_HBRB:
+      result.clusterer = Clusterer::kHbrb;
+      break;
+    case v1::CLUSTERER_KMAJORITY:
+      result.clusterer = Clusterer::kKMajority;
+      break;
+    case v1::CLUSTERER_LOCAL_BRB:
+      result.clusterer = Clusterer::kLocalBrb;
+      break;
+    case v1::CLUSTERER_CONSISTENT:
+      result.clusterer = Clusterer::kConsistent;
+      break;
+    default:
+      throw Error(ErrorCode::kInvalidArgument, "options.clusterer: unknown value");
   }
   if (options.max_iterations() > 0) {
     result.max_iterations = static_cast<int>(options.max_iterations());
@@ -41,10 +50,10 @@ TrainerFunction LibraryTrainer(int default_threads) {
         fraction = 0.95 * static_cast<double>(report.descriptors_processed) /
                    static_cast<double>(report.descriptors_total);
       }
-      progress(std::min(fraction, 0.99),
-               report.stage + (report.stage == "clustering"
-                                   ? " level " + std::to_string(report.level)
-                                   : std::string()));
+      progress(
+          std::min(fraction, 0.99),
+          report.stage + (report.stage == "clustering" ? " level " + std::to_string(report.level)
+                                                       : std::string()));
     };
     callbacks.keep_going = [&cancelled] { return !cancelled(); };
     TrainResult result = TrainVocabulary(std::move(data), train_options, callbacks);

@@ -93,9 +93,9 @@ TEST_F(DatabaseTest, QueryMatchesBruteForceScoring) {
 }
 
 TEST_F(DatabaseTest, EveryScoringTypeEqualsScore) {
-  for (ScoringType type : {ScoringType::kL1, ScoringType::kL2, ScoringType::kChiSquare,
-                           ScoringType::kKL, ScoringType::kBhattacharyya,
-                           ScoringType::kDotProduct}) {
+  for (ScoringType type :
+       {ScoringType::kL1, ScoringType::kL2, ScoringType::kChiSquare, ScoringType::kKL,
+        ScoringType::kBhattacharyya, ScoringType::kDotProduct}) {
     Database database(1, type);
     std::vector<BowVector> entries;
     for (std::uint32_t i = 0; i < 25; ++i) {
@@ -112,7 +112,8 @@ TEST_F(DatabaseTest, EveryScoringTypeEqualsScore) {
     const auto results = database.Query(query, options);
     ASSERT_FALSE(results.empty()) << ScoringName(type);
     for (std::size_t i = 0; i < results.size(); ++i) {
-      EXPECT_EQ(results[i].score, Score(query, entries[results[i].entry], type)) << ScoringName(type);
+      EXPECT_EQ(results[i].score, Score(query, entries[results[i].entry], type))
+          << ScoringName(type);
       if (i == 0) continue;
       if (type == ScoringType::kKL) {
         EXPECT_LE(results[i - 1].score, results[i].score);

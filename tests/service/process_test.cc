@@ -143,7 +143,8 @@ TEST_F(ProcessTest, HelpAndStartupErrors) {
 
   const std::string bad = (dir_.path() / "bad.bin").string();
   std::ofstream(bad) << "this is not a vocabulary";
-  auto [bad_code, bad_output] = RunCommand({ServerBinary(), "--vocab", bad, "--listen", "127.0.0.1:0"});
+  auto [bad_code, bad_output] =
+      RunCommand({ServerBinary(), "--vocab", bad, "--listen", "127.0.0.1:0"});
   EXPECT_EQ(bad_code, 1);
   EXPECT_NE(bad_output.find(bad), std::string::npos);
 
@@ -187,7 +188,8 @@ TEST_F(ProcessTest, ClientCommandsAndDatabasesSurviveARestart) {
   EXPECT_EQ(client({"db", "create", "map"}).first, 1);
   EXPECT_EQ(client({"db", "query", "absent", images_[0]}).first, 1);
   EXPECT_EQ(client({"transform", images_[0] + ".absent"}).first, 5);
-  EXPECT_EQ(RunCommand({ClientBinary(), "--server", "127.0.0.1:1", "--deadline-ms", "2000", "info"}).first,
+  EXPECT_EQ(RunCommand({ClientBinary(), "--server", "127.0.0.1:1", "--deadline-ms", "2000", "info"})
+                .first,
             3);
 
   EXPECT_EQ(server.Stop(), 0);

@@ -54,7 +54,8 @@ class Certificates {
   Certificates() {
     const std::string d = dir_.path().string();
     const std::string script =
-        "set -e; cd '" + d + "'; "
+        "set -e; cd '" + d +
+        "'; "
         "openssl req -x509 -newkey rsa:2048 -nodes -keyout ca.key -out ca.pem -days 2 "
         "  -subj /CN=hbrb-test-ca 2>/dev/null; "
         "printf 'subjectAltName=DNS:localhost,IP:127.0.0.1\\n' > san.ext; "

@@ -189,7 +189,8 @@ TEST_F(ServiceTest, TransformBatchAndStreamEqualSingleTransforms) {
   const auto images = RandomImages(6, 200, 40);
   const auto batch = client_->TransformBatch(images);
   ASSERT_EQ(batch.size(), images.size());
-  for (std::size_t i = 0; i < images.size(); ++i) EXPECT_EQ(batch[i].bow, LibraryTransform(images[i]));
+  for (std::size_t i = 0; i < images.size(); ++i)
+    EXPECT_EQ(batch[i].bow, LibraryTransform(images[i]));
 
   auto stub = v1::VocabularyService::NewStub(client_->channel());
   grpc::ClientContext context;
@@ -289,8 +290,8 @@ TEST_F(ServiceTest, DatabaseLifecycleAndQueriesEqualTheLibrary) {
       EXPECT_EQ(hits[i].metadata, expected[i].metadata.data);
       EXPECT_EQ(hits[i].timestamp, expected[i].metadata.timestamp);
       if (options.max_id) {
-          EXPECT_LT(hits[i].entry, *options.max_id);
-        }
+        EXPECT_LT(hits[i].entry, *options.max_id);
+      }
     }
   }
 
@@ -310,8 +311,8 @@ TEST_F(ServiceTest, TrainingWatchDownloadActivate) {
   client_->CreateDatabase("before");
   const auto images = RandomImages(12, 100, 5);
   std::size_t progress_calls = 0;
-  const std::string job = client_->UploadTraining(SmallTrainOptions(3), images,
-                                                  [&](std::size_t) { ++progress_calls; }, 5);
+  const std::string job = client_->UploadTraining(
+      SmallTrainOptions(3), images, [&](std::size_t) { ++progress_calls; }, 5);
   EXPECT_FALSE(job.empty());
   EXPECT_EQ(progress_calls, 3u);
   std::vector<v1::JobState> states;
@@ -388,10 +389,9 @@ TEST_F(ServiceTest, TrainingInputErrors) {
   // No descriptors at all.
   EXPECT_EQ(CodeOf([&] { client_->UploadTraining(SmallTrainOptions(), {}); }),
             grpc::StatusCode::INVALID_ARGUMENT);
-  EXPECT_EQ(CodeOf([&] {
-              client_->UploadTraining(SmallTrainOptions(), {std::vector<std::uint8_t>{}});
-            }),
-            grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(
+      CodeOf([&] { client_->UploadTraining(SmallTrainOptions(), {std::vector<std::uint8_t>{}}); }),
+      grpc::StatusCode::INVALID_ARGUMENT);
   v1::TrainOptions k1 = SmallTrainOptions();
   k1.set_k(1);
   EXPECT_EQ(CodeOf([&] { client_->UploadTraining(k1, RandomImages(2, 10, 1)); }),
@@ -419,8 +419,9 @@ TEST(ServiceLimits, OversizedMessagesAndUploadsAreResourceExhausted) {
   const auto big = testing::RandomDescriptors((2u << 20) / 32, 1);
   EXPECT_EQ(CodeOf([&] { client.Transform(big); }), grpc::StatusCode::RESOURCE_EXHAUSTED);
   // 3 x 32 KiB in several messages: over the 64 KiB upload limit.
-  EXPECT_EQ(CodeOf([&] { client.UploadTraining(SmallTrainOptions(), RandomImages(3, 1024, 1), {}, 1); }),
-            grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_EQ(
+      CodeOf([&] { client.UploadTraining(SmallTrainOptions(), RandomImages(3, 1024, 1), {}, 1); }),
+      grpc::StatusCode::RESOURCE_EXHAUSTED);
   EXPECT_TRUE(client.ListJobs().empty());
   Eventually([&] { return server->jobs().reserved_bytes() == 0; });
   // Within the limit it works.
@@ -518,8 +519,8 @@ TEST(ServiceUploads, CancelledAndDisconnectedUploadsLeaveNoJob) {
     // are torn down without finishing).
     grpc::ChannelArguments arguments;
     arguments.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
-    auto channel = grpc::CreateCustomChannel(server.address(), grpc::InsecureChannelCredentials(),
-                                             arguments);
+    auto channel =
+        grpc::CreateCustomChannel(server.address(), grpc::InsecureChannelCredentials(), arguments);
     auto stub = v1::TrainingService::NewStub(channel);
     auto context = std::make_unique<grpc::ClientContext>();
     v1::UploadTrainingResponse response;
