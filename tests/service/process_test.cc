@@ -10,7 +10,6 @@
 #include <fstream>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
-#include <regex>
 #include <sstream>
 
 #include "hbrb/io.h"
@@ -53,13 +52,19 @@ class Process {
     }
     if (output_ != nullptr) fclose(output_);
   }
-  // Reads lines until one matches; returns the match's first group.
-  std::string ReadUntil(const std::regex& pattern) {
+  // Reads lines until one contains `prefix` followed by `suffix`; returns the
+  // text between them.
+  std::string ReadUntil(const std::string& prefix, const std::string& suffix) {
     char line[4096];
     while (fgets(line, sizeof(line), output_) != nullptr) {
       log_ += line;
-      std::cmatch match;
-      if (std::regex_search(line, match, pattern)) return match.size() > 1 ? match[1].str() : "";
+      const std::string text = line;
+      const std::size_t start = text.find(prefix);
+      if (start == std::string::npos) continue;
+      const std::size_t end = text.find(suffix, start + prefix.size());
+      if (end != std::string::npos) {
+        return text.substr(start + prefix.size(), end - start - prefix.size());
+      }
     }
     return "";
   }
@@ -95,7 +100,7 @@ class ServerProcess {
   ServerProcess(const std::string& vocabulary, const std::string& data_dir)
       : process_({ServerBinary(), "--vocab", vocabulary, "--listen", "127.0.0.1:0", "--data-dir",
                   data_dir, "--log-level", "debug"}) {
-    port_ = process_.ReadUntil(std::regex("listening on .*\\(port ([0-9]+)\\)"));
+    port_ = process_.ReadUntil("(port ", ")");
   }
   std::string address() const { return "127.0.0.1:" + port_; }
   bool started() const { return !port_.empty(); }
