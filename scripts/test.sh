@@ -28,6 +28,8 @@ if [ "${HBRB_SANITIZERS:-1}" != 0 ]; then
   export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:strict_string_checks=1"
   export LSAN_OPTIONS="suppressions=$root/tests/support/lsan.supp:print_suppressions=0"
   export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
+  # Warnings are already errors in the Release pass; instrumented code draws
+  # false maybe-uninitialized warnings from GCC 12, so they stay warnings here.
   run_suite "$root/build-sanitize" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-    -DHBRB_SANITIZE=address,undefined -DHBRB_BUILD_BENCHMARKS=OFF
+    -DHBRB_SANITIZE=address,undefined -DHBRB_BUILD_BENCHMARKS=OFF -DHBRB_WERROR=OFF
 fi
