@@ -33,10 +33,36 @@ inline std::uint64_t Load64(const std::uint8_t* p) {
 
 }  // namespace
 
-void BuildNibbleTables(const float* centroids, int k, float* tables, float* bias) {
+namespace {
+
+// Fills `table` (`chunks` runs of 2^bits entries of kLanes floats) so that entry
+// v of chunk p holds, per lane, the sum of the lane's weights over the set bits
+// of v, bit (bits - 1 - j) of v standing for dimension bits * p + j (MSB first).
+// Each entry extends an entry with one bit fewer, so building is one add each.
+template <int kBits>
+void BuildSubsetSums(const float (&weights)[256][kLanes], float* table) {
+  constexpr int kEntries = 1 << kBits;
+  constexpr int kChunks = 256 / kBits;
+  for (int p = 0; p < kChunks; ++p) {
+    float* entries = table + p * kEntries * kLanes;
+    for (int lane = 0; lane < kLanes; ++lane) entries[lane] = 0.f;
+    for (int v = 1; v < kEntries; ++v) {
+      const int low = __builtin_ctz(v);
+      const int dim = kBits * p + (kBits - 1 - low);
+      const float* previous = entries + (v & (v - 1)) * kLanes;
+      float* entry = entries + v * kLanes;
+      for (int lane = 0; lane < kLanes; ++lane) entry[lane] = previous[lane] + weights[dim][lane];
+    }
+  }
+}
+
+// For each group of kLanes centroids: bias = ||c||^2 (infinity for lanes past
+// k) and per-dimension weights 1 - 2 c_i, tabulated by BuildSubsetSums.
+template <int kBits>
+void BuildTables(const float* centroids, int k, float* tables, float* bias,
+                 std::size_t floats_per_group) {
   const int groups = LaneGroups(k);
   for (int g = 0; g < groups; ++g) {
-    float* table = tables + g * kTableFloatsPerGroup;
     float* group_bias = bias + g * kLanes;
     float weights[256][kLanes];
     for (int lane = 0; lane < kLanes; ++lane) {
@@ -54,18 +80,14 @@ void BuildNibbleTables(const float* centroids, int k, float* tables, float* bias
       }
       group_bias[lane] = norm;
     }
-    for (int p = 0; p < 64; ++p) {
-      float* entries = table + p * 16 * kLanes;
-      for (int lane = 0; lane < kLanes; ++lane) entries[lane] = 0.f;
-      for (int v = 1; v < 16; ++v) {
-        const int low = __builtin_ctz(v);
-        const int dim = 4 * p + (3 - low);
-        const float* previous = entries + (v & (v - 1)) * kLanes;
-        float* entry = entries + v * kLanes;
-        for (int lane = 0; lane < kLanes; ++lane) entry[lane] = previous[lane] + weights[dim][lane];
-      }
-    }
+    BuildSubsetSums<kBits>(weights, tables + g * floats_per_group);
   }
+}
+
+}  // namespace
+
+void BuildNibbleTables(const float* centroids, int k, float* tables, float* bias) {
+  BuildTables<4>(centroids, k, tables, bias, kTableFloatsPerGroup);
 }
 
 namespace {
@@ -86,38 +108,7 @@ inline int ArgMin(const float* values, int lanes, float* best) {
 }  // namespace
 
 void BuildByteTables(const float* centroids, int k, float* tables, float* bias) {
-  const int groups = LaneGroups(k);
-  for (int g = 0; g < groups; ++g) {
-    float* table = tables + g * kByteTableFloatsPerGroup;
-    float* group_bias = bias + g * kLanes;
-    float weights[256][kLanes];
-    for (int lane = 0; lane < kLanes; ++lane) {
-      const int c = g * kLanes + lane;
-      if (c >= k) {
-        group_bias[lane] = std::numeric_limits<float>::infinity();
-        for (int i = 0; i < 256; ++i) weights[i][lane] = 0.f;
-        continue;
-      }
-      const float* centroid = centroids + static_cast<std::size_t>(c) * 256;
-      float norm = 0.f;
-      for (int i = 0; i < 256; ++i) {
-        norm += centroid[i] * centroid[i];
-        weights[i][lane] = 1.f - 2.f * centroid[i];
-      }
-      group_bias[lane] = norm;
-    }
-    for (int b = 0; b < 32; ++b) {
-      float* entries = table + b * 256 * kLanes;
-      for (int lane = 0; lane < kLanes; ++lane) entries[lane] = 0.f;
-      for (int v = 1; v < 256; ++v) {
-        const int low = __builtin_ctz(v);
-        const int dim = 8 * b + (7 - low);
-        const float* previous = entries + (v & (v - 1)) * kLanes;
-        float* entry = entries + v * kLanes;
-        for (int lane = 0; lane < kLanes; ++lane) entry[lane] = previous[lane] + weights[dim][lane];
-      }
-    }
-  }
+  BuildTables<8>(centroids, k, tables, bias, kByteTableFloatsPerGroup);
 }
 
 __attribute__((target_clones("avx512f", "avx2", "default"))) void AssignReal(

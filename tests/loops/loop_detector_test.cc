@@ -22,16 +22,7 @@
 namespace hbrb {
 namespace {
 
-ErrorCode CodeOf(const std::function<void()>& f, std::string* message) {
-  try {
-    f();
-  } catch (const Error& e) {
-    *message = e.what();
-    return e.code();
-  }
-  ADD_FAILURE() << "no error thrown";
-  return ErrorCode::kInternal;
-}
+using testing::ErrorCodeOf;
 
 IndexedFrame IndexFrame(const Vocabulary& vocabulary, Frame frame, int levelsup) {
   IndexedFrame indexed;
@@ -127,25 +118,25 @@ TEST(LoopDetector, RejectsInvalidOptionsFramesAndDatabases) {
   std::string message;
   LoopDetectorOptions bad;
   bad.geometry.ratio = 0;
-  EXPECT_EQ(CodeOf([&] { LoopDetector detector(vocabulary, bad); }, &message),
+  EXPECT_EQ(ErrorCodeOf([&] { LoopDetector detector(vocabulary, bad); }, &message),
             ErrorCode::kInvalidArgument);
   EXPECT_NE(message.find("geometry.ratio"), std::string::npos) << message;
 
   auto other = std::make_shared<Database>(vocabulary->checksum() + 1, vocabulary->scoring());
-  EXPECT_EQ(CodeOf([&] { LoopDetector detector(vocabulary, {}, other); }, &message),
+  EXPECT_EQ(ErrorCodeOf([&] { LoopDetector detector(vocabulary, {}, other); }, &message),
             ErrorCode::kInvalidArgument);
 
   LoopDetector detector(vocabulary);
   Frame torn;
   torn.descriptors.resize(33);
-  EXPECT_EQ(CodeOf([&] { detector.Detect(torn); }, &message), ErrorCode::kInvalidArgument);
+  EXPECT_EQ(ErrorCodeOf([&] { detector.Detect(torn); }, &message), ErrorCode::kInvalidArgument);
   EXPECT_NE(message.find("Frame.descriptors"), std::string::npos) << message;
   Frame without_keypoints;
   without_keypoints.descriptors = testing::RandomDescriptors(10, 3);
-  EXPECT_EQ(CodeOf([&] { detector.Detect(without_keypoints); }, &message),
+  EXPECT_EQ(ErrorCodeOf([&] { detector.Detect(without_keypoints); }, &message),
             ErrorCode::kInvalidArgument);
   EXPECT_NE(message.find("Frame.keypoints"), std::string::npos) << message;
-  EXPECT_EQ(CodeOf([&] { detector.AttachGeometry(5, without_keypoints); }, &message),
+  EXPECT_EQ(ErrorCodeOf([&] { detector.AttachGeometry(5, without_keypoints); }, &message),
             ErrorCode::kInvalidArgument);
 }
 
@@ -358,7 +349,7 @@ TEST_F(RealData, QueryWithoutAddLeavesTheDatabaseAlone) {
   // Geometry attached afterwards to an entry of the database.
   detector.AttachGeometry(0, frames[0]);
   std::string message;
-  EXPECT_EQ(CodeOf([&] { detector.AttachGeometry(99, frames[0]); }, &message),
+  EXPECT_EQ(ErrorCodeOf([&] { detector.AttachGeometry(99, frames[0]); }, &message),
             ErrorCode::kNotFound);
 }
 

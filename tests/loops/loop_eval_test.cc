@@ -17,16 +17,7 @@
 namespace hbrb {
 namespace {
 
-ErrorCode CodeOf(const std::function<void()>& f, std::string* message) {
-  try {
-    f();
-  } catch (const Error& e) {
-    *message = e.what();
-    return e.code();
-  }
-  ADD_FAILURE() << "no error thrown";
-  return ErrorCode::kInternal;
-}
+using testing::ErrorCodeOf;
 
 void PutU32(std::vector<std::uint8_t>* out, std::size_t at, std::uint32_t v) {
   for (int i = 0; i < 4; ++i) (*out)[at + static_cast<std::size_t>(i)] = (v >> (8 * i)) & 0xff;
@@ -97,31 +88,31 @@ TEST(GroundTruthBmp, MalformedFilesGiveClearErrors) {
   std::string message;
 
   std::vector<std::uint8_t> truncated(good.begin(), good.end() - 3);
-  EXPECT_EQ(CodeOf([&] { ParseLoopGroundTruthBmp(truncated.data(), truncated.size(), "t.bmp"); },
+  EXPECT_EQ(ErrorCodeOf([&] { ParseLoopGroundTruthBmp(truncated.data(), truncated.size(), "t.bmp"); },
                    &message),
             ErrorCode::kCorrupt);
   EXPECT_NE(message.find("t.bmp"), std::string::npos) << message;
 
   std::vector<std::uint8_t> rgb = good;
   PutU16(&rgb, 28, 24);
-  EXPECT_EQ(CodeOf([&] { ParseLoopGroundTruthBmp(rgb.data(), rgb.size(), "rgb.bmp"); }, &message),
+  EXPECT_EQ(ErrorCodeOf([&] { ParseLoopGroundTruthBmp(rgb.data(), rgb.size(), "rgb.bmp"); }, &message),
             ErrorCode::kUnsupported);
   EXPECT_NE(message.find("offset 28"), std::string::npos) << message;
 
   std::vector<std::uint8_t> wide = MakeBmp({{0, 1, 0}, {1, 0, 0}}, false);
-  EXPECT_EQ(CodeOf([&] { ParseLoopGroundTruthBmp(wide.data(), wide.size(), "w.bmp"); }, &message),
+  EXPECT_EQ(ErrorCodeOf([&] { ParseLoopGroundTruthBmp(wide.data(), wide.size(), "w.bmp"); }, &message),
             ErrorCode::kCorrupt);
   EXPECT_NE(message.find("square"), std::string::npos) << message;
 
   std::vector<std::uint8_t> signature = good;
   signature[0] = 'X';
-  EXPECT_EQ(CodeOf([&] { ParseLoopGroundTruthBmp(signature.data(), signature.size(), "s.bmp"); },
+  EXPECT_EQ(ErrorCodeOf([&] { ParseLoopGroundTruthBmp(signature.data(), signature.size(), "s.bmp"); },
                    &message),
             ErrorCode::kCorrupt);
 
   std::vector<std::uint8_t> bad_index = good;
   bad_index[54 + 4 * 3] = 9;  // First pixel, beyond the 3 palette colours.
-  EXPECT_EQ(CodeOf([&] { ParseLoopGroundTruthBmp(bad_index.data(), bad_index.size(), "i.bmp"); },
+  EXPECT_EQ(ErrorCodeOf([&] { ParseLoopGroundTruthBmp(bad_index.data(), bad_index.size(), "i.bmp"); },
                    &message),
             ErrorCode::kCorrupt);
   EXPECT_NE(message.find("palette index"), std::string::npos) << message;
@@ -158,7 +149,7 @@ TEST(PoseFile, ReadsTranslationsAndNamesBadLines) {
   const std::string bad = (dir.path() / "poses.txt").string();
   std::ofstream(bad) << "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 4 0 1 0 5\n";
   std::string message;
-  EXPECT_EQ(CodeOf([&] { ReadPoseTranslations(bad); }, &message), ErrorCode::kCorrupt);
+  EXPECT_EQ(ErrorCodeOf([&] { ReadPoseTranslations(bad); }, &message), ErrorCode::kCorrupt);
   EXPECT_NE(message.find("line 2"), std::string::npos) << message;
 }
 
@@ -170,7 +161,7 @@ TEST(ImageOrder, NumberedNamesSortByNumber) {
     EXPECT_EQ(std::filesystem::path(paths[i]).stem().string(), std::to_string(i + 1));
   }
   std::string message;
-  EXPECT_EQ(CodeOf([&] { ListNumberedImages("/nonexistent/folder"); }, &message),
+  EXPECT_EQ(ErrorCodeOf([&] { ListNumberedImages("/nonexistent/folder"); }, &message),
             ErrorCode::kNotFound);
 }
 
@@ -190,7 +181,7 @@ TEST(PrCurve, RecallAtFullPrecisionAndPng) {
   EXPECT_EQ(image.cols, 800);
   EXPECT_EQ(image.rows, 600);
   std::string message;
-  EXPECT_EQ(CodeOf([&] { WritePrCurvePng((dir.path() / "no/such/dir/pr.png").string(), "t", {}); },
+  EXPECT_EQ(ErrorCodeOf([&] { WritePrCurvePng((dir.path() / "no/such/dir/pr.png").string(), "t", {}); },
                    &message),
             ErrorCode::kIo);
 }

@@ -20,6 +20,17 @@ std::filesystem::path DataPath(const std::string& relative) {
 
 std::filesystem::path BinaryDir() { return HBRB_BINARY_DIR; }
 
+ErrorCode ErrorCodeOf(const std::function<void()>& f, std::string* message) {
+  try {
+    f();
+  } catch (const Error& e) {
+    *message = e.what();
+    return e.code();
+  }
+  ADD_FAILURE() << "no error thrown";
+  return ErrorCode::kInternal;
+}
+
 TempDir::TempDir() {
   std::string pattern = (std::filesystem::temp_directory_path() / "hbrb-test-XXXXXX").string();
   if (mkdtemp(pattern.data()) == nullptr) throw std::runtime_error("mkdtemp failed");

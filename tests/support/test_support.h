@@ -6,10 +6,12 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <random>
 #include <string>
 #include <vector>
 
+#include "hbrb/error.h"
 #include "hbrb/vocabulary.h"
 
 namespace hbrb::testing {
@@ -32,6 +34,10 @@ std::filesystem::path BinaryDir();
     GTEST_SKIP() << "shared data missing: " << (::hbrb::testing::DataDir() / (relative)) \
                  << " (set HBRB_DATA_DIR)";                                     \
   }
+
+// Runs `f` and returns the code of the hbrb::Error it throws, its message in
+// *message; records a test failure (and returns kInternal) when it throws none.
+ErrorCode ErrorCodeOf(const std::function<void()>& f, std::string* message);
 
 // A fresh empty directory under the system temp dir, removed on destruction.
 class TempDir {

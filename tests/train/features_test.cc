@@ -28,16 +28,7 @@ TrainingSet SmallSet() {
   return set;
 }
 
-ErrorCode CodeOf(const std::function<void()>& f, std::string* message) {
-  try {
-    f();
-  } catch (const Error& e) {
-    *message = e.what();
-    return e.code();
-  }
-  ADD_FAILURE() << "no error thrown";
-  return ErrorCode::kInternal;
-}
+using testing::ErrorCodeOf;
 
 TEST(DescriptorFile, RoundTrips) {
   testing::TempDir dir;
@@ -58,20 +49,20 @@ TEST(DescriptorFile, CorruptFilesGiveClearErrors) {
   std::vector<std::uint8_t> flipped = good;
   flipped[good.size() - 40] ^= 0x10;  // A descriptor byte.
   EXPECT_EQ(
-      CodeOf([&] { ParseDescriptorFile(flipped.data(), flipped.size(), "x.desc"); }, &message),
+      ErrorCodeOf([&] { ParseDescriptorFile(flipped.data(), flipped.size(), "x.desc"); }, &message),
       ErrorCode::kCorrupt);
   EXPECT_NE(message.find("x.desc"), std::string::npos) << message;
   EXPECT_NE(message.find("checksum"), std::string::npos) << message;
 
   for (std::size_t cut : {std::size_t{0}, std::size_t{10}, good.size() / 2, good.size() - 1}) {
-    EXPECT_EQ(CodeOf([&] { ParseDescriptorFile(good.data(), cut, "cut.desc"); }, &message),
+    EXPECT_EQ(ErrorCodeOf([&] { ParseDescriptorFile(good.data(), cut, "cut.desc"); }, &message),
               ErrorCode::kCorrupt)
         << cut;
     EXPECT_NE(message.find("cut.desc"), std::string::npos) << message;
   }
   std::vector<std::uint8_t> magic = good;
   magic[0] = 'X';
-  EXPECT_EQ(CodeOf([&] { ParseDescriptorFile(magic.data(), magic.size(), "m.desc"); }, &message),
+  EXPECT_EQ(ErrorCodeOf([&] { ParseDescriptorFile(magic.data(), magic.size(), "m.desc"); }, &message),
             ErrorCode::kCorrupt);
   EXPECT_NE(message.find("magic"), std::string::npos) << message;
 
@@ -80,7 +71,7 @@ TEST(DescriptorFile, CorruptFilesGiveClearErrors) {
   std::ofstream(path, std::ios::binary)
       .write(reinterpret_cast<const char*>(flipped.data()),
              static_cast<std::streamsize>(flipped.size()));
-  EXPECT_EQ(CodeOf([&] { ReadDescriptorFile(path); }, &message), ErrorCode::kCorrupt);
+  EXPECT_EQ(ErrorCodeOf([&] { ReadDescriptorFile(path); }, &message), ErrorCode::kCorrupt);
   EXPECT_NE(message.find(path), std::string::npos) << message;
 }
 
@@ -89,10 +80,10 @@ TEST(ImageList, EmptyFolderIsAnError) {
   std::ofstream(dir.path() / "notes.txt") << "not an image\n";
   std::string message;
   fs::create_directory(dir.path() / "empty");
-  EXPECT_EQ(CodeOf([&] { ListImages({(dir.path() / "empty").string()}); }, &message),
+  EXPECT_EQ(ErrorCodeOf([&] { ListImages({(dir.path() / "empty").string()}); }, &message),
             ErrorCode::kNotFound);
   EXPECT_NE(message.find("no images"), std::string::npos) << message;
-  EXPECT_EQ(CodeOf([&] { ListImages({(dir.path() / "missing").string()}); }, &message),
+  EXPECT_EQ(ErrorCodeOf([&] { ListImages({(dir.path() / "missing").string()}); }, &message),
             ErrorCode::kNotFound);
 }
 
