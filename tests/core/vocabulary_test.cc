@@ -14,30 +14,12 @@ namespace {
 
 using testing::RandomTreeSpec;
 
-void ExpectSameNodes(const TreeSpec& a, const TreeSpec& b) {
-  ASSERT_EQ(a.nodes.size(), b.nodes.size());
-  EXPECT_EQ(a.k, b.k);
-  EXPECT_EQ(a.L, b.L);
-  EXPECT_EQ(a.scoring, b.scoring);
-  EXPECT_EQ(a.weighting, b.weighting);
-  for (std::size_t i = 0; i < a.nodes.size(); ++i) {
-    const NodeRecord& x = a.nodes[i];
-    const NodeRecord& y = b.nodes[i];
-    ASSERT_EQ(x.id, y.id) << i;
-    ASSERT_EQ(x.parent, y.parent) << "node " << x.id;
-    ASSERT_EQ(x.descriptor, y.descriptor) << "node " << x.id;
-    ASSERT_EQ(x.is_leaf, y.is_leaf) << "node " << x.id;
-    if (x.is_leaf) {
-      ASSERT_EQ(x.word, y.word) << "node " << x.id;
-      ASSERT_EQ(x.weight, y.weight) << "node " << x.id;
-    }
-  }
-}
+using testing::ExpectSameSpec;
 
 TEST(VocabularyTest, ToSpecGivesBackTheSpec) {
   const TreeSpec spec = RandomTreeSpec(10, 4, 1, /*ragged=*/true, 1);
   const VocabularyPtr vocabulary = Vocabulary::FromSpec(spec, "spec");
-  ExpectSameNodes(spec, vocabulary->ToSpec());
+  ExpectSameSpec(spec, vocabulary->ToSpec());
   EXPECT_EQ(vocabulary->num_nodes(), spec.nodes.size() + 1);
 }
 

@@ -44,26 +44,6 @@ inline TreeSpec RoundWeightsFor(TreeSpec spec, VocabularyFormat format) {
   return spec;
 }
 
-inline void ExpectSameSpec(const TreeSpec& a, const TreeSpec& b) {
-  EXPECT_EQ(a.k, b.k);
-  EXPECT_EQ(a.L, b.L);
-  EXPECT_EQ(a.scoring, b.scoring);
-  EXPECT_EQ(a.weighting, b.weighting);
-  ASSERT_EQ(a.nodes.size(), b.nodes.size());
-  for (std::size_t i = 0; i < a.nodes.size(); ++i) {
-    const NodeRecord& x = a.nodes[i];
-    const NodeRecord& y = b.nodes[i];
-    ASSERT_EQ(x.id, y.id) << "node index " << i;
-    ASSERT_EQ(x.parent, y.parent) << "node " << x.id;
-    ASSERT_EQ(x.descriptor, y.descriptor) << "node " << x.id;
-    ASSERT_EQ(x.is_leaf, y.is_leaf) << "node " << x.id;
-    if (x.is_leaf) {
-      ASSERT_EQ(x.word, y.word) << "node " << x.id;
-      ASSERT_EQ(x.weight, y.weight) << "node " << x.id;
-    }
-  }
-}
-
 // Same words, feature vectors and values for random descriptors.
 inline void ExpectSameTransforms(const Vocabulary& a, const Vocabulary& b, std::uint32_t seed,
                                  double tolerance = 0) {

@@ -8,6 +8,7 @@
 #include "hbrb/error.h"
 #include "hbrb_client/client.h"
 #include "hbrb_server/server.h"
+#include "service_test_util.h"
 #include "test_support.h"
 
 namespace hbrb {
@@ -19,15 +20,6 @@ using client::RpcError;
 using server::Server;
 using server::ServerOptions;
 
-template <typename Call>
-grpc::StatusCode CodeOf(Call&& call) {
-  try {
-    call();
-  } catch (const RpcError& e) {
-    return e.status_code();
-  }
-  return grpc::StatusCode::OK;
-}
 
 std::unique_ptr<Server> StartServer(ServerOptions options) {
   options.listen = "127.0.0.1:0";

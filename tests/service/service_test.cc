@@ -19,6 +19,7 @@
 #include "hbrb_client/client.h"
 #include "hbrb_server/server.h"
 #include "hbrb_server/trainer.h"
+#include "service_test_util.h"
 #include "test_support.h"
 
 namespace hbrb {
@@ -30,16 +31,6 @@ using client::RpcError;
 using server::Server;
 using server::ServerOptions;
 
-// The status code a call ends with (OK when it does not throw).
-template <typename Call>
-grpc::StatusCode CodeOf(Call&& call) {
-  try {
-    call();
-  } catch (const RpcError& e) {
-    return e.status_code();
-  }
-  return grpc::StatusCode::OK;
-}
 
 VocabularyPtr RandomVocabulary(std::uint32_t seed, int k = 8, int L = 3) {
   return Vocabulary::FromSpec(testing::RandomTreeSpec(k, L, seed), "random tree");

@@ -35,6 +35,10 @@ std::filesystem::path BinaryDir();
                  << " (set HBRB_DATA_DIR)";                                     \
   }
 
+// Expects two specs to describe the same tree node by node (ids, parents,
+// descriptors, leaves, words, weights), in the same order.
+void ExpectSameSpec(const TreeSpec& a, const TreeSpec& b);
+
 // Runs `f` and returns the code of the hbrb::Error it throws, its message in
 // *message; records a test failure (and returns kInternal) when it throws none.
 ErrorCode ErrorCodeOf(const std::function<void()>& f, std::string* message);
