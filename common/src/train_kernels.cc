@@ -105,6 +105,25 @@ inline int ArgMin(const float* values, int lanes, float* best) {
   return label;
 }
 
+// Folds the kLanes distances of centroid group g (sums without the bias) into
+// the running best over all groups; ties keep the earlier centroid.
+__attribute__((always_inline)) inline void FoldGroup(Lanes16 sums, const float* bias, int g,
+                                                     int k, float* best_distance,
+                                                     int* best_label) {
+  Lanes16 group_bias;
+  std::memcpy(&group_bias, bias + g * kLanes, sizeof(group_bias));
+  const Lanes16 distance = sums + group_bias;
+  float values[kLanes];
+  std::memcpy(values, &distance, sizeof(values));
+  const int lanes = k - g * kLanes < kLanes ? k - g * kLanes : kLanes;
+  float group_best;
+  const int label = ArgMin(values, lanes, &group_best);
+  if (group_best < *best_distance) {
+    *best_distance = group_best;
+    *best_label = g * kLanes + label;
+  }
+}
+
 }  // namespace
 
 void BuildByteTables(const float* centroids, int k, float* tables, float* bias) {
@@ -129,18 +148,7 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void AssignReal(
         a2 += table[(2 * b + 2) * 16 + (x[b + 1] >> 4)];
         a3 += table[(2 * b + 3) * 16 + (x[b + 1] & 15)];
       }
-      Lanes16 group_bias;
-      std::memcpy(&group_bias, bias + g * kLanes, sizeof(group_bias));
-      const Lanes16 distance = ((a0 + a1) + (a2 + a3)) + group_bias;
-      float values[kLanes];
-      std::memcpy(values, &distance, sizeof(values));
-      const int lanes = k - g * kLanes < kLanes ? k - g * kLanes : kLanes;
-      float group_best;
-      const int label = ArgMin(values, lanes, &group_best);
-      if (group_best < best_distance) {
-        best_distance = group_best;
-        best_label = g * kLanes + label;
-      }
+      FoldGroup(((a0 + a1) + (a2 + a3)), bias, g, k, &best_distance, &best_label);
     }
     labels[i] = static_cast<std::uint8_t>(best_label);
     if (best != nullptr) best[i] = best_distance;
@@ -194,18 +202,7 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void AssignRealByte
         a0 += table[b * 256 + x[b]];
         a1 += table[(b + 1) * 256 + x[b + 1]];
       }
-      Lanes16 group_bias;
-      std::memcpy(&group_bias, bias + g * kLanes, sizeof(group_bias));
-      const Lanes16 distance = (a0 + a1) + group_bias;
-      float values[kLanes];
-      std::memcpy(values, &distance, sizeof(values));
-      const int lanes = k - g * kLanes < kLanes ? k - g * kLanes : kLanes;
-      float group_best;
-      const int label = ArgMin(values, lanes, &group_best);
-      if (group_best < best_distance) {
-        best_distance = group_best;
-        best_label = g * kLanes + label;
-      }
+      FoldGroup((a0 + a1), bias, g, k, &best_distance, &best_label);
     }
     labels[i] = static_cast<std::uint8_t>(best_label);
     if (best != nullptr) best[i] = best_distance;
