@@ -4,7 +4,9 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <shared_mutex>
 #include <string>
@@ -36,22 +38,31 @@ struct DatabaseQueryResult {
   EntryMetadata metadata;        // The entry's metadata.
 };
 
-// Thread-safe: any number of concurrent queries, adds and erases serialise
-// with each other (a reader-writer lock). Entries are numbered 0, 1, 2, ... in
-// order of addition; erased ids are never reused. Every database belongs to
-// one vocabulary (its checksum); callers must only pass vectors made by it.
+// Thread-safe: any number of concurrent queries; adds and erases serialise
+// with each other and with queries (a reader-writer lock). Entries are
+// numbered 0, 1, 2, ... in order of addition; erased ids are never reused.
+// Every database belongs to one vocabulary (its checksum); callers must only
+// pass vectors made by it.
 //
 // Mutations are funnelled through Add and Erase, each a self-contained record
-// (see MutationListener), so a write-ahead log can be attached without
-// changing callers.
+// passed to a MutationListener before it is applied, so that a write-ahead log
+// can be attached without changing callers.
 class Database {
  public:
-  // Receives every mutation after it is applied, under the write lock.
+  // Write-ahead hook. OnAdd/OnErase run in mutation order, with other
+  // mutations held off, before the mutation is applied: throwing refuses it
+  // (nothing changes and the caller sees the exception). Commit runs after the
+  // mutation is applied and visible, outside the lock, with the ticket OnAdd
+  // or OnErase returned; Add and Erase return only after Commit does. When
+  // Commit throws, the caller sees the exception although the mutation stays
+  // applied in memory: the listener must then refuse every later mutation.
   class MutationListener {
    public:
     virtual ~MutationListener() = default;
-    virtual void OnAdd(EntryId id, const BowVector& bow, const EntryMetadata& metadata) = 0;
-    virtual void OnErase(EntryId id) = 0;
+    virtual std::uint64_t OnAdd(EntryId id, const BowVector& bow, const EntryMetadata& metadata,
+                                const std::string& geometry) = 0;
+    virtual std::uint64_t OnErase(EntryId id) = 0;
+    virtual void Commit(std::uint64_t ticket) = 0;
   };
 
   // `scoring` is the vocabulary's scoring type, used for every query.
@@ -63,8 +74,10 @@ class Database {
   ScoringType scoring() const { return scoring_; }
 
   // Adds a vector (sorted by word, as Transform makes it; validated: throws
-  // Error kInvalidArgument otherwise) and returns its id.
-  EntryId Add(BowVector bow, EntryMetadata metadata = {});
+  // Error kInvalidArgument otherwise) and returns its id. `geometry` is opaque
+  // bytes kept with the entry (e.g. its keypoints and descriptors) that, unlike
+  // the metadata, query results do not carry.
+  EntryId Add(BowVector bow, EntryMetadata metadata = {}, std::string geometry = {});
   // Removes an entry; throws Error (kNotFound) when there is no such entry.
   void Erase(EntryId id);
   // Entries sharing at least one word with `query`, best first, ties by
@@ -72,6 +85,16 @@ class Database {
   // where it is the lowest; min_score does not apply to KL.
   std::vector<DatabaseQueryResult> Query(const BowVector& query,
                                          const DatabaseQueryOptions& options = {}) const;
+  // The geometry bytes of an entry (empty when it was added without); nullopt
+  // when there is no such entry.
+  std::optional<std::string> Geometry(EntryId id) const;
+
+  // Recovery: re-apply a logged mutation, without the listener. Idempotent
+  // over a snapshot taken at any point of the log: an add whose id is below
+  // next_id() and an erase of an absent entry change nothing (and return
+  // false). Throws Error (kInvalidArgument) for an invalid vector.
+  bool RestoreAdd(EntryId id, BowVector bow, EntryMetadata metadata, std::string geometry);
+  bool RestoreErase(EntryId id);
 
   std::size_t size() const;
   EntryId next_id() const;
@@ -84,6 +107,10 @@ class Database {
   // database, and its inverse. Deserialize throws Error (kCorrupt) naming
   // `source` and the offset at fault.
   std::vector<std::uint8_t> Serialize() const;
+  // Serialize, then `persist(snapshot)`, with mutations held off throughout
+  // (queries go on): no mutation can fall between the snapshot and whatever
+  // `persist` does (e.g. emptying a log the snapshot makes redundant).
+  void Checkpoint(const std::function<void(const std::vector<std::uint8_t>&)>& persist) const;
   static std::unique_ptr<Database> Deserialize(const std::uint8_t* data, std::size_t size,
                                                const std::string& source);
 
@@ -91,17 +118,21 @@ class Database {
   struct Entry {
     BowVector bow;
     EntryMetadata metadata;
+    std::string geometry;
   };
   struct Posting {
     EntryId entry;
     double value;
   };
 
-  void InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata);
+  void InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata, std::string geometry);
+  void EraseLocked(EntryId id);
+  std::vector<std::uint8_t> SerializeLocked() const;
 
   const std::uint32_t vocabulary_checksum_;
   const ScoringType scoring_;
-  mutable std::shared_mutex mutex_;
+  mutable std::mutex write_mutex_;             // Held by a mutation (and a checkpoint) throughout.
+  mutable std::shared_mutex mutex_;            // Guards the state below.
   std::vector<std::optional<Entry>> entries_;  // Index: entry id; empty once erased.
   std::unordered_map<WordId, std::vector<Posting>> inverted_;  // Postings by increasing id.
   std::size_t live_entries_ = 0;

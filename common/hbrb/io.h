@@ -96,7 +96,9 @@ TreeSpec OrderForOrbSlam(const TreeSpec& spec);
 
 // Reads a whole file; throws Error (kNotFound / kIo) naming it.
 std::vector<std::uint8_t> ReadFileBytes(const std::string& path);
-// Writes bytes to path atomically (temporary file, fsync, rename).
+// Writes bytes to path atomically and durably (temporary file, fsync, rename,
+// fsync of the directory). Throws Error naming the file: kResourceExhausted
+// when the disk is full, kIo otherwise.
 void WriteFileAtomically(const std::string& path, const void* data, std::size_t size);
 
 }  // namespace hbrb

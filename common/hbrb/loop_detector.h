@@ -10,6 +10,8 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <string>
+#include <string_view>
 #include <unordered_map>
 #include <utility>
 #include <vector>
@@ -170,12 +172,20 @@ struct GeometryResult {
 GeometryResult VerifyGeometry(const IndexedFrame& query, const IndexedFrame& match,
                               const GeometryOptions& options);
 
+// The geometry bytes the detector stores with the entries it adds
+// (Database::Add's `geometry`): keypoints (x, y, angle, octave), descriptors
+// and whether the frame had a time stamp. Decode throws Error (kCorrupt)
+// naming `source`.
+std::string EncodeFrameGeometry(const Frame& frame);
+Frame DecodeFrameGeometry(std::string_view bytes, const std::string& source);
+
 // The detector. Detect serialises on an internal mutex (one writer; other
 // readers of the database may run concurrently). Candidates come from
-// Database::Query; the detector keeps the geometry (keypoints, descriptors,
-// FeatureVector) of the frames added through Detect or AttachGeometry, and an
-// entry without geometry (added to the database by others, or recovered from
-// disk before AttachGeometry) fails the geometric check as a match.
+// Database::Query. The geometry of a frame added through Detect is stored in
+// the database with its entry (so it is as durable as the entry); geometry
+// given through AttachGeometry is kept by the detector and takes precedence.
+// An entry without either (added to the database by others) fails the
+// geometric check as a match.
 class LoopDetector {
  public:
   // Uses `database` when given (it must belong to `vocabulary`: same checksum
@@ -193,9 +203,9 @@ class LoopDetector {
   // geometric check is on.
   LoopResult Detect(const Frame& frame, bool add = true);
 
-  // Stores the geometry of an entry already in the database (e.g. one
-  // recovered from disk), replacing any it had. Throws Error (kNotFound) when
-  // there is no such entry, (kInvalidArgument) as Detect.
+  // Keeps the geometry of an entry already in the database (e.g. one added
+  // without it), in memory, in place of any it has. Throws Error (kNotFound)
+  // when there is no such entry, (kInvalidArgument) as Detect.
   void AttachGeometry(EntryId id, const Frame& frame);
 
   // Forgets the previous frame and the temporal window (a new sequence).
@@ -204,7 +214,8 @@ class LoopDetector {
   const LoopDetectorOptions& options() const { return options_; }
   const Vocabulary& vocabulary() const { return *vocabulary_; }
   const std::shared_ptr<Database>& database() const { return database_; }
-  std::size_t frames_with_geometry() const;
+  // Frames given through AttachGeometry.
+  std::size_t attached_frames() const;
 
  private:
   struct StoredFrame {
@@ -213,7 +224,9 @@ class LoopDetector {
   };
 
   IndexedFrame Index(const Frame& frame, BowVector* bow) const;
-  void StoreLocked(EntryId id, IndexedFrame indexed, std::optional<double> timestamp);
+  // The geometry of entry `id`: attached, else decoded from the database into
+  // `scratch`; nullptr when there is none usable.
+  const StoredFrame* FindGeometryLocked(EntryId id, StoredFrame* scratch) const;
 
   const VocabularyPtr vocabulary_;
   const LoopDetectorOptions options_;

@@ -12,6 +12,8 @@
 #include <string>
 #include <string_view>
 
+#include "hbrb/error.h"
+
 namespace hbrb {
 
 // When an appended record reaches the disk.
@@ -84,6 +86,7 @@ class RecordLog {
   std::uint64_t durable_ = 0;   // Last sequence on disk.
   bool syncing_ = false;        // A leader is in fdatasync.
   std::string failure_;         // Set once a write or sync failed.
+  ErrorCode failure_code_ = ErrorCode::kIo;
 };
 
 }  // namespace hbrb

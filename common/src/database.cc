@@ -14,7 +14,8 @@ namespace hbrb {
 namespace {
 
 constexpr char kSnapshotMagic[8] = {'H', 'B', 'R', 'B', 'P', 'D', 'B', '\0'};
-constexpr std::uint32_t kSnapshotVersion = 1;
+// Version 2 added the per-entry geometry bytes; version 1 is still read.
+constexpr std::uint32_t kSnapshotVersion = 2;
 
 void ValidateBow(const BowVector& bow) {
   for (std::size_t i = 0; i < bow.size(); ++i) {
@@ -82,27 +83,15 @@ class Reader {
 Database::Database(std::uint32_t vocabulary_checksum, ScoringType scoring)
     : vocabulary_checksum_(vocabulary_checksum), scoring_(scoring) {}
 
-void Database::InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata) {
+void Database::InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata,
+                            std::string geometry) {
   for (const BowEntry& word : bow) inverted_[word.word].push_back(Posting{id, word.value});
   if (entries_.size() <= id) entries_.resize(id + 1);
-  entries_[id] = Entry{std::move(bow), std::move(metadata)};
+  entries_[id] = Entry{std::move(bow), std::move(metadata), std::move(geometry)};
   ++live_entries_;
 }
 
-EntryId Database::Add(BowVector bow, EntryMetadata metadata) {
-  ValidateBow(bow);
-  std::unique_lock lock(mutex_);
-  const EntryId id = entries_.size();
-  InsertLocked(id, std::move(bow), std::move(metadata));
-  if (listener_ != nullptr) listener_->OnAdd(id, entries_[id]->bow, entries_[id]->metadata);
-  return id;
-}
-
-void Database::Erase(EntryId id) {
-  std::unique_lock lock(mutex_);
-  if (id >= entries_.size() || !entries_[id].has_value()) {
-    throw Error(ErrorCode::kNotFound, "entry " + std::to_string(id) + " does not exist");
-  }
+void Database::EraseLocked(EntryId id) {
   for (const BowEntry& word : entries_[id]->bow) {
     auto list = inverted_.find(word.word);
     if (list == inverted_.end()) continue;
@@ -114,7 +103,63 @@ void Database::Erase(EntryId id) {
   }
   entries_[id].reset();
   --live_entries_;
-  if (listener_ != nullptr) listener_->OnErase(id);
+}
+
+EntryId Database::Add(BowVector bow, EntryMetadata metadata, std::string geometry) {
+  ValidateBow(bow);
+  std::unique_lock write(write_mutex_);
+  // Only mutations change entries_, and they are held off: reading it without
+  // the shared lock is safe here.
+  const EntryId id = entries_.size();
+  std::uint64_t ticket = 0;
+  MutationListener* listener = listener_;
+  if (listener != nullptr) ticket = listener->OnAdd(id, bow, metadata, geometry);
+  {
+    std::unique_lock lock(mutex_);
+    InsertLocked(id, std::move(bow), std::move(metadata), std::move(geometry));
+  }
+  write.unlock();
+  if (listener != nullptr) listener->Commit(ticket);
+  return id;
+}
+
+void Database::Erase(EntryId id) {
+  std::unique_lock write(write_mutex_);
+  if (id >= entries_.size() || !entries_[id].has_value()) {
+    throw Error(ErrorCode::kNotFound, "entry " + std::to_string(id) + " does not exist");
+  }
+  std::uint64_t ticket = 0;
+  MutationListener* listener = listener_;
+  if (listener != nullptr) ticket = listener->OnErase(id);
+  {
+    std::unique_lock lock(mutex_);
+    EraseLocked(id);
+  }
+  write.unlock();
+  if (listener != nullptr) listener->Commit(ticket);
+}
+
+bool Database::RestoreAdd(EntryId id, BowVector bow, EntryMetadata metadata, std::string geometry) {
+  ValidateBow(bow);
+  std::unique_lock write(write_mutex_);
+  std::unique_lock lock(mutex_);
+  if (id < entries_.size()) return false;
+  InsertLocked(id, std::move(bow), std::move(metadata), std::move(geometry));
+  return true;
+}
+
+bool Database::RestoreErase(EntryId id) {
+  std::unique_lock write(write_mutex_);
+  std::unique_lock lock(mutex_);
+  if (id >= entries_.size() || !entries_[id].has_value()) return false;
+  EraseLocked(id);
+  return true;
+}
+
+std::optional<std::string> Database::Geometry(EntryId id) const {
+  std::shared_lock lock(mutex_);
+  if (id >= entries_.size() || !entries_[id].has_value()) return std::nullopt;
+  return entries_[id]->geometry;
 }
 
 namespace {
@@ -214,12 +259,27 @@ bool Database::Contains(EntryId id) const {
 }
 
 void Database::SetMutationListener(MutationListener* listener) {
-  std::unique_lock lock(mutex_);
+  std::unique_lock write(write_mutex_);
   listener_ = listener;
 }
 
 std::vector<std::uint8_t> Database::Serialize() const {
   std::shared_lock lock(mutex_);
+  return SerializeLocked();
+}
+
+void Database::Checkpoint(
+    const std::function<void(const std::vector<std::uint8_t>&)>& persist) const {
+  std::unique_lock write(write_mutex_);
+  std::vector<std::uint8_t> snapshot;
+  {
+    std::shared_lock lock(mutex_);
+    snapshot = SerializeLocked();
+  }
+  persist(snapshot);
+}
+
+std::vector<std::uint8_t> Database::SerializeLocked() const {
   Writer w;
   w.PutBytes(kSnapshotMagic, sizeof(kSnapshotMagic));
   w.Put<std::uint32_t>(kSnapshotVersion);
@@ -239,9 +299,10 @@ std::vector<std::uint8_t> Database::Serialize() const {
       w.Put<std::uint32_t>(word.word);
       w.Put<double>(word.value);
     }
+    w.Put<std::uint32_t>(static_cast<std::uint32_t>(entry.geometry.size()));
+    w.PutBytes(entry.geometry.data(), entry.geometry.size());
   }
-  const auto crc =
-      static_cast<std::uint32_t>(crc32(0L, w.bytes().data(), static_cast<uInt>(w.bytes().size())));
+  const auto crc = static_cast<std::uint32_t>(crc32_z(0L, w.bytes().data(), w.bytes().size()));
   w.Put<std::uint32_t>(crc);
   return std::move(w.bytes());
 }
@@ -254,11 +315,13 @@ std::unique_ptr<Database> Database::Deserialize(const std::uint8_t* data, std::s
     throw Error(ErrorCode::kCorrupt, source + ": not a place database snapshot (wrong magic)");
   }
   const auto version = r.Get<std::uint32_t>("version");
-  if (version != kSnapshotVersion) r.Fail("unsupported version " + std::to_string(version));
+  if (version != 1 && version != kSnapshotVersion) {
+    r.Fail("unsupported version " + std::to_string(version));
+  }
   if (size < 4) r.Fail("truncated");
   std::uint32_t stored_crc;
   std::memcpy(&stored_crc, data + size - 4, 4);
-  if (static_cast<std::uint32_t>(crc32(0L, data, static_cast<uInt>(size - 4))) != stored_crc) {
+  if (static_cast<std::uint32_t>(crc32_z(0L, data, size - 4)) != stored_crc) {
     throw Error(ErrorCode::kCorrupt, source + ": checksum mismatch");
   }
   Reader body(data, size - 4, source);
@@ -294,7 +357,13 @@ std::unique_ptr<Database> Database::Deserialize(const std::uint8_t* data, std::s
     } catch (const Error& e) {
       body.Fail(e.what());
     }
-    db->InsertLocked(id, std::move(bow), std::move(metadata));
+    std::string geometry;
+    if (version >= 2) {
+      const auto geometry_size = body.Get<std::uint32_t>("geometry size");
+      const std::uint8_t* geometry_bytes = body.Take(geometry_size, "geometry");
+      geometry.assign(reinterpret_cast<const char*>(geometry_bytes), geometry_size);
+    }
+    db->InsertLocked(id, std::move(bow), std::move(metadata), std::move(geometry));
   }
   if (db->entries_.size() < next_id) db->entries_.resize(next_id);
   if (body.offset() != size - 4) body.Fail("trailing bytes");

@@ -203,6 +203,7 @@ LoadedVocabulary ParseAny(const std::uint8_t* data, std::size_t size, const std:
 
 [[noreturn]] void ThrowIo(const std::string& what, const std::string& path, int error_number) {
   ErrorCode code = error_number == ENOENT ? ErrorCode::kNotFound : ErrorCode::kIo;
+  if (error_number == ENOSPC || error_number == EDQUOT) code = ErrorCode::kResourceExhausted;
   throw Error(code, path + ": " + what + ": " + std::strerror(error_number));
 }
 
@@ -375,6 +376,15 @@ void WriteFileAtomically(const std::string& path, const void* data, std::size_t 
     ::unlink(temporary.c_str());
     ThrowIo("cannot rename " + temporary + " to", path, error_number);
   }
+  // The rename is durable only once the directory entry is on disk.
+  const std::size_t slash = path.find_last_of('/');
+  const std::string directory = slash == std::string::npos ? "." : path.substr(0, slash + 1);
+  const int directory_fd = ::open(directory.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (directory_fd < 0) ThrowIo("cannot open directory of", path, errno);
+  const int synced = ::fsync(directory_fd);
+  const int error_number = errno;
+  ::close(directory_fd);
+  if (synced != 0) ThrowIo("directory fsync failed for", path, error_number);
 }
 
 }  // namespace hbrb

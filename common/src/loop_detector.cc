@@ -256,6 +256,75 @@ GeometryResult VerifyGeometry(const IndexedFrame& query, const IndexedFrame& mat
   return result;
 }
 
+namespace {
+
+constexpr char kGeometryMagic[4] = {'H', 'B', 'G', '1'};
+// Magic, u32 count, u32 flags (bit 0: has a time stamp), u32 zero, f64 time stamp.
+constexpr std::size_t kGeometryHeaderBytes = 24;
+constexpr std::size_t kGeometryKeypointBytes = 16;  // f32 x, y, angle; i32 octave.
+
+}  // namespace
+
+std::string EncodeFrameGeometry(const Frame& frame) {
+  const std::size_t count = frame.keypoints.size();
+  std::string bytes(
+      kGeometryHeaderBytes + count * kGeometryKeypointBytes + frame.descriptors.size(), '\0');
+  char* out = bytes.data();
+  std::memcpy(out, kGeometryMagic, 4);
+  const auto count32 = static_cast<std::uint32_t>(count);
+  std::memcpy(out + 4, &count32, 4);
+  const std::uint32_t flags = frame.timestamp.has_value() ? 1 : 0;
+  std::memcpy(out + 8, &flags, 4);
+  const double timestamp = frame.timestamp.value_or(0);
+  std::memcpy(out + 16, &timestamp, 8);
+  out += kGeometryHeaderBytes;
+  for (const Keypoint& keypoint : frame.keypoints) {
+    std::memcpy(out, &keypoint.x, 4);
+    std::memcpy(out + 4, &keypoint.y, 4);
+    std::memcpy(out + 8, &keypoint.angle, 4);
+    std::memcpy(out + 12, &keypoint.octave, 4);
+    out += kGeometryKeypointBytes;
+  }
+  if (!frame.descriptors.empty()) {
+    std::memcpy(out, frame.descriptors.data(), frame.descriptors.size());
+  }
+  return bytes;
+}
+
+Frame DecodeFrameGeometry(std::string_view bytes, const std::string& source) {
+  if (bytes.size() < kGeometryHeaderBytes || std::memcmp(bytes.data(), kGeometryMagic, 4) != 0) {
+    throw Error(ErrorCode::kCorrupt, source + ": not frame geometry (wrong magic or truncated)");
+  }
+  std::uint32_t count = 0;
+  std::memcpy(&count, bytes.data() + 4, 4);
+  const std::uint64_t expected =
+      kGeometryHeaderBytes + std::uint64_t{count} * (kGeometryKeypointBytes + kDescriptorBytes);
+  if (bytes.size() != expected) {
+    throw Error(ErrorCode::kCorrupt, source + ": " + std::to_string(bytes.size()) +
+                                         " bytes of frame geometry for " + std::to_string(count) +
+                                         " keypoints (expected " + std::to_string(expected) + ")");
+  }
+  Frame frame;
+  std::uint32_t flags = 0;
+  std::memcpy(&flags, bytes.data() + 8, 4);
+  if (flags & 1u) {
+    double timestamp = 0;
+    std::memcpy(&timestamp, bytes.data() + 16, 8);
+    frame.timestamp = timestamp;
+  }
+  const char* in = bytes.data() + kGeometryHeaderBytes;
+  frame.keypoints.resize(count);
+  for (Keypoint& keypoint : frame.keypoints) {
+    std::memcpy(&keypoint.x, in, 4);
+    std::memcpy(&keypoint.y, in + 4, 4);
+    std::memcpy(&keypoint.angle, in + 8, 4);
+    std::memcpy(&keypoint.octave, in + 12, 4);
+    in += kGeometryKeypointBytes;
+  }
+  frame.descriptors.assign(in, in + std::size_t{count} * kDescriptorBytes);
+  return frame;
+}
+
 LoopDetector::LoopDetector(VocabularyPtr vocabulary, const LoopDetectorOptions& options,
                            std::shared_ptr<Database> database)
     : vocabulary_(std::move(vocabulary)),
@@ -288,8 +357,21 @@ IndexedFrame LoopDetector::Index(const Frame& frame, BowVector* bow) const {
   return indexed;
 }
 
-void LoopDetector::StoreLocked(EntryId id, IndexedFrame indexed, std::optional<double> timestamp) {
-  frames_[id] = StoredFrame{std::move(indexed), timestamp};
+const LoopDetector::StoredFrame* LoopDetector::FindGeometryLocked(EntryId id,
+                                                                  StoredFrame* scratch) const {
+  const auto attached = frames_.find(id);
+  if (attached != frames_.end()) return &attached->second;
+  const std::optional<std::string> bytes = database_->Geometry(id);
+  if (!bytes || bytes->empty()) return nullptr;
+  try {
+    const Frame frame = DecodeFrameGeometry(*bytes, "entry " + std::to_string(id) + " geometry");
+    BowVector bow;
+    scratch->indexed = Index(frame, &bow);
+    scratch->timestamp = frame.timestamp;
+  } catch (const Error&) {
+    return nullptr;  // Not made by EncodeFrameGeometry: no usable geometry.
+  }
+  return scratch;
 }
 
 LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
@@ -308,9 +390,9 @@ LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
     if (add) {
       EntryMetadata metadata;
       metadata.timestamp = frame.timestamp.value_or(0);
-      result.query_id = database_->Add(bow, std::move(metadata));
+      result.query_id = database_->Add(bow, std::move(metadata),
+                                       frame.keypoints.empty() ? "" : EncodeFrameGeometry(frame));
       result.added = true;
-      StoreLocked(result.query_id, std::move(indexed), frame.timestamp);
     }
     return result;
   };
@@ -345,12 +427,12 @@ LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
   result.match = best.best;
   result.normalized_score = best.best_score;
   result.score = best.best_score * divisor;
-  const auto stored = frames_.find(best.best);
+  StoredFrame scratch;
+  const StoredFrame* stored = FindGeometryLocked(best.best, &scratch);
   for (const DatabaseQueryResult& r : found) {
     if (r.entry != best.best) continue;
     result.score = r.score;
-    result.match_timestamp =
-        stored != frames_.end() ? stored->second.timestamp : r.metadata.timestamp;
+    result.match_timestamp = stored != nullptr ? stored->timestamp : r.metadata.timestamp;
   }
   result.island_first = best.first;
   result.island_last = best.last;
@@ -360,12 +442,11 @@ LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
     return finish(LoopStatus::kNotConsistent);
   }
   if (!options_.verify_geometry) return finish(LoopStatus::kLoop);
-  if (stored == frames_.end() || stored->second.indexed.frame.keypoints.size() * kDescriptorBytes !=
-                                     stored->second.indexed.frame.descriptors.size()) {
+  if (stored == nullptr || stored->indexed.frame.keypoints.size() * kDescriptorBytes !=
+                               stored->indexed.frame.descriptors.size()) {
     return finish(LoopStatus::kFailedGeometry);
   }
-  const GeometryResult geometry =
-      VerifyGeometry(indexed, stored->second.indexed, options_.geometry);
+  const GeometryResult geometry = VerifyGeometry(indexed, stored->indexed, options_.geometry);
   result.matches = geometry.matches;
   result.inliers = geometry.inliers;
   result.fundamental = geometry.fundamental;
@@ -380,7 +461,7 @@ void LoopDetector::AttachGeometry(EntryId id, const Frame& frame) {
   BowVector bow;
   IndexedFrame indexed = Index(frame, &bow);
   std::lock_guard lock(mutex_);
-  StoreLocked(id, std::move(indexed), frame.timestamp);
+  frames_[id] = StoredFrame{std::move(indexed), frame.timestamp};
 }
 
 void LoopDetector::ResetSequence() {
@@ -389,7 +470,7 @@ void LoopDetector::ResetSequence() {
   consistency_.Reset();
 }
 
-std::size_t LoopDetector::frames_with_geometry() const {
+std::size_t LoopDetector::attached_frames() const {
   std::lock_guard lock(mutex_);
   return frames_.size();
 }

@@ -118,7 +118,7 @@ std::uint64_t RecordLog::Append(std::string_view payload) {
   std::memcpy(frame.data() + 4, &crc, 4);
   std::memcpy(frame.data() + kFrameBytes, payload.data(), payload.size());
   std::unique_lock<std::mutex> lock(mutex_);
-  if (!failure_.empty()) throw Error(ErrorCode::kIo, failure_);
+  if (!failure_.empty()) throw Error(failure_code_, failure_);
   try {
     WriteAll(fd_, frame.data(), frame.size(), path_);
   } catch (const Error& e) {
@@ -126,6 +126,7 @@ std::uint64_t RecordLog::Append(std::string_view payload) {
     if (::ftruncate(fd_, static_cast<off_t>(size_)) != 0 ||
         ::lseek(fd_, static_cast<off_t>(size_), SEEK_SET) < 0) {
       failure_ = e.what();
+      failure_code_ = e.code();
     }
     throw;
   }
@@ -148,17 +149,18 @@ void RecordLog::SyncLocked(std::unique_lock<std::mutex>& lock) {
   syncing_ = false;
   if (result != 0) {
     failure_ = path_ + ": fdatasync failed: " + std::strerror(error_number);
+    failure_code_ = error_number == ENOSPC ? ErrorCode::kResourceExhausted : ErrorCode::kIo;
   } else if (target > durable_) {
     durable_ = target;
   }
   synced_.notify_all();
-  if (!failure_.empty()) throw Error(ErrorCode::kIo, failure_);
+  if (!failure_.empty()) throw Error(failure_code_, failure_);
 }
 
 void RecordLog::WaitDurable(std::uint64_t sequence) {
   std::unique_lock<std::mutex> lock(mutex_);
   while (durable_ < sequence) {
-    if (!failure_.empty()) throw Error(ErrorCode::kIo, failure_);
+    if (!failure_.empty()) throw Error(failure_code_, failure_);
     if (syncing_) {
       synced_.wait(lock);
     } else {

@@ -26,7 +26,8 @@ struct ServerOptions {
   int threads = 0;                            // Cap on gRPC threads; 0 = gRPC's default.
   std::size_t max_message_bytes = 64u << 20;  // Largest message received or sent.
   std::size_t max_upload_bytes = 1u << 30;    // Largest training upload (descriptor bytes).
-  std::string data_dir;                       // Database snapshots; empty = memory only.
+  std::string data_dir;                       // Durable databases; empty = memory only.
+  DurabilityOptions durability;               // Sync policy and compaction of the databases.
   std::string tls_cert;                       // PEM server certificate file; empty = no TLS.
   std::string tls_key;                        // PEM private key file of tls_cert.
   std::string tls_client_ca;                  // PEM CA file; set = clients need a certificate.
@@ -60,13 +61,13 @@ class Server {
   Server(const Server&) = delete;
   Server& operator=(const Server&) = delete;
 
-  // Loads database snapshots from data_dir, binds and starts serving. Throws
+  // Recovers the databases of data_dir, binds and starts serving. Throws
   // Error (kIo when the address cannot be bound, kNotFound/kIo for TLS files).
   void Start();
   // The bound port (after Start).
   int port() const { return port_; }
   // Stops accepting calls, lets running ones finish until `grace` ends (then
-  // cancels them), saves snapshots to data_dir. Idempotent.
+  // cancels them), compacts the databases of data_dir. Idempotent.
   void Shutdown(std::chrono::milliseconds grace = std::chrono::milliseconds(5000));
   // Blocks until Shutdown has completed.
   void Wait();

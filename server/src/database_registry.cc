@@ -3,12 +3,14 @@
 #include <filesystem>
 
 #include "hbrb/error.h"
-#include "hbrb/io.h"
 
 namespace hbrb::server {
 namespace {
 constexpr const char* kSnapshotExtension = ".hbrbdb";
 }  // namespace
+
+DatabaseRegistry::DatabaseRegistry(std::string data_dir, DurabilityOptions durability)
+    : data_dir_(std::move(data_dir)), durability_(durability) {}
 
 void DatabaseRegistry::ValidateName(const std::string& name) {
   bool ok = !name.empty() && name.size() <= 128 && name[0] != '.';
@@ -26,20 +28,35 @@ std::shared_ptr<Database> DatabaseRegistry::Create(const std::string& name,
                                                    std::uint32_t vocabulary_checksum,
                                                    ScoringType scoring) {
   ValidateName(name);
+  // Held across the file writes: a create and a drop of one name never interleave.
   std::lock_guard lock(mutex_);
-  auto [it, inserted] = databases_.emplace(name, nullptr);
-  if (!inserted) {
+  if (databases_.count(name) != 0) {
     throw Error(ErrorCode::kAlreadyExists, "database '" + name + "' already exists");
   }
-  it->second = std::make_shared<Database>(vocabulary_checksum, scoring);
-  return it->second;
+  Slot slot;
+  if (data_dir_.empty()) {
+    slot.database = std::make_shared<Database>(vocabulary_checksum, scoring);
+  } else {
+    slot.durable =
+        DurableDatabase::Create(data_dir_, name, vocabulary_checksum, scoring, durability_);
+    slot.database = slot.durable->database();
+  }
+  auto database = slot.database;
+  databases_.emplace(name, std::move(slot));
+  return database;
 }
 
 void DatabaseRegistry::Drop(const std::string& name) {
   std::lock_guard lock(mutex_);
-  if (databases_.erase(name) == 0) {
+  auto it = databases_.find(name);
+  if (it == databases_.end()) {
     throw Error(ErrorCode::kNotFound, "database '" + name + "' does not exist");
   }
+  if (!data_dir_.empty()) {
+    DurableDatabase::Remove(data_dir_, name);
+    if (it->second.durable) it->second.durable->MarkDropped();
+  }
+  databases_.erase(it);
 }
 
 std::shared_ptr<Database> DatabaseRegistry::Get(const std::string& name) const {
@@ -48,49 +65,82 @@ std::shared_ptr<Database> DatabaseRegistry::Get(const std::string& name) const {
   if (it == databases_.end()) {
     throw Error(ErrorCode::kNotFound, "database '" + name + "' does not exist");
   }
-  return it->second;
+  if (!it->second.database) {
+    throw Error(ErrorCode::kCorrupt,
+                "database '" + name + "' is unavailable: it failed recovery: " + it->second.error);
+  }
+  return it->second.database;
 }
 
 std::vector<std::pair<std::string, std::shared_ptr<Database>>> DatabaseRegistry::List() const {
   std::lock_guard lock(mutex_);
-  return {databases_.begin(), databases_.end()};
+  std::vector<std::pair<std::string, std::shared_ptr<Database>>> available;
+  for (const auto& [name, slot] : databases_) {
+    if (slot.database) available.emplace_back(name, slot.database);
+  }
+  return available;
 }
 
-void DatabaseRegistry::SaveSnapshots(const std::string& dir) const {
-  namespace fs = std::filesystem;
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) throw Error(ErrorCode::kIo, dir + ": cannot create directory: " + ec.message());
-  const auto databases = List();
-  for (const auto& [name, database] : databases) {
-    const std::vector<std::uint8_t> bytes = database->Serialize();
-    WriteFileAtomically((fs::path(dir) / (name + kSnapshotExtension)).string(), bytes.data(),
-                        bytes.size());
+std::vector<std::pair<std::string, std::string>> DatabaseRegistry::Unavailable() const {
+  std::lock_guard lock(mutex_);
+  std::vector<std::pair<std::string, std::string>> unavailable;
+  for (const auto& [name, slot] : databases_) {
+    if (!slot.database) unavailable.emplace_back(name, slot.error);
   }
-  for (const auto& file : fs::directory_iterator(dir, ec)) {
-    if (file.path().extension() != kSnapshotExtension) continue;
-    const std::string name = file.path().stem().string();
-    std::lock_guard lock(mutex_);
-    if (databases_.count(name) == 0) fs::remove(file.path(), ec);
-  }
+  return unavailable;
 }
 
-std::size_t DatabaseRegistry::LoadSnapshots(const std::string& dir) {
+std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
   namespace fs = std::filesystem;
+  std::vector<DatabaseRecoveryOutcome> outcomes;
+  if (data_dir_.empty()) return outcomes;
   std::error_code ec;
-  if (!fs::is_directory(dir, ec)) return 0;
-  std::size_t loaded = 0;
-  for (const auto& file : fs::directory_iterator(dir)) {
+  fs::create_directories(data_dir_, ec);
+  if (ec) throw Error(ErrorCode::kIo, data_dir_ + ": cannot create directory: " + ec.message());
+  std::vector<std::string> names;
+  for (const auto& file : fs::directory_iterator(data_dir_, ec)) {
     if (file.path().extension() != kSnapshotExtension) continue;
-    const std::string name = file.path().stem().string();
-    ValidateName(name);
-    const std::vector<std::uint8_t> bytes = ReadFileBytes(file.path().string());
-    auto database = Database::Deserialize(bytes.data(), bytes.size(), file.path().string());
-    std::lock_guard lock(mutex_);
-    databases_[name] = std::shared_ptr<Database>(std::move(database));
-    ++loaded;
+    names.push_back(file.path().stem().string());
   }
-  return loaded;
+  if (ec) throw Error(ErrorCode::kIo, data_dir_ + ": cannot list directory: " + ec.message());
+  std::sort(names.begin(), names.end());
+  for (const std::string& name : names) {
+    DatabaseRecoveryOutcome outcome;
+    outcome.name = name;
+    Slot slot;
+    try {
+      ValidateName(name);
+      slot.durable = DurableDatabase::Open(data_dir_, name, durability_, &outcome.recovery);
+      slot.database = slot.durable->database();
+      outcome.recovered = true;
+    } catch (const Error& e) {
+      outcome.error = e.what();
+      slot.error = e.what();
+    }
+    std::lock_guard lock(mutex_);
+    databases_[name] = std::move(slot);
+    outcomes.push_back(std::move(outcome));
+  }
+  return outcomes;
+}
+
+std::vector<std::string> DatabaseRegistry::CompactAll() {
+  std::vector<std::pair<std::string, std::shared_ptr<DurableDatabase>>> durable;
+  {
+    std::lock_guard lock(mutex_);
+    for (const auto& [name, slot] : databases_) {
+      if (slot.durable) durable.emplace_back(name, slot.durable);
+    }
+  }
+  std::vector<std::string> errors;
+  for (const auto& [name, database] : durable) {
+    try {
+      database->Compact();
+    } catch (const Error& e) {
+      errors.push_back("database '" + name + "': " + e.what());
+    }
+  }
+  return errors;
 }
 
 }  // namespace hbrb::server

@@ -22,7 +22,13 @@ and server reflection.
 
   --vocab FILE            vocabulary to serve, any format hbrb reads (required)
   --listen HOST:PORT      address to listen on (default 127.0.0.1:50051)
-  --data-dir DIR          keep place databases here across restarts
+  --data-dir DIR          keep place databases here, durably: every acknowledged
+                          add or erase survives a restart or a crash
+  --sync POLICY           when an acknowledged write is on disk: every-write (one
+                          fdatasync per write), group-commit (concurrent writes
+                          share one; default), none (left to the OS: tests only)
+  --compact-mb N          compact a database's log into a new snapshot once it
+                          is longer than N MiB and than the snapshot (default 64)
   --threads N             cap on gRPC threads (default: gRPC's choice)
   --max-message-mb N      largest request or response message (default 64)
   --max-upload-mb N       largest training upload (default 1024)
@@ -85,6 +91,17 @@ int main(int argc, char** argv) {
       options.listen = value;
     else if (flag == "--data-dir")
       options.data_dir = value;
+    else if (flag == "--sync") {
+      if (value == "every-write")
+        options.durability.sync = hbrb::SyncPolicy::kEveryWrite;
+      else if (value == "group-commit")
+        options.durability.sync = hbrb::SyncPolicy::kGroupCommit;
+      else if (value == "none")
+        options.durability.sync = hbrb::SyncPolicy::kNone;
+      else
+        UsageError("--sync expects every-write, group-commit or none, got '" + value + "'");
+    } else if (flag == "--compact-mb")
+      options.durability.compact_log_bytes = ParsePositive(flag, value) << 20;
     else if (flag == "--threads")
       options.threads = static_cast<int>(ParsePositive(flag, value));
     else if (flag == "--max-message-mb")

@@ -59,6 +59,7 @@ bool IsLoopbackAddress(const std::string& listen) {
 Server::Server(ServedVocabularyPtr vocabulary, ServerOptions options, TrainerFunction trainer)
     : options_(std::move(options)),
       vocabulary_(std::move(vocabulary)),
+      databases_(options_.data_dir, options_.durability),
       jobs_(std::make_unique<JobManager>(std::move(trainer), options_.jobs)),
       authorizer_(options_.tokens) {
   context_.vocabulary = &vocabulary_;
@@ -79,8 +80,25 @@ void Server::Start() {
       throw Error(ErrorCode::kIo, "--data-dir " + options_.data_dir + ": not a writable directory" +
                                       (ec ? " (" + ec.message() + ")" : std::string()));
     }
-    const std::size_t loaded = databases_.LoadSnapshots(options_.data_dir);
-    if (loaded > 0) spdlog::info("loaded {} databases from {}", loaded, options_.data_dir);
+    for (const DatabaseRecoveryOutcome& outcome : databases_.Recover()) {
+      if (!outcome.recovered) {
+        spdlog::error("database '{}' is unavailable (its files are left as they are): {}",
+                      outcome.name, outcome.error);
+        continue;
+      }
+      const DatabaseRecovery& r = outcome.recovery;
+      spdlog::info(
+          "database '{}' recovered: {} entries from {}, {} adds and {} erases replayed "
+          "from its log ({} records already in the snapshot)",
+          outcome.name, r.snapshot_entries, r.snapshot_path, r.replayed_adds, r.replayed_erases,
+          r.skipped_records);
+      if (r.log.dropped_bytes > 0) {
+        spdlog::warn(
+            "database '{}': dropped {} bytes at the end of its log ({}); they held no "
+            "acknowledged write",
+            outcome.name, r.log.dropped_bytes, r.log.reason);
+      }
+    }
   }
   const bool tls = !options_.tls_cert.empty();
   if (!IsLoopbackAddress(options_.listen) && (!tls || !authorizer_.enabled())) {
@@ -155,12 +173,12 @@ void Server::Shutdown(std::chrono::milliseconds grace) {
     server_->Wait();
   }
   if (server_ != nullptr && !options_.data_dir.empty()) {
-    try {
-      databases_.SaveSnapshots(options_.data_dir);
-      spdlog::info("saved {} databases to {}", databases_.List().size(), options_.data_dir);
-    } catch (const Error& e) {
-      spdlog::error("saving databases failed: {}", e.what());
+    const std::vector<std::string> errors = databases_.CompactAll();
+    for (const std::string& error : errors) {
+      spdlog::error("compaction at shutdown failed (the log keeps every write): {}", error);
     }
+    spdlog::info("compacted {} databases in {}", databases_.List().size() - errors.size(),
+                 options_.data_dir);
   }
   {
     std::lock_guard lock(mutex_);

@@ -338,6 +338,11 @@ class DatabaseServiceImpl final : public v1::PlaceDatabaseService::CallbackServi
       for (const auto& [name, database] : env_.databases->List()) {
         FillDatabaseInfo(name, *database, served, response->add_databases());
       }
+      for (const auto& [name, error] : env_.databases->Unavailable()) {
+        v1::UnavailableDatabase* unavailable = response->add_unavailable();
+        unavailable->set_name(name);
+        unavailable->set_error(error);
+      }
       return grpc::Status::OK;
     });
   }

@@ -332,7 +332,21 @@ TEST_F(RealData, SequenceFindsVerifiedLoopsOnlyAfterTheRevisitStarts) {
   EXPECT_GE(detections, 1u);
   EXPECT_GE(static_cast<double>(correct), 0.9 * static_cast<double>(detections))
       << correct << " of " << detections << " reported loops are revisits";
-  EXPECT_EQ(detector.frames_with_geometry(), frames.size());
+  for (EntryId id = 0; id < frames.size(); ++id) {
+    const auto geometry = detector.database()->Geometry(id);
+    ASSERT_TRUE(geometry.has_value());
+    if (frames[id].keypoints.empty()) {
+      EXPECT_TRUE(geometry->empty());
+      continue;
+    }
+    const Frame stored = DecodeFrameGeometry(*geometry, "entry");
+    EXPECT_EQ(stored.descriptors, frames[id].descriptors);
+    ASSERT_EQ(stored.keypoints.size(), frames[id].keypoints.size());
+    EXPECT_EQ(stored.keypoints.back().x, frames[id].keypoints.back().x);
+    EXPECT_EQ(stored.keypoints.back().octave, frames[id].keypoints.back().octave);
+    EXPECT_EQ(stored.timestamp, 100.0 + static_cast<double>(id));
+  }
+  EXPECT_EQ(detector.attached_frames(), 0u);
   EXPECT_EQ(detector.database()->size(), frames.size());
 }
 

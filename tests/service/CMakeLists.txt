@@ -1,6 +1,6 @@
 # Integration tests of the service: real servers on loopback ports, the C++
 # client, the executables, and an independent Python client.
-hbrb_add_gtest(hbrb_database_test SOURCES database_test.cc)
+hbrb_add_gtest(hbrb_database_test SOURCES database_test.cc durable_database_test.cc)
 hbrb_add_gtest(hbrb_service_test
   SOURCES service_test.cc security_test.cc process_test.cc
   LIBS hbrb_server_lib hbrb_client_lib)

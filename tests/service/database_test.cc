@@ -191,10 +191,20 @@ TEST_F(DatabaseTest, ConcurrentAddsAndQueries) {
 
 class CountingListener : public Database::MutationListener {
  public:
-  void OnAdd(EntryId, const BowVector&, const EntryMetadata&) override { ++adds; }
-  void OnErase(EntryId) override { ++erases; }
+  std::uint64_t OnAdd(EntryId, const BowVector&, const EntryMetadata&,
+                      const std::string&) override {
+    if (refuse) throw Error(ErrorCode::kIo, "refused");
+    return ++adds;
+  }
+  std::uint64_t OnErase(EntryId) override {
+    if (refuse) throw Error(ErrorCode::kIo, "refused");
+    return 1000 + ++erases;
+  }
+  void Commit(std::uint64_t ticket) override { committed.push_back(ticket); }
+  bool refuse = false;
   int adds = 0;
   int erases = 0;
+  std::vector<std::uint64_t> committed;
 };
 
 TEST_F(DatabaseTest, ListenerSeesEveryMutation) {
@@ -207,6 +217,59 @@ TEST_F(DatabaseTest, ListenerSeesEveryMutation) {
   EXPECT_THROW(database.Erase(0), Error);
   EXPECT_EQ(listener.adds, 2);
   EXPECT_EQ(listener.erases, 1);
+  EXPECT_EQ(listener.committed, (std::vector<std::uint64_t>{1, 2, 1001}));
+}
+
+TEST_F(DatabaseTest, RefusedMutationChangesNothing) {
+  Database database(1, ScoringType::kL1);
+  CountingListener listener;
+  database.SetMutationListener(&listener);
+  database.Add(Image(1));
+  listener.refuse = true;
+  EXPECT_THROW(database.Add(Image(2)), Error);
+  EXPECT_THROW(database.Erase(0), Error);
+  EXPECT_EQ(database.size(), 1u);
+  EXPECT_EQ(database.next_id(), 1u);
+  EXPECT_TRUE(database.Contains(0));
+  EXPECT_EQ(listener.committed.size(), 1u);
+}
+
+TEST_F(DatabaseTest, GeometryIsKeptButNotReturnedByQueries) {
+  Database database(1, ScoringType::kL1);
+  database.Add(Image(1), {}, "first");
+  database.Add(Image(2));
+  EXPECT_EQ(database.Geometry(0), std::optional<std::string>("first"));
+  EXPECT_EQ(database.Geometry(1), std::optional<std::string>(""));
+  EXPECT_FALSE(database.Geometry(2).has_value());
+  const std::vector<std::uint8_t> bytes = database.Serialize();
+  auto copy = Database::Deserialize(bytes.data(), bytes.size(), "snapshot");
+  EXPECT_EQ(copy->Geometry(0), std::optional<std::string>("first"));
+  database.Erase(0);
+  EXPECT_FALSE(database.Geometry(0).has_value());
+}
+
+TEST_F(DatabaseTest, RestoreIsIdempotentOverASnapshot) {
+  Database database(7, ScoringType::kL1);
+  for (std::uint32_t i = 0; i < 5; ++i) database.Add(Image(i));
+  database.Erase(1);
+  // Replaying the whole history over the final state changes nothing...
+  for (EntryId id = 0; id < 5; ++id) {
+    EXPECT_FALSE(database.RestoreAdd(id, Image(static_cast<std::uint32_t>(id)), {}, ""));
+  }
+  EXPECT_FALSE(database.RestoreErase(1));
+  EXPECT_EQ(database.size(), 4u);
+  // ...and replaying onto an earlier state brings it forward, ids kept.
+  Database earlier(7, ScoringType::kL1);
+  EXPECT_TRUE(earlier.RestoreAdd(0, Image(0), {}, ""));
+  EXPECT_TRUE(earlier.RestoreAdd(3, Image(3), {}, ""));
+  EXPECT_FALSE(earlier.RestoreAdd(2, Image(2), {}, ""));
+  EXPECT_TRUE(earlier.RestoreErase(0));
+  EXPECT_EQ(earlier.next_id(), 4u);
+  EXPECT_EQ(earlier.size(), 1u);
+  EXPECT_TRUE(earlier.Contains(3));
+  const auto hits = earlier.Query(Image(3));
+  ASSERT_FALSE(hits.empty());
+  EXPECT_EQ(hits[0].entry, 3u);
 }
 
 }  // namespace

@@ -44,7 +44,7 @@ ErrorCode ErrorCodeOf(const std::function<void()>& f, std::string* message) {
   try {
     f();
   } catch (const Error& e) {
-    *message = e.what();
+    if (message != nullptr) *message = e.what();
     return e.code();
   }
   ADD_FAILURE() << "no error thrown";

@@ -41,7 +41,7 @@ void ExpectSameSpec(const TreeSpec& a, const TreeSpec& b);
 
 // Runs `f` and returns the code of the hbrb::Error it throws, its message in
 // *message; records a test failure (and returns kInternal) when it throws none.
-ErrorCode ErrorCodeOf(const std::function<void()>& f, std::string* message);
+ErrorCode ErrorCodeOf(const std::function<void()>& f, std::string* message = nullptr);
 
 // A fresh empty directory under the system temp dir, removed on destruction.
 class TempDir {
