@@ -161,6 +161,9 @@ grpc::Status ToStatus(const Error& error) {
     case ErrorCode::kFailedPrecondition:
       code = grpc::StatusCode::FAILED_PRECONDITION;
       break;
+    case ErrorCode::kDataLoss:
+      code = grpc::StatusCode::DATA_LOSS;
+      break;
     case ErrorCode::kInternal:
       code = grpc::StatusCode::INTERNAL;
       break;
@@ -190,6 +193,8 @@ ErrorCode ErrorCodeFromStatus(grpc::StatusCode code) {
     case grpc::StatusCode::PERMISSION_DENIED:
     case grpc::StatusCode::UNAUTHENTICATED:
       return ErrorCode::kFailedPrecondition;
+    case grpc::StatusCode::DATA_LOSS:
+      return ErrorCode::kDataLoss;
     default:
       return ErrorCode::kInternal;
   }

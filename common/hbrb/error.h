@@ -18,6 +18,7 @@ enum class ErrorCode {
   kResourceExhausted,  // A size or memory limit was exceeded.
   kCancelled,          // The operation was cancelled by its owner.
   kFailedPrecondition, // The system is not in a state where the call can run.
+  kDataLoss,           // Data kept by the system (e.g. a database snapshot) is damaged.
   kInternal,           // A bug: an invariant of the library does not hold.
 };
 

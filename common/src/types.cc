@@ -18,6 +18,7 @@ const char* ErrorCodeName(ErrorCode code) {
     case ErrorCode::kResourceExhausted: return "resource exhausted";
     case ErrorCode::kCancelled: return "cancelled";
     case ErrorCode::kFailedPrecondition: return "failed precondition";
+    case ErrorCode::kDataLoss: return "data loss";
     case ErrorCode::kInternal: return "internal";
   }
   return "unknown";

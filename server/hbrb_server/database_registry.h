@@ -36,7 +36,7 @@ class DatabaseRegistry {
   // Removes a database and its files (an unavailable one too). Throws Error
   // (kNotFound, kIo).
   void Drop(const std::string& name);
-  // Throws Error: kNotFound, or kCorrupt for a database that failed recovery
+  // Throws Error: kNotFound, or kDataLoss for a database that failed recovery
   // (the message names the file at fault).
   std::shared_ptr<Database> Get(const std::string& name) const;
   // Available databases, name-sorted.

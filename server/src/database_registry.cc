@@ -66,7 +66,7 @@ std::shared_ptr<Database> DatabaseRegistry::Get(const std::string& name) const {
     throw Error(ErrorCode::kNotFound, "database '" + name + "' does not exist");
   }
   if (!it->second.database) {
-    throw Error(ErrorCode::kCorrupt,
+    throw Error(ErrorCode::kDataLoss,
                 "database '" + name + "' is unavailable: it failed recovery: " + it->second.error);
   }
   return it->second.database;

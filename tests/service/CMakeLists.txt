@@ -2,7 +2,7 @@
 # client, the executables, and an independent Python client.
 hbrb_add_gtest(hbrb_database_test SOURCES database_test.cc durable_database_test.cc)
 hbrb_add_gtest(hbrb_service_test
-  SOURCES service_test.cc security_test.cc process_test.cc
+  SOURCES service_test.cc security_test.cc process_test.cc durability_service_test.cc
   LIBS hbrb_server_lib hbrb_client_lib)
 add_dependencies(hbrb_service_test hbrb_server hbrb_client)
 

@@ -6,11 +6,17 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <cstdio>
 #include <fstream>
+#include <map>
+#include <mutex>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <random>
+#include <set>
 #include <sstream>
+#include <thread>
 
 #include "hbrb/io.h"
 #include "hbrb_client/client.h"
@@ -75,6 +81,8 @@ class Process {
     return log_;
   }
   void Signal(int signal) { kill(pid_, signal); }
+  // Everything read so far.
+  const std::string& log() const { return log_; }
   int Wait() {
     int status = 0;
     waitpid(pid_, &status, 0);
@@ -97,9 +105,10 @@ std::pair<int, std::string> RunCommand(std::vector<std::string> args) {
 
 class ServerProcess {
  public:
-  ServerProcess(const std::string& vocabulary, const std::string& data_dir)
+  ServerProcess(const std::string& vocabulary, const std::string& data_dir,
+                const std::string& log_level = "debug")
       : process_({ServerBinary(), "--vocab", vocabulary, "--listen", "127.0.0.1:0", "--data-dir",
-                  data_dir, "--log-level", "debug"}) {
+                  data_dir, "--log-level", log_level}) {
     port_ = process_.ReadUntil("(port ", ")");
   }
   std::string address() const { return "127.0.0.1:" + port_; }
@@ -207,6 +216,155 @@ TEST_F(ProcessTest, ClientCommandsAndDatabasesSurviveARestart) {
   EXPECT_EQ(again.GetDatabase("map").entries(), 3u);
   EXPECT_EQ(again.GetDatabase("map").next_entry_id(), 3u);
   EXPECT_EQ(restarted.Stop(), 0);
+}
+
+// A distinct vector per entry tag, within the test vocabulary's words.
+BowVector TaggedVector(std::uint32_t tag, std::uint32_t num_words) {
+  std::mt19937 random(tag * 2654435761u + 1);
+  std::uniform_int_distribution<WordId> word(0, num_words - 1);
+  std::vector<WordId> ids;
+  for (int i = 0; i < 60; ++i) ids.push_back(word(random));
+  std::sort(ids.begin(), ids.end());
+  ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
+  BowVector bow;
+  for (WordId id : ids) bow.push_back({id, 1.0 / static_cast<double>(ids.size())});
+  return bow;
+}
+
+TEST_F(ProcessTest, AcknowledgedWritesSurviveSigkill) {
+  const std::string data_dir = (dir_.path() / "data").string();
+  const auto num_words = static_cast<std::uint32_t>(vocabulary_->num_words());
+  std::mutex mutex;                               // Guards the three below.
+  std::map<EntryId, std::uint32_t> acknowledged;  // Entry id -> tag of each acknowledged add.
+  std::set<EntryId> erased;                       // Acknowledged erases.
+  std::set<EntryId> erase_attempted;              // Erases sent (acknowledged or not).
+  std::atomic<std::uint32_t> next_tag{0};
+  std::mt19937 rng(7);
+  constexpr int kRounds = 4;
+  constexpr int kWriters = 3;
+  for (int round = 0; round < kRounds; ++round) {
+    ServerProcess server(vocab_path_, data_dir, "info");
+    ASSERT_TRUE(server.started()) << server.process().RestOfOutput();
+    client::ClientOptions options;
+    options.server = server.address();
+    options.deadline = std::chrono::milliseconds(5000);
+    client::Client client(options);
+    if (round == 0) {
+      client.CreateDatabase("map");
+    } else {
+      // Every acknowledged entry is back, exactly once; the database may also
+      // hold adds that reached the log just before a kill, unacknowledged.
+      const v1::DatabaseInfo info = client.GetDatabase("map");
+      const std::size_t live = acknowledged.size() - erased.size();
+      const std::size_t pending_erases = erase_attempted.size() - erased.size();
+      EXPECT_GE(info.entries() + pending_erases, live);
+      EXPECT_LE(info.entries(), live + static_cast<std::size_t>(kWriters * round));
+      for (const auto& [id, tag] : acknowledged) {
+        DatabaseQueryOptions query;
+        query.max_results = 3;
+        const std::vector<client::QueryHit> hits =
+            client.Query("map", TaggedVector(tag, num_words), query, true);
+        if (erased.count(id) != 0) {
+          for (const auto& hit : hits) EXPECT_NE(hit.entry, id) << "erased entry " << id;
+          continue;
+        }
+        if (erase_attempted.count(id) != 0) continue;  // Either outcome is right.
+        ASSERT_FALSE(hits.empty()) << "entry " << id << " lost";
+        EXPECT_EQ(hits[0].entry, id) << "entry " << id << " lost";
+        EXPECT_EQ(hits[0].metadata, "tag-" + std::to_string(tag));
+        if (hits.size() > 1) {
+          EXPECT_LT(hits[1].score, hits[0].score) << "entry " << id << " twice";
+        }
+      }
+    }
+
+    std::atomic<bool> stop{false};
+    std::atomic<bool> pause_erases{false};
+    std::mutex erase_mutex;  // Held by an erase in flight.
+    std::vector<std::thread> writers;
+    for (int w = 0; w < kWriters; ++w) {
+      writers.emplace_back([&, w] {
+        client::Client writer(options);
+        for (int i = 0; !stop; ++i) {
+          try {
+            if (w == 0 && i % 7 == 6 && !pause_erases) {
+              std::lock_guard in_flight(erase_mutex);
+              EntryId victim = 0;
+              {
+                std::lock_guard lock(mutex);
+                if (acknowledged.empty()) continue;
+                victim = acknowledged.rbegin()->first;
+                if (!erase_attempted.insert(victim).second) continue;
+              }
+              writer.EraseEntry("map", victim);
+              std::lock_guard lock(mutex);
+              erased.insert(victim);
+              continue;
+            }
+            const std::uint32_t tag = next_tag++;
+            const EntryId id =
+                writer.AddEntry("map", TaggedVector(tag, num_words),
+                                EntryMetadata{1.0 * tag, "tag-" + std::to_string(tag)});
+            std::lock_guard lock(mutex);
+            EXPECT_TRUE(acknowledged.emplace(id, tag).second) << "id " << id << " given twice";
+          } catch (const Error&) {
+            return;  // The server went away mid-call: that write was not acknowledged.
+          }
+        }
+      });
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(150 + rng() % 250));
+    // Reference answers, over entries whose fate is settled: every id up to
+    // the highest acknowledged one is durable (the log is written in id
+    // order), and no erase is in flight.
+    pause_erases = true;
+    std::vector<std::pair<BowVector, std::vector<client::QueryHit>>> reference;
+    EntryId horizon = 0;
+    {
+      std::lock_guard no_erase(erase_mutex);
+      {
+        std::lock_guard lock(mutex);
+        horizon = acknowledged.empty() ? 0 : acknowledged.rbegin()->first + 1;
+      }
+      for (std::uint32_t q = 0; q < 5; ++q) {
+        DatabaseQueryOptions query;
+        query.max_results = 10;
+        query.max_id = horizon;
+        BowVector probe =
+            TaggedVector(1000000 + q + 10 * static_cast<std::uint32_t>(round), num_words);
+        reference.emplace_back(probe, client.Query("map", probe, query, true));
+      }
+    }
+    // Kill at a random moment while the adds go on.
+    std::this_thread::sleep_for(std::chrono::milliseconds(rng() % 100));
+    server.process().Signal(SIGKILL);
+    EXPECT_EQ(server.process().Wait(), 128 + SIGKILL);
+    stop = true;
+    for (auto& writer : writers) writer.join();
+
+    ServerProcess restarted(vocab_path_, data_dir, "info");
+    ASSERT_TRUE(restarted.started()) << restarted.process().RestOfOutput();
+    EXPECT_NE(restarted.process().log().find("database 'map' recovered"), std::string::npos)
+        << restarted.process().log();
+    client::ClientOptions again_options = options;
+    again_options.server = restarted.address();
+    client::Client again(again_options);
+    for (const auto& [probe, before] : reference) {
+      DatabaseQueryOptions query;
+      query.max_results = 10;
+      query.max_id = horizon;
+      const std::vector<client::QueryHit> after = again.Query("map", probe, query, true);
+      ASSERT_EQ(after.size(), before.size());
+      for (std::size_t i = 0; i < after.size(); ++i) {
+        EXPECT_EQ(after[i].entry, before[i].entry);
+        EXPECT_EQ(after[i].score, before[i].score);
+        EXPECT_EQ(after[i].metadata, before[i].metadata);
+      }
+    }
+    restarted.process().Signal(SIGKILL);
+    restarted.process().Wait();
+  }
+  EXPECT_GT(acknowledged.size(), 20u) << "too few writes got through to test anything";
 }
 
 }  // namespace
