@@ -10,6 +10,7 @@
 
 #include "hbrb/error.h"
 #include "hbrb/io.h"
+#include "hbrb/loop_detector.h"
 #include "hbrb/types.h"
 #include "hbrb/v1/hbrb.pb.h"
 
@@ -36,6 +37,25 @@ v1::VocabularyFormat ToProto(VocabularyFormat format);
 std::optional<ScoringType> FromProto(v1::Scoring scoring);
 std::optional<WeightingType> FromProto(v1::Weighting weighting);
 std::optional<VocabularyFormat> FromProto(v1::VocabularyFormat format);
+
+// Every field is set (the library's values, defaults included).
+void ToProto(const LoopDetectorOptions& options, v1::LoopOptions* out);
+// Unset fields take the library's defaults. Values are not range-checked
+// here: the LoopDetector constructor rejects invalid ones, naming the field.
+LoopDetectorOptions FromProto(const v1::LoopOptions& options);
+
+void ToProto(const Frame& frame, v1::Frame* out);
+// Throws Error (kInvalidArgument) naming `field` when the descriptors are not
+// whole or the keypoints, if any, are not one per descriptor.
+Frame FromProto(const v1::Frame& frame, const std::string& field);
+
+v1::LoopStatus ToProto(LoopStatus status);
+// Throws Error (kInvalidArgument) for UNSPECIFIED or a value outside the enum.
+LoopStatus FromProto(v1::LoopStatus status);
+void ToProto(const LoopResult& result, v1::DetectLoopResponse* out);
+// Throws Error (kInvalidArgument) for a bad status or a fundamental matrix
+// that is neither empty nor 9 values.
+LoopResult FromProto(const v1::DetectLoopResponse& response);
 
 // The one place library errors become gRPC status codes.
 grpc::Status ToStatus(const Error& error);

@@ -3,6 +3,7 @@ add_library(hbrb_server_lib STATIC
   src/auth.cc
   src/database_registry.cc
   src/job_manager.cc
+  src/loop_detectors.cc
   src/served_vocabulary.cc
   src/server.cc
   src/services.cc

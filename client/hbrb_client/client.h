@@ -16,6 +16,7 @@
 #include "hbrb/database.h"
 #include "hbrb/error.h"
 #include "hbrb/io.h"
+#include "hbrb/loop_detector.h"
 #include "hbrb/types.h"
 #include "hbrb/v1/hbrb.pb.h"
 
@@ -115,6 +116,13 @@ class Client {
                               const DatabaseQueryOptions& options = {}, bool with_metadata = false);
   std::vector<QueryHit> Query(const std::string& database, const BowVector& bow,
                               const DatabaseQueryOptions& options = {}, bool with_metadata = false);
+  // Loop detection on the server's detector of `database`, adding the frame
+  // to the database afterwards when `add` (which needs the write role). Every
+  // field of `options` is sent, so the server uses exactly these values; a
+  // change of options between calls starts a new sequence on the server (see
+  // DetectLoop in hbrb.proto). Only query-only calls are retried (UNAVAILABLE).
+  LoopResult DetectLoop(const std::string& database, const Frame& frame, bool add = true,
+                        const LoopDetectorOptions& options = {});
 
   // Streams the images' descriptors (one message per `batch_images`) and
   // returns the job id. `progress` (optional) is told images sent so far.

@@ -340,6 +340,20 @@ std::vector<QueryHit> Client::Query(const std::string& database, const BowVector
   return Hits(response);
 }
 
+LoopResult Client::DetectLoop(const std::string& database, const Frame& frame, bool add,
+                              const LoopDetectorOptions& options) {
+  v1::DetectLoopRequest request;
+  request.set_database(database);
+  proto::ToProto(frame, request.mutable_frame());
+  request.set_query_only(!add);
+  proto::ToProto(options, request.mutable_options());
+  v1::DetectLoopResponse response;
+  stubs_->Run(options_, "DetectLoop", /*idempotent=*/!add, [&](grpc::ClientContext& context) {
+    return stubs_->databases->DetectLoop(&context, request, &response);
+  });
+  return proto::FromProto(response);
+}
+
 std::string Client::UploadTraining(const v1::TrainOptions& options,
                                    const std::vector<std::vector<std::uint8_t>>& images,
                                    const std::function<void(std::size_t sent)>& progress,

@@ -66,10 +66,24 @@ std::vector<std::string> ListImageFiles(const std::string& path) {
   return files;
 }
 
-std::vector<std::uint8_t> ImageDescriptors(const std::string& path, int max_features) {
+namespace {
+ImageFeatures ExtractImage(const std::string& path, int max_features) {
   OrbOptions options;
   options.max_features = max_features;
-  return ExtractOrbFromFile(path, options).descriptors;
+  return ExtractOrbFromFile(path, options);
+}
+}  // namespace
+
+std::vector<std::uint8_t> ImageDescriptors(const std::string& path, int max_features) {
+  return ExtractImage(path, max_features).descriptors;
+}
+
+Frame ImageFrame(const std::string& path, int max_features) {
+  ImageFeatures features = ExtractImage(path, max_features);
+  Frame frame;
+  frame.descriptors = std::move(features.descriptors);
+  frame.keypoints = std::move(features.keypoints);
+  return frame;
 }
 
 }  // namespace hbrb::client

@@ -12,6 +12,7 @@
 
 #include "hbrb/error.h"
 #include "hbrb/io.h"
+#include "hbrb/loop_detector.h"
 #include "hbrb_client/client.h"
 #include "hbrb_client/images.h"
 
@@ -41,10 +42,16 @@ Commands:
   job JOB | cancel JOB | activate JOB
   download [--job JOB] --out FILE   download a vocabulary (format from the extension:
                                 .txt ORB-SLAM text, .bin ORB-SLAM binary, else native)
-  loops --images DIR [--gap 10] [--alpha 1.0] [--top 3] [--keep]
-                                add each frame in order, query, print candidate revisits:
-                                earlier frames (more than --gap back) whose score divided
-                                by the score with the previous frame is at least --alpha
+  loops --images DIR [--database NAME] [--keep] [--exclude 20] [--alpha 0.3]
+        [--consistency 3] [--min-inliers 12] [--no-geometry] [--max-results 50]
+        [--max-features 1000]
+                                loop detection on the server (DetectLoop), one call per
+                                image in order, each frame added to the database; prints
+                                every verified loop and a count of each status. --exclude:
+                                recent frames never matched; --alpha: least normalised
+                                score; --consistency: consistent queries needed; the
+                                database (default loops-PID, created when absent) is
+                                dropped at the end unless --keep or it existed before
 
 Global options:
   --server HOST:PORT   server address (default 127.0.0.1:50051)
@@ -104,7 +111,7 @@ struct Arguments {
 // Flags that take no value.
 bool IsSwitch(const std::string& flag) {
   return flag == "--words" || flag == "--activate" || flag == "--no-wait" || flag == "--keep" ||
-         flag == "--tls";
+         flag == "--no-geometry" || flag == "--tls";
 }
 
 Arguments Parse(const std::vector<std::string>& args, std::size_t from) {
@@ -341,53 +348,76 @@ int RunTrain(Client& client, const Arguments& args) {
   return 0;
 }
 
+// The loop detector's options from the command line: the library's defaults
+// where a flag is absent.
+hbrb::LoopDetectorOptions LoopOptionsFromFlags(const Arguments& args) {
+  hbrb::LoopDetectorOptions options;
+  options.recent_exclusion = static_cast<std::size_t>(
+      args.Number("--exclude", static_cast<long>(options.recent_exclusion)));
+  options.max_results = static_cast<std::size_t>(
+      args.Number("--max-results", static_cast<long>(options.max_results)));
+  options.min_normalized_score = args.Real("--alpha", options.min_normalized_score);
+  options.temporal_consistency =
+      static_cast<int>(args.Number("--consistency", options.temporal_consistency));
+  options.geometry.min_inliers = static_cast<std::size_t>(
+      args.Number("--min-inliers", static_cast<long>(options.geometry.min_inliers)));
+  if (args.Has("--no-geometry")) options.verify_geometry = false;
+  return options;
+}
+
 int RunLoops(Client& client, const Arguments& args) {
   const std::string folder = args.Get("--images", "");
   if (folder.empty()) throw UsageError("usage: hbrb_client loops --images DIR [options]");
-  const long gap = args.Number("--gap", 10);
-  const double alpha = args.Real("--alpha", 1.0);
-  const std::size_t top = static_cast<std::size_t>(args.Number("--top", 3));
+  const hbrb::LoopDetectorOptions options = LoopOptionsFromFlags(args);
+  const int max_features = static_cast<int>(args.Number("--max-features", 1000));
   const std::vector<std::string> paths = hbrb::client::ListImageFiles(folder);
-  const std::string db = "loops-" + std::to_string(::getpid());
-  client.CreateDatabase(db);
-  std::size_t revisits = 0;
-  hbrb::BowVector previous;
+  const std::string db = args.Get("--database", "loops-" + std::to_string(::getpid()));
+  bool created = false;
+  try {
+    client.GetDatabase(db);
+  } catch (const hbrb::client::RpcError& e) {
+    if (e.status_code() != grpc::StatusCode::NOT_FOUND) throw;
+    client.CreateDatabase(db);
+    created = true;
+  }
+  const auto name_of = [](const std::string& path) {
+    return std::filesystem::path(path).filename().string();
+  };
+  std::map<hbrb::EntryId, std::string> image_of_entry;
+  std::map<hbrb::LoopStatus, std::size_t> statuses;
   try {
     for (std::size_t i = 0; i < paths.size(); ++i) {
-      const hbrb::BowVector bow = client.Transform(hbrb::client::ImageDescriptors(paths[i])).bow;
-      // DLoopDetector's normalisation: the score with the previous frame.
-      const double prior = previous.empty() ? 0 : client.Score(bow, previous);
-      if (static_cast<long>(i) > gap && prior >= 0.005) {
-        hbrb::DatabaseQueryOptions options;
-        options.max_results = top;
-        options.max_id = static_cast<hbrb::EntryId>(static_cast<long>(i) - gap);
-        std::string line;
-        for (const auto& hit : client.Query(db, bow, options)) {
-          const double normalised = hit.score / prior;
-          if (normalised < alpha) continue;
-          char text[128];
-          std::snprintf(text, sizeof(text), "  %s (%.3f)",
-                        std::filesystem::path(paths[hit.entry]).filename().c_str(), normalised);
-          line += text;
-        }
-        if (!line.empty()) {
-          ++revisits;
-          std::cout << std::filesystem::path(paths[i]).filename().string() << " revisits" << line
-                    << "\n";
-        }
-      }
-      client.AddEntry(db, bow, hbrb::EntryMetadata{static_cast<double>(i), paths[i]});
-      previous = bow;
+      hbrb::Frame frame = hbrb::client::ImageFrame(paths[i], max_features);
+      frame.timestamp = static_cast<double>(i);
+      const hbrb::LoopResult result = client.DetectLoop(db, frame, /*add=*/true, options);
+      image_of_entry[result.query_id] = name_of(paths[i]);
+      ++statuses[result.status];
+      if (!result.detected()) continue;
+      const auto matched = image_of_entry.find(result.match);
+      const std::string match_name = matched != image_of_entry.end()
+                                         ? matched->second
+                                         : "entry " + std::to_string(result.match);
+      char text[160];
+      std::snprintf(text, sizeof(text), "  score %.4f  normalised %.3f  inliers %zu/%zu",
+                    result.score, result.normalized_score, result.inliers, result.matches);
+      std::cout << name_of(paths[i]) << " -> " << match_name << text << "\n";
     }
   } catch (...) {
-    if (!args.Has("--keep")) client.DropDatabase(db);
+    if (created && !args.Has("--keep")) client.DropDatabase(db);
     throw;
   }
-  std::cerr << revisits << " of " << paths.size() << " frames have candidate revisits\n";
-  if (!args.Has("--keep"))
+  std::cout << statuses[hbrb::LoopStatus::kLoop] << " loops in " << paths.size() << " frames:";
+  for (hbrb::LoopStatus status :
+       {hbrb::LoopStatus::kLoop, hbrb::LoopStatus::kTooEarly, hbrb::LoopStatus::kNoCandidate,
+        hbrb::LoopStatus::kNotConsistent, hbrb::LoopStatus::kFailedGeometry}) {
+    std::cout << " " << hbrb::LoopStatusName(status) << " " << statuses[status];
+  }
+  std::cout << "\n";
+  if (created && !args.Has("--keep")) {
     client.DropDatabase(db);
-  else
+  } else {
     std::cerr << "kept database " << db << "\n";
+  }
   return 0;
 }
 

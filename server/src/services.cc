@@ -12,8 +12,10 @@
 #include "hbrb/database.h"
 #include "hbrb/error.h"
 #include "hbrb/io.h"
+#include "hbrb/loop_detector.h"
 #include "hbrb/scoring.h"
 #include "hbrb/v1/hbrb.grpc.pb.h"
+#include "hbrb_server/loop_detectors.h"
 
 namespace hbrb::server {
 namespace {
@@ -325,6 +327,7 @@ class DatabaseServiceImpl final : public v1::PlaceDatabaseService::CallbackServi
                                          v1::DropDatabaseResponse*) override {
     return Unary(env_, context, "DropDatabase", Role::kAdmin, [&] {
       env_.databases->Drop(request->name());
+      loop_detectors_.Forget(request->name());
       spdlog::info("database '{}' dropped", request->name());
       return grpc::Status::OK;
     });
@@ -394,8 +397,29 @@ class DatabaseServiceImpl final : public v1::PlaceDatabaseService::CallbackServi
     });
   }
 
+  grpc::ServerUnaryReactor* DetectLoop(grpc::CallbackServerContext* context,
+                                       const v1::DetectLoopRequest* request,
+                                       v1::DetectLoopResponse* response) override {
+    const Role role = request->query_only() ? Role::kRead : Role::kWrite;
+    return Unary(env_, context, "DetectLoop", role, [&] {
+      UsableDatabase target = OpenUsable(env_, request->database());
+      if (target.served->vocabulary->scoring() == ScoringType::kKL) {
+        throw Error(ErrorCode::kFailedPrecondition,
+                    "the served vocabulary scores by KL, a divergence; loop detection needs a "
+                    "similarity scoring");
+      }
+      const Frame frame = proto::FromProto(request->frame(), "frame");
+      const std::shared_ptr<LoopDetector> detector =
+          loop_detectors_.Get(request->database(), target.database, target.served->vocabulary,
+                              proto::FromProto(request->options()));
+      proto::ToProto(detector->Detect(frame, !request->query_only()), response);
+      return grpc::Status::OK;
+    });
+  }
+
  private:
   const ServiceContext& env_;
+  LoopDetectors loop_detectors_;
 };
 
 // ---------------------------------------------------------------------------
