@@ -14,3 +14,10 @@ add_test(NAME service_python_client
           --proto-dir ${HBRB_PROTO_DIR}
           --data-dir ${HBRB_DATA_DIR})
 set_tests_properties(service_python_client PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120)
+
+# DetectLoop against an in-process LoopDetector on real frames (the loop
+# tests' fixtures).
+hbrb_add_gtest(hbrb_loop_service_test
+  SOURCES loop_service_test.cc ../loops/loops_test_util.cc
+  LIBS hbrb_server_lib hbrb_client_lib)
+target_include_directories(hbrb_loop_service_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../loops)
