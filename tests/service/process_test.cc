@@ -7,12 +7,16 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
+#include <map>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <sstream>
 
 #include "hbrb/io.h"
+#include "hbrb/loop_detector.h"
+#include "hbrb/loop_eval.h"
 #include "hbrb_client/client.h"
 #include "test_support.h"
 
@@ -207,6 +211,89 @@ TEST_F(ProcessTest, ClientCommandsAndDatabasesSurviveARestart) {
   EXPECT_EQ(again.GetDatabase("map").entries(), 3u);
   EXPECT_EQ(again.GetDatabase("map").next_entry_id(), 3u);
   EXPECT_EQ(restarted.Stop(), 0);
+}
+
+// What `hbrb_client loops` should print for these options: one line start
+// per verified loop, and the summary line.
+std::pair<std::vector<std::string>, std::string> ExpectedLoopsOutput(
+    const VocabularyPtr& vocabulary, const std::vector<std::string>& paths,
+    const std::vector<Frame>& frames, const LoopDetectorOptions& options) {
+  LoopDetector detector(vocabulary, options);
+  std::vector<std::string> loops;
+  std::map<LoopStatus, std::size_t> statuses;
+  const auto name = [&](std::size_t i) {
+    return std::filesystem::path(paths[i]).filename().string();
+  };
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const LoopResult result = detector.Detect(frames[i], true);
+    ++statuses[result.status];
+    if (result.detected()) loops.push_back(name(i) + " -> " + name(result.match) + "  score ");
+  }
+  std::string summary =
+      std::to_string(loops.size()) + " loops in " + std::to_string(frames.size()) + " frames:";
+  for (LoopStatus status : {LoopStatus::kLoop, LoopStatus::kTooEarly, LoopStatus::kNoCandidate,
+                            LoopStatus::kNotConsistent, LoopStatus::kFailedGeometry}) {
+    summary += std::string(" ") + LoopStatusName(status) + " " + std::to_string(statuses[status]);
+  }
+  return {loops, summary + "\n"};
+}
+
+TEST_F(ProcessTest, LoopsCommandPrintsTheServersLoops) {
+  HBRB_REQUIRE_DATA(vocabulary_path, "interop/dbow3-k10L5/vocabulary.yml.gz");
+  HBRB_REQUIRE_DATA(images, "eval/rtabmap-loops/images");
+  const VocabularyPtr vocabulary = LoadVocabulary(vocabulary_path.string()).vocabulary;
+  const std::vector<std::string> paths = ListNumberedImages(images.string());
+  const std::vector<Frame> frames = ExtractFrames(paths, OrbOptions{}, 0);
+  ServerProcess server(vocabulary_path.string(), (dir_.path() / "data").string());
+  ASSERT_TRUE(server.started());
+  auto loops = [&](std::vector<std::string> args) {
+    args.insert(args.begin(), {ClientBinary(), "--server", server.address(), "loops", "--images",
+                               images.string()});
+    return RunCommand(args);
+  };
+  const auto check = [&](const std::pair<int, std::string>& run,
+                         const LoopDetectorOptions& options) {
+    EXPECT_EQ(run.first, 0) << run.second;
+    const auto [expected_loops, summary] = ExpectedLoopsOutput(vocabulary, paths, frames, options);
+    std::istringstream lines(run.second);
+    std::vector<std::string> printed;
+    for (std::string line; std::getline(lines, line);) {
+      if (line.find(" -> ") != std::string::npos) printed.push_back(line);
+    }
+    ASSERT_EQ(printed.size(), expected_loops.size()) << run.second;
+    for (std::size_t i = 0; i < printed.size(); ++i) {
+      EXPECT_EQ(printed[i].rfind(expected_loops[i], 0), 0u) << printed[i];
+    }
+    EXPECT_NE(run.second.find(summary), std::string::npos) << run.second;
+  };
+
+  const auto defaults = loops({});
+  check(defaults, LoopDetectorOptions{});
+  EXPECT_NE(defaults.second.find("41.jpg -> "), std::string::npos) << defaults.second;
+
+  LoopDetectorOptions loose;
+  loose.recent_exclusion = 10;
+  loose.min_normalized_score = 0.5;
+  loose.temporal_consistency = 1;
+  loose.max_results = 20;
+  loose.verify_geometry = false;
+  check(loops({"--exclude", "10", "--alpha", "0.5", "--consistency", "1", "--max-results", "20",
+               "--no-geometry", "--database", "kept", "--keep"}),
+        loose);
+  LoopDetectorOptions strict;
+  strict.geometry.min_inliers = 100;
+  check(loops({"--min-inliers", "100"}), strict);
+
+  // --keep left the named database with every frame; the others are gone.
+  client::ClientOptions options;
+  options.server = server.address();
+  client::Client client(options);
+  const std::vector<v1::DatabaseInfo> databases = client.ListDatabases();
+  ASSERT_EQ(databases.size(), 1u);
+  EXPECT_EQ(databases[0].name(), "kept");
+  EXPECT_EQ(databases[0].entries(), frames.size());
+  EXPECT_EQ(loops({"--consistency", "0"}).first, 1);
+  EXPECT_EQ(server.Stop(), 0);
 }
 
 }  // namespace

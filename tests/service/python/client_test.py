@@ -24,7 +24,10 @@ except ImportError as error:  # pragma: no cover
 
 
 def generate_stubs(proto_dir, out_dir):
-    args = ["protoc", f"-I{proto_dir}", f"--python_out={out_dir}", f"--grpc_python_out={out_dir}",
+    # The well-known types (google/protobuf/wrappers.proto) ship with grpc_tools.
+    well_known = os.path.join(os.path.dirname(protoc.__file__), "_proto")
+    args = ["protoc", f"-I{proto_dir}", f"-I{well_known}", f"--python_out={out_dir}",
+            f"--grpc_python_out={out_dir}",
             os.path.join(proto_dir, "hbrb", "v1", "hbrb.proto")]
     if protoc.main(args) != 0:
         raise RuntimeError("protoc failed on hbrb.proto")
