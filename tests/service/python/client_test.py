@@ -108,6 +108,42 @@ def check(condition, what):
         raise AssertionError(what)
 
 
+def check_detect_loop(hbrb_pb2, databases, images):
+    """DetectLoop with options in wrapper types: set fields override the defaults."""
+    from google.protobuf import wrappers_pb2
+
+    databases.CreateDatabase(hbrb_pb2.CreateDatabaseRequest(name="py-loops"), timeout=10)
+    options = hbrb_pb2.LoopOptions(
+        recent_exclusion=wrappers_pb2.UInt64Value(value=0),
+        temporal_consistency=wrappers_pb2.Int32Value(value=1),
+        verify_geometry=wrappers_pb2.BoolValue(value=False))
+    statuses = []
+    for i, image in enumerate(images):
+        frame = hbrb_pb2.Frame(descriptors=image, timestamp=wrappers_pb2.DoubleValue(value=i))
+        response = databases.DetectLoop(
+            hbrb_pb2.DetectLoopRequest(database="py-loops", frame=frame, options=options),
+            timeout=10)
+        check(response.added and response.query_entry_id == i, f"frame {i} added as {i}")
+        statuses.append(response.status)
+    check(statuses[0] == hbrb_pb2.LOOP_STATUS_TOO_EARLY, f"first status {statuses[0]}")
+    again = databases.DetectLoop(
+        hbrb_pb2.DetectLoopRequest(database="py-loops", frame=hbrb_pb2.Frame(descriptors=images[2]),
+                                   query_only=True, options=options), timeout=10)
+    check(not again.added and again.query_entry_id == len(images), "query only adds nothing")
+    check(again.status == hbrb_pb2.LOOP_STATUS_LOOP, f"repeated image status {again.status}")
+    check(again.match_entry_id == 2 and again.top_entry_id.value == 2, "the image itself matches")
+    check(again.match_timestamp.value == 2.0, "match time stamp")
+    bad = hbrb_pb2.LoopOptions(geometry=hbrb_pb2.GeometryOptions(
+        ratio=wrappers_pb2.DoubleValue(value=0)))
+    try:
+        databases.DetectLoop(hbrb_pb2.DetectLoopRequest(database="py-loops", options=bad),
+                             timeout=10)
+        check(False, "ratio 0 accepted")
+    except grpc.RpcError as error:
+        check(error.code() == grpc.StatusCode.INVALID_ARGUMENT, f"got {error.code()}")
+        check("geometry.ratio" in error.details(), f"message {error.details()}")
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--server", required=True, help="hbrb_server executable")
@@ -174,6 +210,7 @@ def main():
                 check(False, "unknown database accepted")
             except grpc.RpcError as error:
                 check(error.code() == grpc.StatusCode.NOT_FOUND, f"got {error.code()}")
+            check_detect_loop(hbrb_pb2, databases, images)
             channel.close()
         finally:
             process.send_signal(signal.SIGTERM)
