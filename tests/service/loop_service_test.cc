@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <filesystem>
 #include <string>
 #include <thread>
 #include <vector>
@@ -205,6 +206,50 @@ TEST_F(LoopServiceTest, RepeatedFramesBecomeAVerifiedLoop) {
     EXPECT_TRUE(AnyNonZero(result.fundamental));
   }
   EXPECT_GE(loops, 5u);
+}
+
+TEST_F(LoopServiceTest, FrameGeometryIsAsDurableAsItsEntry) {
+  testing::TempDir dir;
+  const std::string data_dir = (dir.path() / "data").string();
+  const std::string crashed = (dir.path() / "crashed").string();
+  ServerOptions options;
+  options.data_dir = data_dir;
+  LoopDetector oracle(vocabulary_);
+  {
+    LoopbackServer first(vocabulary_, options);
+    Client client(first.Options());
+    client.CreateDatabase("repeat");
+    for (std::size_t i = 0; i < 30; ++i) {
+      const Frame frame = StampedFrame(i);
+      ExpectSameResult(client.DetectLoop("repeat", frame), oracle.Detect(frame, true),
+                       "frame " + std::to_string(i));
+    }
+    // The files as a crash would leave them: everything in the log.
+    std::filesystem::copy(data_dir, crashed, std::filesystem::copy_options::recursive);
+  }
+  // A restart starts a new sequence; the geometry of the frames added before
+  // it is back, from the compacted snapshot and from the replayed log alike.
+  for (const std::string& restart_dir : {data_dir, crashed}) {
+    SCOPED_TRACE(restart_dir);
+    options.data_dir = restart_dir;
+    LoopbackServer restarted(vocabulary_, options);
+    Client client(restarted.Options());
+    const std::vector<std::uint8_t> state = oracle.database()->Serialize();
+    LoopDetector fresh(vocabulary_, {},
+                       Database::Deserialize(state.data(), state.size(), "oracle"));
+    std::size_t loops = 0;
+    for (std::size_t repeat = 5; repeat < 12; ++repeat) {
+      const Frame frame = StampedFrame(repeat);
+      const LoopResult result = client.DetectLoop("repeat", frame);
+      ExpectSameResult(result, fresh.Detect(frame, true), "repeat of " + std::to_string(repeat));
+      if (!result.detected()) continue;
+      ++loops;
+      EXPECT_EQ(result.match, repeat);
+      EXPECT_GE(result.inliers, 12u);
+      EXPECT_EQ(result.match_timestamp, 100.0 + static_cast<double>(repeat));
+    }
+    EXPECT_GE(loops, 4u);
+  }
 }
 
 TEST_F(LoopServiceTest, QueryOnlyAddsNothing) {
