@@ -1,4 +1,5 @@
-// hbrb_eval: compares vocabularies on held-out images.
+// hbrb_eval: compares vocabularies on held-out images; `hbrb_eval loops`
+// compares them at loop detection and place recognition on real sequences.
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -14,10 +15,17 @@
 #include "hbrb/evaluate.h"
 #include "hbrb/features.h"
 #include "hbrb/io.h"
+#include "loop_eval_command.h"
 
 namespace {
 
 constexpr const char* kUsage = R"(usage: hbrb_eval --vocab FILE... --images DIR_OR_LIST... [options]
+       hbrb_eval loops --vocab [NAME=]FILE... [options]
+
+The first form compares vocabularies on held-out images and their synthetic
+revisits. `hbrb_eval loops` runs data/eval/rtabmap-loops through loop detection
+and data/eval/kitti07 as place recognition for every vocabulary and prints one
+table (options: `hbrb_eval loops --help`).
 
   --vocab FILE...           vocabularies to compare (any readable format); a
                             FILE.stats.json written by hbrb_train next to one adds its
@@ -32,6 +40,7 @@ constexpr const char* kUsage = R"(usage: hbrb_eval --vocab FILE... --images DIR_
   --distribute              ORB-SLAM-style keypoint distribution
   --features N              ORB features per image (1000)
   --csv FILE                write the results as CSV (hbrb_eval.csv)
+  --help                    this text
 )";
 
 [[noreturn]] void Usage(const std::string& message) {
@@ -99,6 +108,9 @@ std::string BaseName(const std::string& path) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (argc >= 2 && std::string(argv[1]) == "loops") {
+    return hbrb::tools::LoopEvalMain("hbrb_eval loops", argc, argv, 2);
+  }
   const auto args = Parse(argc, argv);
   if (args.count("--help")) {
     std::cout << kUsage;
