@@ -104,7 +104,10 @@ class Client {
 
   v1::DatabaseInfo CreateDatabase(const std::string& name);
   void DropDatabase(const std::string& name);
-  std::vector<v1::DatabaseInfo> ListDatabases();
+  // Available databases; those that failed recovery on the server go to
+  // `unavailable` when given.
+  std::vector<v1::DatabaseInfo> ListDatabases(
+      std::vector<v1::UnavailableDatabase>* unavailable = nullptr);
   v1::DatabaseInfo GetDatabase(const std::string& name);
   EntryId AddEntry(const std::string& database, const std::vector<std::uint8_t>& descriptors,
                    const EntryMetadata& metadata = {});

@@ -231,12 +231,16 @@ void Client::DropDatabase(const std::string& name) {
   });
 }
 
-std::vector<v1::DatabaseInfo> Client::ListDatabases() {
+std::vector<v1::DatabaseInfo> Client::ListDatabases(
+    std::vector<v1::UnavailableDatabase>* unavailable) {
   v1::ListDatabasesRequest request;
   v1::ListDatabasesResponse response;
   stubs_->Run(options_, "ListDatabases", true, [&](grpc::ClientContext& context) {
     return stubs_->databases->ListDatabases(&context, request, &response);
   });
+  if (unavailable != nullptr) {
+    unavailable->assign(response.unavailable().begin(), response.unavailable().end());
+  }
   return {response.databases().begin(), response.databases().end()};
 }
 

@@ -232,10 +232,14 @@ int RunDb(Client& client, const Arguments& args) {
   Need(args, 1, "hbrb_client db create|drop|list|info|add|erase|query ...");
   const std::string& action = args.positional[0];
   if (action == "list") {
-    for (const auto& db : client.ListDatabases()) {
+    std::vector<hbrb::v1::UnavailableDatabase> unavailable;
+    for (const auto& db : client.ListDatabases(&unavailable)) {
       std::cout << db.name() << "  " << db.entries() << " entries  vocabulary "
                 << Hex(db.vocabulary_checksum()) << (db.usable() ? "" : "  (other vocabulary)")
                 << "\n";
+    }
+    for (const auto& db : unavailable) {
+      std::cout << db.name() << "  UNAVAILABLE  " << db.error() << "\n";
     }
     return 0;
   }

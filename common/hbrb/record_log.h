@@ -35,6 +35,7 @@ struct RecoveryReport {
   std::uint64_t valid_bytes = 0;   // Bytes kept.
   std::uint64_t dropped_bytes = 0;  // Bytes of a torn or corrupt tail, truncated away.
   std::string reason;              // Why the tail was dropped; empty when nothing was.
+  std::string saved_tail_path;     // Where the dropped bytes were copied before truncation.
 };
 
 // Record framing, little-endian: u32 payload length, u32 CRC-32C over the
@@ -48,8 +49,8 @@ class RecordLog {
   using ReplayFn = std::function<void(std::string_view payload)>;
 
   // Opens or creates the log at `path`, replays every intact record through
-  // `replay` in order, truncates a torn or corrupt tail and describes it in
-  // `report`. Throws Error (kIo) naming the file when it cannot be opened,
+  // `replay` in order, truncates a torn or corrupt tail (after copying it to
+  // <path>.dropped-at-<offset>) and describes it in `report`. Throws Error (kIo) naming the file when it cannot be opened,
   // read or truncated.
   static std::unique_ptr<RecordLog> Open(const std::string& path, const RecordLogOptions& options,
                                          const ReplayFn& replay, RecoveryReport* report);

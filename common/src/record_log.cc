@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "hbrb/error.h"
+#include "hbrb/io.h"
 #include "kernels.h"
 
 namespace hbrb {
@@ -86,6 +87,11 @@ std::unique_ptr<RecordLog> RecordLog::Open(const std::string& path,
     found.valid_bytes = offset;
     found.dropped_bytes = file_size - offset;
     if (found.dropped_bytes > 0) {
+      // Kept aside before the truncation: a tail torn by a crash was never
+      // acknowledged, but one damaged on disk may have been.
+      found.saved_tail_path = path + ".dropped-at-" + std::to_string(offset);
+      WriteFileAtomically(found.saved_tail_path, bytes.data() + offset,
+                          static_cast<std::size_t>(found.dropped_bytes));
       if (::ftruncate(fd, static_cast<off_t>(offset)) != 0) ThrowSystem("cannot truncate", path, errno);
       if (::fdatasync(fd) != 0) ThrowSystem("fdatasync failed", path, errno);
     }

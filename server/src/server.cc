@@ -94,9 +94,10 @@ void Server::Start() {
           r.skipped_records);
       if (r.log.dropped_bytes > 0) {
         spdlog::warn(
-            "database '{}': dropped {} bytes at the end of its log ({}); they held no "
-            "acknowledged write",
-            outcome.name, r.log.dropped_bytes, r.log.reason);
+            "database '{}': dropped {} bytes at the end of its log ({}), copied to {}; a write "
+            "torn by a crash was never acknowledged, but if the file was damaged otherwise the "
+            "writes in those bytes are lost",
+            outcome.name, r.log.dropped_bytes, r.log.reason, r.log.saved_tail_path);
       }
     }
   }

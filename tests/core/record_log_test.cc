@@ -66,6 +66,13 @@ TEST(RecordLogTest, TornTailAtEveryOffsetIsDroppedAndReported) {
     EXPECT_EQ(report.dropped_bytes, cut - last_record);
     EXPECT_FALSE(report.reason.empty());
     EXPECT_EQ(std::filesystem::file_size(path), last_record) << "the tail was truncated away";
+    // The dropped bytes are kept aside, as they were.
+    ASSERT_EQ(report.saved_tail_path, path + ".dropped-at-" + std::to_string(last_record));
+    std::vector<char> saved(cut - last_record);
+    std::ifstream(report.saved_tail_path, std::ios::binary)
+        .read(saved.data(), static_cast<std::streamsize>(saved.size()));
+    EXPECT_TRUE(std::equal(saved.begin(), saved.end(), full.begin() + last_record));
+    EXPECT_EQ(std::filesystem::file_size(report.saved_tail_path), cut - last_record);
   }
   // The log accepts appends after recovery, and they survive.
   {

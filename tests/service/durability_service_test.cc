@@ -91,17 +91,24 @@ TEST_F(DurabilityServiceTest, ADamagedSnapshotMakesOnlyThatDatabaseUnavailable) 
   EXPECT_EQ(CodeOf([&] { client.AddEntry("bad", Vector(9)); }), grpc::StatusCode::DATA_LOSS);
   EXPECT_EQ(CodeOf([&] { client.CreateDatabase("bad"); }), grpc::StatusCode::ALREADY_EXISTS);
   // Listed apart, with the reason; its file is left as it was.
-  auto stub = v1::PlaceDatabaseService::NewStub(client.channel());
-  grpc::ClientContext context;
-  v1::ListDatabasesResponse listed;
-  ASSERT_TRUE(stub->ListDatabases(&context, v1::ListDatabasesRequest(), &listed).ok());
-  ASSERT_EQ(listed.databases_size(), 1);
-  EXPECT_EQ(listed.databases(0).name(), "good");
-  ASSERT_EQ(listed.unavailable_size(), 1);
-  EXPECT_EQ(listed.unavailable(0).name(), "bad");
-  EXPECT_NE(listed.unavailable(0).error().find(bad_snapshot), std::string::npos);
+  std::vector<v1::UnavailableDatabase> unavailable;
+  const std::vector<v1::DatabaseInfo> listed = client.ListDatabases(&unavailable);
+  ASSERT_EQ(listed.size(), 1u);
+  EXPECT_EQ(listed[0].name(), "good");
+  ASSERT_EQ(unavailable.size(), 1u);
+  EXPECT_EQ(unavailable[0].name(), "bad");
+  EXPECT_NE(unavailable[0].error().find(bad_snapshot), std::string::npos);
   server->Shutdown();
   EXPECT_EQ(ReadFileBytes(bad_snapshot), bytes);
+
+  // Dropping it (an administrator's decision) removes its files; the name is free again.
+  auto again = StartServer(data_dir_);
+  Client admin(Options(*again));
+  admin.DropDatabase("bad");
+  EXPECT_FALSE(fs::exists(bad_snapshot));
+  admin.CreateDatabase("bad");
+  EXPECT_EQ(admin.GetDatabase("bad").entries(), 0u);
+  again->Shutdown();
 }
 
 TEST_F(DurabilityServiceTest, ATornLogTailIsDroppedAndTheRestServed) {
