@@ -74,7 +74,9 @@ class DurableDatabase final : public std::enable_shared_from_this<DurableDatabas
   // mutations off meanwhile. Throws Error (kIo / kResourceExhausted); the
   // database stays as durable as before when it fails.
   void Compact();
-  // Refuses every later mutation with Error (kNotFound): the database was dropped.
+  // Refuses every later mutation with Error (kNotFound) and stops compactions
+  // (waiting for one in progress): the database is being dropped, its files
+  // can go.
   void MarkDropped();
 
   std::uint64_t log_bytes() const;
@@ -91,6 +93,7 @@ class DurableDatabase final : public std::enable_shared_from_this<DurableDatabas
   void Commit(std::uint64_t ticket) override;
   void CheckWritable() const;
   void CompactIfDue();
+  void CompactLocked();
 
   const std::string dir_;
   const std::string name_;

@@ -186,7 +186,11 @@ std::shared_ptr<Database> DurableDatabase::database() {
   return std::shared_ptr<Database>(shared_from_this(), database_.get());
 }
 
-void DurableDatabase::MarkDropped() { dropped_ = true; }
+void DurableDatabase::MarkDropped() {
+  // Waits for a compaction in progress: none may write a snapshot afterwards.
+  std::lock_guard lock(compaction_mutex_);
+  dropped_ = true;
+}
 
 void DurableDatabase::CheckWritable() const {
   if (dropped_) throw Error(ErrorCode::kNotFound, "database '" + name_ + "' was dropped");
@@ -229,7 +233,7 @@ void DurableDatabase::CompactIfDue() {
   if (!lock.owns_lock()) return;  // Another thread is compacting.
   std::string failure;
   try {
-    Compact();
+    CompactLocked();
   } catch (const Error& e) {
     // The mutation is durable in the log regardless; the next one retries.
     failure = e.what();
@@ -239,6 +243,12 @@ void DurableDatabase::CompactIfDue() {
 }
 
 void DurableDatabase::Compact() {
+  std::lock_guard lock(compaction_mutex_);
+  CompactLocked();
+}
+
+void DurableDatabase::CompactLocked() {
+  if (dropped_) return;
   database_->Checkpoint([&](const std::vector<std::uint8_t>& snapshot) {
     if (log_->size_bytes() == 0 && snapshot.size() == snapshot_bytes_) return;
     WriteFileAtomically(SnapshotPath(dir_, name_), snapshot.data(), snapshot.size());

@@ -52,10 +52,8 @@ void DatabaseRegistry::Drop(const std::string& name) {
   if (it == databases_.end()) {
     throw Error(ErrorCode::kNotFound, "database '" + name + "' does not exist");
   }
-  if (!data_dir_.empty()) {
-    DurableDatabase::Remove(data_dir_, name);
-    if (it->second.durable) it->second.durable->MarkDropped();
-  }
+  if (it->second.durable) it->second.durable->MarkDropped();
+  if (!data_dir_.empty()) DurableDatabase::Remove(data_dir_, name);
   databases_.erase(it);
 }
 
