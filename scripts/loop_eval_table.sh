@@ -57,7 +57,7 @@ for clusterer in kmajority hbrb consistent; do
     echo "loop_eval_table: training ${vocabulary}" >&2
     "${trainer}" --images "${data_dir}/train" --k 10 --L "${depth}" --clusterer "${clusterer}" \
       --seed 1 --quiet --format native --stats "${vocabulary}.stats.json" \
-      -o "${vocabulary}.partial"
+      -o "${vocabulary}.partial" >&2
     mv "${vocabulary}.partial" "${vocabulary}"
   fi
   vocabularies+=("${clusterer}-k10L${depth}=${vocabulary}")

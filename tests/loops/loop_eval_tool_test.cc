@@ -1,5 +1,5 @@
-// hbrb_loop_eval end to end on the shared data: the table, the CSV files and
-// the PR-curve pictures.
+// hbrb_loop_eval and `hbrb_eval loops` end to end on the shared data: the
+// table, the CSV files and the PR-curve pictures.
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
@@ -24,11 +24,23 @@ std::string Slurp(const fs::path& path) {
   return text.str();
 }
 
-int RunLoopEval(const std::string& arguments, const fs::path& out, const fs::path& err) {
-  const std::string command = std::string(HBRB_LOOP_EVAL_PATH) + " " + arguments + " >" +
-                              out.string() + " 2>" + err.string();
+int RunCommand(const std::string& command_line, const fs::path& out, const fs::path& err) {
+  const std::string command = command_line + " >" + out.string() + " 2>" + err.string();
   const int status = std::system(command.c_str());
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+int RunLoopEval(const std::string& arguments, const fs::path& out, const fs::path& err) {
+  return RunCommand(std::string(HBRB_LOOP_EVAL_PATH) + " " + arguments, out, err);
+}
+
+// hbrb_eval, built next to hbrb_loop_eval.
+fs::path EvalToolPath() {
+#ifdef HBRB_EVAL_PATH
+  return HBRB_EVAL_PATH;
+#else
+  return fs::path(HBRB_LOOP_EVAL_PATH).parent_path() / "hbrb_eval";
+#endif
 }
 
 TEST(LoopEvalTool, WritesTableCsvAndCurves) {
@@ -72,6 +84,50 @@ TEST(LoopEvalTool, ReportsUsageAndMissingData) {
             1);
   EXPECT_NE(Slurp(dir.path() / "err.txt").find("nothing"), std::string::npos)
       << Slurp(dir.path() / "err.txt");
+}
+
+TEST(LoopEvalTool, EvalLoopsSubcommandGivesTheSameResults) {
+  HBRB_REQUIRE_DATA(vocabulary, "interop/dbow2-k9L3/small_voc.yml.gz");
+  HBRB_REQUIRE_DATA(rtabmap, "eval/rtabmap-loops/ground_truth.bmp");
+  HBRB_REQUIRE_DATA(kitti, "eval/kitti07/poses.txt");
+  const fs::path eval_tool = EvalToolPath();
+  ASSERT_TRUE(fs::exists(eval_tool)) << eval_tool << " is not built";
+  testing::TempDir dir;
+  const std::string arguments = "--vocab small=" + vocabulary.string() + " --data " +
+                                testing::DataDir().string() + " --features 500 -o ";
+  ASSERT_EQ(RunLoopEval(arguments + (dir.path() / "alias").string(), dir.path() / "alias.txt",
+                        dir.path() / "alias_err.txt"),
+            0)
+      << Slurp(dir.path() / "alias_err.txt");
+  ASSERT_EQ(RunCommand(eval_tool.string() + " loops " + arguments + (dir.path() / "loops").string(),
+                       dir.path() / "loops.txt", dir.path() / "loops_err.txt"),
+            0)
+      << Slurp(dir.path() / "loops_err.txt");
+
+  const std::string table = Slurp(dir.path() / "loops.txt");
+  EXPECT_NE(table.find("| small |"), std::string::npos) << table;
+  EXPECT_EQ(table, Slurp(dir.path() / "alias.txt"));
+  for (const char* csv : {"loop_eval.csv", "small_rtabmap_pr.csv"}) {
+    const std::string figures = Slurp(dir.path() / "loops" / csv);
+    EXPECT_FALSE(figures.empty()) << csv;
+    EXPECT_EQ(figures, Slurp(dir.path() / "alias" / csv)) << csv;
+  }
+  EXPECT_FALSE(cv::imread((dir.path() / "loops" / "rtabmap_pr_all.png").string()).empty());
+}
+
+TEST(LoopEvalTool, EvalLoopsSubcommandReportsUsage) {
+  const fs::path eval_tool = EvalToolPath();
+  ASSERT_TRUE(fs::exists(eval_tool)) << eval_tool << " is not built";
+  testing::TempDir dir;
+  const fs::path out = dir.path() / "out.txt";
+  const fs::path err = dir.path() / "err.txt";
+  EXPECT_EQ(RunCommand(eval_tool.string() + " loops", out, err), 2);
+  EXPECT_NE(Slurp(err).find("hbrb_eval loops: --vocab needs at least one file"), std::string::npos)
+      << Slurp(err);
+  EXPECT_EQ(RunCommand(eval_tool.string() + " loops --help", out, err), 0);
+  EXPECT_NE(Slurp(out).find("usage: hbrb_eval loops --vocab"), std::string::npos) << Slurp(out);
+  EXPECT_EQ(RunCommand(eval_tool.string() + " --help", out, err), 0);
+  EXPECT_NE(Slurp(out).find("hbrb_eval loops --vocab"), std::string::npos) << Slurp(out);
 }
 
 }  // namespace
