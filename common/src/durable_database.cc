@@ -193,7 +193,7 @@ void DurableDatabase::MarkDropped() {
 }
 
 void DurableDatabase::CheckWritable() const {
-  if (dropped_) throw Error(ErrorCode::kNotFound, "database '" + name_ + "' was dropped");
+  if (dropped_) throw Error(ErrorCode::kNotFound, "database '" + name_ + "' was dropped or closed");
 }
 
 std::uint64_t DurableDatabase::OnAdd(EntryId id, const BowVector& bow,

@@ -27,6 +27,9 @@ class DatabaseRegistry {
  public:
   // `data_dir` empty: memory only.
   explicit DatabaseRegistry(std::string data_dir = "", DurabilityOptions durability = {});
+  ~DatabaseRegistry();
+  DatabaseRegistry(const DatabaseRegistry&) = delete;
+  DatabaseRegistry& operator=(const DatabaseRegistry&) = delete;
 
   // Throws Error: kInvalidArgument for a bad name, kAlreadyExists (also for
   // the name of an unavailable database), kIo / kResourceExhausted when the
@@ -44,14 +47,18 @@ class DatabaseRegistry {
   // Databases that failed recovery, name-sorted, with their errors.
   std::vector<std::pair<std::string, std::string>> Unavailable() const;
 
-  // Recovers every database of the data directory (creating the directory if
-  // needed); one outcome per snapshot found. A database that fails is kept as
-  // unavailable: its files are left untouched. Throws Error (kIo) when the
-  // directory cannot be created or read.
+  // Takes the data directory (creating it if needed, and locking it: one
+  // process at a time) and recovers every database in it; one outcome per
+  // snapshot found. A database that fails is kept as unavailable: its files
+  // are left untouched. Throws Error: kFailedPrecondition when another process
+  // holds the directory, kIo when it cannot be created, locked or read.
   std::vector<DatabaseRecoveryOutcome> Recover();
   // Compacts every durable database (snapshot + empty log), so that the next
   // start replays nothing. Returns the errors, one line per database.
   std::vector<std::string> CompactAll();
+  // Closes every database and unlocks the data directory (for another
+  // process); the registry is empty afterwards.
+  void Release();
 
   const std::string& data_dir() const { return data_dir_; }
 
@@ -67,6 +74,7 @@ class DatabaseRegistry {
   };
 
   const std::string data_dir_;
+  int lock_fd_ = -1;  // Holds an exclusive flock on <data_dir>/LOCK.
   const DurabilityOptions durability_;
   mutable std::mutex mutex_;
   std::map<std::string, Slot> databases_;

@@ -1,5 +1,11 @@
 #include "hbrb_server/database_registry.h"
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 
 #include "hbrb/error.h"
@@ -11,6 +17,19 @@ constexpr const char* kSnapshotExtension = ".hbrbdb";
 
 DatabaseRegistry::DatabaseRegistry(std::string data_dir, DurabilityOptions durability)
     : data_dir_(std::move(data_dir)), durability_(durability) {}
+
+DatabaseRegistry::~DatabaseRegistry() { Release(); }
+
+void DatabaseRegistry::Release() {
+  std::lock_guard lock(mutex_);
+  // Marked so that a call still holding one cannot write after the unlock.
+  for (auto& [name, slot] : databases_) {
+    if (slot.durable) slot.durable->MarkDropped();
+  }
+  databases_.clear();
+  if (lock_fd_ >= 0) ::close(lock_fd_);
+  lock_fd_ = -1;
+}
 
 void DatabaseRegistry::ValidateName(const std::string& name) {
   bool ok = !name.empty() && name.size() <= 128 && name[0] != '.';
@@ -95,6 +114,23 @@ std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
   std::error_code ec;
   fs::create_directories(data_dir_, ec);
   if (ec) throw Error(ErrorCode::kIo, data_dir_ + ": cannot create directory: " + ec.message());
+  if (lock_fd_ < 0) {
+    const std::string lock_path = (fs::path(data_dir_) / "LOCK").string();
+    const int fd = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    if (fd < 0) {
+      throw Error(ErrorCode::kIo, lock_path + ": cannot open: " + std::strerror(errno));
+    }
+    if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+      const int error_number = errno;
+      ::close(fd);
+      if (error_number == EWOULDBLOCK) {
+        throw Error(ErrorCode::kFailedPrecondition,
+                    data_dir_ + ": in use by another server (" + lock_path + " is locked)");
+      }
+      throw Error(ErrorCode::kIo, lock_path + ": cannot lock: " + std::strerror(error_number));
+    }
+    lock_fd_ = fd;
+  }
   std::vector<std::string> names;
   for (const auto& file : fs::directory_iterator(data_dir_, ec)) {
     if (file.path().extension() != kSnapshotExtension) continue;

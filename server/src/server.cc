@@ -180,6 +180,7 @@ void Server::Shutdown(std::chrono::milliseconds grace) {
     }
     spdlog::info("compacted {} databases in {}", databases_.List().size() - errors.size(),
                  options_.data_dir);
+    databases_.Release();
   }
   {
     std::lock_guard lock(mutex_);

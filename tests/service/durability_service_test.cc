@@ -111,6 +111,21 @@ TEST_F(DurabilityServiceTest, ADamagedSnapshotMakesOnlyThatDatabaseUnavailable) 
   again->Shutdown();
 }
 
+TEST_F(DurabilityServiceTest, OneServerAtATimeOwnsADataDirectory) {
+  auto first = StartServer(data_dir_);
+  try {
+    StartServer(data_dir_);
+    FAIL() << "two servers share one data directory";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kFailedPrecondition) << e.what();
+    EXPECT_NE(std::string(e.what()).find("in use"), std::string::npos) << e.what();
+  }
+  first->Shutdown();
+  first.reset();
+  auto second = StartServer(data_dir_);  // Released with the first.
+  second->Shutdown();
+}
+
 TEST_F(DurabilityServiceTest, ATornLogTailIsDroppedAndTheRestServed) {
   std::uintmax_t log_size = 0;
   {
