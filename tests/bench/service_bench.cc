@@ -3,16 +3,31 @@
 // percentiles at low load, throughput with concurrent clients), Query on a
 // 10,000-entry place database, Score of two vectors.
 //
+// On real data (ORB on the shared training photographs, a k=10, L=6 vocabulary
+// trained on nine tenths of them in the setup): Query of held-out images on place
+// databases of 10,000 and 100,000 entries made from the real vectors, and
+// AddEntry to durable databases under a fresh data directory, per sync policy
+// and number of concurrent clients.
+//
 // Run: service_bench --benchmark_repetitions=3 --benchmark_report_aggregates_only=true
 // Counters p50_us / p99_us are the per-call latency percentiles of a run.
 #include <benchmark/benchmark.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <filesystem>
+#include <map>
 #include <mutex>
+#include <random>
+#include <thread>
 
+#include "hbrb/descriptor_file.h"
+#include "hbrb/features.h"
 #include "hbrb/io.h"
 #include "hbrb/scoring.h"
+#include "hbrb/train.h"
 #include "hbrb_client/client.h"
 #include "hbrb_server/server.h"
 #include "test_support.h"
@@ -144,6 +159,380 @@ void BM_ScoreVectors(benchmark::State& state) {
   state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations()));
 }
 BENCHMARK(BM_ScoreVectors)->UseRealTime();
+
+namespace fs = std::filesystem;
+
+double SecondsSince(Clock::time_point start) {
+  return std::chrono::duration<double>(Clock::now() - start).count();
+}
+
+// Real bag-of-words statistics. Of the shared training photographs every tenth
+// is held out as a query; the others train the vocabulary and are the sources
+// of database entries.
+struct RealWords {
+  std::string missing;                            // Why there is no data; empty when there is.
+  VocabularyPtr vocabulary;                       // Trained on the training images.
+  std::vector<std::vector<WordId>> source_words;  // Per source image: the word of each feature.
+  std::vector<BowVector> source_vectors;          // Per source image: its vector.
+  std::vector<WordId> pooled_words;      // Words of all source features: the empirical frequency.
+  std::vector<BowVector> query_vectors;  // Per held-out image: its vector.
+  double extraction_seconds = 0;         // ORB (0 when the descriptor cache was read).
+  double training_seconds = 0;           // TrainVocabulary.
+  std::size_t training_descriptors = 0;  // Descriptors the vocabulary was trained on.
+};
+
+constexpr int kRealLevels = 6;
+
+// ORB descriptors (1000 features, the default OrbOptions) of every image of
+// train/, cached under the temp folder in the file train_bench uses.
+TrainingSet TrainingPhotographs(const fs::path& folder, double* extraction_seconds) {
+  const fs::path cache = fs::temp_directory_path() / "hbrb-bench-train-train-0.desc";
+  try {
+    return ReadDescriptorFile(cache.string());
+  } catch (const Error&) {
+    const auto start = Clock::now();
+    TrainingSet set = ExtractTrainingSet(ListImages({folder.string()}), OrbOptions(), 2, nullptr);
+    *extraction_seconds = SecondsSince(start);
+    WriteDescriptorFile(cache.string(), set);
+    return set;
+  }
+}
+
+const RealWords& Real() {
+  static const RealWords* real = [] {
+    auto* r = new RealWords();
+    const fs::path folder = testing::DataPath("train");
+    if (folder.empty()) {
+      r->missing = "shared data missing: " + (testing::DataDir() / "train").string() +
+                   " (real ORB vectors; set HBRB_DATA_DIR)";
+      return r;
+    }
+    const TrainingSet photographs = TrainingPhotographs(folder, &r->extraction_seconds);
+    TrainingSet training;
+    std::vector<std::size_t> sources, queries;
+    for (std::size_t i = 0; i < photographs.num_images(); ++i) {
+      const std::size_t begin = photographs.image_offsets[i];
+      const std::size_t count = photographs.image_offsets[i + 1] - begin;
+      if (count == 0) continue;
+      if (i % 10 == 9) {
+        queries.push_back(i);
+      } else {
+        training.AddImage(photographs.descriptors.data() + begin * kDescriptorBytes, count);
+        sources.push_back(i);
+      }
+    }
+    if (training.size() == 0 || queries.empty() || sources.empty()) {
+      r->missing = "no ORB features in " + folder.string();
+      return r;
+    }
+    r->training_descriptors = training.size();
+    TrainOptions options;
+    options.k = 10;
+    options.L = kRealLevels;
+    options.clusterer = Clusterer::kConsistent;
+    options.threads = 2;
+    options.seed = 2024;
+    options.record_training_words = false;
+    const auto start = Clock::now();
+    r->vocabulary = TrainVocabulary(std::move(training), options).vocabulary;
+    r->training_seconds = SecondsSince(start);
+    for (std::size_t i : sources) {
+      const std::size_t begin = photographs.image_offsets[i];
+      const std::size_t count = photographs.image_offsets[i + 1] - begin;
+      std::vector<WordId> words(count);
+      r->vocabulary->Quantize(photographs.descriptors.data() + begin * kDescriptorBytes, count,
+                              words.data());
+      BowVector bow;
+      BuildBowVector(*r->vocabulary, words.data(), words.size(), &bow);
+      r->pooled_words.insert(r->pooled_words.end(), words.begin(), words.end());
+      r->source_words.push_back(std::move(words));
+      r->source_vectors.push_back(std::move(bow));
+    }
+    for (std::size_t i : queries) {
+      const std::size_t begin = photographs.image_offsets[i];
+      BowVector bow;
+      r->vocabulary->Transform(photographs.descriptors.data() + begin * kDescriptorBytes,
+                               photographs.image_offsets[i + 1] - begin, &bow);
+      r->query_vectors.push_back(std::move(bow));
+    }
+    return r;
+  }();
+  return *real;
+}
+
+// A memory-only server of the real vocabulary.
+struct RealServer {
+  std::unique_ptr<server::Server> server;
+  std::string address;
+};
+
+RealServer& RealQueryServer() {
+  static RealServer* served = [] {
+    auto* s = new RealServer();
+    server::ServerOptions options;
+    options.listen = "127.0.0.1:0";
+    s->server = std::make_unique<server::Server>(
+        server::MakeServedVocabulary(Real().vocabulary, VocabularyFormat::kNative, "trained"),
+        options, server::TrainerFunction{});
+    s->server->Start();
+    s->address = "127.0.0.1:" + std::to_string(s->server->port());
+    return s;
+  }();
+  return *served;
+}
+
+// A database of the real query server filled with `entries` entries, and the
+// statistics of its inverted index.
+struct FilledDatabase {
+  std::string name;
+  double mean_posting_length = 0;  // Postings per word that has any.
+  double postings_per_query = 0;   // Postings a held-out query walks, on average.
+  double words_per_entry = 0;      // Mean entry vector size.
+  double fill_seconds = 0;         // Making and adding the entries.
+  double in_process_p50_us = 0;    // Median Database::Query of the held-out vectors, no RPC.
+};
+
+// Each entry is a random source image whose features keep their word with
+// probability 3/4 and otherwise take a word drawn from the pooled words of all
+// source features; BuildBowVector then weights and normalises it exactly as
+// Transform does. Posting lists so follow the real word frequencies, while no
+// two entries are the same.
+const FilledDatabase& FilledRealDatabase(std::size_t entries) {
+  static std::map<std::size_t, FilledDatabase> filled;
+  auto it = filled.find(entries);
+  if (it != filled.end()) return it->second;
+  const RealWords& real = Real();
+  RealServer& served = RealQueryServer();
+  FilledDatabase result;
+  result.name = "real" + std::to_string(entries);
+  const auto start = Clock::now();
+  const std::uint32_t checksum = real.vocabulary->checksum();
+  served.server->databases().Create(result.name, checksum, real.vocabulary->scoring());
+  std::shared_ptr<Database> database = served.server->databases().Get(result.name);
+  std::mt19937_64 random(entries);
+  std::uniform_int_distribution<std::size_t> pick_source(0, real.source_words.size() - 1);
+  std::uniform_int_distribution<std::size_t> pick_pooled(0, real.pooled_words.size() - 1);
+  std::bernoulli_distribution replace(0.25);
+  std::vector<std::uint32_t> document_frequency(real.vocabulary->num_words(), 0);
+  std::size_t postings = 0;
+  std::vector<WordId> words;
+  for (std::size_t e = 0; e < entries; ++e) {
+    words = real.source_words[pick_source(random)];
+    for (WordId& word : words) {
+      if (replace(random)) word = real.pooled_words[pick_pooled(random)];
+    }
+    BowVector bow;
+    BuildBowVector(*real.vocabulary, words.data(), words.size(), &bow);
+    for (const BowEntry& entry : bow) ++document_frequency[entry.word];
+    postings += bow.size();
+    database->Add(std::move(bow));
+  }
+  result.fill_seconds = SecondsSince(start);
+  const auto used_words = static_cast<std::size_t>(std::count_if(
+      document_frequency.begin(), document_frequency.end(), [](std::uint32_t n) { return n > 0; }));
+  result.mean_posting_length = static_cast<double>(postings) / static_cast<double>(used_words);
+  result.words_per_entry = static_cast<double>(postings) / static_cast<double>(entries);
+  double walked = 0;
+  for (const BowVector& query : real.query_vectors) {
+    for (const BowEntry& entry : query) walked += document_frequency[entry.word];
+  }
+  result.postings_per_query = walked / static_cast<double>(real.query_vectors.size());
+  std::vector<double> micros;
+  for (const BowVector& query : real.query_vectors) {
+    const auto query_start = Clock::now();
+    benchmark::DoNotOptimize(database->Query(query));
+    micros.push_back(std::chrono::duration<double, std::micro>(Clock::now() - query_start).count());
+  }
+  std::nth_element(micros.begin(), micros.begin() + micros.size() / 2, micros.end());
+  result.in_process_p50_us = micros[micros.size() / 2];
+  return filled.emplace(entries, std::move(result)).first->second;
+}
+
+// Query RPCs with the vectors of held-out images (max 10 results, as the
+// client's default) on a database of range(0) entries built from real ones.
+void BM_QueryLargeDatabase(benchmark::State& state) {
+  const RealWords& real = Real();
+  if (!real.missing.empty()) {
+    state.SkipWithError(real.missing.c_str());
+    return;
+  }
+  const FilledDatabase& database = FilledRealDatabase(static_cast<std::size_t>(state.range(0)));
+  client::ClientOptions options;
+  options.server = RealQueryServer().address;
+  client::Client client(options);
+  client.Query(database.name, real.query_vectors[0]);  // Connect outside the timing.
+  std::vector<double> micros;
+  std::size_t next = 0;
+  for (auto _ : state) {
+    const BowVector& query = real.query_vectors[next++ % real.query_vectors.size()];
+    const auto start = Clock::now();
+    auto hits = client.Query(database.name, query);
+    micros.push_back(std::chrono::duration<double, std::micro>(Clock::now() - start).count());
+    benchmark::DoNotOptimize(hits);
+  }
+  Latencies latencies;
+  latencies.Add(micros);
+  latencies.Report(state);
+  state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations()));
+  double query_words = 0;
+  for (const BowVector& query : real.query_vectors) query_words += query.size();
+  state.counters["entries"] = static_cast<double>(state.range(0));
+  state.counters["mean_posting_len"] = database.mean_posting_length;
+  state.counters["postings_per_query"] = database.postings_per_query;
+  state.counters["words_per_entry"] = database.words_per_entry;
+  state.counters["words_per_query"] = query_words / static_cast<double>(real.query_vectors.size());
+  state.counters["vocabulary_words"] = static_cast<double>(real.vocabulary->num_words());
+  state.counters["training_s"] = real.training_seconds;
+  state.counters["fill_s"] = database.fill_seconds;
+  state.counters["in_process_p50_us"] = database.in_process_p50_us;
+}
+BENCHMARK(BM_QueryLargeDatabase)
+    ->ArgName("entries")
+    ->Arg(10000)
+    ->Arg(100000)
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
+
+// A server with a data directory of its own, one durable database and its
+// clients, made afresh for every run of BM_AddDurable.
+struct DurableRun {
+  fs::path data_dir;
+  std::unique_ptr<server::Server> server;
+  std::vector<std::unique_ptr<client::Client>> clients;  // One, or one per client thread.
+};
+DurableRun* durable_run = nullptr;
+
+constexpr std::size_t kAddsPerIteration = 1024;
+constexpr char kDurableDatabase[] = "places";
+
+// range(0): SyncPolicy, range(1): concurrent clients, range(2): 1 when they
+// share one Client (one channel), 0 when each has its own.
+void StartDurableServer(const benchmark::State& state) {
+  const RealWords& real = Real();
+  if (!real.missing.empty()) return;
+  static std::atomic<int> runs{0};
+  durable_run = new DurableRun();
+  durable_run->data_dir =
+      fs::temp_directory_path() / ("hbrb-bench-durable-" + std::to_string(::getpid()) + "-" +
+                                   std::to_string(runs.fetch_add(1)));
+  fs::remove_all(durable_run->data_dir);
+  fs::create_directories(durable_run->data_dir);
+  server::ServerOptions options;
+  options.listen = "127.0.0.1:0";
+  options.data_dir = durable_run->data_dir.string();
+  options.durability.sync = static_cast<SyncPolicy>(state.range(0));
+  durable_run->server = std::make_unique<server::Server>(
+      server::MakeServedVocabulary(real.vocabulary, VocabularyFormat::kNative, "trained"), options,
+      server::TrainerFunction{});
+  durable_run->server->Start();
+  client::ClientOptions client_options;
+  client_options.server = "127.0.0.1:" + std::to_string(durable_run->server->port());
+  const auto clients = state.range(2) == 1 ? 1 : state.range(1);
+  for (std::int64_t c = 0; c < clients; ++c) {
+    durable_run->clients.push_back(std::make_unique<client::Client>(client_options));
+    durable_run->clients.back()->Healthy();  // Connect outside the timing.
+  }
+  durable_run->clients.front()->CreateDatabase(kDurableDatabase);
+}
+
+void StopDurableServer(const benchmark::State&) {
+  if (durable_run == nullptr) return;
+  durable_run->clients.clear();
+  durable_run->server->Shutdown();
+  durable_run->server.reset();
+  std::error_code ignored;
+  fs::remove_all(durable_run->data_dir, ignored);
+  delete durable_run;
+  durable_run = nullptr;
+}
+
+const char* SyncPolicyLabel(SyncPolicy policy) {
+  switch (policy) {
+    case SyncPolicy::kEveryWrite:
+      return "every-write";
+    case SyncPolicy::kGroupCommit:
+      return "group-commit";
+    case SyncPolicy::kNone:
+      return "none (not durable)";
+  }
+  return "";
+}
+
+// kAddsPerIteration AddEntry RPCs of real image vectors per iteration, split
+// evenly over range(1) client threads; items_per_second is acknowledged adds
+// per second.
+void BM_AddDurable(benchmark::State& state) {
+  const RealWords& real = Real();
+  if (!real.missing.empty()) {
+    state.SkipWithError(real.missing.c_str());
+    return;
+  }
+  const auto threads = static_cast<std::size_t>(state.range(1));
+  const std::size_t per_thread = kAddsPerIteration / threads;
+  Latencies latencies;
+  std::atomic<std::size_t> failures{0};
+  std::string failure;
+  std::mutex failure_mutex;
+  std::size_t round = 0;
+  for (auto _ : state) {
+    std::vector<std::thread> workers;
+    for (std::size_t t = 0; t < threads; ++t) {
+      workers.emplace_back([&, t] {
+        client::Client& client = *durable_run->clients[t % durable_run->clients.size()];
+        std::vector<double> micros;
+        micros.reserve(per_thread);
+        for (std::size_t i = 0; i < per_thread; ++i) {
+          const std::size_t add = (round * threads + t) * per_thread + i;
+          const BowVector& bow = real.source_vectors[add % real.source_vectors.size()];
+          const auto start = Clock::now();
+          try {
+            client.AddEntry(kDurableDatabase, bow);
+          } catch (const Error& e) {
+            failures.fetch_add(1);
+            std::lock_guard lock(failure_mutex);
+            failure = e.what();
+            continue;
+          }
+          micros.push_back(std::chrono::duration<double, std::micro>(Clock::now() - start).count());
+        }
+        latencies.Add(micros);
+      });
+    }
+    for (std::thread& worker : workers) worker.join();
+    ++round;
+  }
+  if (failures.load() > 0) {
+    state.SkipWithError((std::to_string(failures.load()) + " adds failed: " + failure).c_str());
+    return;
+  }
+  latencies.Report(state);
+  state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations() * threads * per_thread));
+  double words = 0;
+  for (const BowVector& bow : real.source_vectors) words += bow.size();
+  state.counters["words_per_add"] = words / static_cast<double>(real.source_vectors.size());
+  state.SetLabel(std::string(SyncPolicyLabel(static_cast<SyncPolicy>(state.range(0)))) +
+                 (state.range(2) == 1 ? ", shared client" : ", client per thread"));
+}
+
+void DurableArguments(benchmark::internal::Benchmark* benchmark) {
+  benchmark->ArgNames({"policy", "clients", "shared"});
+  for (const SyncPolicy policy :
+       {SyncPolicy::kEveryWrite, SyncPolicy::kGroupCommit, SyncPolicy::kNone}) {
+    for (const int clients : {1, 4, 16, 64}) {
+      benchmark->Args({static_cast<int>(policy), clients, 0});
+    }
+  }
+  for (const int clients : {4, 16, 64}) {
+    benchmark->Args({static_cast<int>(SyncPolicy::kGroupCommit), clients, 1});
+  }
+}
+BENCHMARK(BM_AddDurable)
+    ->Apply(DurableArguments)
+    ->Setup(StartDurableServer)
+    ->Teardown(StopDurableServer)
+    ->Iterations(1)
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
 
 }  // namespace
 }  // namespace hbrb
