@@ -34,7 +34,9 @@ void Require(bool condition, const std::string& field, const std::string& rule) 
 
 void ValidateOptions(const LoopDetectorOptions& options) {
   Require(options.max_results >= 1, "max_results", ">= 1");
+  Require(std::isfinite(options.min_score), "min_score", "finite");
   Require(options.min_prior_score >= 0, "min_prior_score", ">= 0");
+  Require(std::isfinite(options.min_normalized_score), "min_normalized_score", "finite");
   Require(options.island_gap >= 1, "island_gap", ">= 1");
   Require(options.min_island_size >= 1, "min_island_size", ">= 1");
   Require(options.temporal_consistency >= 1, "temporal_consistency", ">= 1");
@@ -47,7 +49,8 @@ void ValidateOptions(const LoopDetectorOptions& options) {
   Require(geometry.min_inliers >= 1, "geometry.min_inliers", ">= 1");
   Require(geometry.min_inlier_ratio >= 0 && geometry.min_inlier_ratio <= 1,
           "geometry.min_inlier_ratio", "in [0, 1]");
-  Require(geometry.ransac_threshold > 0, "geometry.ransac_threshold", "> 0");
+  Require(geometry.ransac_threshold > 0 && std::isfinite(geometry.ransac_threshold),
+          "geometry.ransac_threshold", "finite and > 0");
   Require(geometry.ransac_confidence > 0 && geometry.ransac_confidence < 1,
           "geometry.ransac_confidence", "in (0, 1)");
   Require(geometry.ransac_max_iterations >= 1, "geometry.ransac_max_iterations", ">= 1");

@@ -121,6 +121,11 @@ TEST(LoopDetector, RejectsInvalidOptionsFramesAndDatabases) {
   EXPECT_EQ(ErrorCodeOf([&] { LoopDetector detector(vocabulary, bad); }, &message),
             ErrorCode::kInvalidArgument);
   EXPECT_NE(message.find("geometry.ratio"), std::string::npos) << message;
+  LoopDetectorOptions not_a_number;
+  not_a_number.min_normalized_score = std::nan("");
+  EXPECT_EQ(ErrorCodeOf([&] { LoopDetector detector(vocabulary, not_a_number); }, &message),
+            ErrorCode::kInvalidArgument);
+  EXPECT_NE(message.find("min_normalized_score"), std::string::npos) << message;
 
   auto other = std::make_shared<Database>(vocabulary->checksum() + 1, vocabulary->scoring());
   EXPECT_EQ(ErrorCodeOf([&] { LoopDetector detector(vocabulary, {}, other); }, &message),

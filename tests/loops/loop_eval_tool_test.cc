@@ -34,14 +34,7 @@ int RunLoopEval(const std::string& arguments, const fs::path& out, const fs::pat
   return RunCommand(std::string(HBRB_LOOP_EVAL_PATH) + " " + arguments, out, err);
 }
 
-// hbrb_eval, built next to hbrb_loop_eval.
-fs::path EvalToolPath() {
-#ifdef HBRB_EVAL_PATH
-  return HBRB_EVAL_PATH;
-#else
-  return fs::path(HBRB_LOOP_EVAL_PATH).parent_path() / "hbrb_eval";
-#endif
-}
+fs::path EvalToolPath() { return HBRB_EVAL_PATH; }
 
 TEST(LoopEvalTool, WritesTableCsvAndCurves) {
   HBRB_REQUIRE_DATA(vocabulary, "interop/dbow3-k10L5/vocabulary.yml.gz");
