@@ -396,6 +396,31 @@ PlaceRecognitionResult EvaluatePlaceRecognition(const Vocabulary& vocabulary,
   return result;
 }
 
+namespace {
+
+// A dashed line: 8 pixels drawn, 5 left out.
+void DrawDashedLine(cv::Mat& image, cv::Point from, cv::Point to, const cv::Scalar& color,
+                    int thickness) {
+  const double length = std::hypot(to.x - from.x, to.y - from.y);
+  if (length < 1) return;
+  for (double start = 0; start < length; start += 13) {
+    const double end = std::min(length, start + 8);
+    const cv::Point a = from + (to - from) * (start / length);
+    const cv::Point b = from + (to - from) * (end / length);
+    cv::line(image, a, b, color, thickness, cv::LINE_AA);
+  }
+}
+
+void DrawMarker(cv::Mat& image, cv::Point p, const cv::Scalar& color, bool hollow) {
+  if (hollow) {
+    cv::rectangle(image, p - cv::Point(3, 3), p + cv::Point(3, 3), color, 1, cv::LINE_AA);
+  } else {
+    cv::circle(image, p, 4, color, cv::FILLED, cv::LINE_AA);
+  }
+}
+
+}  // namespace
+
 void WritePrCurvePng(const std::string& path, const std::string& title,
                      const std::vector<NamedCurve>& curves) {
   const int width = 800;
@@ -407,27 +432,45 @@ void WritePrCurvePng(const std::string& path, const std::string& title,
   cv::Mat image(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   const int plot_width = width - left - right;
   const int plot_height = height - top - bottom;
+  // Precision from the lowest point's tenth up to 1: detectors mostly sit
+  // near precision 1, where a 0..1 axis would pile their curves together.
+  double lowest = 1;
+  for (const NamedCurve& curve : curves) {
+    for (const PrPoint& point : curve.points) lowest = std::min(lowest, point.precision);
+  }
+  const int first_tick = std::clamp(static_cast<int>(std::floor(lowest * 10 - 1e-9)), 0, 9);
+  const double precision_floor = first_tick / 10.0;
   auto to_pixel = [&](double recall, double precision) {
+    const double y = (1 - precision) / (1 - precision_floor);
     return cv::Point(left + static_cast<int>(std::lround(recall * plot_width)),
-                     top + static_cast<int>(std::lround((1 - precision) * plot_height)));
+                     top + static_cast<int>(std::lround(y * plot_height)));
   };
   const int font = cv::FONT_HERSHEY_SIMPLEX;
   const cv::Scalar black(0, 0, 0);
   const cv::Scalar grid(220, 220, 220);
   for (int tick = 0; tick <= 10; ++tick) {
     const double v = tick / 10.0;
-    cv::line(image, to_pixel(v, 0), to_pixel(v, 1), grid, 1);
-    cv::line(image, to_pixel(0, v), to_pixel(1, v), grid, 1);
+    cv::line(image, to_pixel(v, precision_floor), to_pixel(v, 1), grid, 1);
     if (tick % 2 == 0) {
       char label[8];
       std::snprintf(label, sizeof(label), "%.1f", v);
-      cv::putText(image, label, to_pixel(v, 0) + cv::Point(-14, 24), font, 0.5, black, 1,
-                  cv::LINE_AA);
-      cv::putText(image, label, to_pixel(0, v) + cv::Point(-40, 5), font, 0.5, black, 1,
-                  cv::LINE_AA);
+      cv::putText(image, label, to_pixel(v, precision_floor) + cv::Point(-14, 24), font, 0.5, black,
+                  1, cv::LINE_AA);
     }
   }
-  cv::rectangle(image, to_pixel(0, 1), to_pixel(1, 0), black, 1);
+  // Precision ticks in hundredths, finer on a short axis.
+  const int span = 100 - 10 * first_tick;
+  const int step = span >= 50 ? 10 : span >= 20 ? 5 : 2;
+  for (int hundredths = 10 * first_tick; hundredths <= 100; hundredths += step) {
+    const double v = hundredths / 100.0;
+    cv::line(image, to_pixel(0, v), to_pixel(1, v), grid, 1);
+    if (span >= 50 && (hundredths - 10 * first_tick) % 20 != 0) continue;
+    char label[8];
+    std::snprintf(label, sizeof(label), step >= 10 ? "%.1f" : "%.2f", v);
+    cv::putText(image, label, to_pixel(0, v) + cv::Point(step >= 10 ? -40 : -48, 5), font, 0.5,
+                black, 1, cv::LINE_AA);
+  }
+  cv::rectangle(image, to_pixel(0, 1), to_pixel(1, precision_floor), black, 1);
   cv::putText(image, "recall", cv::Point(left + plot_width / 2 - 30, height - 25), font, 0.7, black,
               1, cv::LINE_AA);
   cv::Mat label(30, 120, CV_8UC3, cv::Scalar(255, 255, 255));
@@ -455,18 +498,36 @@ void WritePrCurvePng(const std::string& path, const std::string& title,
     for (std::size_t i = 0; i < points.size(); ++i) {
       const cv::Point p = to_pixel(points[i].recall, points[i].precision);
       if (i > 0) {
-        cv::line(image, to_pixel(points[i - 1].recall, points[i - 1].precision), p, color,
-                 thickness, cv::LINE_AA);
+        const cv::Point previous = to_pixel(points[i - 1].recall, points[i - 1].precision);
+        if (curves[c].thin) {
+          DrawDashedLine(image, previous, p, color, thickness);
+        } else {
+          cv::line(image, previous, p, color, thickness, cv::LINE_AA);
+        }
       }
-      if (curves[c].thin) {
-        cv::rectangle(image, p - cv::Point(3, 3), p + cv::Point(3, 3), color, 1, cv::LINE_AA);
-      } else {
-        cv::circle(image, p, 4, color, cv::FILLED, cv::LINE_AA);
-      }
+      DrawMarker(image, p, color, curves[c].thin);
     }
+  }
+  // The legend, bottom left, on a white box so that no curve runs through it.
+  if (!curves.empty()) {
+    const cv::Point corner(left + 14, top + plot_height - 20 * legend_rows - 12);
+    cv::rectangle(image, corner, cv::Point(left + 360, top + plot_height - 8),
+                  cv::Scalar(255, 255, 255), cv::FILLED);
+    cv::rectangle(image, corner, cv::Point(left + 360, top + plot_height - 8), grid, 1);
+  }
+  for (std::size_t c = 0; c < curves.size(); ++c) {
+    const std::size_t color_index =
+        curves[c].color >= 0 ? static_cast<std::size_t>(curves[c].color) : c;
+    const cv::Scalar color = colors[color_index % colors.size()];
+    const int thickness = curves[c].thin ? 1 : 2;
     const int row = static_cast<int>(c);
     const cv::Point legend(left + 20, top + plot_height - 20 * (legend_rows - row));
-    cv::line(image, legend, legend + cv::Point(30, 0), color, thickness + 1, cv::LINE_AA);
+    if (curves[c].thin) {
+      DrawDashedLine(image, legend, legend + cv::Point(30, 0), color, thickness);
+    } else {
+      cv::line(image, legend, legend + cv::Point(30, 0), color, thickness + 1, cv::LINE_AA);
+    }
+    DrawMarker(image, legend + cv::Point(15, 0), color, curves[c].thin);
     cv::putText(image, curves[c].name, legend + cv::Point(38, 5), font, 0.45, black, 1,
                 cv::LINE_AA);
   }

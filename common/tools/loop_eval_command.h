@@ -254,6 +254,17 @@ inline void RunLoopEval(const LoopEvalArgs& args) {
   }
   WritePrCurvePng((fs::path(args.out) / "rtabmap_pr_all.png").string(),
                   "rtabmap-loops: all vocabularies", all_curves);
+  // The same curves one kind at a time, easier to compare across vocabularies.
+  std::vector<NamedCurve> detector_curves;
+  std::vector<NamedCurve> retrieval_curves;
+  for (const NamedCurve& curve : all_curves) {
+    (curve.thin ? retrieval_curves : detector_curves).push_back(curve);
+  }
+  for (NamedCurve& curve : retrieval_curves) curve.thin = false;
+  WritePrCurvePng((fs::path(args.out) / "rtabmap_pr_detector.png").string(),
+                  "rtabmap-loops: loop detector, all vocabularies", detector_curves);
+  WritePrCurvePng((fs::path(args.out) / "rtabmap_pr_top1.png").string(),
+                  "rtabmap-loops: raw top-1 retrieval, all vocabularies", retrieval_curves);
 
   const std::string csv_path = (fs::path(args.out) / "loop_eval.csv").string();
   std::ofstream csv(csv_path);
