@@ -534,6 +534,43 @@ BENCHMARK(BM_AddDurable)
     ->UseRealTime()
     ->Unit(benchmark::kMillisecond);
 
+// The in-memory part of an add, without RPC or log: kAddsPerIteration
+// Database::Add calls of real image vectors from one thread, into a fresh
+// database or one already holding range(0) entries. Its rate caps BM_AddDurable
+// whatever the sync policy, as adds serialise on the database's write lock.
+void BM_AddInProcess(benchmark::State& state) {
+  const RealWords& real = Real();
+  if (!real.missing.empty()) {
+    state.SkipWithError(real.missing.c_str());
+    return;
+  }
+  const auto prefill = static_cast<std::size_t>(state.range(0));
+  std::size_t next = 0;
+  for (auto _ : state) {
+    state.PauseTiming();
+    auto database =
+        std::make_unique<Database>(real.vocabulary->checksum(), real.vocabulary->scoring());
+    for (std::size_t e = 0; e < prefill; ++e) {
+      database->Add(real.source_vectors[e % real.source_vectors.size()]);
+    }
+    state.ResumeTiming();
+    for (std::size_t i = 0; i < kAddsPerIteration; ++i) {
+      database->Add(real.source_vectors[next++ % real.source_vectors.size()]);
+    }
+    state.PauseTiming();
+    database.reset();
+    state.ResumeTiming();
+  }
+  state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations() * kAddsPerIteration));
+}
+BENCHMARK(BM_AddInProcess)
+    ->ArgName("prefill")
+    ->Arg(0)
+    ->Arg(10000)
+    ->Iterations(3)
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
+
 }  // namespace
 }  // namespace hbrb
 
