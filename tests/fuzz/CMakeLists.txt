@@ -9,7 +9,7 @@ set(_fuzz_flags -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefi
 # Coverage feedback from the library itself, not only from the targets.
 target_compile_options(hbrb_common PRIVATE -fsanitize=fuzzer-no-link)
 
-foreach(_reader orbslam_text orbslam_binary yaml fbow dbow3 any)
+foreach(_reader orbslam_text orbslam_binary yaml fbow dbow3 any database)
   set(_target hbrb_fuzz_${_reader})
   add_executable(${_target} fuzz_${_reader}.cc)
   target_compile_options(${_target} PRIVATE ${_fuzz_flags})

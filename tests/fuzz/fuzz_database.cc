@@ -1,0 +1,86 @@
+// libFuzzer target: place database snapshots, write-ahead log recovery and
+// frame geometry. Each either throws hbrb::Error or yields state that
+// survives its writer unchanged.
+#include <unistd.h>
+
+#include <cstdio>
+#include <fstream>
+#include <string>
+
+#include "fuzz_common.h"
+#include "hbrb/database.h"
+#include "hbrb/durable_database.h"
+#include "hbrb/loop_detector.h"
+
+namespace {
+
+using hbrb::fuzzing::Check;
+
+void FuzzSnapshot(const std::uint8_t* data, std::size_t size) {
+  std::unique_ptr<hbrb::Database> database;
+  try {
+    database = hbrb::Database::Deserialize(data, size, "fuzz");
+  } catch (const hbrb::Error&) {
+    return;
+  }
+  // Written again (as the current version) and read back: the same bytes.
+  const std::vector<std::uint8_t> first = database->Serialize();
+  const auto again = hbrb::Database::Deserialize(first.data(), first.size(), "fuzz again");
+  Check(again->Serialize() == first);
+  Check(again->size() == database->size() && again->next_id() == database->next_id());
+}
+
+void FuzzGeometry(const std::uint8_t* data, std::size_t size) {
+  hbrb::Frame frame;
+  try {
+    frame = hbrb::DecodeFrameGeometry(std::string_view(reinterpret_cast<const char*>(data), size),
+                                      "fuzz");
+  } catch (const hbrb::Error&) {
+    return;
+  }
+  Check(frame.descriptors.size() == frame.keypoints.size() * hbrb::kDescriptorBytes);
+  const hbrb::Frame again = hbrb::DecodeFrameGeometry(hbrb::EncodeFrameGeometry(frame), "again");
+  Check(again.descriptors == frame.descriptors && again.timestamp == frame.timestamp);
+}
+
+// The input as the log of an empty database: recovery keeps a prefix of
+// valid records or fails with hbrb::Error, and what it kept reopens the same.
+void FuzzLogRecovery(const std::uint8_t* data, std::size_t size) {
+  static const std::string dir = [] {
+    char pattern[] = "/tmp/hbrb-fuzz-XXXXXX";
+    const char* made = ::mkdtemp(pattern);
+    if (made == nullptr) std::abort();
+    return std::string(made);
+  }();
+  hbrb::DurableDatabase::Remove(dir, "db");
+  { hbrb::DurableDatabase::Create(dir, "db", 1, hbrb::ScoringType::kL1); }
+  {
+    std::ofstream log(hbrb::DurableDatabase::LogPath(dir, "db"), std::ios::binary);
+    log.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
+  }
+  hbrb::DurabilityOptions options;
+  options.sync = hbrb::SyncPolicy::kNone;
+  std::vector<std::uint8_t> recovered;
+  hbrb::DatabaseRecovery recovery;
+  try {
+    auto durable = hbrb::DurableDatabase::Open(dir, "db", options, &recovery);
+    recovered = durable->database()->Serialize();
+  } catch (const hbrb::Error&) {
+    return;
+  }
+  Check(recovery.log.valid_bytes + recovery.log.dropped_bytes == size);
+  if (!recovery.log.saved_tail_path.empty()) std::remove(recovery.log.saved_tail_path.c_str());
+  hbrb::DatabaseRecovery second;
+  auto reopened = hbrb::DurableDatabase::Open(dir, "db", options, &second);
+  Check(reopened->database()->Serialize() == recovered);
+  Check(second.log.dropped_bytes == 0);
+}
+
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  FuzzSnapshot(data, size);
+  FuzzGeometry(data, size);
+  FuzzLogRecovery(data, size);
+  return 0;
+}
