@@ -133,6 +133,13 @@ std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
   }
   std::vector<std::string> names;
   for (const auto& file : fs::directory_iterator(data_dir_, ec)) {
+    const std::string filename = file.path().filename().string();
+    if (filename.find(std::string(kSnapshotExtension) + ".tmp.") != std::string::npos) {
+      // A snapshot a crash interrupted before its rename: never part of a database.
+      std::error_code ignored;
+      fs::remove(file.path(), ignored);
+      continue;
+    }
     if (file.path().extension() != kSnapshotExtension) continue;
     names.push_back(file.path().stem().string());
   }

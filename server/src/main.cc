@@ -2,6 +2,7 @@
 #include <signal.h>
 #include <spdlog/spdlog.h>
 
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
@@ -27,8 +28,8 @@ and server reflection.
   --sync POLICY           when an acknowledged write is on disk: every-write (one
                           fdatasync per write), group-commit (concurrent writes
                           share one; default), none (left to the OS: tests only)
-  --compact-mb N          compact a database's log into a new snapshot once it
-                          is longer than N MiB and than the snapshot (default 64)
+  --compact-mb X          compact a database's log into a new snapshot once it
+                          is longer than X MiB and than the snapshot (default 64)
   --threads N             cap on gRPC threads (default: gRPC's choice)
   --max-message-mb N      largest request or response message (default 64)
   --max-upload-mb N       largest training upload (default 1024)
@@ -62,6 +63,16 @@ std::size_t ParsePositive(const std::string& flag, const std::string& value) {
   } catch (const std::exception&) {
   }
   UsageError(flag + " expects a positive integer, got '" + value + "'");
+}
+
+double ParsePositiveReal(const std::string& flag, const std::string& value) {
+  try {
+    std::size_t used = 0;
+    const double parsed = std::stod(value, &used);
+    if (used == value.size() && parsed > 0 && std::isfinite(parsed)) return parsed;
+  } catch (const std::exception&) {
+  }
+  UsageError(flag + " expects a positive number, got '" + value + "'");
 }
 
 }  // namespace
@@ -101,7 +112,8 @@ int main(int argc, char** argv) {
       else
         UsageError("--sync expects every-write, group-commit or none, got '" + value + "'");
     } else if (flag == "--compact-mb")
-      options.durability.compact_log_bytes = ParsePositive(flag, value) << 20;
+      options.durability.compact_log_bytes =
+          static_cast<std::uint64_t>(ParsePositiveReal(flag, value) * (1 << 20));
     else if (flag == "--threads")
       options.threads = static_cast<int>(ParsePositive(flag, value));
     else if (flag == "--max-message-mb")

@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <map>
 #include <mutex>
 #include <opencv2/core.hpp>
@@ -109,9 +110,8 @@ std::pair<int, std::string> RunCommand(std::vector<std::string> args) {
 class ServerProcess {
  public:
   ServerProcess(const std::string& vocabulary, const std::string& data_dir,
-                const std::string& log_level = "debug")
-      : process_({ServerBinary(), "--vocab", vocabulary, "--listen", "127.0.0.1:0", "--data-dir",
-                  data_dir, "--log-level", log_level}) {
+                const std::string& log_level = "debug", std::vector<std::string> extra = {})
+      : process_(Arguments(vocabulary, data_dir, log_level, std::move(extra))) {
     port_ = process_.ReadUntil("(port ", ")");
   }
   std::string address() const { return "127.0.0.1:" + port_; }
@@ -123,6 +123,17 @@ class ServerProcess {
   Process& process() { return process_; }
 
  private:
+  static std::vector<std::string> Arguments(const std::string& vocabulary,
+                                            const std::string& data_dir,
+                                            const std::string& log_level,
+                                            std::vector<std::string> extra) {
+    std::vector<std::string> args = {ServerBinary(), "--vocab",     vocabulary,
+                                     "--listen",     "127.0.0.1:0", "--data-dir",
+                                     data_dir,       "--log-level", log_level};
+    args.insert(args.end(), extra.begin(), extra.end());
+    return args;
+  }
+
   Process process_;
   std::string port_;
 };
@@ -246,7 +257,10 @@ TEST_F(ProcessTest, AcknowledgedWritesSurviveSigkill) {
   constexpr int kRounds = 4;
   constexpr int kWriters = 3;
   for (int round = 0; round < kRounds; ++round) {
-    ServerProcess server(vocab_path_, data_dir, "info");
+    // Odd rounds compact every few dozen adds: kills land in compactions too.
+    const std::vector<std::string> compaction =
+        round % 2 ? std::vector<std::string>{"--compact-mb", "0.04"} : std::vector<std::string>{};
+    ServerProcess server(vocab_path_, data_dir, "info", compaction);
     ASSERT_TRUE(server.started()) << server.process().RestOfOutput();
     client::ClientOptions options;
     options.server = server.address();
@@ -345,10 +359,14 @@ TEST_F(ProcessTest, AcknowledgedWritesSurviveSigkill) {
     stop = true;
     for (auto& writer : writers) writer.join();
 
-    ServerProcess restarted(vocab_path_, data_dir, "info");
+    ServerProcess restarted(vocab_path_, data_dir, "info", compaction);
     ASSERT_TRUE(restarted.started()) << restarted.process().RestOfOutput();
     EXPECT_NE(restarted.process().log().find("database 'map' recovered"), std::string::npos)
         << restarted.process().log();
+    for (const auto& file : std::filesystem::directory_iterator(data_dir)) {
+      EXPECT_EQ(file.path().string().find(".tmp."), std::string::npos)
+          << "an interrupted snapshot was left behind: " << file.path();
+    }
     client::ClientOptions again_options = options;
     again_options.server = restarted.address();
     client::Client again(again_options);
@@ -368,6 +386,8 @@ TEST_F(ProcessTest, AcknowledgedWritesSurviveSigkill) {
     restarted.process().Wait();
   }
   EXPECT_GT(acknowledged.size(), 20u) << "too few writes got through to test anything";
+  std::cout << acknowledged.size() << " adds and " << erased.size() << " erases acknowledged over "
+            << kRounds << " kills\n";
 }
 
 // What `hbrb_client loops` should print for these options: one line start
