@@ -7,9 +7,13 @@
 // trained on nine tenths of them in the setup): Query of held-out images on place
 // databases of 10,000 and 100,000 entries made from the real vectors, and
 // AddEntry to durable databases under a fresh data directory, per sync policy
-// and number of concurrent clients.
+// and number of concurrent clients, against the in-memory Database::Add alone.
+// The real data takes ~10-30 s to set up (plus ~40 s to fill the 100,000-entry
+// database); run the durable adds in a process of their own, as the filled
+// database slows the allocator down.
 //
 // Run: service_bench --benchmark_repetitions=3 --benchmark_report_aggregates_only=true
+//      service_bench --benchmark_filter='Durable|InProcess' --benchmark_repetitions=3 ...
 // Counters p50_us / p99_us are the per-call latency percentiles of a run.
 #include <benchmark/benchmark.h>
 #include <unistd.h>
