@@ -5,6 +5,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -18,6 +19,9 @@
 namespace hbrb {
 
 using EntryId = std::uint64_t;
+
+// Ids are 0 .. kMaxEntryId (the index keeps them in 32 bits).
+inline constexpr EntryId kMaxEntryId = 0xFFFFFFFEu;
 
 // Data kept with an entry for the caller, returned with query results.
 struct EntryMetadata {
@@ -120,22 +124,25 @@ class Database {
     EntryMetadata metadata;
     std::string geometry;
   };
-  struct Posting {
-    EntryId entry;
+  // 12 bytes: the index is most of a database's memory and of a query's reads.
+  struct __attribute__((packed)) Posting {
+    std::uint32_t entry;
     double value;
   };
 
   void InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata, std::string geometry);
-  void EraseLocked(EntryId id);
+  void EraseLocked(std::map<EntryId, Entry>::iterator entry);
   std::vector<std::uint8_t> SerializeLocked() const;
 
   const std::uint32_t vocabulary_checksum_;
   const ScoringType scoring_;
-  mutable std::mutex write_mutex_;             // Held by a mutation (and a checkpoint) throughout.
-  mutable std::shared_mutex mutex_;            // Guards the state below.
-  std::vector<std::optional<Entry>> entries_;  // Index: entry id; empty once erased.
-  std::unordered_map<WordId, std::vector<Posting>> inverted_;  // Postings by increasing id.
-  std::size_t live_entries_ = 0;
+  mutable std::mutex write_mutex_;    // Held by a mutation (and a checkpoint) throughout.
+  mutable std::shared_mutex mutex_;   // Guards the state below.
+  std::map<EntryId, Entry> entries_;  // Live entries by id.
+  EntryId next_id_ = 0;               // Id of the next add.
+  // Posting lists indexed by word id (grown to the largest word seen), each by
+  // increasing entry id.
+  std::vector<std::vector<Posting>> inverted_;
   MutationListener* listener_ = nullptr;
 };
 

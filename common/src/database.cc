@@ -85,32 +85,36 @@ Database::Database(std::uint32_t vocabulary_checksum, ScoringType scoring)
 
 void Database::InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata,
                             std::string geometry) {
-  for (const BowEntry& word : bow) inverted_[word.word].push_back(Posting{id, word.value});
-  if (entries_.size() <= id) entries_.resize(id + 1);
-  entries_[id] = Entry{std::move(bow), std::move(metadata), std::move(geometry)};
-  ++live_entries_;
+  if (!bow.empty() && bow.back().word >= inverted_.size()) inverted_.resize(bow.back().word + 1);
+  const auto entry = static_cast<std::uint32_t>(id);
+  for (const BowEntry& word : bow) inverted_[word.word].push_back(Posting{entry, word.value});
+  entries_.emplace_hint(entries_.end(), id,
+                        Entry{std::move(bow), std::move(metadata), std::move(geometry)});
+  next_id_ = id + 1;
 }
 
-void Database::EraseLocked(EntryId id) {
-  for (const BowEntry& word : entries_[id]->bow) {
-    auto list = inverted_.find(word.word);
-    if (list == inverted_.end()) continue;
-    auto& postings = list->second;
+void Database::EraseLocked(std::map<EntryId, Entry>::iterator entry) {
+  const EntryId id = entry->first;
+  for (const BowEntry& word : entry->second.bow) {
+    auto& postings = inverted_[word.word];
     auto it = std::lower_bound(postings.begin(), postings.end(), id,
                                [](const Posting& p, EntryId value) { return p.entry < value; });
     if (it != postings.end() && it->entry == id) postings.erase(it);
-    if (postings.empty()) inverted_.erase(list);
+    if (postings.empty()) postings.shrink_to_fit();
   }
-  entries_[id].reset();
-  --live_entries_;
+  entries_.erase(entry);
 }
 
 EntryId Database::Add(BowVector bow, EntryMetadata metadata, std::string geometry) {
   ValidateBow(bow);
   std::unique_lock write(write_mutex_);
-  // Only mutations change entries_, and they are held off: reading it without
+  // Only mutations change next_id_, and they are held off: reading it without
   // the shared lock is safe here.
-  const EntryId id = entries_.size();
+  const EntryId id = next_id_;
+  if (id > kMaxEntryId) {
+    throw Error(ErrorCode::kResourceExhausted,
+                "database: entry ids are exhausted (" + std::to_string(kMaxEntryId) + ")");
+  }
   std::uint64_t ticket = 0;
   MutationListener* listener = listener_;
   if (listener != nullptr) ticket = listener->OnAdd(id, bow, metadata, geometry);
@@ -125,7 +129,8 @@ EntryId Database::Add(BowVector bow, EntryMetadata metadata, std::string geometr
 
 void Database::Erase(EntryId id) {
   std::unique_lock write(write_mutex_);
-  if (id >= entries_.size() || !entries_[id].has_value()) {
+  const auto entry = entries_.find(id);
+  if (entry == entries_.end()) {
     throw Error(ErrorCode::kNotFound, "entry " + std::to_string(id) + " does not exist");
   }
   std::uint64_t ticket = 0;
@@ -133,7 +138,7 @@ void Database::Erase(EntryId id) {
   if (listener != nullptr) ticket = listener->OnErase(id);
   {
     std::unique_lock lock(mutex_);
-    EraseLocked(id);
+    EraseLocked(entry);
   }
   write.unlock();
   if (listener != nullptr) listener->Commit(ticket);
@@ -141,9 +146,12 @@ void Database::Erase(EntryId id) {
 
 bool Database::RestoreAdd(EntryId id, BowVector bow, EntryMetadata metadata, std::string geometry) {
   ValidateBow(bow);
+  if (id > kMaxEntryId) {
+    throw Error(ErrorCode::kInvalidArgument, "entry id " + std::to_string(id) + " out of range");
+  }
   std::unique_lock write(write_mutex_);
   std::unique_lock lock(mutex_);
-  if (id < entries_.size()) return false;
+  if (id < next_id_) return false;
   InsertLocked(id, std::move(bow), std::move(metadata), std::move(geometry));
   return true;
 }
@@ -151,15 +159,17 @@ bool Database::RestoreAdd(EntryId id, BowVector bow, EntryMetadata metadata, std
 bool Database::RestoreErase(EntryId id) {
   std::unique_lock write(write_mutex_);
   std::unique_lock lock(mutex_);
-  if (id >= entries_.size() || !entries_[id].has_value()) return false;
-  EraseLocked(id);
+  const auto entry = entries_.find(id);
+  if (entry == entries_.end()) return false;
+  EraseLocked(entry);
   return true;
 }
 
 std::optional<std::string> Database::Geometry(EntryId id) const {
   std::shared_lock lock(mutex_);
-  if (id >= entries_.size() || !entries_[id].has_value()) return std::nullopt;
-  return entries_[id]->geometry;
+  const auto entry = entries_.find(id);
+  if (entry == entries_.end()) return std::nullopt;
+  return entry->second.geometry;
 }
 
 namespace {
@@ -168,21 +178,19 @@ namespace {
 // common words, and the final step applied to that sum. Accumulating the terms
 // of one entry in increasing word order gives Score's result bit for bit (the
 // tests compare the two).
-double Term(ScoringType type, double v, double w) {
-  switch (type) {
-    case ScoringType::kL1:
-      return std::fabs(v - w) - std::fabs(v) - std::fabs(w);
-    case ScoringType::kL2:
-    case ScoringType::kDotProduct:
-      return v * w;
-    case ScoringType::kChiSquare:
-      return v + w != 0.0 ? v * w / (v + w) : 0.0;
-    case ScoringType::kBhattacharyya:
-      return std::sqrt(v * w);
-    case ScoringType::kKL:
-      break;
+template <ScoringType kType>
+double Term(double v, double w) {
+  if constexpr (kType == ScoringType::kL1) {
+    return std::fabs(v - w) - std::fabs(v) - std::fabs(w);
+  } else if constexpr (kType == ScoringType::kL2 || kType == ScoringType::kDotProduct) {
+    return v * w;
+  } else if constexpr (kType == ScoringType::kChiSquare) {
+    return v + w != 0.0 ? v * w / (v + w) : 0.0;
+  } else if constexpr (kType == ScoringType::kBhattacharyya) {
+    return std::sqrt(v * w);
+  } else {
+    return 0;  // KL is not a sum over common words: only the counts are kept.
   }
-  return 0;
 }
 
 double Finish(ScoringType type, double sum) {
@@ -198,6 +206,41 @@ double Finish(ScoringType type, double sum) {
   }
 }
 
+// Per-entry sums of one block of entry ids.
+struct Accumulator {
+  double sum = 0;
+  std::uint32_t common = 0;
+};
+
+// Entries are scored a block of ids at a time so that the accumulators the
+// posting lists scatter into stay in the L2 cache (16 bytes x 8192).
+constexpr EntryId kBlock = 8192;
+
+// One query word: its value and the part of its posting list not walked yet.
+template <typename Posting>
+struct ListCursor {
+  double value;
+  const Posting* next;
+  const Posting* end;
+};
+
+// Walks every list up to `block_end`, adding to the accumulators of the block
+// starting at `base`, in list (= increasing word) order.
+template <ScoringType kType, typename Posting>
+void AccumulateBlock(std::vector<ListCursor<Posting>>& lists, EntryId base, EntryId block_end,
+                     Accumulator* accumulators) {
+  for (ListCursor<Posting>& list : lists) {
+    const Posting* p = list.next;
+    const double v = list.value;
+    for (; p != list.end && p->entry < block_end; ++p) {
+      Accumulator& a = accumulators[p->entry - base];
+      ++a.common;
+      if constexpr (kType != ScoringType::kKL) a.sum += Term<kType>(v, p->value);
+    }
+    list.next = p;
+  }
+}
+
 }  // namespace
 
 std::vector<DatabaseQueryResult> Database::Query(const BowVector& query,
@@ -206,56 +249,98 @@ std::vector<DatabaseQueryResult> Database::Query(const BowVector& query,
   std::shared_lock lock(mutex_);
   std::vector<DatabaseQueryResult> results;
   if (options.max_results == 0 || entries_.empty()) return results;
-  const EntryId limit = options.max_id.has_value()
-                            ? std::min<EntryId>(*options.max_id, entries_.size())
-                            : entries_.size();
-  // One pass over the posting lists of the query's words, in increasing word
-  // order: common word counts and, except for KL, the score sums.
-  const bool summed = scoring_ != ScoringType::kKL;
-  std::vector<std::uint32_t> common(limit, 0);
-  std::vector<double> sums(summed ? limit : 0, 0.0);
+  const EntryId limit =
+      options.max_id.has_value() ? std::min<EntryId>(*options.max_id, next_id_) : next_id_;
+  std::vector<ListCursor<Posting>> lists;
+  lists.reserve(query.size());
   for (const BowEntry& word : query) {
-    auto list = inverted_.find(word.word);
-    if (list == inverted_.end()) continue;
-    for (const Posting& posting : list->second) {
-      if (posting.entry >= limit) break;
-      ++common[posting.entry];
-      if (summed) sums[posting.entry] += Term(scoring_, word.value, posting.value);
-    }
+    if (word.word >= inverted_.size() || inverted_[word.word].empty()) continue;
+    const std::vector<Posting>& postings = inverted_[word.word];
+    lists.push_back({word.value, postings.data(), postings.data() + postings.size()});
   }
-  const bool lower_is_better = !summed;
-  for (EntryId id = 0; id < limit; ++id) {
-    if (common[id] == 0) continue;
-    const Entry& entry = *entries_[id];
-    const double score = summed ? Finish(scoring_, sums[id]) : Score(query, entry.bow, scoring_);
-    if (!lower_is_better && score < options.min_score) continue;
-    results.push_back(DatabaseQueryResult{id, score, common[id], {}});
-  }
+
+  // The best max_results so far, worst on top.
+  const bool lower_is_better = scoring_ == ScoringType::kKL;
   auto better = [lower_is_better](const DatabaseQueryResult& a, const DatabaseQueryResult& b) {
     if (a.score != b.score) return lower_is_better ? a.score < b.score : a.score > b.score;
     return a.entry < b.entry;
   };
-  const std::size_t keep = std::min(options.max_results, results.size());
-  std::partial_sort(results.begin(), results.begin() + static_cast<std::ptrdiff_t>(keep),
-                    results.end(), better);
-  results.resize(keep);
-  for (DatabaseQueryResult& result : results) result.metadata = entries_[result.entry]->metadata;
-  return results;
+  std::vector<DatabaseQueryResult> best;
+  best.reserve(options.max_results + 1);
+  auto offer = [&](DatabaseQueryResult candidate) {
+    if (best.size() == options.max_results && !better(candidate, best.front())) return;
+    best.push_back(std::move(candidate));
+    std::push_heap(best.begin(), best.end(), better);
+    if (best.size() > options.max_results) {
+      std::pop_heap(best.begin(), best.end(), better);
+      best.pop_back();
+    }
+  };
+
+  std::vector<Accumulator> accumulators(kBlock);
+  while (true) {
+    // The next block holding an unwalked posting below the limit.
+    EntryId lowest = limit;
+    for (const ListCursor<Posting>& list : lists) {
+      if (list.next != list.end) lowest = std::min<EntryId>(lowest, list.next->entry);
+    }
+    if (lowest >= limit) break;
+    const EntryId base = lowest / kBlock * kBlock;
+    const EntryId block_end = std::min(limit, base + kBlock);
+    switch (scoring_) {
+      case ScoringType::kL1:
+        AccumulateBlock<ScoringType::kL1>(lists, base, block_end, accumulators.data());
+        break;
+      case ScoringType::kL2:
+        AccumulateBlock<ScoringType::kL2>(lists, base, block_end, accumulators.data());
+        break;
+      case ScoringType::kChiSquare:
+        AccumulateBlock<ScoringType::kChiSquare>(lists, base, block_end, accumulators.data());
+        break;
+      case ScoringType::kKL:
+        AccumulateBlock<ScoringType::kKL>(lists, base, block_end, accumulators.data());
+        break;
+      case ScoringType::kBhattacharyya:
+        AccumulateBlock<ScoringType::kBhattacharyya>(lists, base, block_end, accumulators.data());
+        break;
+      case ScoringType::kDotProduct:
+        AccumulateBlock<ScoringType::kDotProduct>(lists, base, block_end, accumulators.data());
+        break;
+    }
+    for (EntryId id = base; id < block_end; ++id) {
+      Accumulator& a = accumulators[id - base];
+      if (a.common == 0) continue;
+      double score;
+      if (lower_is_better) {
+        score = Score(query, entries_.find(id)->second.bow, scoring_);
+      } else {
+        score = Finish(scoring_, a.sum);
+      }
+      if (lower_is_better || score >= options.min_score) {
+        offer(DatabaseQueryResult{id, score, a.common, {}});
+      }
+      a = Accumulator();
+    }
+  }
+  std::sort_heap(best.begin(), best.end(), better);
+  for (DatabaseQueryResult& result : best)
+    result.metadata = entries_.find(result.entry)->second.metadata;
+  return best;
 }
 
 std::size_t Database::size() const {
   std::shared_lock lock(mutex_);
-  return live_entries_;
+  return entries_.size();
 }
 
 EntryId Database::next_id() const {
   std::shared_lock lock(mutex_);
-  return entries_.size();
+  return next_id_;
 }
 
 bool Database::Contains(EntryId id) const {
   std::shared_lock lock(mutex_);
-  return id < entries_.size() && entries_[id].has_value();
+  return entries_.count(id) != 0;
 }
 
 void Database::SetMutationListener(MutationListener* listener) {
@@ -285,11 +370,9 @@ std::vector<std::uint8_t> Database::SerializeLocked() const {
   w.Put<std::uint32_t>(kSnapshotVersion);
   w.Put<std::uint32_t>(vocabulary_checksum_);
   w.Put<std::int32_t>(static_cast<std::int32_t>(scoring_));
+  w.Put<std::uint64_t>(next_id_);
   w.Put<std::uint64_t>(entries_.size());
-  w.Put<std::uint64_t>(live_entries_);
-  for (EntryId id = 0; id < entries_.size(); ++id) {
-    if (!entries_[id].has_value()) continue;
-    const Entry& entry = *entries_[id];
+  for (const auto& [id, entry] : entries_) {
     w.Put<std::uint64_t>(id);
     w.Put<double>(entry.metadata.timestamp);
     w.Put<std::uint32_t>(static_cast<std::uint32_t>(entry.metadata.data.size()));
@@ -333,6 +416,7 @@ std::unique_ptr<Database> Database::Deserialize(const std::uint8_t* data, std::s
   }
   auto db = std::make_unique<Database>(checksum, static_cast<ScoringType>(scoring));
   const auto next_id = body.Get<std::uint64_t>("next id");
+  if (next_id > kMaxEntryId + 1) body.Fail("next id " + std::to_string(next_id) + " out of range");
   const auto count = body.Get<std::uint64_t>("entry count");
   if (count > next_id) body.Fail("more entries than ids");
   EntryId previous = 0;
@@ -365,7 +449,7 @@ std::unique_ptr<Database> Database::Deserialize(const std::uint8_t* data, std::s
     }
     db->InsertLocked(id, std::move(bow), std::move(metadata), std::move(geometry));
   }
-  if (db->entries_.size() < next_id) db->entries_.resize(next_id);
+  db->next_id_ = next_id;
   if (body.offset() != size - 4) body.Fail("trailing bytes");
   return db;
 }

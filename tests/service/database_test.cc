@@ -92,6 +92,79 @@ TEST_F(DatabaseTest, QueryMatchesBruteForceScoring) {
   }
 }
 
+// Random sparse vectors over `words` words, L1-normalised.
+BowVector SyntheticVector(std::mt19937& random, std::size_t length, WordId words) {
+  std::uniform_int_distribution<WordId> word(0, words - 1);
+  std::uniform_real_distribution<double> value(0.1, 1.0);
+  std::vector<WordId> ids;
+  for (std::size_t i = 0; i < length; ++i) ids.push_back(word(random));
+  std::sort(ids.begin(), ids.end());
+  ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
+  BowVector bow;
+  double sum = 0;
+  for (WordId id : ids) {
+    bow.push_back({id, value(random)});
+    sum += bow.back().value;
+  }
+  for (BowEntry& entry : bow) entry.value /= sum;
+  return bow;
+}
+
+TEST_F(DatabaseTest, QueryOverManyBlocksMatchesBruteForce) {
+  // Enough entries for the scoring to run over several blocks of ids, with
+  // erased stretches (whole empty blocks among them) and limits inside blocks.
+  std::mt19937 random(5);
+  for (ScoringType type : {ScoringType::kL1, ScoringType::kKL, ScoringType::kChiSquare}) {
+    Database database(1, type);
+    std::vector<BowVector> entries;
+    std::vector<bool> erased;
+    for (std::uint32_t i = 0; i < 30000; ++i) {
+      entries.push_back(SyntheticVector(random, 12, 3000));
+      erased.push_back(false);
+      database.Add(entries.back());
+    }
+    for (EntryId id = 9000; id < 18000; ++id) {
+      database.Erase(id);
+      erased[id] = true;
+    }
+    for (EntryId id = 20000; id < 30000; id += 3) {
+      database.Erase(id);
+      erased[id] = true;
+    }
+    for (std::uint32_t q = 0; q < 3; ++q) {
+      const BowVector query = SyntheticVector(random, 40, 3000);
+      for (const DatabaseQueryOptions& options : {DatabaseQueryOptions{25, std::nullopt, 0.0},
+                                                  DatabaseQueryOptions{7, EntryId{21000}, 0.0},
+                                                  DatabaseQueryOptions{1, EntryId{100}, 0.0}}) {
+        std::vector<std::pair<EntryId, double>> expected;
+        if (type == ScoringType::kKL) {
+          // Lowest first for the divergence.
+          for (EntryId id = 0; id < entries.size(); ++id) {
+            if (erased[id] || (options.max_id && id >= *options.max_id)) continue;
+            bool shares = false;
+            for (const BowEntry& a : query) {
+              for (const BowEntry& b : entries[id]) shares = shares || a.word == b.word;
+            }
+            if (shares) expected.emplace_back(id, Score(query, entries[id], type));
+          }
+          std::sort(expected.begin(), expected.end(), [](const auto& a, const auto& b) {
+            return a.second != b.second ? a.second < b.second : a.first < b.first;
+          });
+          if (expected.size() > options.max_results) expected.resize(options.max_results);
+        } else {
+          expected = BruteForce(entries, erased, query, type, options);
+        }
+        const auto results = database.Query(query, options);
+        ASSERT_EQ(results.size(), expected.size()) << ScoringName(type);
+        for (std::size_t i = 0; i < results.size(); ++i) {
+          EXPECT_EQ(results[i].entry, expected[i].first) << ScoringName(type) << " rank " << i;
+          EXPECT_EQ(results[i].score, expected[i].second) << ScoringName(type) << " rank " << i;
+        }
+      }
+    }
+  }
+}
+
 TEST_F(DatabaseTest, EveryScoringTypeEqualsScore) {
   for (ScoringType type :
        {ScoringType::kL1, ScoringType::kL2, ScoringType::kChiSquare, ScoringType::kKL,
