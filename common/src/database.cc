@@ -229,7 +229,12 @@ struct ListCursor {
 template <ScoringType kType, typename Posting>
 void AccumulateBlock(std::vector<ListCursor<Posting>>& lists, EntryId base, EntryId block_end,
                      Accumulator* accumulators) {
-  for (ListCursor<Posting>& list : lists) {
+  constexpr std::size_t kAhead = 4;  // Lists whose next postings are fetched ahead.
+  for (std::size_t i = 0; i < lists.size(); ++i) {
+    if (i + kAhead < lists.size() && lists[i + kAhead].next != lists[i + kAhead].end) {
+      __builtin_prefetch(lists[i + kAhead].next);
+    }
+    ListCursor<Posting>& list = lists[i];
     const Posting* p = list.next;
     const double v = list.value;
     for (; p != list.end && p->entry < block_end; ++p) {
