@@ -87,7 +87,22 @@ void Database::InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata,
                             std::string geometry) {
   if (!bow.empty() && bow.back().word >= inverted_.size()) inverted_.resize(bow.back().word + 1);
   const auto entry = static_cast<std::uint32_t>(id);
-  for (const BowEntry& word : bow) inverted_[word.word].push_back(Posting{entry, word.value});
+  // Each word touches two cold places, its list's header and its list's end:
+  // both are fetched a few words ahead.
+  constexpr std::size_t kHeaderAhead = 16;
+  constexpr std::size_t kTailAhead = 8;
+  const std::size_t n = bow.size();
+  for (std::size_t i = 0; i < std::min(n, kHeaderAhead); ++i) {
+    __builtin_prefetch(&inverted_[bow[i].word]);
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    if (i + kHeaderAhead < n) __builtin_prefetch(&inverted_[bow[i + kHeaderAhead].word]);
+    if (i + kTailAhead < n) {
+      const std::vector<Posting>& ahead = inverted_[bow[i + kTailAhead].word];
+      __builtin_prefetch(ahead.data() + ahead.size(), 1);
+    }
+    inverted_[bow[i].word].push_back(Posting{entry, bow[i].value});
+  }
   entries_.emplace_hint(entries_.end(), id,
                         Entry{std::move(bow), std::move(metadata), std::move(geometry)});
   next_id_ = id + 1;
