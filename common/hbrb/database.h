@@ -4,6 +4,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <exception>
 #include <functional>
 #include <map>
 #include <memory>
@@ -67,7 +68,14 @@ class Database {
                                 const std::string& geometry) = 0;
     virtual std::uint64_t OnErase(EntryId id) = 0;
     virtual void Commit(std::uint64_t ticket) = 0;
+    // Commit without blocking: `done` gets nullptr once the mutation is
+    // durable, or the failure. The default runs Commit and then `done`.
+    virtual void CommitDeferred(std::uint64_t ticket, std::function<void(std::exception_ptr)> done);
   };
+
+  // Gets the id of the entry added or erased, and the failure that kept the
+  // mutation from being durable (nullptr once it is).
+  using CommitCallback = std::function<void(EntryId id, std::exception_ptr failure)>;
 
   // `scoring` is the vocabulary's scoring type, used for every query.
   Database(std::uint32_t vocabulary_checksum, ScoringType scoring);
@@ -84,6 +92,13 @@ class Database {
   EntryId Add(BowVector bow, EntryMetadata metadata = {}, std::string geometry = {});
   // Removes an entry; throws Error (kNotFound) when there is no such entry.
   void Erase(EntryId id);
+  // Add and Erase that do not wait for durability: they apply the mutation and
+  // return (throwing as Add and Erase for a refused one, when `committed` is
+  // never called); `committed` runs once it is durable, or with the failure,
+  // on this thread or the listener's (without a listener: at once).
+  EntryId AddDeferred(BowVector bow, EntryMetadata metadata, std::string geometry,
+                      CommitCallback committed);
+  void EraseDeferred(EntryId id, CommitCallback committed);
   // Entries sharing at least one word with `query`, best first, ties by
   // increasing id. Best is the highest score, except for KL (a divergence)
   // where it is the lowest; min_score does not apply to KL.
@@ -130,6 +145,10 @@ class Database {
     double value;
   };
 
+  // Applies an add / erase; returns the listener's ticket (0 without one).
+  std::uint64_t ApplyAdd(BowVector bow, EntryMetadata metadata, std::string geometry, EntryId* id,
+                         MutationListener** listener);
+  std::uint64_t ApplyErase(EntryId id, MutationListener** listener);
   void InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata, std::string geometry);
   void EraseLocked(std::map<EntryId, Entry>::iterator entry);
   std::vector<std::uint8_t> SerializeLocked() const;

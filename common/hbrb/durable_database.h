@@ -91,6 +91,7 @@ class DurableDatabase final : public std::enable_shared_from_this<DurableDatabas
                       const std::string& geometry) override;
   std::uint64_t OnErase(EntryId id) override;
   void Commit(std::uint64_t ticket) override;
+  void CommitDeferred(std::uint64_t ticket, std::function<void(std::exception_ptr)> done) override;
   void CheckWritable() const;
   void CompactIfDue();
   void CompactLocked();

@@ -6,11 +6,15 @@
 #include <condition_variable>
 #include <cstddef>
 #include <cstdint>
+#include <exception>
 #include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
 #include <string_view>
+#include <thread>
+#include <utility>
+#include <vector>
 
 #include "hbrb/error.h"
 
@@ -31,11 +35,11 @@ struct RecordLogOptions {
 
 // What Open found in an existing log.
 struct RecoveryReport {
-  std::size_t records = 0;         // Intact records replayed.
-  std::uint64_t valid_bytes = 0;   // Bytes kept.
+  std::size_t records = 0;          // Intact records replayed.
+  std::uint64_t valid_bytes = 0;    // Bytes kept.
   std::uint64_t dropped_bytes = 0;  // Bytes of a torn or corrupt tail, truncated away.
-  std::string reason;              // Why the tail was dropped; empty when nothing was.
-  std::string saved_tail_path;     // Where the dropped bytes were copied before truncation.
+  std::string reason;               // Why the tail was dropped; empty when nothing was.
+  std::string saved_tail_path;      // Where the dropped bytes were copied before truncation.
 };
 
 // Record framing, little-endian: u32 payload length, u32 CRC-32C over the
@@ -43,15 +47,18 @@ struct RecoveryReport {
 // whole; the first invalid one ends the log.
 //
 // Thread-safe. Append returns once the record is written to the file (in
-// order); WaitDurable(sequence) returns once it is on disk under the policy.
+// order); WaitDurable(sequence) returns once it is on disk under the policy;
+// WhenDurable(sequence, done) calls `done` then, without blocking its caller.
 class RecordLog {
  public:
   using ReplayFn = std::function<void(std::string_view payload)>;
+  // Gets the sync failure, or nullptr once the record is durable.
+  using DurableCallback = std::function<void(std::exception_ptr failure)>;
 
   // Opens or creates the log at `path`, replays every intact record through
   // `replay` in order, truncates a torn or corrupt tail (after copying it to
-  // <path>.dropped-at-<offset>) and describes it in `report`. Throws Error (kIo) naming the file when it cannot be opened,
-  // read or truncated.
+  // <path>.dropped-at-<offset>) and describes it in `report`. Throws Error
+  // (kIo) naming the file when it cannot be opened, read or truncated.
   static std::unique_ptr<RecordLog> Open(const std::string& path, const RecordLogOptions& options,
                                          const ReplayFn& replay, RecoveryReport* report);
   ~RecordLog();
@@ -65,6 +72,13 @@ class RecordLog {
   // Blocks until record `sequence` is durable under the policy. Throws Error
   // (kIo) when the sync failed.
   void WaitDurable(std::uint64_t sequence);
+  // Calls `done` once record `sequence` is durable under the policy, or with
+  // the failure when the sync failed: at once on the caller's thread when it
+  // already is (always, under kEveryWrite and kNone), else from the log's
+  // sync thread, which shares one fdatasync among every record waiting. `done`
+  // must not block for long (it holds up the callbacks after it) nor destroy
+  // the log.
+  void WhenDurable(std::uint64_t sequence, DurableCallback done);
   // Append and WaitDurable.
   std::uint64_t AppendDurable(std::string_view payload);
   // Empties the log, durably (after a snapshot has made it redundant).
@@ -76,6 +90,7 @@ class RecordLog {
  private:
   RecordLog(std::string path, int fd, const RecordLogOptions& options, std::uint64_t size);
   void SyncLocked(std::unique_lock<std::mutex>& lock);
+  void SyncThreadLoop();
 
   const std::string path_;
   const int fd_;
@@ -88,6 +103,12 @@ class RecordLog {
   bool syncing_ = false;        // A leader is in fdatasync.
   std::string failure_;         // Set once a write or sync failed.
   ErrorCode failure_code_ = ErrorCode::kIo;
+  // WhenDurable callbacks waiting for a sync, and the thread that runs them
+  // (started with the first).
+  std::vector<std::pair<std::uint64_t, DurableCallback>> waiting_;
+  std::condition_variable work_;
+  std::thread sync_thread_;
+  bool stopping_ = false;
 };
 
 }  // namespace hbrb

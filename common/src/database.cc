@@ -120,43 +120,89 @@ void Database::EraseLocked(std::map<EntryId, Entry>::iterator entry) {
   entries_.erase(entry);
 }
 
-EntryId Database::Add(BowVector bow, EntryMetadata metadata, std::string geometry) {
+void Database::MutationListener::CommitDeferred(std::uint64_t ticket,
+                                                std::function<void(std::exception_ptr)> done) {
+  std::exception_ptr failure;
+  try {
+    Commit(ticket);
+  } catch (...) {
+    failure = std::current_exception();
+  }
+  done(failure);
+}
+
+std::uint64_t Database::ApplyAdd(BowVector bow, EntryMetadata metadata, std::string geometry,
+                                 EntryId* id, MutationListener** listener) {
   ValidateBow(bow);
   std::unique_lock write(write_mutex_);
   // Only mutations change next_id_, and they are held off: reading it without
   // the shared lock is safe here.
-  const EntryId id = next_id_;
-  if (id > kMaxEntryId) {
+  *id = next_id_;
+  if (*id > kMaxEntryId) {
     throw Error(ErrorCode::kResourceExhausted,
                 "database: entry ids are exhausted (" + std::to_string(kMaxEntryId) + ")");
   }
   std::uint64_t ticket = 0;
-  MutationListener* listener = listener_;
-  if (listener != nullptr) ticket = listener->OnAdd(id, bow, metadata, geometry);
-  {
-    std::unique_lock lock(mutex_);
-    InsertLocked(id, std::move(bow), std::move(metadata), std::move(geometry));
-  }
-  write.unlock();
-  if (listener != nullptr) listener->Commit(ticket);
-  return id;
+  *listener = listener_;
+  if (*listener != nullptr) ticket = (*listener)->OnAdd(*id, bow, metadata, geometry);
+  std::unique_lock lock(mutex_);
+  InsertLocked(*id, std::move(bow), std::move(metadata), std::move(geometry));
+  return ticket;
 }
 
-void Database::Erase(EntryId id) {
+std::uint64_t Database::ApplyErase(EntryId id, MutationListener** listener) {
   std::unique_lock write(write_mutex_);
   const auto entry = entries_.find(id);
   if (entry == entries_.end()) {
     throw Error(ErrorCode::kNotFound, "entry " + std::to_string(id) + " does not exist");
   }
   std::uint64_t ticket = 0;
-  MutationListener* listener = listener_;
-  if (listener != nullptr) ticket = listener->OnErase(id);
-  {
-    std::unique_lock lock(mutex_);
-    EraseLocked(entry);
-  }
-  write.unlock();
+  *listener = listener_;
+  if (*listener != nullptr) ticket = (*listener)->OnErase(id);
+  std::unique_lock lock(mutex_);
+  EraseLocked(entry);
+  return ticket;
+}
+
+EntryId Database::Add(BowVector bow, EntryMetadata metadata, std::string geometry) {
+  EntryId id = 0;
+  MutationListener* listener = nullptr;
+  const std::uint64_t ticket =
+      ApplyAdd(std::move(bow), std::move(metadata), std::move(geometry), &id, &listener);
   if (listener != nullptr) listener->Commit(ticket);
+  return id;
+}
+
+void Database::Erase(EntryId id) {
+  MutationListener* listener = nullptr;
+  const std::uint64_t ticket = ApplyErase(id, &listener);
+  if (listener != nullptr) listener->Commit(ticket);
+}
+
+EntryId Database::AddDeferred(BowVector bow, EntryMetadata metadata, std::string geometry,
+                              CommitCallback committed) {
+  EntryId id = 0;
+  MutationListener* listener = nullptr;
+  const std::uint64_t ticket =
+      ApplyAdd(std::move(bow), std::move(metadata), std::move(geometry), &id, &listener);
+  if (listener == nullptr) {
+    committed(id, nullptr);
+  } else {
+    listener->CommitDeferred(ticket, [id, committed = std::move(committed)](
+                                         std::exception_ptr failure) { committed(id, failure); });
+  }
+  return id;
+}
+
+void Database::EraseDeferred(EntryId id, CommitCallback committed) {
+  MutationListener* listener = nullptr;
+  const std::uint64_t ticket = ApplyErase(id, &listener);
+  if (listener == nullptr) {
+    committed(id, nullptr);
+  } else {
+    listener->CommitDeferred(ticket, [id, committed = std::move(committed)](
+                                         std::exception_ptr failure) { committed(id, failure); });
+  }
 }
 
 bool Database::RestoreAdd(EntryId id, BowVector bow, EntryMetadata metadata, std::string geometry) {

@@ -87,7 +87,9 @@ DurableDatabase::DurableDatabase(std::string dir, std::string name,
     : dir_(std::move(dir)), name_(std::move(name)), options_(options) {}
 
 DurableDatabase::~DurableDatabase() {
+  dropped_ = true;  // No compaction from the callbacks the log still delivers.
   if (database_) database_->SetMutationListener(nullptr);
+  log_.reset();  // Delivers them while every member is alive.
 }
 
 std::shared_ptr<DurableDatabase> DurableDatabase::Create(const std::string& dir,
@@ -226,7 +228,16 @@ void DurableDatabase::Commit(std::uint64_t ticket) {
   CompactIfDue();
 }
 
+void DurableDatabase::CommitDeferred(std::uint64_t ticket,
+                                     std::function<void(std::exception_ptr)> done) {
+  log_->WhenDurable(ticket, [this, done = std::move(done)](std::exception_ptr failure) {
+    done(failure);
+    if (!failure) CompactIfDue();
+  });
+}
+
 void DurableDatabase::CompactIfDue() {
+  if (dropped_) return;
   const std::uint64_t size = log_->size_bytes();
   if (size <= options_.compact_log_bytes || size <= snapshot_bytes_) return;
   std::unique_lock lock(compaction_mutex_, std::try_to_lock);

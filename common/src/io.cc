@@ -4,6 +4,7 @@
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
+#include <zlib.h>
 
 #include <algorithm>
 #include <atomic>
@@ -12,8 +13,6 @@
 #include <cstring>
 #include <string>
 #include <utility>
-
-#include <zlib.h>
 
 #include "io_internal.h"
 
@@ -68,9 +67,8 @@ std::vector<std::uint8_t> Gunzip(const std::uint8_t* data, std::size_t size,
     if (produced == out.size()) {
       if (out.size() >= kMaxInflated) {
         inflateEnd(&stream);
-        throw Error(ErrorCode::kResourceExhausted,
-                    source + ": gzip content larger than " + std::to_string(kMaxInflated) +
-                        " bytes");
+        throw Error(ErrorCode::kResourceExhausted, source + ": gzip content larger than " +
+                                                       std::to_string(kMaxInflated) + " bytes");
       }
       out.resize(std::min(out.size() * 2, kMaxInflated));
     }
@@ -179,8 +177,7 @@ LoadedVocabulary ParseAny(const std::uint8_t* data, std::size_t size, const std:
   TreeSpec spec;
   switch (format) {
     case VocabularyFormat::kOrbSlamText:
-      spec = ReadOrbSlamText(
-          std::string_view(reinterpret_cast<const char*>(data), size), source);
+      spec = ReadOrbSlamText(std::string_view(reinterpret_cast<const char*>(data), size), source);
       break;
     case VocabularyFormat::kOrbSlamBinary:
       spec = ReadOrbSlamBinary(data, size, source);
@@ -347,8 +344,8 @@ std::vector<std::uint8_t> ReadFileBytes(const std::string& path) {
 
 void WriteFileAtomically(const std::string& path, const void* data, std::size_t size) {
   static std::atomic<unsigned> counter{0};
-  std::string temporary = path + ".tmp." + std::to_string(::getpid()) + "." +
-                          std::to_string(counter.fetch_add(1));
+  std::string temporary =
+      path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter.fetch_add(1));
   int fd = ::open(temporary.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
   if (fd < 0) ThrowIo("cannot create", temporary, errno);
   auto fail = [&](const char* what) {

@@ -24,12 +24,11 @@ TreeSpec ReadDbow3(const std::uint8_t* data, std::size_t size, const std::string
   if (reader.U64("magic") != kDbow3Magic) ThrowCorruptAt(source, 0, "not a DBoW3 file (magic)");
   const std::uint8_t compressed = reader.U8("compressed flag");
   if (compressed == 1) {
-    throw Error(ErrorCode::kUnsupported,
-                source + ": offset 8: compressed .dbow3 is not supported");
+    throw Error(ErrorCode::kUnsupported, source + ": offset 8: compressed .dbow3 is not supported");
   }
   if (compressed != 0) {
-    ThrowCorruptAt(source, 8, "compressed flag is " + std::to_string(compressed) +
-                                  ", expected 0 or 1");
+    ThrowCorruptAt(source, 8,
+                   "compressed flag is " + std::to_string(compressed) + ", expected 0 or 1");
   }
   const std::uint32_t nnodes = reader.U32("node count");
   if (nnodes == 0) ThrowCorruptAt(source, 9, "node count is 0 (the root is counted)");
@@ -61,27 +60,28 @@ TreeSpec ReadDbow3(const std::uint8_t* data, std::size_t size, const std::string
     std::int32_t rows = reader.I32("node record (descriptor rows)");
     std::int32_t type = reader.I32("node record (descriptor type)");
     if (node.id == 0 || node.id >= nnodes) {
-      ThrowCorruptAt(source, offset, "node id " + std::to_string(node.id) + " outside 1.." +
-                                         std::to_string(nnodes - 1));
+      ThrowCorruptAt(
+          source, offset,
+          "node id " + std::to_string(node.id) + " outside 1.." + std::to_string(nnodes - 1));
     }
     if (position_of[node.id] != 0) {
       ThrowCorruptAt(source, offset, "node id " + std::to_string(node.id) + " appears twice");
     }
     position_of[node.id] = static_cast<std::uint32_t>(i + 1);
     if (node.parent >= nnodes) {
-      ThrowCorruptAt(source, offset + 4, "parent id " + std::to_string(node.parent) +
-                                             " outside 0.." + std::to_string(nnodes - 1));
+      ThrowCorruptAt(
+          source, offset + 4,
+          "parent id " + std::to_string(node.parent) + " outside 0.." + std::to_string(nnodes - 1));
     }
     if (!std::isfinite(node.weight)) {
-      ThrowCorruptAt(source, offset + 8, "weight of node " + std::to_string(node.id) +
-                                             " is not a finite number");
+      ThrowCorruptAt(source, offset + 8,
+                     "weight of node " + std::to_string(node.id) + " is not a finite number");
     }
     if (cols != static_cast<std::int32_t>(kDescriptorBytes) || rows != 1 || type != kCv8U) {
       throw Error(ErrorCode::kUnsupported,
                   source + ": offset " + std::to_string(offset + 16) + ": descriptor of " +
                       std::to_string(rows) + "x" + std::to_string(cols) + " OpenCV type " +
-                      std::to_string(type) +
-                      "; only 1x32 ORB descriptors (type 0) are supported");
+                      std::to_string(type) + "; only 1x32 ORB descriptors (type 0) are supported");
     }
     const std::uint8_t* descriptor = reader.Bytes(kDescriptorBytes, "node record (descriptor)");
     std::copy(descriptor, descriptor + kDescriptorBytes, node.descriptor.begin());
@@ -90,20 +90,23 @@ TreeSpec ReadDbow3(const std::uint8_t* data, std::size_t size, const std::string
   const std::uint32_t nwords = reader.U32("word count");
   if (std::uint64_t{nwords} * 8 != reader.remaining()) {
     ThrowCorruptAt(source, words_offset,
-                   std::to_string(nwords) + " words need " + std::to_string(std::uint64_t{nwords} * 8) +
-                       " bytes, " + std::to_string(reader.remaining()) + " follow");
+                   std::to_string(nwords) + " words need " +
+                       std::to_string(std::uint64_t{nwords} * 8) + " bytes, " +
+                       std::to_string(reader.remaining()) + " follow");
   }
   for (std::uint32_t i = 0; i < nwords; ++i) {
     const std::size_t offset = reader.offset();
     const std::uint32_t word = reader.U32("word (id)");
     const std::uint32_t id = reader.U32("word (node id)");
     if (word >= nwords) {
-      ThrowCorruptAt(source, offset, "word id " + std::to_string(word) + " outside 0.." +
-                                         std::to_string(nwords - 1));
+      ThrowCorruptAt(
+          source, offset,
+          "word id " + std::to_string(word) + " outside 0.." + std::to_string(nwords - 1));
     }
     if (id == 0 || id >= nnodes || position_of[id] == 0) {
-      ThrowCorruptAt(source, offset + 4, "word " + std::to_string(word) + " names node " +
-                                             std::to_string(id) + ", which does not exist");
+      ThrowCorruptAt(source, offset + 4,
+                     "word " + std::to_string(word) + " names node " + std::to_string(id) +
+                         ", which does not exist");
     }
     NodeRecord& node = spec.nodes[position_of[id] - 1];
     if (node.is_leaf) {

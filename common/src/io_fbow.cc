@@ -29,7 +29,8 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
   reader.Require(kParamsSize, "parameter block");
   const std::uint8_t* params = data + kParamsOffset;
   auto u32_at = [&](std::size_t offset) {
-    return static_cast<std::uint32_t>(io_internal::ByteReader::LoadLittleEndian(params + offset, 4));
+    return static_cast<std::uint32_t>(
+        io_internal::ByteReader::LoadLittleEndian(params + offset, 4));
   };
   auto u64_at = [&](std::size_t offset) {
     return io_internal::ByteReader::LoadLittleEndian(params + offset, 8);
@@ -54,8 +55,8 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
                     " bytes; only 32-byte ORB descriptors (type 0) are supported");
   }
   if (k < 1 || k > static_cast<std::uint64_t>(io_internal::kMaxK)) {
-    field_error(112, "k is " + std::to_string(k) + ", expected 1.." +
-                         std::to_string(io_internal::kMaxK));
+    field_error(
+        112, "k is " + std::to_string(k) + ", expected 1.." + std::to_string(io_internal::kMaxK));
   }
   if (nblocks == 0) field_error(56, "no blocks (the root is block 0)");
   if (desc_wp < kDescriptorBytes || desc_wp > (1u << 16)) {
@@ -78,14 +79,13 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
                         " bytes");
   }
   if (size - kBlocksOffset < total_size) {
-    ThrowCorruptAt(source, size, "file truncated: " + std::to_string(total_size) +
-                                     " bytes of blocks expected, " +
-                                     std::to_string(size - kBlocksOffset) + " present");
+    ThrowCorruptAt(source, size,
+                   "file truncated: " + std::to_string(total_size) + " bytes of blocks expected, " +
+                       std::to_string(size - kBlocksOffset) + " present");
   }
   if (size - kBlocksOffset > total_size) {
     ThrowCorruptAt(source, kBlocksOffset + total_size,
-                   std::to_string(size - kBlocksOffset - total_size) +
-                       " bytes after the blocks");
+                   std::to_string(size - kBlocksOffset - total_size) + " bytes after the blocks");
   }
 
   const std::uint8_t* blocks = data + kBlocksOffset;
@@ -124,8 +124,8 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
     children.clear();
     for (std::uint64_t i = 0; i < n; ++i) {
       const std::uint64_t child_at = block_offset + child_off + i * 8;
-      const std::uint32_t ref =
-          static_cast<std::uint32_t>(io_internal::ByteReader::LoadLittleEndian(blocks + child_at, 4));
+      const std::uint32_t ref = static_cast<std::uint32_t>(
+          io_internal::ByteReader::LoadLittleEndian(blocks + child_at, 4));
       float weight;
       std::memcpy(&weight, blocks + child_at + 4, sizeof(weight));
       if (!std::isfinite(weight)) {

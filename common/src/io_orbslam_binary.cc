@@ -93,14 +93,12 @@ TreeSpec OrderForOrbSlam(const TreeSpec& spec) {
   return out;
 }
 
-TreeSpec ReadOrbSlamBinary(const std::uint8_t* data, std::size_t size,
-                           const std::string& source) {
+TreeSpec ReadOrbSlamBinary(const std::uint8_t* data, std::size_t size, const std::string& source) {
   io_internal::ByteReader reader(data, size, source);
   std::uint32_t nb_nodes = reader.U32("header (node count)");
   std::uint32_t record_size = reader.U32("header (record size)");
   if (record_size != kRecordSize) {
-    ThrowCorruptAt(source, 4,
-                   "record size is " + std::to_string(record_size) + ", expected 41");
+    ThrowCorruptAt(source, 4, "record size is " + std::to_string(record_size) + ", expected 41");
   }
   std::int32_t k = reader.I32("header (k)");
   std::int32_t L = reader.I32("header (L)");
@@ -115,9 +113,8 @@ TreeSpec ReadOrbSlamBinary(const std::uint8_t* data, std::size_t size,
     std::uint64_t complete = (size - kHeaderSize) / kRecordSize;
     ThrowCorruptAt(source, kHeaderSize + complete * kRecordSize,
                    "file truncated: record " + std::to_string(complete + 1) + " of " +
-                       std::to_string(records) + " incomplete (file has " +
-                       std::to_string(size) + " bytes, expected " + std::to_string(expected) +
-                       ")");
+                       std::to_string(records) + " incomplete (file has " + std::to_string(size) +
+                       " bytes, expected " + std::to_string(expected) + ")");
   }
   if (size > expected) {
     ThrowCorruptAt(source, expected,
@@ -145,14 +142,15 @@ TreeSpec ReadOrbSlamBinary(const std::uint8_t* data, std::size_t size,
     std::copy(descriptor, descriptor + kDescriptorBytes, node.descriptor.begin());
     float weight = reader.F32("record (weight)");
     if (!std::isfinite(weight)) {
-      ThrowCorruptAt(source, offset + 36, "weight of node " + std::to_string(node.id) +
-                                              " is not a finite number");
+      ThrowCorruptAt(source, offset + 36,
+                     "weight of node " + std::to_string(node.id) + " is not a finite number");
     }
     node.weight = weight;
     std::uint8_t leaf = reader.U8("record (leaf flag)");
     if (leaf > 1) {
-      ThrowCorruptAt(source, offset + 40, "leaf flag of node " + std::to_string(node.id) +
-                                              " is " + std::to_string(leaf) + ", expected 0 or 1");
+      ThrowCorruptAt(source, offset + 40,
+                     "leaf flag of node " + std::to_string(node.id) + " is " +
+                         std::to_string(leaf) + ", expected 0 or 1");
     }
     node.is_leaf = leaf == 1;
     if (node.is_leaf) node.word = next_word++;

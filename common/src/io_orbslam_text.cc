@@ -144,9 +144,8 @@ class TextCursor {
     if (q == p_) q = p_ + 1;
     std::string token;
     for (const char* c = p_; c != q; ++c) {
-      token += (static_cast<unsigned char>(*c) >= 32 && static_cast<unsigned char>(*c) < 127)
-                   ? *c
-                   : '?';
+      token +=
+          (static_cast<unsigned char>(*c) >= 32 && static_cast<unsigned char>(*c) < 127) ? *c : '?';
     }
     return " (found '" + token + "')";
   }
@@ -189,15 +188,15 @@ TreeSpec ReadOrbSlamText(std::string_view text, const std::string& source) {
     }
     NodeRecord node;
     node.id = static_cast<NodeId>(spec.nodes.size() + 1);
-    node.parent = static_cast<NodeId>(cursor.Unsigned(std::numeric_limits<NodeId>::max(),
-                                                      "parent id"));
+    node.parent =
+        static_cast<NodeId>(cursor.Unsigned(std::numeric_limits<NodeId>::max(), "parent id"));
     if (node.parent >= node.id) {
       cursor.Fail("parent id " + std::to_string(node.parent) + " of node " +
                   std::to_string(node.id) + " does not name an earlier node");
     }
     if (node.parent > 0 && spec.nodes[node.parent - 1].is_leaf) {
-      cursor.Fail("parent " + std::to_string(node.parent) + " of node " +
-                  std::to_string(node.id) + " is a leaf");
+      cursor.Fail("parent " + std::to_string(node.parent) + " of node " + std::to_string(node.id) +
+                  " is a leaf");
     }
     node.is_leaf = cursor.Unsigned(1, "leaf flag (0 or 1)") == 1;
     cursor.DescriptorBytes(&node.descriptor);

@@ -172,8 +172,7 @@ class YamlCursor {
  private:
   static bool IsSpace(char c) { return c == ' ' || c == '\t' || c == '\r'; }
   static bool IsKeyChar(char c) {
-    return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
-           c == '_';
+    return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_';
   }
   void SkipSpaces() {
     while (!AtEnd() && IsSpace(Peek())) ++pos_;
@@ -224,8 +223,8 @@ double ParseReal(std::string_view value, const YamlCursor& cursor, std::size_t l
     // Subnormal or beyond double: strtod says which.
     result = std::strtod(std::string(value).c_str(), nullptr);
   } else if (ec != std::errc() || ptr != value.data() + value.size()) {
-    cursor.FailAt(line, std::string(what) + " is not a number ('" +
-                            std::string(value.substr(0, 24)) + "')");
+    cursor.FailAt(
+        line, std::string(what) + " is not a number ('" + std::string(value.substr(0, 24)) + "')");
   }
   if (!std::isfinite(result)) cursor.FailAt(line, std::string(what) + " is not finite");
   return result;
@@ -245,8 +244,8 @@ Descriptor ParseDescriptor(std::string_view text, const YamlCursor& cursor, std:
     if (count == kDescriptorBytes + 2) cursor.FailAt(line, "descriptor has more than 34 values");
     long long value = 0;
     auto [ptr, ec] = std::from_chars(p, end, value);
-    if (ec != std::errc() || (ptr != end && *ptr != ' ' && *ptr != '\t' && *ptr != '\n' &&
-                              *ptr != '\r')) {
+    if (ec != std::errc() ||
+        (ptr != end && *ptr != ' ' && *ptr != '\t' && *ptr != '\n' && *ptr != '\r')) {
       cursor.FailAt(line, "descriptor value " + std::to_string(count + 1) + " is not an integer");
     }
     values[count++] = value;
@@ -270,8 +269,8 @@ Descriptor ParseDescriptor(std::string_view text, const YamlCursor& cursor, std:
   for (std::size_t b = 0; b < kDescriptorBytes; ++b) {
     long long value = values[first + b];
     if (value < 0 || value > 255) {
-      cursor.FailAt(line, "descriptor byte " + std::to_string(b) + " is " +
-                              std::to_string(value) + ", expected 0..255");
+      cursor.FailAt(line, "descriptor byte " + std::to_string(b) + " is " + std::to_string(value) +
+                              ", expected 0..255");
     }
     descriptor[b] = static_cast<std::uint8_t>(value);
   }
@@ -357,10 +356,10 @@ TreeSpec ParseYamlText(std::string_view text, const std::string& source) {
             cursor.FailAt(at, "too many nodes");
           }
           NodeRecord node;
-          long long id = ParseInteger(FindField(fields, "nodeId", cursor, at)->value, cursor, at,
-                                      "nodeId");
-          long long parent = ParseInteger(FindField(fields, "parentId", cursor, at)->value,
-                                          cursor, at, "parentId");
+          long long id =
+              ParseInteger(FindField(fields, "nodeId", cursor, at)->value, cursor, at, "nodeId");
+          long long parent = ParseInteger(FindField(fields, "parentId", cursor, at)->value, cursor,
+                                          at, "parentId");
           if (id < 1 || id > std::numeric_limits<NodeId>::max()) {
             cursor.FailAt(at, "nodeId " + std::to_string(id) + " out of range");
           }
@@ -369,17 +368,17 @@ TreeSpec ParseYamlText(std::string_view text, const std::string& source) {
           }
           node.id = static_cast<NodeId>(id);
           node.parent = static_cast<NodeId>(parent);
-          node.weight = ParseReal(FindField(fields, "weight", cursor, at)->value, cursor, at,
-                                  "weight");
+          node.weight =
+              ParseReal(FindField(fields, "weight", cursor, at)->value, cursor, at, "weight");
           node.descriptor = ParseDescriptor(FindField(fields, "descriptor", cursor, at)->value,
                                             cursor, at, source);
           spec.nodes.push_back(node);
         } else {
           WordEntry entry;
-          entry.word = ParseInteger(FindField(fields, "wordId", cursor, at)->value, cursor, at,
-                                    "wordId");
-          entry.node = ParseInteger(FindField(fields, "nodeId", cursor, at)->value, cursor, at,
-                                    "nodeId");
+          entry.word =
+              ParseInteger(FindField(fields, "wordId", cursor, at)->value, cursor, at, "wordId");
+          entry.node =
+              ParseInteger(FindField(fields, "nodeId", cursor, at)->value, cursor, at, "nodeId");
           entry.line = at;
           words.push_back(entry);
         }
@@ -392,8 +391,7 @@ TreeSpec ParseYamlText(std::string_view text, const std::string& source) {
   }
   if (!have_nodes) cursor.Fail("vocabulary has no nodes");
   if (!have_words) cursor.Fail("vocabulary has no words");
-  io_internal::SetHeader(header[0], header[1], header[2], header[3], source, "vocabulary",
-                         &spec);
+  io_internal::SetHeader(header[0], header[1], header[2], header[3], source, "vocabulary", &spec);
 
   // Node ids must be 1..N (N nodes but the root); position_of[id] = index + 1.
   const std::size_t count = spec.nodes.size();
@@ -405,9 +403,9 @@ TreeSpec ParseYamlText(std::string_view text, const std::string& source) {
                    "nodeId " + std::to_string(node.id) + " outside 1.." + std::to_string(count));
     }
     if (node.parent > count) {
-      ThrowCorrupt(source, "nodes[" + std::to_string(i) + "]",
-                   "parentId " + std::to_string(node.parent) + " outside 0.." +
-                       std::to_string(count));
+      ThrowCorrupt(
+          source, "nodes[" + std::to_string(i) + "]",
+          "parentId " + std::to_string(node.parent) + " outside 0.." + std::to_string(count));
     }
     if (position_of[node.id] != 0) {
       ThrowCorrupt(source, "nodes[" + std::to_string(i) + "]",
@@ -439,8 +437,8 @@ TreeSpec ParseYamlText(std::string_view text, const std::string& source) {
 TreeSpec ReadYaml(const std::uint8_t* data, std::size_t size, const std::string& source) {
   if (io_internal::IsGzip(data, size)) {
     std::vector<std::uint8_t> text = io_internal::Gunzip(data, size, source);
-    return ParseYamlText(
-        std::string_view(reinterpret_cast<const char*>(text.data()), text.size()), source);
+    return ParseYamlText(std::string_view(reinterpret_cast<const char*>(text.data()), text.size()),
+                         source);
   }
   return ParseYamlText(std::string_view(reinterpret_cast<const char*>(data), size), source);
 }

@@ -17,9 +17,9 @@ std::uint32_t NearestAvx2(const std::uint8_t* query, const std::uint8_t* childre
     const __m256i x = _mm256_xor_si256(q, c);
     const std::uint64_t distance =
         (_mm_popcnt_u64(static_cast<std::uint64_t>(_mm256_extract_epi64(x, 0))) +
-                         _mm_popcnt_u64(static_cast<std::uint64_t>(_mm256_extract_epi64(x, 1))) +
-                         _mm_popcnt_u64(static_cast<std::uint64_t>(_mm256_extract_epi64(x, 2))) +
-                         _mm_popcnt_u64(static_cast<std::uint64_t>(_mm256_extract_epi64(x, 3))));
+         _mm_popcnt_u64(static_cast<std::uint64_t>(_mm256_extract_epi64(x, 1))) +
+         _mm_popcnt_u64(static_cast<std::uint64_t>(_mm256_extract_epi64(x, 2))) +
+         _mm_popcnt_u64(static_cast<std::uint64_t>(_mm256_extract_epi64(x, 3))));
     const std::uint64_t key = distance << 32 | i;
     best = key < best ? key : best;
   }

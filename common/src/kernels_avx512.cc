@@ -28,11 +28,13 @@ std::uint32_t NearestAvx512(const std::uint8_t* query, const std::uint8_t* child
   const __mmask8 both = 0x11;
   for (std::uint32_t i = 0; i < count; i += 2) {
     const bool pair = i + 1 < count;
-    const __m512i c = pair ? _mm512_loadu_si512(children + 32 * static_cast<std::size_t>(i))
-                           : _mm512_maskz_loadu_epi64(0x0F, children + 32 * static_cast<std::size_t>(i));
+    const __m512i c =
+        pair ? _mm512_loadu_si512(children + 32 * static_cast<std::size_t>(i))
+             : _mm512_maskz_loadu_epi64(0x0F, children + 32 * static_cast<std::size_t>(i));
     __m512i counts = _mm512_popcnt_epi64(_mm512_xor_si512(query2, c));
     counts = _mm512_add_epi64(counts, _mm512_shuffle_epi32(counts, _MM_PERM_BADC));
-    counts = _mm512_add_epi64(counts, _mm512_shuffle_i64x2(counts, counts, _MM_SHUFFLE(2, 3, 0, 1)));
+    counts =
+        _mm512_add_epi64(counts, _mm512_shuffle_i64x2(counts, counts, _MM_SHUFFLE(2, 3, 0, 1)));
     const __m512i keys = _mm512_or_si512(_mm512_slli_epi64(counts, 32), index);
     best = _mm512_mask_min_epu64(best, pair ? both : __mmask8{0x01}, best, keys);
     index = _mm512_add_epi64(index, step);

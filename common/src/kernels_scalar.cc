@@ -39,9 +39,8 @@ std::array<std::uint32_t, 256> MakeCrcTable() {
   return table;
 }
 
-__attribute__((target("sse4.2"))) std::uint32_t Crc32cHardware(const void* data,
-                                                                 std::size_t size,
-                                                                 std::uint32_t crc) {
+__attribute__((target("sse4.2"))) std::uint32_t Crc32cHardware(const void* data, std::size_t size,
+                                                               std::uint32_t crc) {
   const auto* p = static_cast<const std::uint8_t*>(data);
   std::uint64_t state = ~crc;
   while (size >= 8) {
@@ -76,9 +75,12 @@ std::uint32_t Crc32c(const void* data, std::size_t size, std::uint32_t crc) {
 
 NearestFn NearestFor(SimdLevel level) {
   switch (ResolveSimdLevel(level)) {
-    case SimdLevel::kAvx512: return NearestAvx512;
-    case SimdLevel::kAvx2: return NearestAvx2;
-    default: return NearestScalar;
+    case SimdLevel::kAvx512:
+      return NearestAvx512;
+    case SimdLevel::kAvx2:
+      return NearestAvx2;
+    default:
+      return NearestScalar;
   }
 }
 

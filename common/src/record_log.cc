@@ -40,8 +40,7 @@ void WriteAll(int fd, const std::uint8_t* data, std::size_t size, const std::str
 
 }  // namespace
 
-std::unique_ptr<RecordLog> RecordLog::Open(const std::string& path,
-                                           const RecordLogOptions& options,
+std::unique_ptr<RecordLog> RecordLog::Open(const std::string& path, const RecordLogOptions& options,
                                            const ReplayFn& replay, RecoveryReport* report) {
   const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) ThrowSystem("cannot open log", path, errno);
@@ -53,8 +52,8 @@ std::unique_ptr<RecordLog> RecordLog::Open(const std::string& path,
     std::vector<std::uint8_t> bytes(file_size);
     std::size_t done = 0;
     while (done < bytes.size()) {
-      const ssize_t n = ::pread(fd, bytes.data() + done, bytes.size() - done,
-                                static_cast<off_t>(done));
+      const ssize_t n =
+          ::pread(fd, bytes.data() + done, bytes.size() - done, static_cast<off_t>(done));
       if (n < 0 && errno == EINTR) continue;
       if (n < 0) ThrowSystem("read failed", path, errno);
       if (n == 0) break;
@@ -92,10 +91,12 @@ std::unique_ptr<RecordLog> RecordLog::Open(const std::string& path,
       found.saved_tail_path = path + ".dropped-at-" + std::to_string(offset);
       WriteFileAtomically(found.saved_tail_path, bytes.data() + offset,
                           static_cast<std::size_t>(found.dropped_bytes));
-      if (::ftruncate(fd, static_cast<off_t>(offset)) != 0) ThrowSystem("cannot truncate", path, errno);
+      if (::ftruncate(fd, static_cast<off_t>(offset)) != 0)
+        ThrowSystem("cannot truncate", path, errno);
       if (::fdatasync(fd) != 0) ThrowSystem("fdatasync failed", path, errno);
     }
-    if (::lseek(fd, static_cast<off_t>(offset), SEEK_SET) < 0) ThrowSystem("seek failed", path, errno);
+    if (::lseek(fd, static_cast<off_t>(offset), SEEK_SET) < 0)
+      ThrowSystem("seek failed", path, errno);
     log.reset(new RecordLog(path, fd, options, offset));
     log->appended_ = log->durable_ = found.records;
     if (report) *report = std::move(found);
@@ -109,7 +110,65 @@ std::unique_ptr<RecordLog> RecordLog::Open(const std::string& path,
 RecordLog::RecordLog(std::string path, int fd, const RecordLogOptions& options, std::uint64_t size)
     : path_(std::move(path)), fd_(fd), options_(options), size_(size) {}
 
-RecordLog::~RecordLog() { ::close(fd_); }
+RecordLog::~RecordLog() {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stopping_ = true;
+  }
+  work_.notify_all();
+  if (sync_thread_.joinable()) sync_thread_.join();
+  ::close(fd_);
+}
+
+void RecordLog::WhenDurable(std::uint64_t sequence, DurableCallback done) {
+  std::unique_lock<std::mutex> lock(mutex_);
+  if (durable_ >= sequence || !failure_.empty()) {
+    std::exception_ptr failure;
+    if (durable_ < sequence) failure = std::make_exception_ptr(Error(failure_code_, failure_));
+    lock.unlock();
+    done(failure);
+    return;
+  }
+  waiting_.emplace_back(sequence, std::move(done));
+  if (!sync_thread_.joinable()) sync_thread_ = std::thread([this] { SyncThreadLoop(); });
+  lock.unlock();
+  work_.notify_one();
+}
+
+void RecordLog::SyncThreadLoop() {
+  std::unique_lock<std::mutex> lock(mutex_);
+  while (true) {
+    work_.wait(lock, [this] { return stopping_ || !waiting_.empty(); });
+    if (waiting_.empty()) return;  // Stopping, nothing left to report.
+    std::uint64_t needed = 0;
+    for (const auto& [sequence, done] : waiting_) needed = std::max(needed, sequence);
+    if (durable_ < needed && failure_.empty()) {
+      if (syncing_) {
+        synced_.wait(lock);  // A WaitDurable caller is syncing: its sync may cover these.
+      } else {
+        try {
+          SyncLocked(lock);
+        } catch (const Error&) {
+          // Recorded in failure_: the waiters below get it.
+        }
+      }
+    }
+    // Everything durable now, or everything when the log has failed.
+    std::vector<std::pair<std::uint64_t, DurableCallback>> ready;
+    std::vector<std::pair<std::uint64_t, DurableCallback>> still_waiting;
+    for (auto& waiter : waiting_) {
+      (waiter.first <= durable_ || !failure_.empty() ? ready : still_waiting)
+          .push_back(std::move(waiter));
+    }
+    waiting_ = std::move(still_waiting);
+    const std::exception_ptr failure =
+        failure_.empty() ? nullptr : std::make_exception_ptr(Error(failure_code_, failure_));
+    const std::uint64_t durable = durable_;
+    lock.unlock();
+    for (auto& [sequence, done] : ready) done(sequence <= durable ? nullptr : failure);
+    lock.lock();
+  }
+}
 
 std::uint64_t RecordLog::Append(std::string_view payload) {
   if (payload.size() > options_.max_record_bytes) {
@@ -188,6 +247,7 @@ void RecordLog::Reset() {
   if (::fdatasync(fd_) != 0) ThrowSystem("fdatasync failed", path_, errno);
   size_ = 0;
   durable_ = appended_;
+  work_.notify_all();  // Waiting callbacks are satisfied: the data is in the snapshot.
 }
 
 std::uint64_t RecordLog::size_bytes() const {

@@ -58,9 +58,8 @@ double KullbackLeibler(const BowVector& a, const BowVector& b) {
 double Score(const BowVector& a, const BowVector& b, ScoringType type) {
   switch (type) {
     case ScoringType::kL1: {
-      const double sum = SumOverCommonWords(a, b, [](double v, double w) {
-        return std::fabs(v - w) - std::fabs(v) - std::fabs(w);
-      });
+      const double sum = SumOverCommonWords(
+          a, b, [](double v, double w) { return std::fabs(v - w) - std::fabs(v) - std::fabs(w); });
       return -sum / 2.0;
     }
     case ScoringType::kL2: {
@@ -68,12 +67,12 @@ double Score(const BowVector& a, const BowVector& b, ScoringType type) {
       return dot >= 1 ? 1.0 : 1.0 - std::sqrt(1.0 - dot);
     }
     case ScoringType::kChiSquare: {
-      const double sum = SumOverCommonWords(a, b, [](double v, double w) {
-        return v + w != 0.0 ? v * w / (v + w) : 0.0;
-      });
+      const double sum = SumOverCommonWords(
+          a, b, [](double v, double w) { return v + w != 0.0 ? v * w / (v + w) : 0.0; });
       return 2.0 * sum;
     }
-    case ScoringType::kKL: return KullbackLeibler(a, b);
+    case ScoringType::kKL:
+      return KullbackLeibler(a, b);
     case ScoringType::kBhattacharyya:
       return SumOverCommonWords(a, b, [](double v, double w) { return std::sqrt(v * w); });
     case ScoringType::kDotProduct:

@@ -7,7 +7,8 @@ namespace hbrb {
 
 bool CpuSupports(SimdLevel level) {
   switch (level) {
-    case SimdLevel::kScalar: return true;
+    case SimdLevel::kScalar:
+      return true;
     case SimdLevel::kAvx2:
       return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("popcnt") &&
              __builtin_cpu_supports("bmi2");
@@ -15,7 +16,8 @@ bool CpuSupports(SimdLevel level) {
       return CpuSupports(SimdLevel::kAvx2) && __builtin_cpu_supports("avx512f") &&
              __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw") &&
              __builtin_cpu_supports("avx512vpopcntdq");
-    case SimdLevel::kBest: return true;
+    case SimdLevel::kBest:
+      return true;
   }
   return false;
 }
@@ -51,10 +53,14 @@ SimdLevel ResolveSimdLevel(SimdLevel level) {
 
 const char* SimdLevelName(SimdLevel level) {
   switch (level) {
-    case SimdLevel::kScalar: return "scalar";
-    case SimdLevel::kAvx2: return "avx2";
-    case SimdLevel::kAvx512: return "avx512";
-    case SimdLevel::kBest: return "best";
+    case SimdLevel::kScalar:
+      return "scalar";
+    case SimdLevel::kAvx2:
+      return "avx2";
+    case SimdLevel::kAvx512:
+      return "avx512";
+    case SimdLevel::kBest:
+      return "best";
   }
   return "unknown";
 }

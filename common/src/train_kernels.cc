@@ -107,9 +107,8 @@ inline int ArgMin(const float* values, int lanes, float* best) {
 
 // Folds the kLanes distances of centroid group g (sums without the bias) into
 // the running best over all groups; ties keep the earlier centroid.
-__attribute__((always_inline)) inline void FoldGroup(Lanes16 sums, const float* bias, int g,
-                                                     int k, float* best_distance,
-                                                     int* best_label) {
+__attribute__((always_inline)) inline void FoldGroup(Lanes16 sums, const float* bias, int g, int k,
+                                                     float* best_distance, int* best_label) {
   Lanes16 group_bias;
   std::memcpy(&group_bias, bias + g * kLanes, sizeof(group_bias));
   const Lanes16 distance = sums + group_bias;

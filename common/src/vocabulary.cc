@@ -62,8 +62,7 @@ std::uint64_t AlignUp(std::uint64_t value) { return (value + 63) / 64 * 64; }
 
 // Section offsets follow from the counts alone, so a reader recomputes them
 // and accepts nothing else.
-NativeHeader LayoutFor(std::uint32_t num_blocks, std::uint32_t num_slots,
-                       std::uint32_t num_words) {
+NativeHeader LayoutFor(std::uint32_t num_blocks, std::uint32_t num_slots, std::uint32_t num_words) {
   NativeHeader h{};
   h.magic = kNativeMagic;
   h.version = kNativeVersion;
@@ -113,11 +112,15 @@ class Vocabulary::Impl {
 void Vocabulary::Impl::Validate(const std::string& source) const {
   const NativeHeader& h = header;
   if (h.k < 0 || h.k > 65535) Corrupt(source, "field k: " + std::to_string(h.k) + " out of range");
-  if (h.L < 1 || h.L > 64) Corrupt(source, "field L: " + std::to_string(h.L) + " out of range 1..64");
-  if (h.scoring < 0 || h.scoring > 5) Corrupt(source, "field scoring: " + std::to_string(h.scoring) + " out of range 0..5");
-  if (h.weighting < 0 || h.weighting > 3) Corrupt(source, "field weighting: " + std::to_string(h.weighting) + " out of range 0..3");
+  if (h.L < 1 || h.L > 64)
+    Corrupt(source, "field L: " + std::to_string(h.L) + " out of range 1..64");
+  if (h.scoring < 0 || h.scoring > 5)
+    Corrupt(source, "field scoring: " + std::to_string(h.scoring) + " out of range 0..5");
+  if (h.weighting < 0 || h.weighting > 3)
+    Corrupt(source, "field weighting: " + std::to_string(h.weighting) + " out of range 0..3");
   if (h.num_blocks < 1) Corrupt(source, "field num_blocks: the tree has no root");
-  if (h.num_slots < h.num_blocks || h.num_slots >= kLeafBit) Corrupt(source, "field num_slots out of range");
+  if (h.num_slots < h.num_blocks || h.num_slots >= kLeafBit)
+    Corrupt(source, "field num_slots out of range");
   if (h.num_words == 0 || h.num_words != h.num_slots - (h.num_blocks - 1)) {
     Corrupt(source, "field num_words: " + std::to_string(h.num_words) +
                         " does not equal the number of leaves");
@@ -259,8 +262,10 @@ void AssignWordIdsInFileOrder(TreeSpec* spec) {
 
 std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
                                                        const std::string& source) {
-  if (spec.k < 0 || spec.k > 65535) Corrupt(source, "k = " + std::to_string(spec.k) + " out of range");
-  if (spec.L < 1 || spec.L > 64) Corrupt(source, "L = " + std::to_string(spec.L) + " out of range 1..64");
+  if (spec.k < 0 || spec.k > 65535)
+    Corrupt(source, "k = " + std::to_string(spec.k) + " out of range");
+  if (spec.L < 1 || spec.L > 64)
+    Corrupt(source, "L = " + std::to_string(spec.L) + " out of range 1..64");
   if (static_cast<int>(spec.scoring) < 0 || static_cast<int>(spec.scoring) > 5) {
     Corrupt(source, "scoring type out of range 0..5");
   }
@@ -279,7 +284,8 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
     if (node.id == 0 || node.id > n) {
       Corrupt(source, "node " + std::to_string(node.id) + ": ids must be 1.." + std::to_string(n));
     }
-    if (index_of[node.id] != kNoSlot) Corrupt(source, "node " + std::to_string(node.id) + ": duplicate id");
+    if (index_of[node.id] != kNoSlot)
+      Corrupt(source, "node " + std::to_string(node.id) + ": duplicate id");
     index_of[node.id] = static_cast<std::uint32_t>(i);
     if (node.is_leaf) ++num_leaves;
   }
@@ -287,7 +293,8 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
   std::vector<std::uint32_t> child_begin(n + 2, 0);
   for (const NodeRecord& node : spec.nodes) {
     if (node.parent > n) {
-      Corrupt(source, "node " + std::to_string(node.id) + ": parent " + std::to_string(node.parent) + " does not exist");
+      Corrupt(source, "node " + std::to_string(node.id) + ": parent " +
+                          std::to_string(node.parent) + " does not exist");
     }
     ++child_begin[node.parent + 1];
   }
@@ -295,18 +302,21 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
   std::vector<std::uint32_t> children(n);
   {
     std::vector<std::uint32_t> fill(child_begin.begin(), child_begin.end() - 1);
-    for (std::size_t i = 0; i < n; ++i) children[fill[spec.nodes[i].parent]++] = static_cast<std::uint32_t>(i);
+    for (std::size_t i = 0; i < n; ++i)
+      children[fill[spec.nodes[i].parent]++] = static_cast<std::uint32_t>(i);
   }
   for (const NodeRecord& node : spec.nodes) {
     const bool has_children = child_begin[node.id + 1] > child_begin[node.id];
-    if (node.is_leaf && has_children) Corrupt(source, "node " + std::to_string(node.id) + ": a leaf with children");
+    if (node.is_leaf && has_children)
+      Corrupt(source, "node " + std::to_string(node.id) + ": a leaf with children");
     if (!node.is_leaf && !has_children) {
       Corrupt(source, "node " + std::to_string(node.id) + ": an internal node without children");
     }
     if (node.is_leaf) {
       if (node.word >= num_leaves) {
-        Corrupt(source, "node " + std::to_string(node.id) + ": word id " + std::to_string(node.word) +
-                            " out of range 0.." + std::to_string(num_leaves - 1));
+        Corrupt(source, "node " + std::to_string(node.id) + ": word id " +
+                            std::to_string(node.word) + " out of range 0.." +
+                            std::to_string(num_leaves - 1));
       }
       if (!std::isfinite(node.weight) || node.weight < 0) {
         Corrupt(source, "node " + std::to_string(node.id) + ": weight is negative or not finite");
@@ -350,7 +360,8 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
       block.depth = 0;
     }
     if (block.depth >= static_cast<std::uint32_t>(spec.L)) {
-      Corrupt(source, "node " + std::to_string(owner) + ": the tree is deeper than L = " + std::to_string(spec.L));
+      Corrupt(source, "node " + std::to_string(owner) +
+                          ": the tree is deeper than L = " + std::to_string(spec.L));
     }
     for (std::uint32_t c = child_begin[owner]; c < child_begin[owner + 1]; ++c) {
       const NodeRecord& child = spec.nodes[children[c]];
@@ -360,7 +371,8 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
       node_ids[slot] = child.id;
       if (child.is_leaf) {
         if (word_seen[child.word]) {
-          Corrupt(source, "node " + std::to_string(child.id) + ": word id " + std::to_string(child.word) + " repeated");
+          Corrupt(source, "node " + std::to_string(child.id) + ": word id " +
+                              std::to_string(child.word) + " repeated");
         }
         word_seen[child.word] = 1;
         refs[slot] = kLeafBit | child.word;
@@ -379,7 +391,9 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
     std::vector<std::uint8_t> placed(n + 1, 0);
     for (std::uint32_t s = 0; s < next_slot; ++s) placed[node_ids[s]] = 1;
     for (const NodeRecord& node : spec.nodes) {
-      if (!placed[node.id]) Corrupt(source, "node " + std::to_string(node.id) + ": not reachable from the root (cycle)");
+      if (!placed[node.id])
+        Corrupt(source,
+                "node " + std::to_string(node.id) + ": not reachable from the root (cycle)");
     }
   }
   layout.payload_crc = kernels::Crc32c(base + kHeaderSize, layout.file_size - kHeaderSize);
@@ -397,11 +411,12 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromNativeImage(AlignedBuffer file
   }
   NativeHeader h;
   std::memcpy(&h, file.data(), sizeof(h));
-  if (h.magic != kNativeMagic) Corrupt(source, "offset 0: not an hbrb native vocabulary (bad magic)");
+  if (h.magic != kNativeMagic)
+    Corrupt(source, "offset 0: not an hbrb native vocabulary (bad magic)");
   if (h.version != kNativeVersion) {
-    throw Error(ErrorCode::kUnsupported, source + ": offset 8: native format version " +
-                                             std::to_string(h.version) + " is not supported (expected " +
-                                             std::to_string(kNativeVersion) + ")");
+    throw Error(ErrorCode::kUnsupported,
+                source + ": offset 8: native format version " + std::to_string(h.version) +
+                    " is not supported (expected " + std::to_string(kNativeVersion) + ")");
   }
   if (h.header_crc != kernels::Crc32c(&h, offsetof(NativeHeader, header_crc))) {
     Corrupt(source, "offset 100: header checksum mismatch");
@@ -416,7 +431,8 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromNativeImage(AlignedBuffer file
   if (file.size() != h.file_size) {
     Corrupt(source, "offset " + std::to_string(std::min<std::uint64_t>(file.size(), h.file_size)) +
                         ": file is " + std::to_string(file.size()) + " bytes, header says " +
-                        std::to_string(h.file_size) + (file.size() < h.file_size ? " (truncated)" : ""));
+                        std::to_string(h.file_size) +
+                        (file.size() < h.file_size ? " (truncated)" : ""));
   }
   const std::uint32_t crc = kernels::Crc32c(file.data() + kHeaderSize, file.size() - kHeaderSize);
   if (crc != h.payload_crc) Corrupt(source, "offset 128: payload checksum mismatch");
@@ -481,7 +497,8 @@ void Vocabulary::Quantize(const std::uint8_t* descriptors, std::size_t n, WordId
         const Block& next = v.blocks[block_of[pending[p]]];
         const std::uint8_t* first = v.descriptors + std::size_t{next.first_slot} * kDescriptorBytes;
         const std::size_t bytes = std::size_t{next.num_children} * kDescriptorBytes;
-        for (std::size_t offset = 0; offset < bytes; offset += 64) __builtin_prefetch(first + offset);
+        for (std::size_t offset = 0; offset < bytes; offset += 64)
+          __builtin_prefetch(first + offset);
         __builtin_prefetch(v.refs + next.first_slot);
       }
     }

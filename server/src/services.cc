@@ -74,6 +74,41 @@ grpc::ServerUnaryReactor* Unary(const ServiceContext& env, grpc::CallbackServerC
   return reactor;
 }
 
+// A unary handler whose answer may come later: `body` gets the function that
+// finishes the call and must call it exactly once, now or from another
+// thread, unless it throws (the call then finishes with the error). Writes
+// answer once their record is durable without holding a gRPC thread.
+using Finisher = std::function<void(const grpc::Status&)>;
+grpc::ServerUnaryReactor* DeferredUnary(const ServiceContext& env,
+                                        grpc::CallbackServerContext* context, const char* method,
+                                        Role role, const std::function<void(Finisher)>& body) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  auto record = std::make_shared<CallRecord>(env.stats, method, context);
+  auto finish = [reactor, record](const grpc::Status& status) {
+    record->Done(status);
+    reactor->Finish(status);
+  };
+  grpc::Status status = env.authorizer->Check(*context, role);
+  if (!status.ok()) {
+    finish(status);
+    return reactor;
+  }
+  bool started = false;
+  status = Guarded([&] {
+    body(finish);
+    started = true;
+    return grpc::Status::OK;
+  });
+  if (!started) finish(status);
+  return reactor;
+}
+
+// The status of a deferred commit.
+grpc::Status CommitStatus(std::exception_ptr failure) {
+  if (!failure) return grpc::Status::OK;
+  return Guarded([&]() -> grpc::Status { std::rethrow_exception(failure); });
+}
+
 bool DeadlinePassed(const grpc::CallbackServerContext* context) {
   return context->deadline() < std::chrono::system_clock::now() || context->IsCancelled();
 }
@@ -363,21 +398,27 @@ class DatabaseServiceImpl final : public v1::PlaceDatabaseService::CallbackServi
   grpc::ServerUnaryReactor* AddEntry(grpc::CallbackServerContext* context,
                                      const v1::AddEntryRequest* request,
                                      v1::AddEntryResponse* response) override {
-    return Unary(env_, context, "AddEntry", Role::kWrite, [&] {
+    return DeferredUnary(env_, context, "AddEntry", Role::kWrite, [&](Finisher finish) {
       UsableDatabase target = OpenUsable(env_, request->database());
       BowVector bow = RequestVector(*request, *target.served->vocabulary);
       EntryMetadata metadata{request->timestamp(), request->metadata()};
-      response->set_entry_id(target.database->Add(std::move(bow), std::move(metadata)));
-      return grpc::Status::OK;
+      // The callback must not own the database: it may run on the log's thread.
+      target.database->AddDeferred(std::move(bow), std::move(metadata), {},
+                                   [response, finish](EntryId id, std::exception_ptr failure) {
+                                     if (!failure) response->set_entry_id(id);
+                                     finish(CommitStatus(failure));
+                                   });
     });
   }
 
   grpc::ServerUnaryReactor* EraseEntry(grpc::CallbackServerContext* context,
                                        const v1::EraseEntryRequest* request,
                                        v1::EraseEntryResponse*) override {
-    return Unary(env_, context, "EraseEntry", Role::kWrite, [&] {
-      env_.databases->Get(request->database())->Erase(request->entry_id());
-      return grpc::Status::OK;
+    return DeferredUnary(env_, context, "EraseEntry", Role::kWrite, [&](Finisher finish) {
+      env_.databases->Get(request->database())
+          ->EraseDeferred(request->entry_id(), [finish](EntryId, std::exception_ptr failure) {
+            finish(CommitStatus(failure));
+          });
     });
   }
 

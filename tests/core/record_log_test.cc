@@ -5,6 +5,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <filesystem>
 #include <fstream>
 #include <set>
@@ -21,7 +22,8 @@ std::vector<std::string> Replay(const std::string& path, RecoveryReport* report,
   std::vector<std::string> records;
   RecordLogOptions options;
   options.sync = sync;
-  RecordLog::Open(path, options, [&](std::string_view r) { records.emplace_back(r); }, report);
+  RecordLog::Open(
+      path, options, [&](std::string_view r) { records.emplace_back(r); }, report);
   return records;
 }
 
@@ -32,7 +34,8 @@ TEST(RecordLogTest, RecordsSurviveReopening) {
   const std::string path = (dir.path() / "log").string();
   {
     RecoveryReport report;
-    auto log = RecordLog::Open(path, {}, [](std::string_view) { FAIL(); }, &report);
+    auto log = RecordLog::Open(
+        path, {}, [](std::string_view) { FAIL(); }, &report);
     EXPECT_EQ(report.records, 0u);
     for (int i = 0; i < 50; ++i) log->AppendDurable(Payload(i));
     log->Append("");  // An empty record is a record too.
@@ -51,7 +54,8 @@ TEST(RecordLogTest, TornTailAtEveryOffsetIsDroppedAndReported) {
   testing::TempDir dir;
   const std::string path = (dir.path() / "log").string();
   {
-    auto log = RecordLog::Open(path, {}, [](std::string_view) {}, nullptr);
+    auto log = RecordLog::Open(
+        path, {}, [](std::string_view) {}, nullptr);
     for (int i = 0; i < 5; ++i) log->AppendDurable(Payload(i));
   }
   const auto full_size = std::filesystem::file_size(path);
@@ -59,7 +63,8 @@ TEST(RecordLogTest, TornTailAtEveryOffsetIsDroppedAndReported) {
   std::ifstream(path, std::ios::binary).read(full.data(), static_cast<std::streamsize>(full_size));
   const std::size_t last_record = full_size - 8 - Payload(4).size();
   for (std::size_t cut = last_record + 1; cut < full_size; ++cut) {
-    std::ofstream(path, std::ios::binary | std::ios::trunc).write(full.data(), static_cast<std::streamsize>(cut));
+    std::ofstream(path, std::ios::binary | std::ios::trunc)
+        .write(full.data(), static_cast<std::streamsize>(cut));
     RecoveryReport report;
     const std::vector<std::string> records = Replay(path, &report);
     ASSERT_EQ(records.size(), 4u) << "cut at " << cut;
@@ -76,7 +81,8 @@ TEST(RecordLogTest, TornTailAtEveryOffsetIsDroppedAndReported) {
   }
   // The log accepts appends after recovery, and they survive.
   {
-    auto log = RecordLog::Open(path, {}, [](std::string_view) {}, nullptr);
+    auto log = RecordLog::Open(
+        path, {}, [](std::string_view) {}, nullptr);
     log->AppendDurable("after recovery");
   }
   RecoveryReport report;
@@ -89,7 +95,8 @@ TEST(RecordLogTest, FlippedBitEndsTheLogAtThatRecord) {
   testing::TempDir dir;
   const std::string path = (dir.path() / "log").string();
   {
-    auto log = RecordLog::Open(path, {}, [](std::string_view) {}, nullptr);
+    auto log = RecordLog::Open(
+        path, {}, [](std::string_view) {}, nullptr);
     for (int i = 0; i < 10; ++i) log->AppendDurable(Payload(i));
   }
   std::size_t offset = 0;
@@ -114,7 +121,8 @@ TEST(RecordLogTest, ConcurrentGroupCommitKeepsEveryRecordOnce) {
   testing::TempDir dir;
   const std::string path = (dir.path() / "log").string();
   {
-    auto log = RecordLog::Open(path, {}, [](std::string_view) {}, nullptr);
+    auto log = RecordLog::Open(
+        path, {}, [](std::string_view) {}, nullptr);
     std::vector<std::thread> threads;
     for (int t = 0; t < 8; ++t) {
       threads.emplace_back([&, t] {
@@ -142,7 +150,8 @@ TEST(RecordLogTest, AcknowledgedRecordsSurviveSigkill) {
     if (child == 0) {
       ::close(pipe_fds[0]);
       std::size_t existing = 0;
-      auto log = RecordLog::Open(path, {}, [&](std::string_view) { ++existing; }, nullptr);
+      auto log = RecordLog::Open(
+          path, {}, [&](std::string_view) { ++existing; }, nullptr);
       for (int i = 0;; ++i) {
         const std::string payload = std::to_string(round) + ":" + std::to_string(i);
         log->AppendDurable(payload);
@@ -174,7 +183,8 @@ TEST(RecordLogTest, OversizedRecordAndUnwritablePathAreClearErrors) {
   testing::TempDir dir;
   RecordLogOptions options;
   options.max_record_bytes = 16;
-  auto log = RecordLog::Open((dir.path() / "log").string(), options, [](std::string_view) {}, nullptr);
+  auto log =
+      RecordLog::Open((dir.path() / "log").string(), options, [](std::string_view) {}, nullptr);
   try {
     log->Append(std::string(17, 'a'));
     FAIL();
@@ -184,7 +194,8 @@ TEST(RecordLogTest, OversizedRecordAndUnwritablePathAreClearErrors) {
   log->AppendDurable("fits");
   const std::string missing = (dir.path() / "no" / "such" / "log").string();
   try {
-    RecordLog::Open(missing, {}, [](std::string_view) {}, nullptr);
+    RecordLog::Open(
+        missing, {}, [](std::string_view) {}, nullptr);
     FAIL();
   } catch (const Error& e) {
     EXPECT_EQ(e.code(), ErrorCode::kIo);
@@ -196,7 +207,8 @@ TEST(RecordLogTest, ResetEmptiesTheLog) {
   testing::TempDir dir;
   const std::string path = (dir.path() / "log").string();
   {
-    auto log = RecordLog::Open(path, {}, [](std::string_view) {}, nullptr);
+    auto log = RecordLog::Open(
+        path, {}, [](std::string_view) {}, nullptr);
     log->AppendDurable("a");
     log->Reset();
     EXPECT_EQ(log->size_bytes(), 0u);
@@ -204,6 +216,49 @@ TEST(RecordLogTest, ResetEmptiesTheLog) {
   }
   RecoveryReport report;
   EXPECT_EQ(Replay(path, &report), std::vector<std::string>{"b"});
+}
+
+}  // namespace
+}  // namespace hbrb
+
+namespace hbrb {
+namespace {
+
+TEST(RecordLogTest, WhenDurableCallsBackForEveryRecordWithoutBlocking) {
+  testing::TempDir dir;
+  const std::string path = (dir.path() / "log").string();
+  std::atomic<int> durable{0};
+  std::atomic<int> failed{0};
+  {
+    RecordLogOptions options;
+    options.sync = SyncPolicy::kGroupCommit;
+    auto log = RecordLog::Open(
+        path, options, [](std::string_view) {}, nullptr);
+    std::vector<std::thread> writers;
+    for (int t = 0; t < 4; ++t) {
+      writers.emplace_back([&, t] {
+        for (int i = 0; i < 100; ++i) {
+          const std::uint64_t sequence = log->Append(Payload(t * 100 + i));
+          log->WhenDurable(sequence, [&](std::exception_ptr failure) {
+            (failure ? failed : durable).fetch_add(1);
+          });
+        }
+      });
+    }
+    for (auto& writer : writers) writer.join();
+    // Destroying the log delivers what is still waiting.
+  }
+  EXPECT_EQ(durable.load(), 400);
+  EXPECT_EQ(failed.load(), 0);
+  RecoveryReport report;
+  EXPECT_EQ(Replay(path, &report).size(), 400u);
+  // Already durable: at once, on the caller's thread.
+  auto log = RecordLog::Open(
+      path, {}, [](std::string_view) {}, nullptr);
+  const std::uint64_t sequence = log->AppendDurable("one more");
+  bool called = false;
+  log->WhenDurable(sequence, [&](std::exception_ptr failure) { called = !failure; });
+  EXPECT_TRUE(called);
 }
 
 }  // namespace

@@ -286,3 +286,47 @@ TEST_F(DurableDatabaseTest, ConcurrentWritersUnderGroupCommitAreAllDurable) {
 
 }  // namespace
 }  // namespace hbrb
+
+namespace hbrb {
+namespace {
+
+TEST(DurableDatabaseDeferred, CommitCallbacksComeOnceDurableAndTheWritesStay) {
+  testing::TempDir dir;
+  std::atomic<int> committed{0};
+  std::atomic<int> failed{0};
+  std::vector<std::uint8_t> before;
+  {
+    auto durable = DurableDatabase::Create(dir.path().string(), "map", 99, ScoringType::kL1);
+    auto database = durable->database();
+    std::vector<std::thread> writers;
+    for (std::uint32_t t = 0; t < 4; ++t) {
+      writers.emplace_back([&, t] {
+        for (std::uint32_t i = 0; i < 50; ++i) {
+          database->AddDeferred(Vector(t * 100 + i), {}, {},
+                                [&](EntryId, std::exception_ptr failure) {
+                                  (failure ? failed : committed).fetch_add(1);
+                                });
+        }
+      });
+    }
+    for (auto& writer : writers) writer.join();
+    database->EraseDeferred(3, [&](EntryId id, std::exception_ptr failure) {
+      EXPECT_EQ(id, 3u);
+      (failure ? failed : committed).fetch_add(1);
+    });
+    EXPECT_THROW(database->EraseDeferred(3,
+                                         [](EntryId, std::exception_ptr) {
+                                           ADD_FAILURE() << "a refused erase was reported";
+                                         }),
+                 Error);
+    before = database->Serialize();
+  }
+  EXPECT_EQ(committed.load(), 201);
+  EXPECT_EQ(failed.load(), 0);
+  auto reopened = DurableDatabase::Open(dir.path().string(), "map");
+  EXPECT_EQ(reopened->database()->Serialize(), before);
+  EXPECT_EQ(reopened->database()->size(), 199u);
+}
+
+}  // namespace
+}  // namespace hbrb
