@@ -126,6 +126,25 @@ BENCHMARK(BM_Transform1000)->UseRealTime()->Threads(1);
 BENCHMARK(BM_Transform1000)->UseRealTime()->Threads(4);
 BENCHMARK(BM_Transform1000)->UseRealTime()->Threads(8);
 
+// Times one Query RPC per iteration, cycling through `queries`, and reports
+// the latency percentiles.
+void TimeQueries(benchmark::State& state, client::Client& client, const std::string& database,
+                 const std::vector<BowVector>& queries) {
+  std::vector<double> micros;
+  std::size_t next = 0;
+  for (auto _ : state) {
+    const BowVector& query = queries[next++ % queries.size()];
+    const auto start = Clock::now();
+    auto hits = client.Query(database, query);
+    micros.push_back(std::chrono::duration<double, std::micro>(Clock::now() - start).count());
+    benchmark::DoNotOptimize(hits);
+  }
+  Latencies latencies;
+  latencies.Add(micros);
+  latencies.Report(state);
+  state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations()));
+}
+
 void BM_Query10k(benchmark::State& state) {
   Fixture& fixture = Shared();
   client::Client client(fixture.Options());
@@ -136,18 +155,7 @@ void BM_Query10k(benchmark::State& state) {
       client.AddEntry("bench", fixture.vectors[i % fixture.vectors.size()]);
     }
   });
-  std::vector<double> micros;
-  std::size_t next = 0;
-  for (auto _ : state) {
-    const auto start = Clock::now();
-    auto hits = client.Query("bench", fixture.vectors[next++ % fixture.vectors.size()]);
-    micros.push_back(std::chrono::duration<double, std::micro>(Clock::now() - start).count());
-    benchmark::DoNotOptimize(hits);
-  }
-  Latencies latencies;
-  latencies.Add(micros);
-  latencies.Report(state);
-  state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations()));
+  TimeQueries(state, client, "bench", fixture.vectors);
 }
 BENCHMARK(BM_Query10k)->UseRealTime()->Unit(benchmark::kMillisecond);
 
@@ -365,19 +373,7 @@ void BM_QueryLargeDatabase(benchmark::State& state) {
   options.server = RealQueryServer().address;
   client::Client client(options);
   client.Query(database.name, real.query_vectors[0]);  // Connect outside the timing.
-  std::vector<double> micros;
-  std::size_t next = 0;
-  for (auto _ : state) {
-    const BowVector& query = real.query_vectors[next++ % real.query_vectors.size()];
-    const auto start = Clock::now();
-    auto hits = client.Query(database.name, query);
-    micros.push_back(std::chrono::duration<double, std::micro>(Clock::now() - start).count());
-    benchmark::DoNotOptimize(hits);
-  }
-  Latencies latencies;
-  latencies.Add(micros);
-  latencies.Report(state);
-  state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations()));
+  TimeQueries(state, client, database.name, real.query_vectors);
   double query_words = 0;
   for (const BowVector& query : real.query_vectors) query_words += query.size();
   state.counters["entries"] = static_cast<double>(state.range(0));
