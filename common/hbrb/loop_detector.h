@@ -7,6 +7,8 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <exception>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -202,6 +204,14 @@ class LoopDetector {
   // descriptors are not whole, or keypoints do not match them while the
   // geometric check is on.
   LoopResult Detect(const Frame& frame, bool add = true);
+  // Gets the answer and, when the frame was added, the failure that kept it
+  // from being durable (nullptr once it is).
+  using DetectCallback = std::function<void(const LoopResult& result, std::exception_ptr failure)>;
+  // Detect that does not wait for the added frame to be durable (see
+  // Database::AddDeferred): `done` runs at once without `add`, else once the
+  // frame is durable, on this thread or the database listener's. Throws as
+  // Detect (then `done` is never called).
+  void DetectDeferred(const Frame& frame, bool add, DetectCallback done);
 
   // Keeps the geometry of an entry already in the database (e.g. one added
   // without it), in memory, in place of any it has. Throws Error (kNotFound)
@@ -223,6 +233,11 @@ class LoopDetector {
     std::optional<double> timestamp;
   };
 
+  // Adds the frame's entry (given the answer so far) and returns its id; empty:
+  // query only.
+  using AddFn = std::function<EntryId(BowVector bow, EntryMetadata metadata, std::string geometry,
+                                      const LoopResult& so_far)>;
+  LoopResult DetectWith(const Frame& frame, const AddFn& add_frame);
   IndexedFrame Index(const Frame& frame, BowVector* bow) const;
   // The geometry of entry `id`: attached, else decoded from the database into
   // `scratch`; nullptr when there is none usable.

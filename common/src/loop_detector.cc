@@ -378,6 +378,33 @@ const LoopDetector::StoredFrame* LoopDetector::FindGeometryLocked(EntryId id,
 }
 
 LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
+  return DetectWith(frame, add ? AddFn([this](BowVector bow, EntryMetadata metadata,
+                                              std::string geometry, const LoopResult&) {
+                      return database_->Add(std::move(bow), std::move(metadata),
+                                            std::move(geometry));
+                    })
+                               : AddFn());
+}
+
+void LoopDetector::DetectDeferred(const Frame& frame, bool add, DetectCallback done) {
+  if (!add) {
+    done(DetectWith(frame, AddFn()), nullptr);
+    return;
+  }
+  DetectWith(frame, [this, &done](BowVector bow, EntryMetadata metadata, std::string geometry,
+                                  const LoopResult& so_far) {
+    return database_->AddDeferred(
+        std::move(bow), std::move(metadata), std::move(geometry),
+        [result = so_far, done = std::move(done)](EntryId id, std::exception_ptr failure) mutable {
+          result.query_id = id;
+          result.added = true;
+          done(result, failure);
+        });
+  });
+}
+
+LoopResult LoopDetector::DetectWith(const Frame& frame, const AddFn& add_frame) {
+  const bool add = static_cast<bool>(add_frame);
   ValidateFrame(frame, options_.verify_geometry);
   BowVector bow;
   IndexedFrame indexed = Index(frame, &bow);
@@ -393,8 +420,9 @@ LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
     if (add) {
       EntryMetadata metadata;
       metadata.timestamp = frame.timestamp.value_or(0);
-      result.query_id = database_->Add(bow, std::move(metadata),
-                                       frame.keypoints.empty() ? "" : EncodeFrameGeometry(frame));
+      result.query_id =
+          add_frame(bow, std::move(metadata),
+                    frame.keypoints.empty() ? "" : EncodeFrameGeometry(frame), result);
       result.added = true;
     }
     return result;

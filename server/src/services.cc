@@ -447,7 +447,7 @@ class DatabaseServiceImpl final : public v1::PlaceDatabaseService::CallbackServi
                                        const v1::DetectLoopRequest* request,
                                        v1::DetectLoopResponse* response) override {
     const Role role = request->query_only() ? Role::kRead : Role::kWrite;
-    return Unary(env_, context, "DetectLoop", role, [&] {
+    return DeferredUnary(env_, context, "DetectLoop", role, [&](Finisher finish) {
       UsableDatabase target = OpenUsable(env_, request->database());
       if (target.served->vocabulary->scoring() == ScoringType::kKL) {
         throw Error(ErrorCode::kFailedPrecondition,
@@ -458,8 +458,13 @@ class DatabaseServiceImpl final : public v1::PlaceDatabaseService::CallbackServi
       const std::shared_ptr<LoopDetector> detector =
           loop_detectors_.Get(request->database(), target.database, target.served->vocabulary,
                               proto::FromProto(request->options()));
-      proto::ToProto(detector->Detect(frame, !request->query_only()), response);
-      return grpc::Status::OK;
+      // An added frame is answered once durable, without holding this thread.
+      detector->DetectDeferred(
+          frame, !request->query_only(),
+          [response, finish](const LoopResult& result, std::exception_ptr failure) {
+            if (!failure) proto::ToProto(result, response);
+            finish(CommitStatus(failure));
+          });
     });
   }
 

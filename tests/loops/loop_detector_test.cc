@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <future>
 #include <numeric>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -14,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "hbrb/durable_database.h"
 #include "hbrb/error.h"
 #include "hbrb/loop_eval.h"
 #include "loops_test_util.h"
@@ -353,6 +355,46 @@ TEST_F(RealData, SequenceFindsVerifiedLoopsOnlyAfterTheRevisitStarts) {
   }
   EXPECT_EQ(detector.attached_frames(), 0u);
   EXPECT_EQ(detector.database()->size(), frames.size());
+}
+
+TEST_F(RealData, DeferredDetectionAnswersAsDetectOnceTheFrameIsDurable) {
+  const std::vector<Frame>& frames = testing::RtabmapFrames();
+  ASSERT_GE(frames.size(), 60u);
+  testing::TempDir dir;
+  auto durable = DurableDatabase::Create(dir.path().string(), "walk", vocabulary_->checksum(),
+                                         vocabulary_->scoring());
+  LoopDetector deferred(vocabulary_, {}, durable->database());
+  LoopDetector plain(vocabulary_);
+  std::size_t loops = 0;
+  for (std::size_t i = 0; i < 60; ++i) {
+    const LoopResult expected = plain.Detect(frames[i], true);
+    std::promise<LoopResult> answered;
+    deferred.DetectDeferred(frames[i], true,
+                            [&](const LoopResult& result, std::exception_ptr failure) {
+                              EXPECT_FALSE(failure);
+                              answered.set_value(result);
+                            });
+    const LoopResult result = answered.get_future().get();
+    EXPECT_EQ(result.status, expected.status) << i;
+    EXPECT_EQ(result.query_id, expected.query_id) << i;
+    EXPECT_TRUE(result.added);
+    EXPECT_EQ(result.match, expected.match) << i;
+    EXPECT_EQ(result.score, expected.score) << i;
+    EXPECT_EQ(result.inliers, expected.inliers) << i;
+    if (result.detected()) ++loops;
+  }
+  EXPECT_GE(loops, 1u);
+  // Query only: answered at once, nothing added.
+  bool answered_at_once = false;
+  deferred.DetectDeferred(frames[60], false, [&](const LoopResult& result, std::exception_ptr) {
+    answered_at_once = !result.added;
+  });
+  EXPECT_TRUE(answered_at_once);
+  durable.reset();
+  const std::vector<std::uint8_t> state = deferred.database()->Serialize();
+  auto reopened = DurableDatabase::Open(dir.path().string(), "walk");
+  EXPECT_EQ(reopened->database()->next_id(), 60u);
+  EXPECT_EQ(reopened->database()->Serialize(), state);
 }
 
 TEST_F(RealData, QueryWithoutAddLeavesTheDatabaseAlone) {
