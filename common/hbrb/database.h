@@ -149,6 +149,9 @@ class Database {
   std::uint64_t ApplyAdd(BowVector bow, EntryMetadata metadata, std::string geometry, EntryId* id,
                          MutationListener** listener);
   std::uint64_t ApplyErase(EntryId id, MutationListener** listener);
+  // Hands a deferred mutation's ticket to the listener (or reports it at once).
+  static void CommitLater(MutationListener* listener, std::uint64_t ticket, EntryId id,
+                          CommitCallback committed);
   void InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata, std::string geometry);
   void EraseLocked(std::map<EntryId, Entry>::iterator entry);
   std::vector<std::uint8_t> SerializeLocked() const;

@@ -179,30 +179,30 @@ void Database::Erase(EntryId id) {
   if (listener != nullptr) listener->Commit(ticket);
 }
 
+void Database::CommitLater(MutationListener* listener, std::uint64_t ticket, EntryId id,
+                           CommitCallback committed) {
+  if (listener == nullptr) {
+    committed(id, nullptr);
+    return;
+  }
+  listener->CommitDeferred(ticket, [id, committed = std::move(committed)](
+                                       std::exception_ptr failure) { committed(id, failure); });
+}
+
 EntryId Database::AddDeferred(BowVector bow, EntryMetadata metadata, std::string geometry,
                               CommitCallback committed) {
   EntryId id = 0;
   MutationListener* listener = nullptr;
   const std::uint64_t ticket =
       ApplyAdd(std::move(bow), std::move(metadata), std::move(geometry), &id, &listener);
-  if (listener == nullptr) {
-    committed(id, nullptr);
-  } else {
-    listener->CommitDeferred(ticket, [id, committed = std::move(committed)](
-                                         std::exception_ptr failure) { committed(id, failure); });
-  }
+  CommitLater(listener, ticket, id, std::move(committed));
   return id;
 }
 
 void Database::EraseDeferred(EntryId id, CommitCallback committed) {
   MutationListener* listener = nullptr;
   const std::uint64_t ticket = ApplyErase(id, &listener);
-  if (listener == nullptr) {
-    committed(id, nullptr);
-  } else {
-    listener->CommitDeferred(ticket, [id, committed = std::move(committed)](
-                                         std::exception_ptr failure) { committed(id, failure); });
-  }
+  CommitLater(listener, ticket, id, std::move(committed));
 }
 
 bool Database::RestoreAdd(EntryId id, BowVector bow, EntryMetadata metadata, std::string geometry) {
@@ -313,8 +313,7 @@ std::vector<DatabaseQueryResult> Database::Query(const BowVector& query,
                                                  const DatabaseQueryOptions& options) const {
   ValidateBow(query);
   std::shared_lock lock(mutex_);
-  std::vector<DatabaseQueryResult> results;
-  if (options.max_results == 0 || entries_.empty()) return results;
+  if (options.max_results == 0 || entries_.empty()) return {};
   const EntryId limit =
       options.max_id.has_value() ? std::min<EntryId>(*options.max_id, next_id_) : next_id_;
   std::vector<ListCursor<Posting>> lists;

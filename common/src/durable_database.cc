@@ -72,6 +72,13 @@ class RecordReader {
   const std::string& source_;
 };
 
+RecordLogOptions LogOptions(const DurabilityOptions& options) {
+  RecordLogOptions log_options;
+  log_options.sync = options.sync;
+  log_options.max_record_bytes = options.max_record_bytes;
+  return log_options;
+}
+
 }  // namespace
 
 std::string DurableDatabase::SnapshotPath(const std::string& dir, const std::string& name) {
@@ -104,13 +111,10 @@ std::shared_ptr<DurableDatabase> DurableDatabase::Create(const std::string& dir,
   }
   std::shared_ptr<DurableDatabase> durable(new DurableDatabase(dir, name, options));
   durable->database_ = std::make_unique<Database>(vocabulary_checksum, scoring);
-  RecordLogOptions log_options;
-  log_options.sync = options.sync;
-  log_options.max_record_bytes = options.max_record_bytes;
   // An orphan log (a drop interrupted after its snapshot went) is emptied
   // before the snapshot appears, so it can never be replayed into this one.
   durable->log_ = RecordLog::Open(
-      LogPath(dir, name), log_options, [](std::string_view) {}, nullptr);
+      LogPath(dir, name), LogOptions(options), [](std::string_view) {}, nullptr);
   durable->log_->Reset();
   const std::vector<std::uint8_t> bytes = durable->database_->Serialize();
   WriteFileAtomically(snapshot, bytes.data(), bytes.size());
@@ -167,10 +171,7 @@ std::shared_ptr<DurableDatabase> DurableDatabase::Open(const std::string& dir,
     }
     if (!applied) ++found.skipped_records;
   };
-  RecordLogOptions log_options;
-  log_options.sync = options.sync;
-  log_options.max_record_bytes = options.max_record_bytes;
-  durable->log_ = RecordLog::Open(log_path, log_options, replay, &found.log);
+  durable->log_ = RecordLog::Open(log_path, LogOptions(options), replay, &found.log);
   database.SetMutationListener(durable.get());
   if (recovery) *recovery = std::move(found);
   return durable;
