@@ -47,12 +47,7 @@ add_library(hbrb_warnings INTERFACE)
 target_compile_options(hbrb_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow
                        $<$<BOOL:${HBRB_WERROR}>:-Werror>)
 
-add_subdirectory(common)
-foreach(_dir proto server client)
-  if(EXISTS "${CMAKE_SOURCE_DIR}/${_dir}/CMakeLists.txt")
-    add_subdirectory(${_dir})
-  endif()
-endforeach()
+add_subdirectory(src)
 
 if(HBRB_BUILD_TESTS)
   enable_testing()

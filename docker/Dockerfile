@@ -23,7 +23,7 @@ RUN apt-get update -q \
       libopencv-features2d406 libopencv-calib3d406 \
  && rm -rf /var/lib/apt/lists/*
 RUN useradd --system --uid 10001 --home-dir /var/lib/hbrb --create-home hbrb
-COPY --from=build /build/server/hbrb_server /build/client/hbrb_client /usr/local/bin/
+COPY --from=build /build/bin/hbrb_server /build/bin/hbrb_client /usr/local/bin/
 COPY --from=build /build/default_vocab.hbrb /usr/local/share/hbrb/default_vocab.hbrb
 USER hbrb
 VOLUME /var/lib/hbrb

@@ -29,8 +29,8 @@ esac
 
 build_dir="${HBRB_BUILD_DIR:-build}"
 data_dir="${HBRB_DATA_DIR:-../shared/data}"
-trainer="${build_dir}/common/hbrb_train"
-evaluator="${build_dir}/common/hbrb_eval"
+trainer="${build_dir}/bin/hbrb_train"
+evaluator="${build_dir}/bin/hbrb_eval"
 reference="${data_dir}/interop/dbow3-k10L5/vocabulary.yml.gz"
 
 for binary in "${trainer}" "${evaluator}"; do

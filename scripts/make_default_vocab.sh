@@ -12,7 +12,7 @@ set -euo pipefail
 build_dir="${1:-build}"
 output="${2:-${build_dir}/default_vocab.hbrb}"
 images=/usr/share/doc/opencv-doc/examples/data
-trainer="${build_dir}/common/hbrb_train"
+trainer="${build_dir}/bin/hbrb_train"
 
 if [ ! -d "${images}" ]; then
   echo "make_default_vocab: ${images} is missing; install the opencv-doc package" \

@@ -3,9 +3,17 @@
 # message where it is absent.
 include(GoogleTest)
 
+# Tests of a module live in tests/<module>/; helpers shared by several
+# folders in support/.
 add_library(hbrb_test_support STATIC support/test_support.cc)
 target_include_directories(hbrb_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support)
-target_link_libraries(hbrb_test_support PUBLIC hbrb_common GTest::gtest PRIVATE hbrb_warnings)
+target_link_libraries(hbrb_test_support PUBLIC hbrb_core_lib GTest::gtest PRIVATE hbrb_warnings)
+
+# Real loop-detection fixtures (frames from the shared images), for the loops,
+# eval and server tests.
+add_library(hbrb_loops_test_support STATIC support/loops_test_util.cc)
+target_link_libraries(hbrb_loops_test_support PUBLIC hbrb_test_support hbrb_eval_lib
+                      PRIVATE hbrb_warnings)
 target_compile_definitions(hbrb_test_support PRIVATE
   HBRB_DEFAULT_DATA_DIR="${HBRB_DATA_DIR}"
   HBRB_BINARY_DIR="${CMAKE_BINARY_DIR}")
@@ -20,7 +28,7 @@ function(hbrb_add_gtest name)
                        PROPERTIES ENVIRONMENT "HBRB_DATA_DIR=${HBRB_DATA_DIR}")
 endfunction()
 
-foreach(_dir core formats train service loops)
+foreach(_dir util core io train features place loops eval tools server)
   if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${_dir}/CMakeLists.txt")
     add_subdirectory(${_dir})
   endif()

@@ -5,7 +5,7 @@ foreach(_src ${HBRB_BENCH_SOURCES})
   get_filename_component(_name ${_src} NAME_WE)
   add_executable(${_name} ${_src} bench_support.cc)
   target_include_directories(${_name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-  target_link_libraries(${_name} PRIVATE hbrb_common hbrb_test_support benchmark::benchmark
+  target_link_libraries(${_name} PRIVATE hbrb_eval_lib hbrb_test_support benchmark::benchmark
                         hbrb_warnings)
   if(TARGET hbrb_client_lib)
     target_link_libraries(${_name} PRIVATE hbrb_client_lib)

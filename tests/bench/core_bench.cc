@@ -6,9 +6,9 @@
 #include <random>
 
 #include "bench_support.h"
-#include "hbrb/io.h"
-#include "hbrb/scoring.h"
-#include "hbrb/vocabulary.h"
+#include "hbrb/core/scoring.h"
+#include "hbrb/core/vocabulary.h"
+#include "hbrb/io/io.h"
 #include "test_support.h"
 
 namespace hbrb {
@@ -49,7 +49,10 @@ void BM_Transform1000(benchmark::State& state) {
 }
 BENCHMARK(BM_Transform1000)
     ->ArgNames({"simd", "fv"})
-    ->Args({0, 0})->Args({1, 0})->Args({2, 0})->Args({2, 1})
+    ->Args({0, 0})
+    ->Args({1, 0})
+    ->Args({2, 0})
+    ->Args({2, 1})
     ->Unit(benchmark::kMicrosecond);
 
 std::filesystem::path TempFile(const std::string& name) {
@@ -70,7 +73,8 @@ BENCHMARK(BM_LoadNative)->Unit(benchmark::kMillisecond);
 void BM_ParseOrbSlamText(benchmark::State& state) {
   const std::string text = WriteOrbSlamText(*FullTree());
   for (auto _ : state) {
-    VocabularyPtr vocabulary = Vocabulary::FromSpec(ReadOrbSlamText(text, "ORBvoc.txt"), "ORBvoc.txt");
+    VocabularyPtr vocabulary =
+        Vocabulary::FromSpec(ReadOrbSlamText(text, "ORBvoc.txt"), "ORBvoc.txt");
     benchmark::DoNotOptimize(vocabulary.get());
   }
   state.SetBytesProcessed(state.iterations() * static_cast<std::int64_t>(text.size()));

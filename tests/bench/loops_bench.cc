@@ -12,9 +12,9 @@
 #include <string>
 #include <vector>
 
-#include "hbrb/io.h"
-#include "hbrb/loop_detector.h"
-#include "hbrb/loop_eval.h"
+#include "hbrb/eval/loop_eval.h"
+#include "hbrb/io/io.h"
+#include "hbrb/loops/loop_detector.h"
 #include "test_support.h"
 
 namespace hbrb {

@@ -7,7 +7,7 @@
 #include <thread>
 #include <vector>
 
-#include "hbrb/record_log.h"
+#include "hbrb/place/record_log.h"
 
 namespace hbrb {
 namespace {
@@ -27,7 +27,8 @@ void BM_AppendDurable(benchmark::State& state) {
   std::filesystem::remove(path);
   RecordLogOptions options;
   options.sync = policy;
-  auto log = RecordLog::Open(path, options, [](std::string_view) {}, nullptr);
+  auto log = RecordLog::Open(
+      path, options, [](std::string_view) {}, nullptr);
   constexpr int kPerThread = 200;
   for (auto _ : state) {
     std::vector<std::thread> workers;

@@ -27,13 +27,13 @@
 #include <random>
 #include <thread>
 
-#include "hbrb/descriptor_file.h"
-#include "hbrb/features.h"
-#include "hbrb/io.h"
-#include "hbrb/scoring.h"
-#include "hbrb/train.h"
-#include "hbrb_client/client.h"
-#include "hbrb_server/server.h"
+#include "hbrb/client/client.h"
+#include "hbrb/core/scoring.h"
+#include "hbrb/features/features.h"
+#include "hbrb/io/io.h"
+#include "hbrb/server/server.h"
+#include "hbrb/train/descriptor_file.h"
+#include "hbrb/train/train.h"
 #include "test_support.h"
 
 namespace hbrb {

@@ -21,11 +21,11 @@
 #include <map>
 
 #include "bench_support.h"
-#include "hbrb/descriptor_file.h"
-#include "hbrb/error.h"
-#include "hbrb/features.h"
-#include "hbrb/io.h"
-#include "hbrb/train.h"
+#include "hbrb/features/features.h"
+#include "hbrb/io/io.h"
+#include "hbrb/train/descriptor_file.h"
+#include "hbrb/train/train.h"
+#include "hbrb/util/error.h"
 #include "test_support.h"
 
 namespace hbrb {

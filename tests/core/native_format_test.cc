@@ -2,8 +2,8 @@
 
 #include <cstring>
 
-#include "hbrb/error.h"
-#include "hbrb/vocabulary.h"
+#include "hbrb/core/vocabulary.h"
+#include "hbrb/util/error.h"
 #include "test_support.h"
 
 namespace hbrb {
@@ -104,8 +104,9 @@ TEST(NativeFormatTest, StructuralDamageBehindAValidChecksumIsRejected) {
   int rejected = 0;
   for (int trial = 0; trial < 300; ++trial) {
     std::vector<std::uint8_t> bad = image;
-    const std::uint64_t region = std::vector<std::uint64_t>{blocks_offset, node_ids_offset, refs_offset}[trial % 3];
-    const std::uint64_t offset = region + 4 * (rng() % num_slots) ;
+    const std::uint64_t region =
+        std::vector<std::uint64_t>{blocks_offset, node_ids_offset, refs_offset}[trial % 3];
+    const std::uint64_t offset = region + 4 * (rng() % num_slots);
     if (offset + 4 > bad.size()) continue;
     std::uint32_t value;
     std::memcpy(&value, bad.data() + offset, 4);
@@ -124,7 +125,8 @@ TEST(NativeFormatTest, StructuralDamageBehindAValidChecksumIsRejected) {
 }
 
 TEST(NativeFormatTest, WrongMagicAndVersionAreNamed) {
-  std::vector<std::uint8_t> image = Vocabulary::FromSpec(RandomTreeSpec(3, 2, 6), "spec")->NativeImage();
+  std::vector<std::uint8_t> image =
+      Vocabulary::FromSpec(RandomTreeSpec(3, 2, 6), "spec")->NativeImage();
   std::vector<std::uint8_t> bad = image;
   bad[0] = 'X';
   try {

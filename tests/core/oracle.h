@@ -6,9 +6,9 @@
 #include <map>
 #include <vector>
 
-#include "hbrb/scoring.h"
-#include "hbrb/types.h"
-#include "hbrb/vocabulary.h"
+#include "hbrb/core/scoring.h"
+#include "hbrb/core/types.h"
+#include "hbrb/core/vocabulary.h"
 
 namespace hbrb::testing {
 

@@ -1,4 +1,4 @@
-#include "hbrb/scoring.h"
+#include "hbrb/core/scoring.h"
 
 #include <gtest/gtest.h>
 
@@ -6,7 +6,7 @@
 #include <cmath>
 #include <random>
 
-#include "hbrb/error.h"
+#include "hbrb/util/error.h"
 
 namespace hbrb {
 namespace {
@@ -32,8 +32,8 @@ TEST(ScoringTest, ChiSquare) {
 
 TEST(ScoringTest, KullbackLeiblerPenalisesWordsMissingFromTheSecond) {
   const double log_eps = std::log(DBL_EPSILON);
-  const double expected = 0.2 * (std::log(0.2) - log_eps) + 0.3 * std::log(0.3 / 0.4) +
-                          0.5 * std::log(0.5 / 0.1);
+  const double expected =
+      0.2 * (std::log(0.2) - log_eps) + 0.3 * std::log(0.3 / 0.4) + 0.5 * std::log(0.5 / 0.1);
   EXPECT_NEAR(Score(kA, kB, ScoringType::kKL), expected, 1e-12);
 }
 

@@ -2,8 +2,8 @@
 
 #include <tuple>
 
-#include "hbrb/scoring.h"
-#include "hbrb/vocabulary.h"
+#include "hbrb/core/scoring.h"
+#include "hbrb/core/vocabulary.h"
 #include "oracle.h"
 #include "test_support.h"
 
@@ -60,14 +60,13 @@ TEST_P(TransformOracleTest, MatchesBruteForceOracleAtEverySimdLevel) {
       oracle.Transform(descriptors, levelsup, &expected_bow, &expected_fv);
       for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
         if (!CpuSupports(level)) continue;
-        SCOPED_TRACE(::testing::Message() << "k=" << shape.k << " L=" << shape.L
-                                          << " scoring=" << ScoringName(scoring)
-                                          << " levelsup=" << levelsup
-                                          << " simd=" << SimdLevelName(level));
+        SCOPED_TRACE(::testing::Message()
+                     << "k=" << shape.k << " L=" << shape.L << " scoring=" << ScoringName(scoring)
+                     << " levelsup=" << levelsup << " simd=" << SimdLevelName(level));
         BowVector bow;
         FeatureVector fv;
-        vocabulary->Transform(descriptors.data(), descriptors.size() / kDescriptorBytes, &bow,
-                              &fv, levelsup, level);
+        vocabulary->Transform(descriptors.data(), descriptors.size() / kDescriptorBytes, &bow, &fv,
+                              levelsup, level);
         ASSERT_EQ(bow, expected_bow);
         ASSERT_EQ(fv, expected_fv);
       }
@@ -171,8 +170,8 @@ TEST(TransformTest, WordsOfWeightZeroVanishFromBothVectors) {
     for (std::uint32_t f : node.features) EXPECT_NE(words[f], dead);
     features += node.features.size();
   }
-  EXPECT_EQ(features, static_cast<std::size_t>(std::count_if(
-                          words.begin(), words.end(), [&](WordId w) { return w != dead; })));
+  EXPECT_EQ(features, static_cast<std::size_t>(std::count_if(words.begin(), words.end(),
+                                                             [&](WordId w) { return w != dead; })));
 }
 
 TEST(TransformTest, EmptyInputGivesEmptyVectors) {

@@ -1,4 +1,4 @@
-#include "hbrb/vocabulary.h"
+#include "hbrb/core/vocabulary.h"
 
 #include <gtest/gtest.h>
 
@@ -6,7 +6,7 @@
 #include <cmath>
 #include <thread>
 
-#include "hbrb/error.h"
+#include "hbrb/util/error.h"
 #include "test_support.h"
 
 namespace hbrb {

@@ -7,9 +7,9 @@
 #include <string>
 #include <vector>
 
-#include "hbrb/error.h"
-#include "hbrb/io.h"
-#include "hbrb/vocabulary.h"
+#include "hbrb/core/vocabulary.h"
+#include "hbrb/io/io.h"
+#include "hbrb/util/error.h"
 
 namespace hbrb::fuzzing {
 

@@ -8,9 +8,9 @@
 #include <string>
 
 #include "fuzz_common.h"
-#include "hbrb/database.h"
-#include "hbrb/durable_database.h"
-#include "hbrb/loop_detector.h"
+#include "hbrb/loops/loop_detector.h"
+#include "hbrb/place/database.h"
+#include "hbrb/place/durable_database.h"
 
 namespace {
 

@@ -1,6 +1,6 @@
 // Tests of the loop detector: islands, temporal consistency, geometric
 // verification, recent-frame exclusion and a real sequence.
-#include "hbrb/loop_detector.h"
+#include "hbrb/loops/loop_detector.h"
 
 #include <gtest/gtest.h>
 
@@ -15,9 +15,9 @@
 #include <string>
 #include <vector>
 
-#include "hbrb/durable_database.h"
-#include "hbrb/error.h"
-#include "hbrb/loop_eval.h"
+#include "hbrb/eval/loop_eval.h"
+#include "hbrb/place/durable_database.h"
+#include "hbrb/util/error.h"
 #include "loops_test_util.h"
 #include "test_support.h"
 

@@ -11,8 +11,8 @@
 #include <string>
 #include <vector>
 
-#include "hbrb/error.h"
-#include "hbrb/vocabulary.h"
+#include "hbrb/core/vocabulary.h"
+#include "hbrb/util/error.h"
 
 namespace hbrb::testing {
 
@@ -28,11 +28,11 @@ std::filesystem::path BinaryDir();
 // Skips the current test, with a message naming what is missing, when a path
 // under the shared data is absent. Use at the top of a test:
 //   HBRB_REQUIRE_DATA(path, "interop/dbow2-k9L3/small_voc.yml.gz");
-#define HBRB_REQUIRE_DATA(var, relative)                                        \
-  const std::filesystem::path var = ::hbrb::testing::DataPath(relative);        \
-  if (var.empty()) {                                                            \
+#define HBRB_REQUIRE_DATA(var, relative)                                                 \
+  const std::filesystem::path var = ::hbrb::testing::DataPath(relative);                 \
+  if (var.empty()) {                                                                     \
     GTEST_SKIP() << "shared data missing: " << (::hbrb::testing::DataDir() / (relative)) \
-                 << " (set HBRB_DATA_DIR)";                                     \
+                 << " (set HBRB_DATA_DIR)";                                              \
   }
 
 // Expects two specs to describe the same tree node by node (ids, parents,
@@ -61,9 +61,8 @@ std::vector<std::uint8_t> RandomDescriptors(std::size_t n, std::uint32_t seed);
 // each leaf is at depth L unless `ragged` (then some stop early). Random
 // descriptors; weights random in [0, 5) with roughly `dead_share` of the words
 // at weight 0.
-TreeSpec RandomTreeSpec(int k, int L, std::uint32_t seed, bool ragged = false,
-                        int min_children = 1, double dead_share = 0.1,
-                        ScoringType scoring = ScoringType::kL1,
+TreeSpec RandomTreeSpec(int k, int L, std::uint32_t seed, bool ragged = false, int min_children = 1,
+                        double dead_share = 0.1, ScoringType scoring = ScoringType::kL1,
                         WeightingType weighting = WeightingType::kTfIdf);
 
 // A full tree with exactly k children per internal node and all leaves at depth

@@ -1,1 +1,1 @@
-hbrb_add_gtest(hbrb_train_test SOURCES train_test.cc features_test.cc evaluate_test.cc)
+hbrb_add_gtest(hbrb_train_test SOURCES train_test.cc LIBS hbrb_train_lib hbrb_features_lib)

@@ -1,5 +1,5 @@
 // Tests of the vocabulary trainer.
-#include "hbrb/train.h"
+#include "hbrb/train/train.h"
 
 #include <gtest/gtest.h>
 
@@ -11,8 +11,8 @@
 #include <set>
 #include <vector>
 
-#include "hbrb/error.h"
-#include "hbrb/features.h"
+#include "hbrb/features/features.h"
+#include "hbrb/util/error.h"
 #include "test_support.h"
 
 namespace hbrb {

@@ -1,7 +1,0 @@
-// hbrb_loop_eval: the same command as `hbrb_eval loops` (loop detection and
-// place recognition of vocabularies on the shared real sequences).
-#include "loop_eval_command.h"
-
-int main(int argc, char** argv) {
-  return hbrb::tools::LoopEvalMain("hbrb_loop_eval", argc, argv, 1);
-}

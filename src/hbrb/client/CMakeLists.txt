@@ -1,0 +1,8 @@
+# hbrb_client_lib: the C++ client of the service; hbrb_client: its command line.
+hbrb_add_library(client
+  SOURCES client.cc images.cc
+  PUBLIC hbrb_rpc_lib hbrb_features_lib gRPC::grpc++)
+
+add_executable(hbrb_client main.cc)
+target_link_libraries(hbrb_client PRIVATE hbrb_client_lib hbrb_loops_lib hbrb_warnings)
+install(TARGETS hbrb_client RUNTIME DESTINATION bin)

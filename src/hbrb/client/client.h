@@ -1,0 +1,155 @@
+// A C++ client of the hbrb.v1 services: deadlines, retries of idempotent
+// calls, TLS and bearer tokens, descriptors from raw bytes or cv::Mat.
+#pragma once
+
+#include <grpcpp/support/status.h>
+
+#include <chrono>
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "hbrb/core/types.h"
+#include "hbrb/io/io.h"
+#include "hbrb/loops/loop_detector.h"
+#include "hbrb/place/database.h"
+#include "hbrb/util/error.h"
+#include "hbrb/v1/hbrb.pb.h"
+
+namespace cv {
+class Mat;
+}  // namespace cv
+
+namespace grpc {
+class Channel;
+}  // namespace grpc
+
+namespace hbrb::client {
+
+struct ClientOptions {
+  std::string server = "127.0.0.1:50051";        // host:port of hbrb_server.
+  std::chrono::milliseconds deadline{30000};     // Per-call deadline (streams: whole stream).
+  int max_attempts = 3;                          // Tries of an idempotent call on UNAVAILABLE.
+  std::chrono::milliseconds retry_backoff{200};  // First retry delay, doubled each time.
+  std::string token;                             // Bearer token; empty = none sent.
+  bool tls = false;                              // Connect over TLS.
+  std::string tls_ca;                         // PEM CA file for the server; empty = system roots.
+  std::string tls_cert;                       // PEM client certificate (mTLS).
+  std::string tls_key;                        // PEM key of tls_cert.
+  std::string tls_server_name;                // Name to verify instead of the host.
+  std::size_t max_message_bytes = 64u << 20;  // Largest message sent or received.
+};
+
+// A failed call: the library error code, plus the gRPC status for callers that
+// need it (exit codes, retries).
+class RpcError : public Error {
+ public:
+  RpcError(const std::string& method, const grpc::Status& status);
+  grpc::StatusCode status_code() const { return status_code_; }
+
+ private:
+  grpc::StatusCode status_code_;
+};
+
+// A Transform result.
+struct TransformResult {
+  BowVector bow;                          // Bag-of-words vector.
+  FeatureVector features;                 // When requested.
+  std::uint32_t vocabulary_checksum = 0;  // Vocabulary that made it.
+};
+
+// One query hit.
+struct QueryHit {
+  EntryId entry = 0;     // Entry id.
+  double score = 0;      // Score.
+  double timestamp = 0;  // Entry time stamp.
+  std::string metadata;  // Entry metadata (when asked for).
+};
+
+// Descriptor bytes of a CV_8U matrix with 32 columns (one row per feature);
+// throws Error (kInvalidArgument) otherwise.
+std::vector<std::uint8_t> DescriptorsFromMat(const cv::Mat& descriptors);
+
+class Client {
+ public:
+  explicit Client(ClientOptions options);
+  ~Client();
+  Client(const Client&) = delete;
+  Client& operator=(const Client&) = delete;
+
+  const ClientOptions& options() const { return options_; }
+
+  // True when the health service reports SERVING.
+  bool Healthy();
+
+  v1::InfoResponse Info();
+  TransformResult Transform(const std::uint8_t* descriptors, std::size_t n,
+                            bool with_features = false, int levelsup = 0);
+  // The bytes are sent as they are (a length that is not a multiple of 32 is
+  // the server's to reject).
+  TransformResult Transform(const std::vector<std::uint8_t>& descriptors,
+                            bool with_features = false, int levelsup = 0);
+  TransformResult Transform(const cv::Mat& descriptors, bool with_features = false,
+                            int levelsup = 0);
+  std::vector<TransformResult> TransformBatch(const std::vector<std::vector<std::uint8_t>>& images,
+                                              bool with_features = false, int levelsup = 0);
+  double Score(const BowVector& a, const BowVector& b,
+               std::optional<ScoringType> scoring = std::nullopt);
+  double ScoreDescriptors(const std::vector<std::uint8_t>& a, const std::vector<std::uint8_t>& b,
+                          std::optional<ScoringType> scoring = std::nullopt);
+
+  v1::DatabaseInfo CreateDatabase(const std::string& name);
+  void DropDatabase(const std::string& name);
+  // Available databases; those that failed recovery on the server go to
+  // `unavailable` when given.
+  std::vector<v1::DatabaseInfo> ListDatabases(
+      std::vector<v1::UnavailableDatabase>* unavailable = nullptr);
+  v1::DatabaseInfo GetDatabase(const std::string& name);
+  EntryId AddEntry(const std::string& database, const std::vector<std::uint8_t>& descriptors,
+                   const EntryMetadata& metadata = {});
+  EntryId AddEntry(const std::string& database, const BowVector& bow,
+                   const EntryMetadata& metadata = {});
+  void EraseEntry(const std::string& database, EntryId entry);
+  std::vector<QueryHit> Query(const std::string& database,
+                              const std::vector<std::uint8_t>& descriptors,
+                              const DatabaseQueryOptions& options = {}, bool with_metadata = false);
+  std::vector<QueryHit> Query(const std::string& database, const BowVector& bow,
+                              const DatabaseQueryOptions& options = {}, bool with_metadata = false);
+  // Loop detection on the server's detector of `database`, adding the frame
+  // to the database afterwards when `add` (which needs the write role). Every
+  // field of `options` is sent, so the server uses exactly these values; a
+  // change of options between calls starts a new sequence on the server (see
+  // DetectLoop in hbrb.proto). Only query-only calls are retried (UNAVAILABLE).
+  LoopResult DetectLoop(const std::string& database, const Frame& frame, bool add = true,
+                        const LoopDetectorOptions& options = {});
+
+  // Streams the images' descriptors (one message per `batch_images`) and
+  // returns the job id. `progress` (optional) is told images sent so far.
+  std::string UploadTraining(const v1::TrainOptions& options,
+                             const std::vector<std::vector<std::uint8_t>>& images,
+                             const std::function<void(std::size_t sent)>& progress = {},
+                             std::size_t batch_images = 16);
+  v1::JobStatus GetJob(const std::string& job_id);
+  std::vector<v1::JobStatus> ListJobs();
+  v1::JobStatus CancelJob(const std::string& job_id);
+  // Calls `update` for each status until the job ends; returns the last one.
+  // Not bound by the per-call deadline.
+  v1::JobStatus WatchJob(const std::string& job_id,
+                         const std::function<void(const v1::JobStatus&)>& update = {});
+  // The job's (empty: the served) vocabulary as a file in `format`.
+  std::vector<std::uint8_t> DownloadVocabulary(const std::string& job_id, VocabularyFormat format);
+  v1::InfoResponse ActivateVocabulary(const std::string& job_id);
+
+  std::shared_ptr<grpc::Channel> channel() const;
+
+ private:
+  struct Stubs;
+  ClientOptions options_;
+  std::unique_ptr<Stubs> stubs_;
+};
+
+}  // namespace hbrb::client

@@ -1,0 +1,82 @@
+#include "hbrb/core/types.h"
+
+#include <bit>
+#include <cstring>
+
+#include "hbrb/util/error.h"
+
+namespace hbrb {
+
+const char* ErrorCodeName(ErrorCode code) {
+  switch (code) {
+    case ErrorCode::kInvalidArgument:
+      return "invalid argument";
+    case ErrorCode::kNotFound:
+      return "not found";
+    case ErrorCode::kAlreadyExists:
+      return "already exists";
+    case ErrorCode::kCorrupt:
+      return "corrupt";
+    case ErrorCode::kUnsupported:
+      return "unsupported";
+    case ErrorCode::kIo:
+      return "i/o error";
+    case ErrorCode::kResourceExhausted:
+      return "resource exhausted";
+    case ErrorCode::kCancelled:
+      return "cancelled";
+    case ErrorCode::kFailedPrecondition:
+      return "failed precondition";
+    case ErrorCode::kDataLoss:
+      return "data loss";
+    case ErrorCode::kInternal:
+      return "internal";
+  }
+  return "unknown";
+}
+
+namespace {
+constexpr const char* kScoringNames[] = {"l1",         "l2", "chi-square", "kl", "bhattacharyya",
+                                         "dot-product"};
+constexpr const char* kWeightingNames[] = {"tf-idf", "tf", "idf", "binary"};
+}  // namespace
+
+const char* ScoringName(ScoringType scoring) {
+  int i = static_cast<int>(scoring);
+  return i >= 0 && i < 6 ? kScoringNames[i] : "unknown";
+}
+
+const char* WeightingName(WeightingType weighting) {
+  int i = static_cast<int>(weighting);
+  return i >= 0 && i < 4 ? kWeightingNames[i] : "unknown";
+}
+
+ScoringType ParseScoring(const std::string& name) {
+  for (int i = 0; i < 6; ++i) {
+    if (name == kScoringNames[i]) return static_cast<ScoringType>(i);
+  }
+  throw Error(ErrorCode::kInvalidArgument,
+              "unknown scoring type '" + name +
+                  "' (expected l1, l2, chi-square, kl, bhattacharyya or dot-product)");
+}
+
+WeightingType ParseWeighting(const std::string& name) {
+  for (int i = 0; i < 4; ++i) {
+    if (name == kWeightingNames[i]) return static_cast<WeightingType>(i);
+  }
+  throw Error(ErrorCode::kInvalidArgument,
+              "unknown weighting type '" + name + "' (expected tf-idf, tf, idf or binary)");
+}
+
+int HammingDistance(const std::uint8_t* a, const std::uint8_t* b) {
+  int distance = 0;
+  for (std::size_t i = 0; i < kDescriptorBytes; i += 8) {
+    std::uint64_t x, y;
+    std::memcpy(&x, a + i, 8);
+    std::memcpy(&y, b + i, 8);
+    distance += std::popcount(x ^ y);
+  }
+  return distance;
+}
+
+}  // namespace hbrb

@@ -1,0 +1,167 @@
+// FBoW vocabulary (.fbow) reader.
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "hbrb/io/io.h"
+#include "hbrb/io/io_internal.h"
+
+namespace hbrb {
+namespace {
+
+using io_internal::ThrowCorruptAt;
+
+constexpr std::uint64_t kFbowMagic = 55824124ull;
+constexpr std::size_t kParamsOffset = 8;
+constexpr std::size_t kParamsSize = 120;
+constexpr std::size_t kBlocksOffset = kParamsOffset + kParamsSize;
+constexpr std::uint32_t kLeafBit = 0x80000000u;
+// Bytes of a block before its descriptors: u16 N, u16 unused, u32 parent.
+constexpr std::uint64_t kBlockHeaderSize = 8;
+
+}  // namespace
+
+TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string& source) {
+  io_internal::ByteReader reader(data, size, source);
+  if (reader.U64("magic") != kFbowMagic) ThrowCorruptAt(source, 0, "not an FBoW file (magic)");
+  reader.Require(kParamsSize, "parameter block");
+  const std::uint8_t* params = data + kParamsOffset;
+  auto u32_at = [&](std::size_t offset) {
+    return static_cast<std::uint32_t>(
+        io_internal::ByteReader::LoadLittleEndian(params + offset, 4));
+  };
+  auto u64_at = [&](std::size_t offset) {
+    return io_internal::ByteReader::LoadLittleEndian(params + offset, 8);
+  };
+  const std::uint64_t nblocks = u32_at(56);
+  const std::uint64_t desc_wp = u64_at(64);
+  const std::uint64_t block_wp = u64_at(72);
+  const std::uint64_t feature_off = u64_at(80);
+  const std::uint64_t child_off = u64_at(88);
+  const std::uint64_t total_size = u64_at(96);
+  const std::int32_t desc_type = static_cast<std::int32_t>(u32_at(104));
+  const std::int32_t desc_size = static_cast<std::int32_t>(u32_at(108));
+  const std::uint64_t k = u32_at(112);
+  auto field_error = [&](std::size_t field, const std::string& what) {
+    ThrowCorruptAt(source, kParamsOffset + field, what);
+  };
+  if (desc_type != 0 || desc_size != static_cast<std::int32_t>(kDescriptorBytes)) {
+    throw Error(ErrorCode::kUnsupported,
+                source + ": offset " + std::to_string(kParamsOffset + 104) +
+                    ": descriptors of OpenCV type " + std::to_string(desc_type) + " and " +
+                    std::to_string(desc_size) +
+                    " bytes; only 32-byte ORB descriptors (type 0) are supported");
+  }
+  if (k < 1 || k > static_cast<std::uint64_t>(io_internal::kMaxK)) {
+    field_error(
+        112, "k is " + std::to_string(k) + ", expected 1.." + std::to_string(io_internal::kMaxK));
+  }
+  if (nblocks == 0) field_error(56, "no blocks (the root is block 0)");
+  if (desc_wp < kDescriptorBytes || desc_wp > (1u << 16)) {
+    field_error(64, "descriptor stride " + std::to_string(desc_wp) + " out of range");
+  }
+  if (feature_off < kBlockHeaderSize || feature_off > (1u << 20)) {
+    field_error(80, "descriptor offset " + std::to_string(feature_off) + " out of range");
+  }
+  if (child_off < feature_off + k * desc_wp || child_off > (1u << 24)) {
+    field_error(88, "children offset " + std::to_string(child_off) +
+                        " overlaps the descriptors or is out of range");
+  }
+  if (block_wp < child_off + k * 8 || block_wp > (1u << 26)) {
+    field_error(72, "block size " + std::to_string(block_wp) + " too small for " +
+                        std::to_string(k) + " children or out of range");
+  }
+  if (total_size / block_wp < nblocks) {
+    field_error(96, "total size " + std::to_string(total_size) + " smaller than " +
+                        std::to_string(nblocks) + " blocks of " + std::to_string(block_wp) +
+                        " bytes");
+  }
+  if (size - kBlocksOffset < total_size) {
+    ThrowCorruptAt(source, size,
+                   "file truncated: " + std::to_string(total_size) + " bytes of blocks expected, " +
+                       std::to_string(size - kBlocksOffset) + " present");
+  }
+  if (size - kBlocksOffset > total_size) {
+    ThrowCorruptAt(source, kBlocksOffset + total_size,
+                   std::to_string(size - kBlocksOffset - total_size) + " bytes after the blocks");
+  }
+
+  const std::uint8_t* blocks = data + kBlocksOffset;
+  TreeSpec spec;
+  spec.k = static_cast<int>(k);
+  spec.L = 1;
+  spec.scoring = ScoringType::kL1;
+  spec.weighting = WeightingType::kTfIdf;
+  // DBoW2 numbering: a block's children get consecutive ids, then each child
+  // block is descended into, first child first.
+  struct Pending {
+    std::uint32_t block;
+    NodeId node;
+    int depth;
+  };
+  std::vector<std::uint8_t> seen(nblocks, 0);
+  std::vector<Pending> stack = {{0, 0, 0}};
+  seen[0] = 1;
+  std::vector<Pending> children;
+  int max_depth = 0;
+  while (!stack.empty()) {
+    Pending current = stack.back();
+    stack.pop_back();
+    const std::uint64_t block_offset = std::uint64_t{current.block} * block_wp;
+    const std::uint8_t* block = blocks + block_offset;
+    const std::uint64_t n = io_internal::ByteReader::LoadLittleEndian(block, 2);
+    if (n == 0 || n > k) {
+      ThrowCorruptAt(source, kBlocksOffset + block_offset,
+                     "block " + std::to_string(current.block) + " has " + std::to_string(n) +
+                         " children, expected 1.." + std::to_string(k));
+    }
+    if (current.depth + 1 > io_internal::kMaxL) {
+      ThrowCorruptAt(source, kBlocksOffset + block_offset,
+                     "tree deeper than " + std::to_string(io_internal::kMaxL) + " levels");
+    }
+    children.clear();
+    for (std::uint64_t i = 0; i < n; ++i) {
+      const std::uint64_t child_at = block_offset + child_off + i * 8;
+      const std::uint32_t ref = static_cast<std::uint32_t>(
+          io_internal::ByteReader::LoadLittleEndian(blocks + child_at, 4));
+      float weight;
+      std::memcpy(&weight, blocks + child_at + 4, sizeof(weight));
+      if (!std::isfinite(weight)) {
+        ThrowCorruptAt(source, kBlocksOffset + child_at + 4, "weight is not a finite number");
+      }
+      NodeRecord node;
+      node.id = static_cast<NodeId>(spec.nodes.size() + 1);
+      node.parent = current.node;
+      const std::uint8_t* descriptor = blocks + block_offset + feature_off + i * desc_wp;
+      std::copy(descriptor, descriptor + kDescriptorBytes, node.descriptor.begin());
+      if (ref & kLeafBit) {
+        node.is_leaf = true;
+        node.word = ref & ~kLeafBit;
+        node.weight = weight;
+      } else {
+        if (ref >= nblocks || seen[ref]) {
+          ThrowCorruptAt(source, kBlocksOffset + child_at,
+                         "child block " + std::to_string(ref) +
+                             (ref >= nblocks ? " does not exist" : " is referenced twice"));
+        }
+        seen[ref] = 1;
+        children.push_back({ref, node.id, current.depth + 1});
+      }
+      max_depth = std::max(max_depth, current.depth + 1);
+      spec.nodes.push_back(node);
+    }
+    for (auto it = children.rbegin(); it != children.rend(); ++it) stack.push_back(*it);
+  }
+  for (std::uint64_t b = 0; b < nblocks; ++b) {
+    if (!seen[b]) {
+      ThrowCorruptAt(source, kBlocksOffset + b * block_wp,
+                     "block " + std::to_string(b) + " is not reachable from the root");
+    }
+  }
+  spec.L = max_depth;
+  return spec;
+}
+
+}  // namespace hbrb

@@ -1,0 +1,65 @@
+// Conversions between the hbrb.v1 messages and the library's types, and the
+// one mapping between hbrb::Error and grpc::Status. Shared by server and client.
+#pragma once
+
+#include <grpcpp/support/status.h>
+
+#include <cstddef>
+#include <optional>
+#include <string>
+
+#include "hbrb/core/types.h"
+#include "hbrb/io/io.h"
+#include "hbrb/loops/loop_detector.h"
+#include "hbrb/util/error.h"
+#include "hbrb/v1/hbrb.pb.h"
+
+namespace hbrb::proto {
+
+// Number of descriptors in a packed N x 32 byte field; throws Error
+// (kInvalidArgument) naming `field` when the length is not a multiple of 32.
+std::size_t DescriptorCount(const std::string& bytes, const std::string& field);
+inline const std::uint8_t* DescriptorData(const std::string& bytes) {
+  return reinterpret_cast<const std::uint8_t*>(bytes.data());
+}
+
+void ToProto(const BowVector& bow, v1::BowVector* out);
+void ToProto(const FeatureVector& fv, v1::FeatureVector* out);
+// Validates (parallel arrays of equal length, strictly increasing word ids,
+// finite values) and converts; throws Error (kInvalidArgument) naming `field`.
+BowVector FromProto(const v1::BowVector& bow, const std::string& field);
+FeatureVector FromProto(const v1::FeatureVector& fv);
+
+v1::Scoring ToProto(ScoringType scoring);
+v1::Weighting ToProto(WeightingType weighting);
+v1::VocabularyFormat ToProto(VocabularyFormat format);
+// UNSPECIFIED gives nullopt; a value outside the enum throws kInvalidArgument.
+std::optional<ScoringType> FromProto(v1::Scoring scoring);
+std::optional<WeightingType> FromProto(v1::Weighting weighting);
+std::optional<VocabularyFormat> FromProto(v1::VocabularyFormat format);
+
+// Every field is set (the library's values, defaults included).
+void ToProto(const LoopDetectorOptions& options, v1::LoopOptions* out);
+// Unset fields take the library's defaults. Values are not range-checked
+// here: the LoopDetector constructor rejects invalid ones, naming the field.
+LoopDetectorOptions FromProto(const v1::LoopOptions& options);
+
+void ToProto(const Frame& frame, v1::Frame* out);
+// Throws Error (kInvalidArgument) naming `field` when the descriptors are not
+// whole or the keypoints, if any, are not one per descriptor.
+Frame FromProto(const v1::Frame& frame, const std::string& field);
+
+v1::LoopStatus ToProto(LoopStatus status);
+// Throws Error (kInvalidArgument) for UNSPECIFIED or a value outside the enum.
+LoopStatus FromProto(v1::LoopStatus status);
+void ToProto(const LoopResult& result, v1::DetectLoopResponse* out);
+// Throws Error (kInvalidArgument) for a bad status or a fundamental matrix
+// that is neither empty nor 9 values.
+LoopResult FromProto(const v1::DetectLoopResponse& response);
+
+// The one place library errors become gRPC status codes.
+grpc::Status ToStatus(const Error& error);
+// The reverse, for clients that report a failed call as a library error.
+ErrorCode ErrorCodeFromStatus(grpc::StatusCode code);
+
+}  // namespace hbrb::proto

@@ -1,0 +1,105 @@
+// hbrb_server as a library: the gRPC services over a served vocabulary, place
+// databases and training jobs, started on a socket.
+#pragma once
+
+#include <grpcpp/server.h>
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstddef>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+
+#include "hbrb/server/auth.h"
+#include "hbrb/server/database_registry.h"
+#include "hbrb/server/job_manager.h"
+#include "hbrb/server/served_vocabulary.h"
+
+namespace hbrb::server {
+
+struct ServerOptions {
+  std::string listen = "127.0.0.1:50051";     // host:port; port 0 picks a free one.
+  int threads = 0;                            // Cap on gRPC threads; 0 = gRPC's default.
+  std::size_t max_message_bytes = 64u << 20;  // Largest message received or sent.
+  std::size_t max_upload_bytes = 1u << 30;    // Largest training upload (descriptor bytes).
+  std::string data_dir;                       // Durable databases; empty = memory only.
+  DurabilityOptions durability;               // Sync policy and compaction of the databases.
+  std::string tls_cert;                       // PEM server certificate file; empty = no TLS.
+  std::string tls_key;                        // PEM private key file of tls_cert.
+  std::string tls_client_ca;                  // PEM CA file; set = clients need a certificate.
+  std::optional<TokenTable> tokens;           // Bearer tokens; nullopt = no authorisation.
+  JobManagerOptions jobs;                     // Training queue and memory cap.
+  std::chrono::seconds summary_interval{60};  // Period of the info-level request summary.
+};
+
+// Request counters, for the periodic summary.
+struct ServerStats {
+  std::atomic<std::uint64_t> requests{0};     // Calls finished.
+  std::atomic<std::uint64_t> errors{0};       // Calls finished with a non-OK status.
+  std::atomic<std::uint64_t> busy_micros{0};  // Summed handler time of unary calls.
+};
+
+// Everything the services share.
+struct ServiceContext {
+  VocabularyHolder* vocabulary = nullptr;   // Served vocabulary.
+  DatabaseRegistry* databases = nullptr;    // Place databases.
+  JobManager* jobs = nullptr;               // Training jobs.
+  const Authorizer* authorizer = nullptr;   // Token checks.
+  ServerStats* stats = nullptr;             // Counters.
+  std::size_t max_upload_bytes = 1u << 30;  // Training upload limit.
+};
+
+class Server {
+ public:
+  // `trainer` may be empty: training uploads then fail with UNIMPLEMENTED.
+  Server(ServedVocabularyPtr vocabulary, ServerOptions options, TrainerFunction trainer);
+  ~Server();
+  Server(const Server&) = delete;
+  Server& operator=(const Server&) = delete;
+
+  // Recovers the databases of data_dir, binds and starts serving. Throws
+  // Error (kIo when the address cannot be bound, kNotFound/kIo for TLS files).
+  void Start();
+  // The bound port (after Start).
+  int port() const { return port_; }
+  // Stops accepting calls, lets running ones finish until `grace` ends (then
+  // cancels them), compacts the databases of data_dir. Idempotent.
+  void Shutdown(std::chrono::milliseconds grace = std::chrono::milliseconds(5000));
+  // Blocks until Shutdown has completed.
+  void Wait();
+
+  VocabularyHolder& vocabulary() { return vocabulary_; }
+  DatabaseRegistry& databases() { return databases_; }
+  JobManager& jobs() { return *jobs_; }
+  const ServerStats& stats() const { return stats_; }
+
+ private:
+  void SummaryLoop();
+
+  ServerOptions options_;
+  VocabularyHolder vocabulary_;
+  DatabaseRegistry databases_;
+  std::unique_ptr<JobManager> jobs_;
+  Authorizer authorizer_;
+  ServerStats stats_;
+  ServiceContext context_;
+  std::unique_ptr<grpc::Service> vocabulary_service_;
+  std::unique_ptr<grpc::Service> database_service_;
+  std::unique_ptr<grpc::Service> training_service_;
+  std::unique_ptr<grpc::Server> server_;
+  int port_ = 0;
+  std::mutex mutex_;
+  std::condition_variable state_changed_;
+  bool shut_down_ = false;
+  bool stopping_summary_ = false;
+  std::thread summary_thread_;
+};
+
+// Is `listen` (host:port) an address reachable only from this machine?
+bool IsLoopbackAddress(const std::string& listen);
+
+}  // namespace hbrb::server

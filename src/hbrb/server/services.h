@@ -1,0 +1,17 @@
+// The gRPC service classes (callback API). Thin: each call validates,
+// authorises and hands over to the library.
+#pragma once
+
+#include <grpcpp/impl/service_type.h>
+
+#include <memory>
+
+#include "hbrb/server/server.h"
+
+namespace hbrb::server {
+
+std::unique_ptr<grpc::Service> MakeVocabularyService(const ServiceContext& context);
+std::unique_ptr<grpc::Service> MakeDatabaseService(const ServiceContext& context);
+std::unique_ptr<grpc::Service> MakeTrainingService(const ServiceContext& context);
+
+}  // namespace hbrb::server

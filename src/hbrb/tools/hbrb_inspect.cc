@@ -1,0 +1,70 @@
+// hbrb_inspect: prints what a vocabulary file holds.
+#include <cstdio>
+#include <exception>
+#include <string>
+
+#include "hbrb/core/types.h"
+#include "hbrb/io/io.h"
+#include "hbrb/util/error.h"
+
+namespace {
+
+constexpr char kUsage[] =
+    "usage: hbrb_inspect FILE\n"
+    "\n"
+    "Reads the vocabulary FILE (any readable format, recognised by content) and\n"
+    "prints its format, k, L, scoring and weighting types, node and word counts,\n"
+    "dead words (weight 0), the nodes and words per depth and the checksum.\n"
+    "Exit status: 0 success, 1 unreadable or corrupt file, 2 bad usage.\n";
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string path;
+  for (int i = 1; i < argc; ++i) {
+    std::string arg = argv[i];
+    if (arg == "--help" || arg == "-h") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    }
+    if ((arg.size() > 1 && arg[0] == '-') || !path.empty()) {
+      std::fprintf(stderr, "hbrb_inspect: unexpected argument %s\n%s", arg.c_str(), kUsage);
+      return 2;
+    }
+    path = arg;
+  }
+  if (path.empty()) {
+    std::fprintf(stderr, "hbrb_inspect: expected FILE\n%s", kUsage);
+    return 2;
+  }
+  try {
+    hbrb::LoadedVocabulary loaded = hbrb::LoadVocabulary(path);
+    const hbrb::Vocabulary& vocabulary = *loaded.vocabulary;
+    hbrb::TreeStats stats = vocabulary.Stats();
+    std::printf("file: %s\n", path.c_str());
+    std::printf("format: %s\n", hbrb::FormatName(loaded.format));
+    std::printf("k: %d\n", vocabulary.k());
+    std::printf("L: %d\n", vocabulary.L());
+    std::printf("scoring: %s (%d)\n", hbrb::ScoringName(vocabulary.scoring()),
+                static_cast<int>(vocabulary.scoring()));
+    std::printf("weighting: %s (%d)\n", hbrb::WeightingName(vocabulary.weighting()),
+                static_cast<int>(vocabulary.weighting()));
+    std::printf("nodes: %zu\n", vocabulary.num_nodes());
+    std::printf("words: %zu\n", vocabulary.num_words());
+    std::printf("dead words: %zu\n", stats.dead_words);
+    std::printf("depth histogram (depth: nodes, words):\n");
+    for (std::size_t depth = 0; depth < stats.nodes_at_depth.size(); ++depth) {
+      std::size_t words = depth < stats.words_at_depth.size() ? stats.words_at_depth[depth] : 0;
+      std::printf("  %zu: %zu, %zu\n", depth, stats.nodes_at_depth[depth], words);
+    }
+    std::printf("memory: %zu bytes\n", vocabulary.memory_bytes());
+    std::printf("checksum: %08x\n", vocabulary.checksum());
+  } catch (const hbrb::Error& e) {
+    std::fprintf(stderr, "hbrb_inspect: error (%s): %s\n", hbrb::ErrorCodeName(e.code()), e.what());
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "hbrb_inspect: error: %s: %s\n", path.c_str(), e.what());
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,138 @@
+#include "hbrb/train/descriptor_file.h"
+
+#include <cstring>
+
+#include "hbrb/core/kernels.h"
+#include "hbrb/io/io.h"
+#include "hbrb/util/error.h"
+
+namespace hbrb {
+namespace {
+
+constexpr char kMagic[8] = {'H', 'B', 'R', 'B', 'D', 'E', 'S', 'C'};
+constexpr std::size_t kHeaderBytes = 32;
+
+void Put32(std::vector<std::uint8_t>* out, std::uint32_t v) {
+  for (int i = 0; i < 4; ++i) out->push_back(static_cast<std::uint8_t>(v >> (8 * i)));
+}
+void Put64(std::vector<std::uint8_t>* out, std::uint64_t v) {
+  for (int i = 0; i < 8; ++i) out->push_back(static_cast<std::uint8_t>(v >> (8 * i)));
+}
+std::uint32_t Get32(const std::uint8_t* p) {
+  std::uint32_t v = 0;
+  for (int i = 0; i < 4; ++i) v |= static_cast<std::uint32_t>(p[i]) << (8 * i);
+  return v;
+}
+std::uint64_t Get64(const std::uint8_t* p) {
+  std::uint64_t v = 0;
+  for (int i = 0; i < 8; ++i) v |= static_cast<std::uint64_t>(p[i]) << (8 * i);
+  return v;
+}
+
+[[noreturn]] void Corrupt(const std::string& source, std::size_t offset, const std::string& what) {
+  throw Error(ErrorCode::kCorrupt, source + ": offset " + std::to_string(offset) + ": " + what);
+}
+
+}  // namespace
+
+std::vector<std::uint8_t> SerializeDescriptorFile(const TrainingSet& set) {
+  std::vector<std::uint8_t> out;
+  out.reserve(kHeaderBytes + set.descriptors.size() + set.num_images() * 16 + 4);
+  out.resize(8);
+  std::memcpy(out.data(), kMagic, 8);
+  Put32(&out, kDescriptorFileVersion);
+  Put32(&out, static_cast<std::uint32_t>(kDescriptorBytes));
+  Put64(&out, set.num_images());
+  Put64(&out, set.size());
+  for (std::size_t i = 0; i < set.num_images(); ++i) {
+    const std::size_t count = set.image_offsets[i + 1] - set.image_offsets[i];
+    const std::string name = i < set.image_names.size() ? set.image_names[i] : std::string();
+    Put32(&out, static_cast<std::uint32_t>(count));
+    Put32(&out, static_cast<std::uint32_t>(name.size()));
+    out.insert(out.end(), name.begin(), name.end());
+  }
+  out.insert(out.end(), set.descriptors.begin(), set.descriptors.end());
+  Put32(&out, kernels::Crc32c(out.data(), out.size()));
+  return out;
+}
+
+void WriteDescriptorFile(const std::string& path, const TrainingSet& set) {
+  const std::vector<std::uint8_t> bytes = SerializeDescriptorFile(set);
+  WriteFileAtomically(path, bytes.data(), bytes.size());
+}
+
+TrainingSet ParseDescriptorFile(const std::uint8_t* data, std::size_t size,
+                                const std::string& source) {
+  if (size < kHeaderBytes + 4) Corrupt(source, size, "truncated: shorter than the 36-byte minimum");
+  if (std::memcmp(data, kMagic, 8) != 0) Corrupt(source, 0, "not a descriptor file (bad magic)");
+  const std::uint32_t version = Get32(data + 8);
+  if (version != kDescriptorFileVersion) {
+    Corrupt(source, 8, "unsupported version " + std::to_string(version));
+  }
+  const std::uint32_t bytes_per = Get32(data + 12);
+  if (bytes_per != kDescriptorBytes) {
+    Corrupt(source, 12, "descriptor size " + std::to_string(bytes_per) + ", expected 32");
+  }
+  const std::uint32_t stored_crc = Get32(data + size - 4);
+  const std::uint32_t crc = kernels::Crc32c(data, size - 4);
+  if (stored_crc != crc) Corrupt(source, size - 4, "checksum mismatch");
+  const std::uint64_t images = Get64(data + 16);
+  const std::uint64_t count = Get64(data + 24);
+  const std::size_t body_end = size - 4;
+  if (images > body_end / 8)
+    Corrupt(source, 16, "image count " + std::to_string(images) + " too large");
+  if (count > body_end / kDescriptorBytes) {
+    Corrupt(source, 24, "descriptor count " + std::to_string(count) + " exceeds the file size");
+  }
+  TrainingSet set;
+  set.image_offsets.reserve(images + 1);
+  set.image_names.reserve(images);
+  std::size_t offset = kHeaderBytes;
+  std::uint64_t total = 0;
+  for (std::uint64_t i = 0; i < images; ++i) {
+    if (offset + 8 > body_end)
+      Corrupt(source, offset, "truncated image record " + std::to_string(i));
+    const std::uint32_t n = Get32(data + offset);
+    const std::uint32_t name_length = Get32(data + offset + 4);
+    if (name_length > body_end - offset - 8) {
+      Corrupt(source, offset + 4,
+              "name length " + std::to_string(name_length) + " of image " + std::to_string(i) +
+                  " runs past the end");
+    }
+    set.image_names.emplace_back(reinterpret_cast<const char*>(data + offset + 8), name_length);
+    total += n;
+    if (total > count) {
+      Corrupt(source, offset, "image counts exceed the descriptor count " + std::to_string(count));
+    }
+    set.image_offsets.push_back(total);
+    offset += 8 + name_length;
+  }
+  if (total != count) {
+    Corrupt(
+        source, offset,
+        "image counts sum to " + std::to_string(total) + ", header says " + std::to_string(count));
+  }
+  if (body_end - offset != count * kDescriptorBytes) {
+    Corrupt(source, offset,
+            "payload of " + std::to_string(body_end - offset) + " bytes, expected " +
+                std::to_string(count * kDescriptorBytes));
+  }
+  set.descriptors.assign(data + offset, data + body_end);
+  return set;
+}
+
+TrainingSet ReadDescriptorFile(const std::string& path) {
+  const std::vector<std::uint8_t> bytes = ReadFileBytes(path);
+  return ParseDescriptorFile(bytes.data(), bytes.size(), path);
+}
+
+void AppendTrainingSet(TrainingSet* set, const TrainingSet& more) {
+  for (std::size_t i = 0; i < more.num_images(); ++i) {
+    const std::size_t begin = more.image_offsets[i];
+    const std::size_t n = more.image_offsets[i + 1] - begin;
+    set->AddImage(more.descriptors.data() + begin * kDescriptorBytes, n,
+                  i < more.image_names.size() ? more.image_names[i] : std::string());
+  }
+}
+
+}  // namespace hbrb

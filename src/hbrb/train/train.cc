@@ -1,0 +1,987 @@
+#include "hbrb/train/train.h"
+
+#include <sys/resource.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <deque>
+#include <limits>
+#include <memory>
+#include <mutex>
+#include <utility>
+
+#include "hbrb/train/train_internal.h"
+#include "hbrb/util/error.h"
+#include "hbrb/util/thread_pool.h"
+
+namespace hbrb {
+namespace {
+
+using train_internal::AccumulateBits;
+using train_internal::AssignHamming;
+using train_internal::AssignReal;
+using train_internal::BuildNibbleTables;
+using train_internal::HammingToPoint;
+using train_internal::kTableFloatsPerGroup;
+using train_internal::LaneGroups;
+using train_internal::WorkerPool;
+using Clock = std::chrono::steady_clock;
+
+// Descriptors per chunk of the work inside one node. Fixed, so that the split
+// never depends on the thread count.
+constexpr std::size_t kChunk = 16384;
+// Nodes at least this large are clustered by all threads together.
+constexpr std::size_t kSharedNodeMin = 32768;
+// Nodes at least this large use byte tables (costlier to build) for the real
+// assignment, smaller ones nibble tables.
+constexpr std::size_t kByteTableMin = 2048;
+
+std::uint64_t Mix(std::uint64_t z) {
+  z += 0x9E3779B97F4A7C15ull;
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  return z ^ (z >> 31);
+}
+
+class Rng {
+ public:
+  explicit Rng(std::uint64_t seed) : state_(seed) {}
+  std::uint64_t Next() {
+    state_ += 0x9E3779B97F4A7C15ull;
+    return Mix(state_);
+  }
+  // Uniform in [0, n), n >= 1.
+  std::uint64_t Below(std::uint64_t n) { return Next() % n; }
+
+ private:
+  std::uint64_t state_;
+};
+
+// Reports progress and checks for cancellation; safe to call from any thread.
+class Monitor {
+ public:
+  Monitor(const TrainCallbacks& callbacks, std::size_t total)
+      : callbacks_(callbacks), start_(Clock::now()), total_(total) {}
+
+  void Check() {
+    if (cancelled_.load(std::memory_order_relaxed) ||
+        (callbacks_.cancel != nullptr && callbacks_.cancel->load(std::memory_order_relaxed))) {
+      cancelled_.store(true);
+      throw Error(ErrorCode::kCancelled, "vocabulary training cancelled");
+    }
+  }
+
+  // Adds processed descriptors and reports when the interval has passed.
+  void Tick(std::size_t processed = 0) {
+    if (processed != 0) processed_.fetch_add(processed, std::memory_order_relaxed);
+    Check();
+    if (!callbacks_.on_progress && !callbacks_.keep_going) return;
+    const double now = Seconds();
+    if (now - last_report_.load(std::memory_order_relaxed) < callbacks_.progress_interval_seconds)
+      return;
+    std::unique_lock<std::mutex> lock(mutex_, std::try_to_lock);
+    if (!lock.owns_lock()) return;
+    last_report_.store(now);
+    Report(now);
+    Check();
+  }
+
+  void Report(double now) {
+    TrainProgress progress;
+    progress.stage = stage_;
+    progress.level = level_.load();
+    progress.nodes_done = nodes_.load();
+    progress.descriptors_processed = processed_.load();
+    progress.descriptors_total = total_;
+    progress.elapsed_seconds = now;
+    if (progress.descriptors_processed > 0 && stage_ == "clustering") {
+      const double done = static_cast<double>(progress.descriptors_processed);
+      progress.remaining_seconds = now * (static_cast<double>(total_) - done) / done;
+    }
+    if (callbacks_.on_progress) callbacks_.on_progress(progress);
+    if (callbacks_.keep_going && !callbacks_.keep_going()) cancelled_.store(true);
+  }
+
+  void ForceReport() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!callbacks_.on_progress && !callbacks_.keep_going) return;
+    const double now = Seconds();
+    last_report_.store(now);
+    Report(now);
+    Check();
+  }
+
+  double Seconds() const { return std::chrono::duration<double>(Clock::now() - start_).count(); }
+  void SetLevel(int level) { level_.store(level); }
+  void SetNodes(std::size_t nodes) { nodes_.store(nodes); }
+  void SetStage(const std::string& stage) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stage_ = stage;
+  }
+
+ private:
+  const TrainCallbacks& callbacks_;
+  Clock::time_point start_;
+  std::size_t total_;
+  std::atomic<std::size_t> processed_{0};
+  std::atomic<std::size_t> nodes_{1};
+  std::atomic<int> level_{0};
+  std::atomic<double> last_report_{-1e9};
+  std::atomic<bool> cancelled_{false};
+  std::mutex mutex_;
+  std::string stage_ = "clustering";
+};
+
+// Runs fn(chunk, begin, end) over fixed chunks of [0, m), on the pool when one
+// is given, in order otherwise.
+template <typename Fn>
+void ForChunks(WorkerPool* pool, std::size_t m, Fn&& fn) {
+  const std::size_t chunks = (m + kChunk - 1) / kChunk;
+  auto run = [&](std::size_t c) {
+    const std::size_t begin = c * kChunk;
+    fn(c, begin, std::min(m, begin + kChunk));
+  };
+  if (pool == nullptr || chunks <= 1) {
+    for (std::size_t c = 0; c < chunks; ++c) run(c);
+  } else {
+    pool->For(chunks, run);
+  }
+}
+
+std::size_t ChunkCount(std::size_t m) { return (m + kChunk - 1) / kChunk; }
+
+// The members of one node, contiguous in the work arrays.
+struct NodeData {
+  const std::uint8_t* x = nullptr;  // m packed descriptors.
+  std::size_t m = 0;
+  std::uint8_t* labels = nullptr;       // m labels (output).
+  std::uint8_t* prev_labels = nullptr;  // m bytes of scratch.
+  std::uint32_t* distances = nullptr;   // m integers of scratch.
+  std::uint64_t key = 0;                // Seed of this node's random choices.
+};
+
+// What clustering a node produced: one descriptor and one size per child,
+// labels (child indices) in NodeData::labels.
+struct Split {
+  std::vector<Descriptor> children;
+  std::vector<std::size_t> sizes;
+};
+
+class NodeClusterer {
+ public:
+  NodeClusterer(const TrainOptions& options, Monitor* monitor, WorkerPool* pool)
+      : options_(options), k_(options.k), monitor_(monitor), pool_(pool) {}
+
+  Split Cluster(const NodeData& node) {
+    switch (options_.clusterer) {
+      case Clusterer::kHbrb: {
+        RealKMeans(node);
+        return SplitFromCounts();
+      }
+      case Clusterer::kLocalBrb: {
+        RealKMeans(node);
+        Split split = SplitFromCounts();
+        RegroupHamming(node, &split);
+        return split;
+      }
+      case Clusterer::kKMajority: {
+        std::vector<Descriptor> centres = SeedBinaryDx(node);
+        return HammingLloyd(node, std::move(centres), options_.max_iterations, false);
+      }
+      case Clusterer::kConsistent: {
+        RealKMeans(node);
+        Split split = SplitFromCounts();
+        return HammingLloyd(node, std::move(split.children), options_.polish_iterations, true);
+      }
+    }
+    throw Error(ErrorCode::kInternal, "unknown clusterer");
+  }
+
+ private:
+  const std::uint8_t* Row(const NodeData& node, std::size_t i) const { return node.x + i * 32; }
+
+  // Index of the point chosen with probability proportional to its distance.
+  std::size_t PickWeighted(const NodeData& node, std::uint64_t sum, Rng* rng) const {
+    if (sum == 0) return static_cast<std::size_t>(rng->Below(node.m));
+    const std::uint64_t target = rng->Below(sum);
+    std::uint64_t cumulative = 0;
+    for (std::size_t i = 0; i < node.m; ++i) {
+      cumulative += node.distances[i];
+      if (cumulative > target) return i;
+    }
+    return node.m - 1;
+  }
+
+  // Sum over points of min(distances[i], H(x_i, point)); updates the
+  // distances when `update`.
+  std::uint64_t MinDistanceSum(const NodeData& node, const std::uint8_t* point, bool update) {
+    std::vector<std::uint64_t> sums(ChunkCount(node.m), 0);
+    ForChunks(pool_, node.m, [&](std::size_t c, std::size_t begin, std::size_t end) {
+      std::uint32_t d[kChunk];
+      HammingToPoint(Row(node, begin), end - begin, point, d);
+      std::uint64_t s = 0;
+      for (std::size_t i = begin; i < end; ++i) {
+        const std::uint32_t v = std::min(node.distances[i], d[i - begin]);
+        if (update) node.distances[i] = v;
+        s += v;
+      }
+      sums[c] = s;
+    });
+    std::uint64_t total = 0;
+    for (std::uint64_t s : sums) total += s;
+    return total;
+  }
+
+  // k-means++ seeds (as OpenCV: `trials` candidates per centre, the one giving
+  // the smallest potential kept). Distances between 0/1 points are Hamming.
+  std::vector<std::size_t> SeedPlusPlus(const NodeData& node, int trials, Rng* rng) {
+    std::vector<std::size_t> seeds;
+    seeds.push_back(static_cast<std::size_t>(rng->Below(node.m)));
+    std::fill(node.distances, node.distances + node.m, std::numeric_limits<std::uint32_t>::max());
+    std::uint64_t sum = MinDistanceSum(node, Row(node, seeds[0]), true);
+    for (int c = 1; c < k_; ++c) {
+      std::size_t best = 0;
+      std::uint64_t best_sum = std::numeric_limits<std::uint64_t>::max();
+      for (int t = 0; t < trials; ++t) {
+        const std::size_t candidate = PickWeighted(node, sum, rng);
+        const std::uint64_t s = trials == 1 ? 0 : MinDistanceSum(node, Row(node, candidate), false);
+        if (s < best_sum) {
+          best_sum = s;
+          best = candidate;
+        }
+      }
+      seeds.push_back(best);
+      sum = MinDistanceSum(node, Row(node, best), true);
+      monitor_->Check();
+    }
+    return seeds;
+  }
+
+  // Runs assign(begin, end) over the members, chunk by chunk, and keeps the
+  // per-chunk bit counts of the clusters up to date: recounted from scratch,
+  // or (when `incremental`, the counts holding the previous labels) updated
+  // for the members whose label changed. Counts are integers, so both ways
+  // give the same counts_ and sizes_. Returns how many labels changed.
+  template <typename AssignFn>
+  std::size_t AssignAndCount(const NodeData& node, bool incremental, AssignFn&& assign) {
+    const std::size_t chunks = ChunkCount(node.m);
+    const std::size_t stride = static_cast<std::size_t>(k_) * 256;
+    if (!incremental) chunk_counts_.assign(chunks * stride, 0);
+    std::vector<std::size_t> changed(chunks, 0);
+    ForChunks(pool_, node.m, [&](std::size_t c, std::size_t begin, std::size_t end) {
+      std::uint32_t* counts = chunk_counts_.data() + c * stride;
+      if (!incremental) {
+        assign(begin, end);
+        AccumulateBits(Row(node, begin), end - begin, node.labels + begin, k_, counts);
+        changed[c] = end - begin;
+        return;
+      }
+      std::memcpy(node.prev_labels + begin, node.labels + begin, end - begin);
+      assign(begin, end);
+      changed[c] = train_internal::UpdateBitsForChanged(
+          Row(node, begin), end - begin, node.labels + begin, node.prev_labels + begin, k_, counts);
+    });
+    ReduceCounts(node, chunks);
+    std::size_t total = 0;
+    for (std::size_t n : changed) total += n;
+    return total;
+  }
+
+  // Assigns every member to its nearest real centroid and counts the bits of
+  // each cluster into counts_ and sizes_.
+  void AssignRealAndCount(const NodeData& node, bool incremental) {
+    const int groups = LaneGroups(k_);
+    const bool bytes = node.m >= kByteTableMin;
+    const bool bounded = groups == 1;
+    if (bounded && !incremental) {
+      upper_.assign(node.m, 0.f);
+      lower_.assign(node.m, 0.f);
+      shifts_.assign(k_, std::numeric_limits<float>::infinity());
+      std::fill(node.labels, node.labels + node.m, std::uint8_t{0});
+    }
+    const std::size_t per_group =
+        bytes ? train_internal::kByteTableFloatsPerGroup : kTableFloatsPerGroup;
+    tables_.resize(groups * per_group + 16);
+    bias_.resize(groups * 16 + 16);
+    float* tables = Aligned(tables_.data());
+    float* bias = Aligned(bias_.data());
+    if (bytes) {
+      train_internal::BuildByteTables(centroids_.data(), k_, tables, bias);
+    } else {
+      BuildNibbleTables(centroids_.data(), k_, tables, bias);
+    }
+    AssignAndCount(node, incremental, [&](std::size_t begin, std::size_t end) {
+      if (bounded) {
+        train_internal::AssignRealBounded(Row(node, begin), end - begin, bytes, tables, bias, k_,
+                                          shifts_.data(), node.labels + begin,
+                                          upper_.data() + begin, lower_.data() + begin);
+      } else if (bytes) {
+        train_internal::AssignRealBytes(Row(node, begin), end - begin, tables, bias, k_,
+                                        node.labels + begin, nullptr);
+      } else {
+        AssignReal(Row(node, begin), end - begin, tables, bias, k_, node.labels + begin, nullptr);
+      }
+    });
+  }
+
+  void ReduceCounts(const NodeData& node, std::size_t chunks) {
+    counts_.assign(static_cast<std::size_t>(k_) * 256, 0);
+    for (std::size_t c = 0; c < chunks; ++c) {
+      const std::uint32_t* part = chunk_counts_.data() + c * k_ * 256;
+      for (std::size_t i = 0; i < counts_.size(); ++i) counts_[i] += part[i];
+    }
+    sizes_.assign(k_, 0);
+    for (std::size_t i = 0; i < node.m; ++i) ++sizes_[node.labels[i]];
+  }
+
+  static float* Aligned(float* p) {
+    const std::uintptr_t a = reinterpret_cast<std::uintptr_t>(p);
+    return reinterpret_cast<float*>((a + 63) / 64 * 64);
+  }
+
+  // Adds (sign +1) or removes (-1) the bits of x in the counts of a cluster;
+  // unsigned wrap-around makes a removal exact.
+  static void AddBits(std::uint32_t* counts, const std::uint8_t* x, int cluster, int sign) {
+    std::uint32_t* row = counts + static_cast<std::size_t>(cluster) * 256;
+    const std::uint32_t delta = static_cast<std::uint32_t>(sign);
+    for (int b = 0; b < 32; ++b) {
+      unsigned v = x[b];
+      while (v != 0) {
+        const int low = __builtin_ctz(v);
+        row[8 * b + 7 - low] += delta;
+        v &= v - 1;
+      }
+    }
+  }
+
+  // Moves, into every empty cluster, the member of the largest cluster
+  // farthest from that cluster's centre (its real mean, or its binary centre
+  // when `binary`).
+  bool FixEmptyClusters(const NodeData& node, bool binary, std::vector<Descriptor>* centres) {
+    bool fixed = false;
+    for (int empty = 0; empty < k_; ++empty) {
+      if (sizes_[empty] != 0) continue;
+      int largest = 0;
+      for (int c = 1; c < k_; ++c) {
+        if (sizes_[c] > sizes_[largest]) largest = c;
+      }
+      if (sizes_[largest] < 2) break;
+      std::vector<float> mean(256, 0.f);
+      for (int i = 0; i < 256; ++i) {
+        mean[i] = static_cast<float>(static_cast<double>(counts_[largest * 256 + i]) /
+                                     static_cast<double>(sizes_[largest]));
+      }
+      std::vector<float> table(kTableFloatsPerGroup + 16), bias(32);
+      float* t = Aligned(table.data());
+      float* b = Aligned(bias.data());
+      if (!binary) BuildNibbleTables(mean.data(), 1, t, b);
+      const std::size_t chunks = ChunkCount(node.m);
+      std::vector<std::pair<double, std::size_t>> far(chunks, {-1.0, 0});
+      ForChunks(pool_, node.m, [&](std::size_t c, std::size_t begin, std::size_t end) {
+        std::vector<float> d(end - begin);
+        std::vector<std::uint32_t> hd(end - begin);
+        std::vector<std::uint8_t> dummy(end - begin);
+        if (binary) {
+          HammingToPoint(Row(node, begin), end - begin, (*centres)[largest].data(), hd.data());
+        } else {
+          AssignReal(Row(node, begin), end - begin, t, b, 1, dummy.data(), d.data());
+        }
+        std::pair<double, std::size_t> best{-1.0, 0};
+        for (std::size_t i = begin; i < end; ++i) {
+          if (node.labels[i] != largest) continue;
+          const double v = binary ? hd[i - begin] : d[i - begin];
+          if (v >= best.first) best = {v, i};
+        }
+        far[c] = best;
+      });
+      std::pair<double, std::size_t> farthest{-1.0, 0};
+      for (const auto& f : far) {
+        if (f.first >= 0 && f.first >= farthest.first) farthest = f;
+      }
+      const std::size_t i = farthest.second;
+      node.labels[i] = static_cast<std::uint8_t>(empty);
+      if (!upper_.empty() && !binary) upper_[i] = std::numeric_limits<float>::infinity();
+      --sizes_[largest];
+      ++sizes_[empty];
+      AddBits(counts_.data(), Row(node, i), largest, -1);
+      AddBits(counts_.data(), Row(node, i), empty, +1);
+      std::uint32_t* chunk = chunk_counts_.data() + (i / kChunk) * k_ * 256;
+      AddBits(chunk, Row(node, i), largest, -1);
+      AddBits(chunk, Row(node, i), empty, +1);
+      if (binary) std::memcpy((*centres)[empty].data(), Row(node, i), 32);
+      fixed = true;
+    }
+    return fixed;
+  }
+
+  // OpenCV-style real k-means; leaves labels, counts_ and sizes_ of the final
+  // assignment, the centroids being the means of those clusters.
+  void RealKMeans(const NodeData& node) {
+    Rng rng(node.key);
+    const std::vector<std::size_t> seeds =
+        SeedPlusPlus(node, std::max(1, options_.seeding_candidates), &rng);
+    centroids_.assign(static_cast<std::size_t>(k_) * 256, 0.f);
+    for (int c = 0; c < k_; ++c) {
+      const std::uint8_t* s = Row(node, seeds[c]);
+      for (int i = 0; i < 256; ++i) centroids_[c * 256 + i] = (s[i / 8] >> (7 - i % 8)) & 1;
+    }
+    const int max_iterations = std::max(options_.max_iterations, 2);
+    int iteration = 1;
+    AssignRealAndCount(node, false);
+    std::vector<float> previous;
+    for (;;) {
+      monitor_->Tick();
+      FixEmptyClusters(node, false, nullptr);
+      previous.swap(centroids_);
+      centroids_.resize(static_cast<std::size_t>(k_) * 256);
+      double max_shift = 0;
+      for (int c = 0; c < k_; ++c) {
+        double shift = 0;
+        for (int i = 0; i < 256; ++i) {
+          const float mean = sizes_[c] == 0
+                                 ? previous[c * 256 + i]
+                                 : static_cast<float>(static_cast<double>(counts_[c * 256 + i]) /
+                                                      static_cast<double>(sizes_[c]));
+          const double delta = static_cast<double>(mean) - previous[c * 256 + i];
+          shift += delta * delta;
+          centroids_[c * 256 + i] = mean;
+        }
+        max_shift = std::max(max_shift, shift);
+        if (!shifts_.empty()) {
+          shifts_[c] = static_cast<float>(std::sqrt(shift) * (1.0 + 1e-6)) + 1e-6f;
+        }
+      }
+      if (++iteration >= max_iterations || max_shift <= options_.tolerance) break;
+      AssignRealAndCount(node, true);
+    }
+  }
+
+  // Children from the current real clusters: binarised means (>= 0.5).
+  Split SplitFromCounts() const {
+    Split split;
+    split.children.resize(k_);
+    split.sizes.assign(sizes_.begin(), sizes_.end());
+    for (int c = 0; c < k_; ++c) split.children[c] = MajorityFromCounts(c);
+    return split;
+  }
+
+  Descriptor MajorityFromCounts(int c) const {
+    Descriptor d{};
+    const std::uint64_t n = sizes_[c];
+    for (int i = 0; i < 256; ++i) {
+      if (n > 0 && 2 * static_cast<std::uint64_t>(counts_[c * 256 + i]) >= n) {
+        d[i / 8] |= static_cast<std::uint8_t>(1u << (7 - i % 8));
+      }
+    }
+    return d;
+  }
+
+  void AssignHammingAll(const NodeData& node, const std::vector<Descriptor>& centres) {
+    ForChunks(pool_, node.m, [&](std::size_t, std::size_t begin, std::size_t end) {
+      AssignHamming(Row(node, begin), end - begin, centres[0].data(), k_, node.labels + begin,
+                    nullptr);
+    });
+  }
+
+  void RegroupHamming(const NodeData& node, Split* split) {
+    AssignHammingAll(node, split->children);
+    split->sizes.assign(k_, 0);
+    for (std::size_t i = 0; i < node.m; ++i) ++split->sizes[node.labels[i]];
+  }
+
+  // DBoW2's seeding: probability proportional to D(x), one candidate.
+  std::vector<Descriptor> SeedBinaryDx(const NodeData& node) {
+    Rng rng(node.key);
+    const std::vector<std::size_t> seeds = SeedPlusPlus(node, 1, &rng);
+    std::vector<Descriptor> centres(k_);
+    for (int c = 0; c < k_; ++c) std::memcpy(centres[c].data(), Row(node, seeds[c]), 32);
+    return centres;
+  }
+
+  // Binary Lloyd iterations (Hamming assignment, majority update) from the
+  // given centres until the assignment stops changing or the cap. The result
+  // is always the Hamming assignment to the returned descriptors; with
+  // `drop_empty` children without members are removed.
+  Split HammingLloyd(const NodeData& node, std::vector<Descriptor> centres, int max_iterations,
+                     bool drop_empty) {
+    bool labels_current = false;
+    for (int iteration = 0; iteration < std::max(1, max_iterations); ++iteration) {
+      monitor_->Tick();
+      const std::size_t total_changed =
+          AssignAndCount(node, iteration > 0, [&](std::size_t begin, std::size_t end) {
+            AssignHamming(Row(node, begin), end - begin, centres[0].data(), k_, node.labels + begin,
+                          nullptr);
+          });
+      const bool fixed = FixEmptyClusters(node, true, &centres);
+      if (iteration > 0 && total_changed == 0 && !fixed) {
+        labels_current = true;
+        break;
+      }
+      for (int c = 0; c < k_; ++c) {
+        if (sizes_[c] > 0) centres[c] = MajorityFromCounts(c);
+      }
+    }
+    if (!labels_current) AssignHammingAll(node, centres);
+    Split split;
+    std::vector<std::size_t> sizes(k_, 0);
+    for (std::size_t i = 0; i < node.m; ++i) ++sizes[node.labels[i]];
+    if (!drop_empty) {
+      split.children = std::move(centres);
+      split.sizes = std::move(sizes);
+      return split;
+    }
+    std::uint8_t remap[256];
+    for (int c = 0; c < k_; ++c) {
+      if (sizes[c] == 0) continue;
+      remap[c] = static_cast<std::uint8_t>(split.children.size());
+      split.children.push_back(centres[c]);
+      split.sizes.push_back(sizes[c]);
+    }
+    if (static_cast<int>(split.children.size()) != k_) {
+      for (std::size_t i = 0; i < node.m; ++i) node.labels[i] = remap[node.labels[i]];
+    }
+    return split;
+  }
+
+  const TrainOptions& options_;
+  const int k_;
+  Monitor* monitor_;
+  WorkerPool* pool_;
+  std::vector<float> centroids_;
+  std::vector<float> tables_;
+  std::vector<float> bias_;
+  std::vector<std::uint32_t> counts_;
+  std::vector<std::uint32_t> chunk_counts_;
+  std::vector<std::size_t> sizes_;
+  std::vector<float> upper_;   // Bounded assignment: distance bound to the own centre.
+  std::vector<float> lower_;   // ... and to every other centre.
+  std::vector<float> shifts_;  // Centre shifts since the bounds were set.
+};
+
+// A node of the tree under construction; ids are creation order (level by level).
+struct BuildNode {
+  std::uint32_t parent = 0;
+  std::uint32_t first_child = 0;
+  std::uint32_t num_children = 0;
+  std::uint32_t begin = 0;  // Members: [begin, end) of the work arrays.
+  std::uint32_t end = 0;
+  std::uint64_t key = 0;
+  Descriptor descriptor{};
+};
+
+// Reorders [begin, end) of the work arrays so that members of label 0 come
+// first, then label 1, ... (in place, deterministic).
+void PartitionByLabel(std::uint8_t* data, std::uint32_t* order, std::uint8_t* labels,
+                      std::size_t begin, const std::vector<std::size_t>& sizes) {
+  const std::size_t groups = sizes.size();
+  std::vector<std::size_t> next(groups), stop(groups);
+  std::size_t position = begin;
+  for (std::size_t g = 0; g < groups; ++g) {
+    next[g] = position;
+    position += sizes[g];
+    stop[g] = position;
+  }
+  for (std::size_t g = 0; g < groups; ++g) {
+    while (next[g] < stop[g]) {
+      const std::size_t i = next[g];
+      const std::size_t label = labels[i];
+      if (label == g) {
+        ++next[g];
+        continue;
+      }
+      const std::size_t j = next[label]++;
+      std::swap_ranges(data + i * 32, data + i * 32 + 32, data + j * 32);
+      std::swap(order[i], order[j]);
+      std::swap(labels[i], labels[j]);
+    }
+  }
+}
+
+bool AllIdentical(const std::uint8_t* x, std::size_t m) {
+  for (std::size_t i = 1; i < m; ++i) {
+    if (std::memcmp(x, x + i * 32, 32) != 0) return false;
+  }
+  return true;
+}
+
+void Validate(const TrainingSet& data, const TrainOptions& options) {
+  if (options.k < 2 || options.k > 255) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "TrainOptions.k must be in 2..255, got " + std::to_string(options.k));
+  }
+  if (options.L < 1 || options.L > 10) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "TrainOptions.L must be in 1..10, got " + std::to_string(options.L));
+  }
+  if (options.max_iterations < 1) {
+    throw Error(ErrorCode::kInvalidArgument, "TrainOptions.max_iterations must be >= 1");
+  }
+  if (data.descriptors.size() % kDescriptorBytes != 0) {
+    throw Error(ErrorCode::kInvalidArgument, "TrainingSet.descriptors: size " +
+                                                 std::to_string(data.descriptors.size()) +
+                                                 " is not a multiple of 32");
+  }
+  if (data.size() == 0) {
+    throw Error(ErrorCode::kInvalidArgument, "TrainingSet holds no descriptors");
+  }
+  if (data.size() > std::numeric_limits<std::uint32_t>::max()) {
+    throw Error(ErrorCode::kResourceExhausted, "TrainingSet holds more than 2^32 descriptors");
+  }
+  const auto& offsets = data.image_offsets;
+  if (offsets.size() < 2 || offsets.front() != 0 || offsets.back() != data.size() ||
+      !std::is_sorted(offsets.begin(), offsets.end())) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "TrainingSet.image_offsets must rise from 0 to the number of descriptors (" +
+                    std::to_string(data.size()) + ")");
+  }
+}
+
+}  // namespace
+
+const char* ClustererName(Clusterer clusterer) {
+  switch (clusterer) {
+    case Clusterer::kHbrb:
+      return "hbrb";
+    case Clusterer::kKMajority:
+      return "kmajority";
+    case Clusterer::kLocalBrb:
+      return "local-brb";
+    case Clusterer::kConsistent:
+      return "consistent";
+  }
+  return "unknown";
+}
+
+Clusterer ParseClusterer(const std::string& name) {
+  for (Clusterer c :
+       {Clusterer::kHbrb, Clusterer::kKMajority, Clusterer::kLocalBrb, Clusterer::kConsistent}) {
+    if (name == ClustererName(c)) return c;
+  }
+  throw Error(ErrorCode::kInvalidArgument,
+              "unknown clusterer '" + name + "' (expected hbrb, kmajority, local-brb, consistent)");
+}
+
+void TrainingSet::AddImage(const std::uint8_t* packed, std::size_t n, const std::string& name) {
+  if (image_offsets.empty()) image_offsets.push_back(0);
+  descriptors.insert(descriptors.end(), packed, packed + n * kDescriptorBytes);
+  image_offsets.push_back(size());
+  if (!name.empty() || !image_names.empty()) {
+    image_names.resize(num_images() - 1);
+    image_names.push_back(name);
+  }
+}
+
+Descriptor MajorityDescriptor(const std::uint8_t* packed, std::size_t n) {
+  Descriptor d{};
+  if (n == 0) return d;
+  std::vector<std::uint32_t> counts(256, 0);
+  std::vector<std::uint8_t> labels(n, 0);
+  AccumulateBits(packed, n, labels.data(), 1, counts.data());
+  for (int i = 0; i < 256; ++i) {
+    if (counts[i] >= n / 2 + n % 2) d[i / 8] |= static_cast<std::uint8_t>(1u << (7 - i % 8));
+  }
+  return d;
+}
+
+Descriptor BinarizeCentroid(const float* centroid) {
+  Descriptor d{};
+  for (int i = 0; i < 256; ++i) {
+    if (centroid[i] >= 0.5f) d[i / 8] |= static_cast<std::uint8_t>(1u << (7 - i % 8));
+  }
+  return d;
+}
+
+namespace {
+
+double ProcessCpuSeconds() {
+  struct rusage usage {};
+  getrusage(RUSAGE_SELF, &usage);
+  return static_cast<double>(usage.ru_utime.tv_sec + usage.ru_stime.tv_sec) +
+         1e-6 * static_cast<double>(usage.ru_utime.tv_usec + usage.ru_stime.tv_usec);
+}
+
+}  // namespace
+
+std::size_t PeakResidentBytes() {
+  struct rusage usage {};
+  getrusage(RUSAGE_SELF, &usage);
+  return static_cast<std::size_t>(usage.ru_maxrss) * 1024;
+}
+
+TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
+                            const TrainCallbacks& callbacks) {
+  Validate(data, options);
+  const std::size_t n = data.size();
+  const int k = options.k;
+  const int L = options.L;
+  Monitor monitor(callbacks, n * static_cast<std::size_t>(L));
+  const double cpu_start = ProcessCpuSeconds();
+  WorkerPool pool(options.threads);
+  TrainResult result;
+  result.stats.descriptors = n;
+  result.stats.images = data.num_images();
+
+  // Work arrays: the descriptors reordered so that each node's members are
+  // contiguous, and the input index of each.
+  std::uint8_t* work = data.descriptors.data();
+  std::vector<std::uint32_t> order(n);
+  for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<std::uint32_t>(i);
+  std::vector<std::uint8_t> labels(n), prev_labels(n);
+  std::vector<std::uint32_t> distances(n);
+
+  // A deque grows without copying, so the tree under construction never
+  // needs twice its size.
+  std::deque<BuildNode> nodes(1);
+  nodes[0].end = static_cast<std::uint32_t>(n);
+  nodes[0].key = Mix(options.seed ^ 0x6862726276ull);
+  const bool consistent = options.clusterer == Clusterer::kConsistent;
+
+  std::size_t level_begin = 0;
+  for (int depth = 0; depth < L; ++depth) {
+    const std::size_t level_end = nodes.size();
+    monitor.SetLevel(depth + 1);
+    // Which nodes of this level get children, and how.
+    std::vector<std::size_t> clustered, per_descriptor;
+    for (std::size_t id = level_begin; id < level_end; ++id) {
+      const BuildNode& node = nodes[id];
+      const std::size_t m = node.end - node.begin;
+      if (depth > 0 && m <= 1) continue;
+      if (m == 0) continue;
+      if (consistent && m > 1 && AllIdentical(work + node.begin * 32, m)) {
+        if (depth > 0) continue;
+      }
+      if (m <= static_cast<std::size_t>(k)) {
+        per_descriptor.push_back(id);
+      } else {
+        clustered.push_back(id);
+      }
+    }
+    std::vector<Split> splits(level_end - level_begin);
+    auto cluster_node = [&](std::size_t id, WorkerPool* inner) {
+      const BuildNode& node = nodes[id];
+      NodeData nd;
+      nd.x = work + node.begin * 32;
+      nd.m = node.end - node.begin;
+      nd.labels = labels.data() + node.begin;
+      nd.prev_labels = prev_labels.data() + node.begin;
+      nd.distances = distances.data() + node.begin;
+      nd.key = node.key;
+      NodeClusterer clusterer(options, &monitor, inner);
+      splits[id - level_begin] = clusterer.Cluster(nd);
+      monitor.Tick(nd.m);
+    };
+    // Large nodes with every thread inside the node, then the others one node
+    // per thread. Either way a node's result is the same.
+    const std::size_t level_members = nodes[level_end - 1].end - nodes[level_begin].begin;
+    std::vector<std::size_t> shared, single;
+    for (std::size_t id : clustered) {
+      const std::size_t m = nodes[id].end - nodes[id].begin;
+      if (pool.size() > 1 && m >= kSharedNodeMin &&
+          m * 4 * static_cast<std::size_t>(pool.size()) > level_members) {
+        shared.push_back(id);
+      } else {
+        single.push_back(id);
+      }
+    }
+    for (std::size_t id : shared) cluster_node(id, &pool);
+    std::sort(single.begin(), single.end(), [&](std::size_t a, std::size_t b) {
+      const std::size_t ma = nodes[a].end - nodes[a].begin, mb = nodes[b].end - nodes[b].begin;
+      return ma != mb ? ma > mb : a < b;
+    });
+    pool.For(single.size(), [&](std::size_t i) { cluster_node(single[i], nullptr); });
+    for (std::size_t id : per_descriptor) {
+      const BuildNode& node = nodes[id];
+      Split& split = splits[id - level_begin];
+      const std::size_t m = node.end - node.begin;
+      for (std::size_t i = 0; i < m; ++i) {
+        const std::uint8_t* x = work + (node.begin + i) * 32;
+        std::size_t label = split.children.size();
+        if (consistent) {
+          for (std::size_t c = 0; c < split.children.size(); ++c) {
+            if (std::memcmp(split.children[c].data(), x, 32) == 0) label = c;
+          }
+        }
+        if (label == split.children.size()) {
+          split.children.emplace_back();
+          std::memcpy(split.children.back().data(), x, 32);
+          split.sizes.push_back(0);
+        }
+        ++split.sizes[label];
+        labels[node.begin + i] = static_cast<std::uint8_t>(label);
+      }
+      monitor.Tick(m);
+    }
+    // Children, in parent order then child order.
+    for (std::size_t id = level_begin; id < level_end; ++id) {
+      Split& split = splits[id - level_begin];
+      if (split.children.empty()) continue;
+      BuildNode& parent = nodes[id];
+      PartitionByLabel(work, order.data(), labels.data(), parent.begin, split.sizes);
+      parent.first_child = static_cast<std::uint32_t>(nodes.size());
+      parent.num_children = static_cast<std::uint32_t>(split.children.size());
+      std::size_t position = parent.begin;
+      const std::uint64_t parent_key = parent.key;
+      for (std::size_t c = 0; c < split.children.size(); ++c) {
+        BuildNode child;
+        child.parent = static_cast<std::uint32_t>(id);
+        child.begin = static_cast<std::uint32_t>(position);
+        position += split.sizes[c];
+        child.end = static_cast<std::uint32_t>(position);
+        child.key = Mix(parent_key + 0x632BE59BD9B4E019ull * (c + 1));
+        child.descriptor = split.children[c];
+        nodes.push_back(child);
+      }
+      split = Split();
+    }
+    monitor.SetNodes(nodes.size());
+    level_begin = level_end;
+    if (level_begin == nodes.size()) break;
+  }
+  labels = {};
+  prev_labels = {};
+
+  // DBoW2 numbering: all children of a node get consecutive ids, then the
+  // first child's subtree is numbered, then the second's, ...
+  std::vector<std::uint32_t> new_id(nodes.size(), 0);
+  {
+    std::uint32_t next = 1;
+    std::vector<std::pair<std::uint32_t, std::uint32_t>> stack;  // (node, next child to visit)
+    stack.push_back({0, 0});
+    const BuildNode& root = nodes[0];
+    for (std::uint32_t c = 0; c < root.num_children; ++c) new_id[root.first_child + c] = next++;
+    while (!stack.empty()) {
+      auto& [id, child] = stack.back();
+      const BuildNode& node = nodes[id];
+      if (child == node.num_children) {
+        stack.pop_back();
+        continue;
+      }
+      const std::uint32_t c = node.first_child + child++;
+      const BuildNode& cn = nodes[c];
+      if (cn.num_children == 0) continue;
+      for (std::uint32_t g = 0; g < cn.num_children; ++g) new_id[cn.first_child + g] = next++;
+      stack.push_back({c, 0});
+    }
+  }
+  TreeSpec spec;
+  spec.k = k;
+  spec.L = L;
+  spec.scoring = options.scoring;
+  spec.weighting = options.weighting;
+  spec.nodes.resize(nodes.size() - 1);
+  for (std::size_t id = 1; id < nodes.size(); ++id) {
+    NodeRecord& record = spec.nodes[new_id[id] - 1];
+    record.id = new_id[id];
+    record.parent = new_id[nodes[id].parent];
+    record.descriptor = nodes[id].descriptor;
+    record.is_leaf = nodes[id].num_children == 0;
+  }
+  // Words in node-id order; the build node of each.
+  std::vector<std::uint32_t> build_of_id(nodes.size(), 0);
+  for (std::size_t id = 1; id < nodes.size(); ++id)
+    build_of_id[new_id[id]] = static_cast<std::uint32_t>(id);
+  std::vector<WordId> word_of_build(nodes.size(), 0);
+  std::vector<std::uint32_t> word_record;  // Index in spec.nodes of each word.
+  WordId words = 0;
+  for (NodeRecord& record : spec.nodes) {
+    if (!record.is_leaf) continue;
+    record.word = words;
+    word_of_build[build_of_id[record.id]] = words;
+    word_record.push_back(record.id - 1);
+    ++words;
+  }
+  result.stats.clustering_seconds = monitor.Seconds();
+  result.stats.clustering_cpu_seconds = ProcessCpuSeconds() - cpu_start;
+  result.stats.nodes = nodes.size();
+  result.stats.words = words;
+
+  // Training word of every descriptor, in input order.
+  monitor.SetStage("weighting");
+  if (options.record_training_words) result.training_words.assign(n, 0);
+  std::vector<WordId> train_word_work(n);
+  for (std::size_t id = 1; id < nodes.size(); ++id) {
+    if (nodes[id].num_children != 0) continue;
+    for (std::size_t i = nodes[id].begin; i < nodes[id].end; ++i) {
+      train_word_work[i] = word_of_build[id];
+    }
+  }
+  nodes = {};
+
+  // Query-time words of the training set, then idf.
+  VocabularyPtr unweighted = Vocabulary::FromSpec(spec, "trained tree");
+  std::vector<WordId>& query_work = distances;  // Reused: same size, no longer needed.
+  ForChunks(&pool, n, [&](std::size_t, std::size_t begin, std::size_t end) {
+    unweighted->Quantize(work + begin * 32, end - begin, query_work.data() + begin);
+    monitor.Tick();
+  });
+  unweighted.reset();
+  std::vector<std::uint64_t> distortion(ChunkCount(n), 0);
+  std::vector<std::size_t> mismatched(ChunkCount(n), 0);
+  ForChunks(&pool, n, [&](std::size_t c, std::size_t begin, std::size_t end) {
+    std::uint64_t d = 0;
+    std::size_t mm = 0;
+    for (std::size_t i = begin; i < end; ++i) {
+      d += static_cast<std::uint64_t>(
+          HammingDistance(work + i * 32, spec.nodes[word_record[query_work[i]]].descriptor.data()));
+      mm += query_work[i] != train_word_work[i];
+    }
+    distortion[c] = d;
+    mismatched[c] = mm;
+  });
+  std::uint64_t distortion_sum = 0;
+  for (std::size_t c = 0; c < distortion.size(); ++c) {
+    distortion_sum += distortion[c];
+    result.stats.mismatched += mismatched[c];
+  }
+  result.stats.mean_distortion = static_cast<double>(distortion_sum) / static_cast<double>(n);
+  std::vector<WordId> query_words(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    query_words[order[i]] = query_work[i];
+    if (options.record_training_words) result.training_words[order[i]] = train_word_work[i];
+  }
+  train_word_work = {};
+  order = {};
+  distances = {};
+  data.descriptors = {};
+
+  std::vector<std::uint32_t> images_with_word(words, 0);
+  std::vector<std::uint32_t> descriptors_in_word(words, 0);
+  {
+    std::vector<std::uint32_t> last_image(words, std::numeric_limits<std::uint32_t>::max());
+    for (std::size_t image = 0; image + 1 < data.image_offsets.size(); ++image) {
+      for (std::size_t i = data.image_offsets[image]; i < data.image_offsets[image + 1]; ++i) {
+        const WordId w = query_words[i];
+        ++descriptors_in_word[w];
+        if (last_image[w] != image) {
+          last_image[w] = static_cast<std::uint32_t>(image);
+          ++images_with_word[w];
+        }
+      }
+    }
+  }
+  const double images = static_cast<double>(data.num_images());
+  const bool idf =
+      options.weighting == WeightingType::kTfIdf || options.weighting == WeightingType::kIdf;
+  for (NodeRecord& record : spec.nodes) {
+    if (!record.is_leaf) continue;
+    if (!idf) {
+      record.weight = 1.0;
+    } else if (images_with_word[record.word] > 0) {
+      record.weight = std::log(images / images_with_word[record.word]);
+    }
+  }
+  for (WordId w = 0; w < words; ++w) result.stats.dead_words += descriptors_in_word[w] == 0;
+  for (const NodeRecord& record : spec.nodes) {
+    result.stats.zero_weight_words += record.is_leaf && record.weight == 0;
+  }
+  result.vocabulary = Vocabulary::FromSpec(spec, "trained tree");
+  result.stats.weighting_seconds = monitor.Seconds() - result.stats.clustering_seconds;
+  result.stats.total_seconds = monitor.Seconds();
+  result.stats.peak_rss_bytes = PeakResidentBytes();
+  monitor.ForceReport();
+  return result;
+}
+
+}  // namespace hbrb

@@ -1,0 +1,349 @@
+// The place database on its own: inverted index queries against a brute-force
+// scan with hbrb::Score, erasure, max_id, min_score, snapshots, concurrency.
+#include "hbrb/place/database.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <random>
+#include <thread>
+
+#include "hbrb/core/scoring.h"
+#include "hbrb/core/vocabulary.h"
+#include "hbrb/util/error.h"
+#include "test_support.h"
+
+namespace hbrb {
+namespace {
+
+class DatabaseTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    vocabulary_ = Vocabulary::FromSpec(testing::RandomTreeSpec(6, 3, 11), "random");
+  }
+  BowVector Image(std::uint32_t seed, std::size_t n = 150) const {
+    const std::vector<std::uint8_t> descriptors = testing::RandomDescriptors(n, seed);
+    BowVector bow;
+    vocabulary_->Transform(descriptors.data(), n, &bow);
+    return bow;
+  }
+  VocabularyPtr vocabulary_;
+};
+
+// Every entry sharing a word, scored with hbrb::Score, best first, ties by id.
+std::vector<std::pair<EntryId, double>> BruteForce(const std::vector<BowVector>& entries,
+                                                   const std::vector<bool>& erased,
+                                                   const BowVector& query, ScoringType scoring,
+                                                   const DatabaseQueryOptions& options) {
+  std::vector<std::pair<EntryId, double>> all;
+  for (EntryId id = 0; id < entries.size(); ++id) {
+    if (erased[id] || (options.max_id && id >= *options.max_id)) continue;
+    bool shares = false;
+    for (const BowEntry& a : query) {
+      for (const BowEntry& b : entries[id]) shares = shares || a.word == b.word;
+    }
+    if (!shares) continue;
+    const double score = Score(query, entries[id], scoring);
+    if (score >= options.min_score) all.emplace_back(id, score);
+  }
+  std::sort(all.begin(), all.end(), [](const auto& a, const auto& b) {
+    return a.second != b.second ? a.second > b.second : a.first < b.first;
+  });
+  if (all.size() > options.max_results) all.resize(options.max_results);
+  return all;
+}
+
+TEST_F(DatabaseTest, QueryMatchesBruteForceScoring) {
+  Database database(vocabulary_->checksum(), vocabulary_->scoring());
+  std::vector<BowVector> entries;
+  std::vector<bool> erased;
+  for (std::uint32_t i = 0; i < 60; ++i) {
+    entries.push_back(Image(100 + i, 20 + i % 7 * 10));
+    erased.push_back(false);
+    EXPECT_EQ(database.Add(entries.back(), {static_cast<double>(i), "frame"}), i);
+  }
+  for (EntryId id : {3u, 17u, 42u}) {
+    database.Erase(id);
+    erased[id] = true;
+  }
+  EXPECT_EQ(database.size(), 57u);
+  EXPECT_EQ(database.next_id(), 60u);
+  EXPECT_FALSE(database.Contains(17));
+  EXPECT_THROW(database.Erase(17), Error);
+
+  for (std::uint32_t q = 0; q < 5; ++q) {
+    const BowVector query = Image(100 + q * 11, 40);
+    for (const DatabaseQueryOptions& options :
+         {DatabaseQueryOptions{}, DatabaseQueryOptions{5, EntryId{30}, 0.0},
+          DatabaseQueryOptions{100, std::nullopt, 0.05}}) {
+      const auto expected = BruteForce(entries, erased, query, database.scoring(), options);
+      const auto results = database.Query(query, options);
+      ASSERT_EQ(results.size(), expected.size());
+      for (std::size_t i = 0; i < results.size(); ++i) {
+        EXPECT_EQ(results[i].entry, expected[i].first);
+        EXPECT_EQ(results[i].score, expected[i].second);
+        if (options.max_id) {
+          EXPECT_LT(results[i].entry, *options.max_id);
+        }
+        EXPECT_GE(results[i].common_words, 1u);
+        EXPECT_EQ(results[i].metadata.timestamp, static_cast<double>(results[i].entry));
+      }
+    }
+  }
+}
+
+// Random sparse vectors over `words` words, L1-normalised.
+BowVector SyntheticVector(std::mt19937& random, std::size_t length, WordId words) {
+  std::uniform_int_distribution<WordId> word(0, words - 1);
+  std::uniform_real_distribution<double> value(0.1, 1.0);
+  std::vector<WordId> ids;
+  for (std::size_t i = 0; i < length; ++i) ids.push_back(word(random));
+  std::sort(ids.begin(), ids.end());
+  ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
+  BowVector bow;
+  double sum = 0;
+  for (WordId id : ids) {
+    bow.push_back({id, value(random)});
+    sum += bow.back().value;
+  }
+  for (BowEntry& entry : bow) entry.value /= sum;
+  return bow;
+}
+
+TEST_F(DatabaseTest, QueryOverManyBlocksMatchesBruteForce) {
+  // Enough entries for the scoring to run over several blocks of ids, with
+  // erased stretches (whole empty blocks among them) and limits inside blocks.
+  std::mt19937 random(5);
+  for (ScoringType type : {ScoringType::kL1, ScoringType::kKL, ScoringType::kChiSquare}) {
+    Database database(1, type);
+    std::vector<BowVector> entries;
+    std::vector<bool> erased;
+    for (std::uint32_t i = 0; i < 30000; ++i) {
+      entries.push_back(SyntheticVector(random, 12, 3000));
+      erased.push_back(false);
+      database.Add(entries.back());
+    }
+    for (EntryId id = 9000; id < 18000; ++id) {
+      database.Erase(id);
+      erased[id] = true;
+    }
+    for (EntryId id = 20000; id < 30000; id += 3) {
+      database.Erase(id);
+      erased[id] = true;
+    }
+    for (std::uint32_t q = 0; q < 3; ++q) {
+      const BowVector query = SyntheticVector(random, 40, 3000);
+      for (const DatabaseQueryOptions& options : {DatabaseQueryOptions{25, std::nullopt, 0.0},
+                                                  DatabaseQueryOptions{7, EntryId{21000}, 0.0},
+                                                  DatabaseQueryOptions{1, EntryId{100}, 0.0}}) {
+        std::vector<std::pair<EntryId, double>> expected;
+        if (type == ScoringType::kKL) {
+          // Lowest first for the divergence.
+          for (EntryId id = 0; id < entries.size(); ++id) {
+            if (erased[id] || (options.max_id && id >= *options.max_id)) continue;
+            bool shares = false;
+            for (const BowEntry& a : query) {
+              for (const BowEntry& b : entries[id]) shares = shares || a.word == b.word;
+            }
+            if (shares) expected.emplace_back(id, Score(query, entries[id], type));
+          }
+          std::sort(expected.begin(), expected.end(), [](const auto& a, const auto& b) {
+            return a.second != b.second ? a.second < b.second : a.first < b.first;
+          });
+          if (expected.size() > options.max_results) expected.resize(options.max_results);
+        } else {
+          expected = BruteForce(entries, erased, query, type, options);
+        }
+        const auto results = database.Query(query, options);
+        ASSERT_EQ(results.size(), expected.size()) << ScoringName(type);
+        for (std::size_t i = 0; i < results.size(); ++i) {
+          EXPECT_EQ(results[i].entry, expected[i].first) << ScoringName(type) << " rank " << i;
+          EXPECT_EQ(results[i].score, expected[i].second) << ScoringName(type) << " rank " << i;
+        }
+      }
+    }
+  }
+}
+
+TEST_F(DatabaseTest, EveryScoringTypeEqualsScore) {
+  for (ScoringType type :
+       {ScoringType::kL1, ScoringType::kL2, ScoringType::kChiSquare, ScoringType::kKL,
+        ScoringType::kBhattacharyya, ScoringType::kDotProduct}) {
+    Database database(1, type);
+    std::vector<BowVector> entries;
+    for (std::uint32_t i = 0; i < 25; ++i) {
+      BowVector bow = Image(900 + i, 60);
+      NormalizeForScoring(&bow, type);
+      entries.push_back(bow);
+      database.Add(bow);
+    }
+    BowVector query = Image(905, 60);
+    NormalizeForScoring(&query, type);
+    DatabaseQueryOptions options;
+    options.max_results = 100;
+    options.min_score = -1e300;
+    const auto results = database.Query(query, options);
+    ASSERT_FALSE(results.empty()) << ScoringName(type);
+    for (std::size_t i = 0; i < results.size(); ++i) {
+      EXPECT_EQ(results[i].score, Score(query, entries[results[i].entry], type))
+          << ScoringName(type);
+      if (i == 0) continue;
+      if (type == ScoringType::kKL) {
+        EXPECT_LE(results[i - 1].score, results[i].score);
+      } else {
+        EXPECT_GE(results[i - 1].score, results[i].score);
+      }
+    }
+    // Every normalised score but the dot product is best for the image itself.
+    if (type != ScoringType::kDotProduct) {
+      EXPECT_EQ(results[0].entry, 5u) << ScoringName(type);
+    }
+  }
+}
+
+TEST_F(DatabaseTest, IdenticalImageRanksFirst) {
+  Database database(vocabulary_->checksum(), vocabulary_->scoring());
+  for (std::uint32_t i = 0; i < 20; ++i) database.Add(Image(500 + i));
+  const auto results = database.Query(Image(507));
+  ASSERT_FALSE(results.empty());
+  EXPECT_EQ(results[0].entry, 7u);
+  EXPECT_DOUBLE_EQ(results[0].score, 1.0);
+}
+
+TEST_F(DatabaseTest, RejectsUnsortedVectors) {
+  Database database(1, ScoringType::kL1);
+  EXPECT_THROW(database.Add(BowVector{{5, 0.5}, {2, 0.5}}), Error);
+  EXPECT_THROW(database.Query(BowVector{{5, 0.5}, {5, 0.5}}), Error);
+}
+
+TEST_F(DatabaseTest, SnapshotRoundTripsAndRejectsCorruption) {
+  Database database(vocabulary_->checksum(), vocabulary_->scoring());
+  for (std::uint32_t i = 0; i < 10; ++i) {
+    database.Add(Image(i), {i * 0.5, "meta" + std::to_string(i)});
+  }
+  database.Erase(4);
+  const std::vector<std::uint8_t> bytes = database.Serialize();
+  auto copy = Database::Deserialize(bytes.data(), bytes.size(), "snapshot");
+  EXPECT_EQ(copy->vocabulary_checksum(), database.vocabulary_checksum());
+  EXPECT_EQ(copy->size(), 9u);
+  EXPECT_EQ(copy->next_id(), 10u);
+  EXPECT_FALSE(copy->Contains(4));
+  const BowVector query = Image(6);
+  const auto a = database.Query(query);
+  const auto b = copy->Query(query);
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].entry, b[i].entry);
+    EXPECT_EQ(a[i].score, b[i].score);
+    EXPECT_EQ(a[i].metadata.data, b[i].metadata.data);
+  }
+  EXPECT_EQ(copy->Add(Image(99)), 10u);
+
+  std::vector<std::uint8_t> flipped = bytes;
+  flipped[bytes.size() / 2] ^= 0x40;
+  EXPECT_THROW(Database::Deserialize(flipped.data(), flipped.size(), "flipped"), Error);
+  EXPECT_THROW(Database::Deserialize(bytes.data(), bytes.size() - 9, "short"), Error);
+  EXPECT_THROW(Database::Deserialize(bytes.data(), 6, "tiny"), Error);
+}
+
+TEST_F(DatabaseTest, ConcurrentAddsAndQueries) {
+  Database database(vocabulary_->checksum(), vocabulary_->scoring());
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t) {
+    threads.emplace_back([&, t] {
+      for (std::uint32_t i = 0; i < 50; ++i) {
+        database.Add(Image(t * 1000 + i, 30));
+        database.Query(Image(t * 7 + i, 30));
+      }
+    });
+  }
+  for (auto& thread : threads) thread.join();
+  EXPECT_EQ(database.size(), 200u);
+  EXPECT_EQ(database.next_id(), 200u);
+}
+
+class CountingListener : public Database::MutationListener {
+ public:
+  std::uint64_t OnAdd(EntryId, const BowVector&, const EntryMetadata&,
+                      const std::string&) override {
+    if (refuse) throw Error(ErrorCode::kIo, "refused");
+    return ++adds;
+  }
+  std::uint64_t OnErase(EntryId) override {
+    if (refuse) throw Error(ErrorCode::kIo, "refused");
+    return 1000 + ++erases;
+  }
+  void Commit(std::uint64_t ticket) override { committed.push_back(ticket); }
+  bool refuse = false;
+  int adds = 0;
+  int erases = 0;
+  std::vector<std::uint64_t> committed;
+};
+
+TEST_F(DatabaseTest, ListenerSeesEveryMutation) {
+  Database database(1, ScoringType::kL1);
+  CountingListener listener;
+  database.SetMutationListener(&listener);
+  database.Add(Image(1));
+  database.Add(Image(2));
+  database.Erase(0);
+  EXPECT_THROW(database.Erase(0), Error);
+  EXPECT_EQ(listener.adds, 2);
+  EXPECT_EQ(listener.erases, 1);
+  EXPECT_EQ(listener.committed, (std::vector<std::uint64_t>{1, 2, 1001}));
+}
+
+TEST_F(DatabaseTest, RefusedMutationChangesNothing) {
+  Database database(1, ScoringType::kL1);
+  CountingListener listener;
+  database.SetMutationListener(&listener);
+  database.Add(Image(1));
+  listener.refuse = true;
+  EXPECT_THROW(database.Add(Image(2)), Error);
+  EXPECT_THROW(database.Erase(0), Error);
+  EXPECT_EQ(database.size(), 1u);
+  EXPECT_EQ(database.next_id(), 1u);
+  EXPECT_TRUE(database.Contains(0));
+  EXPECT_EQ(listener.committed.size(), 1u);
+}
+
+TEST_F(DatabaseTest, GeometryIsKeptButNotReturnedByQueries) {
+  Database database(1, ScoringType::kL1);
+  database.Add(Image(1), {}, "first");
+  database.Add(Image(2));
+  EXPECT_EQ(database.Geometry(0), std::optional<std::string>("first"));
+  EXPECT_EQ(database.Geometry(1), std::optional<std::string>(""));
+  EXPECT_FALSE(database.Geometry(2).has_value());
+  const std::vector<std::uint8_t> bytes = database.Serialize();
+  auto copy = Database::Deserialize(bytes.data(), bytes.size(), "snapshot");
+  EXPECT_EQ(copy->Geometry(0), std::optional<std::string>("first"));
+  database.Erase(0);
+  EXPECT_FALSE(database.Geometry(0).has_value());
+}
+
+TEST_F(DatabaseTest, RestoreIsIdempotentOverASnapshot) {
+  Database database(7, ScoringType::kL1);
+  for (std::uint32_t i = 0; i < 5; ++i) database.Add(Image(i));
+  database.Erase(1);
+  // Replaying the whole history over the final state changes nothing...
+  for (EntryId id = 0; id < 5; ++id) {
+    EXPECT_FALSE(database.RestoreAdd(id, Image(static_cast<std::uint32_t>(id)), {}, ""));
+  }
+  EXPECT_FALSE(database.RestoreErase(1));
+  EXPECT_EQ(database.size(), 4u);
+  // ...and replaying onto an earlier state brings it forward, ids kept.
+  Database earlier(7, ScoringType::kL1);
+  EXPECT_TRUE(earlier.RestoreAdd(0, Image(0), {}, ""));
+  EXPECT_TRUE(earlier.RestoreAdd(3, Image(3), {}, ""));
+  EXPECT_FALSE(earlier.RestoreAdd(2, Image(2), {}, ""));
+  EXPECT_TRUE(earlier.RestoreErase(0));
+  EXPECT_EQ(earlier.next_id(), 4u);
+  EXPECT_EQ(earlier.size(), 1u);
+  EXPECT_TRUE(earlier.Contains(3));
+  const auto hits = earlier.Query(Image(3));
+  ASSERT_FALSE(hits.empty());
+  EXPECT_EQ(hits[0].entry, 3u);
+}
+
+}  // namespace
+}  // namespace hbrb

@@ -1,0 +1,21 @@
+# Integration tests of the service (server and client): real servers on loopback ports, the C++
+# client, the executables, and an independent Python client.
+hbrb_add_gtest(hbrb_service_test
+  SOURCES service_test.cc security_test.cc process_test.cc durability_service_test.cc
+  LIBS hbrb_server_lib hbrb_client_lib hbrb_loops_test_support)
+add_dependencies(hbrb_service_test hbrb_server hbrb_client)
+
+# The Python client generates its own stubs from the .proto with Debian's
+# grpcio-tools and talks to a real hbrb_server process.
+add_test(NAME service_python_client
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/python/client_test.py
+          --server $<TARGET_FILE:hbrb_server>
+          --proto-dir ${HBRB_PROTO_DIR}
+          --data-dir ${HBRB_DATA_DIR})
+set_tests_properties(service_python_client PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120)
+
+# DetectLoop against an in-process LoopDetector on real frames (the loop
+# tests' fixtures).
+hbrb_add_gtest(hbrb_loop_service_test
+  SOURCES loop_service_test.cc
+  LIBS hbrb_server_lib hbrb_client_lib hbrb_loops_test_support)

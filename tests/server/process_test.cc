@@ -1,0 +1,477 @@
+// The real executables: hbrb_server started as a process on a free port, and
+// hbrb_client's commands and exit codes against it.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <mutex>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <random>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include "hbrb/client/client.h"
+#include "hbrb/eval/loop_eval.h"
+#include "hbrb/io/io.h"
+#include "hbrb/loops/loop_detector.h"
+#include "test_support.h"
+
+extern char** environ;
+
+namespace hbrb {
+namespace {
+
+std::string ServerBinary() { return (testing::BinaryDir() / "bin" / "hbrb_server").string(); }
+std::string ClientBinary() { return (testing::BinaryDir() / "bin" / "hbrb_client").string(); }
+
+// A child process whose stdout and stderr are read through one pipe.
+class Process {
+ public:
+  explicit Process(std::vector<std::string> args) {
+    int fds[2];
+    if (pipe(fds) != 0) throw std::runtime_error("pipe failed");
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_adddup2(&actions, fds[1], 1);
+    posix_spawn_file_actions_adddup2(&actions, fds[1], 2);
+    posix_spawn_file_actions_addclose(&actions, fds[0]);
+    std::vector<char*> argv;
+    for (auto& arg : args) argv.push_back(arg.data());
+    argv.push_back(nullptr);
+    if (posix_spawn(&pid_, argv[0], &actions, nullptr, argv.data(), environ) != 0) {
+      throw std::runtime_error("cannot start " + args[0]);
+    }
+    posix_spawn_file_actions_destroy(&actions);
+    close(fds[1]);
+    output_ = fdopen(fds[0], "r");
+  }
+  ~Process() {
+    if (pid_ > 0) {
+      kill(pid_, SIGKILL);
+      Wait();
+    }
+    if (output_ != nullptr) fclose(output_);
+  }
+  // Reads lines until one contains `prefix` followed by `suffix`; returns the
+  // text between them.
+  std::string ReadUntil(const std::string& prefix, const std::string& suffix) {
+    char line[4096];
+    while (fgets(line, sizeof(line), output_) != nullptr) {
+      log_ += line;
+      const std::string text = line;
+      const std::size_t start = text.find(prefix);
+      if (start == std::string::npos) continue;
+      const std::size_t end = text.find(suffix, start + prefix.size());
+      if (end != std::string::npos) {
+        return text.substr(start + prefix.size(), end - start - prefix.size());
+      }
+    }
+    return "";
+  }
+  std::string RestOfOutput() {
+    char buffer[4096];
+    std::size_t n;
+    while ((n = fread(buffer, 1, sizeof(buffer), output_)) > 0) log_.append(buffer, n);
+    return log_;
+  }
+  void Signal(int signal) { kill(pid_, signal); }
+  // Everything read so far.
+  const std::string& log() const { return log_; }
+  int Wait() {
+    int status = 0;
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  }
+
+ private:
+  pid_t pid_ = -1;
+  FILE* output_ = nullptr;
+  std::string log_;
+};
+
+// Runs a command to completion; returns its exit code and output.
+std::pair<int, std::string> RunCommand(std::vector<std::string> args) {
+  Process process(std::move(args));
+  std::string output = process.RestOfOutput();
+  return {process.Wait(), output};
+}
+
+class ServerProcess {
+ public:
+  ServerProcess(const std::string& vocabulary, const std::string& data_dir,
+                const std::string& log_level = "debug", std::vector<std::string> extra = {})
+      : process_(Arguments(vocabulary, data_dir, log_level, std::move(extra))) {
+    port_ = process_.ReadUntil("(port ", ")");
+  }
+  std::string address() const { return "127.0.0.1:" + port_; }
+  bool started() const { return !port_.empty(); }
+  int Stop() {
+    process_.Signal(SIGTERM);
+    return process_.Wait();
+  }
+  Process& process() { return process_; }
+
+ private:
+  static std::vector<std::string> Arguments(const std::string& vocabulary,
+                                            const std::string& data_dir,
+                                            const std::string& log_level,
+                                            std::vector<std::string> extra) {
+    std::vector<std::string> args = {ServerBinary(), "--vocab",     vocabulary,
+                                     "--listen",     "127.0.0.1:0", "--data-dir",
+                                     data_dir,       "--log-level", log_level};
+    args.insert(args.end(), extra.begin(), extra.end());
+    return args;
+  }
+
+  Process process_;
+  std::string port_;
+};
+
+class ProcessTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    vocabulary_ = Vocabulary::FromSpec(testing::RandomTreeSpec(8, 3, 5), "random");
+    vocab_path_ = (dir_.path() / "vocab.hbrb").string();
+    SaveVocabulary(*vocabulary_, vocab_path_, VocabularyFormat::kNative);
+    // Noise has corners everywhere: ORB finds its full quota in it.
+    for (int i = 0; i < 3; ++i) {
+      cv::Mat image(240, 320, CV_8UC1);
+      cv::randu(image, 0, 255);
+      const std::string path = (dir_.path() / ("frame" + std::to_string(i) + ".png")).string();
+      cv::imwrite(path, image);
+      images_.push_back(path);
+    }
+  }
+  testing::TempDir dir_;
+  VocabularyPtr vocabulary_;
+  std::string vocab_path_;
+  std::vector<std::string> images_;
+};
+
+TEST_F(ProcessTest, HelpAndStartupErrors) {
+  auto [help_code, help] = RunCommand({ServerBinary(), "--help"});
+  EXPECT_EQ(help_code, 0);
+  EXPECT_NE(help.find("--vocab"), std::string::npos);
+  EXPECT_NE(help.find("--tls-client-ca"), std::string::npos);
+
+  auto [missing_code, missing] = RunCommand({ServerBinary()});
+  EXPECT_EQ(missing_code, 2);
+  EXPECT_NE(missing.find("--vocab"), std::string::npos);
+
+  const std::string bad = (dir_.path() / "bad.bin").string();
+  std::ofstream(bad) << "this is not a vocabulary";
+  auto [bad_code, bad_output] =
+      RunCommand({ServerBinary(), "--vocab", bad, "--listen", "127.0.0.1:0"});
+  EXPECT_EQ(bad_code, 1);
+  EXPECT_NE(bad_output.find(bad), std::string::npos);
+
+  auto [nofile_code, nofile] = RunCommand({ServerBinary(), "--vocab", bad + ".absent"});
+  EXPECT_EQ(nofile_code, 1);
+
+  auto [client_help_code, client_help] = RunCommand({ClientBinary(), "--help"});
+  EXPECT_EQ(client_help_code, 0);
+  EXPECT_NE(client_help.find("loops"), std::string::npos);
+  EXPECT_EQ(RunCommand({ClientBinary(), "frobnicate"}).first, 2);
+}
+
+TEST_F(ProcessTest, ClientCommandsAndDatabasesSurviveARestart) {
+  const std::string data_dir = (dir_.path() / "data").string();
+  ServerProcess server(vocab_path_, data_dir);
+  ASSERT_TRUE(server.started());
+  const std::string address = server.address();
+  auto client = [&](std::vector<std::string> args) {
+    args.insert(args.begin(), {ClientBinary(), "--server", address});
+    return RunCommand(args);
+  };
+  auto [info_code, info] = client({"info"});
+  EXPECT_EQ(info_code, 0);
+  char checksum[16];
+  std::snprintf(checksum, sizeof(checksum), "%08x", vocabulary_->checksum());
+  EXPECT_NE(info.find(checksum), std::string::npos);
+  EXPECT_EQ(client({"health"}).first, 0);
+
+  auto [transform_code, transform] = client({"transform", images_[0]});
+  EXPECT_EQ(transform_code, 0);
+  EXPECT_NE(transform.find(" descriptors, "), std::string::npos) << transform;
+
+  EXPECT_EQ(client({"db", "create", "map"}).first, 0);
+  auto [add_code, added] = client({"db", "add", "map", images_[0], images_[1], images_[2]});
+  EXPECT_EQ(add_code, 0);
+  EXPECT_EQ(added, "0\n1\n2\n");
+  EXPECT_EQ(client({"db", "info", "map"}).second, "3\n");
+  auto [query_code, query] = client({"db", "query", "map", images_[1], "--top", "1"});
+  EXPECT_EQ(query_code, 0);
+  EXPECT_EQ(query.rfind("1  1  ", 0), 0u) << query;
+  EXPECT_EQ(client({"db", "create", "map"}).first, 1);
+  EXPECT_EQ(client({"db", "query", "absent", images_[0]}).first, 1);
+  EXPECT_EQ(client({"transform", images_[0] + ".absent"}).first, 5);
+  EXPECT_EQ(RunCommand({ClientBinary(), "--server", "127.0.0.1:1", "--deadline-ms", "2000", "info"})
+                .first,
+            3);
+
+  EXPECT_EQ(server.Stop(), 0);
+
+  ServerProcess restarted(vocab_path_, data_dir);
+  ASSERT_TRUE(restarted.started());
+  client::ClientOptions options;
+  options.server = restarted.address();
+  client::Client again(options);
+  EXPECT_EQ(again.GetDatabase("map").entries(), 3u);
+  EXPECT_EQ(again.GetDatabase("map").next_entry_id(), 3u);
+  EXPECT_EQ(restarted.Stop(), 0);
+}
+
+// A distinct vector per entry tag, within the test vocabulary's words.
+BowVector TaggedVector(std::uint32_t tag, std::uint32_t num_words) {
+  std::mt19937 random(tag * 2654435761u + 1);
+  std::uniform_int_distribution<WordId> word(0, num_words - 1);
+  std::vector<WordId> ids;
+  for (int i = 0; i < 60; ++i) ids.push_back(word(random));
+  std::sort(ids.begin(), ids.end());
+  ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
+  BowVector bow;
+  for (WordId id : ids) bow.push_back({id, 1.0 / static_cast<double>(ids.size())});
+  return bow;
+}
+
+TEST_F(ProcessTest, AcknowledgedWritesSurviveSigkill) {
+  const std::string data_dir = (dir_.path() / "data").string();
+  const auto num_words = static_cast<std::uint32_t>(vocabulary_->num_words());
+  std::mutex mutex;                               // Guards the three below.
+  std::map<EntryId, std::uint32_t> acknowledged;  // Entry id -> tag of each acknowledged add.
+  std::set<EntryId> erased;                       // Acknowledged erases.
+  std::set<EntryId> erase_attempted;              // Erases sent (acknowledged or not).
+  std::atomic<std::uint32_t> next_tag{0};
+  std::mt19937 rng(7);
+  constexpr int kRounds = 4;
+  constexpr int kWriters = 3;
+  for (int round = 0; round < kRounds; ++round) {
+    // Odd rounds compact every few dozen adds: kills land in compactions too.
+    const std::vector<std::string> compaction =
+        round % 2 ? std::vector<std::string>{"--compact-mb", "0.04"} : std::vector<std::string>{};
+    ServerProcess server(vocab_path_, data_dir, "info", compaction);
+    ASSERT_TRUE(server.started()) << server.process().RestOfOutput();
+    client::ClientOptions options;
+    options.server = server.address();
+    options.deadline = std::chrono::milliseconds(5000);
+    client::Client client(options);
+    if (round == 0) {
+      client.CreateDatabase("map");
+    } else {
+      // Every acknowledged entry is back, exactly once; the database may also
+      // hold adds that reached the log just before a kill, unacknowledged.
+      const v1::DatabaseInfo info = client.GetDatabase("map");
+      const std::size_t live = acknowledged.size() - erased.size();
+      const std::size_t pending_erases = erase_attempted.size() - erased.size();
+      EXPECT_GE(info.entries() + pending_erases, live);
+      EXPECT_LE(info.entries(), live + static_cast<std::size_t>(kWriters * round));
+      for (const auto& [id, tag] : acknowledged) {
+        DatabaseQueryOptions query;
+        query.max_results = 3;
+        const std::vector<client::QueryHit> hits =
+            client.Query("map", TaggedVector(tag, num_words), query, true);
+        if (erased.count(id) != 0) {
+          for (const auto& hit : hits) EXPECT_NE(hit.entry, id) << "erased entry " << id;
+          continue;
+        }
+        if (erase_attempted.count(id) != 0) continue;  // Either outcome is right.
+        ASSERT_FALSE(hits.empty()) << "entry " << id << " lost";
+        EXPECT_EQ(hits[0].entry, id) << "entry " << id << " lost";
+        EXPECT_EQ(hits[0].metadata, "tag-" + std::to_string(tag));
+        if (hits.size() > 1) {
+          EXPECT_LT(hits[1].score, hits[0].score) << "entry " << id << " twice";
+        }
+      }
+    }
+
+    std::atomic<bool> stop{false};
+    std::atomic<bool> pause_erases{false};
+    std::mutex erase_mutex;  // Held by an erase in flight.
+    std::vector<std::thread> writers;
+    for (int w = 0; w < kWriters; ++w) {
+      writers.emplace_back([&, w] {
+        client::Client writer(options);
+        for (int i = 0; !stop; ++i) {
+          try {
+            if (w == 0 && i % 7 == 6 && !pause_erases) {
+              std::lock_guard in_flight(erase_mutex);
+              EntryId victim = 0;
+              {
+                std::lock_guard lock(mutex);
+                if (acknowledged.empty()) continue;
+                victim = acknowledged.rbegin()->first;
+                if (!erase_attempted.insert(victim).second) continue;
+              }
+              writer.EraseEntry("map", victim);
+              std::lock_guard lock(mutex);
+              erased.insert(victim);
+              continue;
+            }
+            const std::uint32_t tag = next_tag++;
+            const EntryId id =
+                writer.AddEntry("map", TaggedVector(tag, num_words),
+                                EntryMetadata{1.0 * tag, "tag-" + std::to_string(tag)});
+            std::lock_guard lock(mutex);
+            EXPECT_TRUE(acknowledged.emplace(id, tag).second) << "id " << id << " given twice";
+          } catch (const Error&) {
+            return;  // The server went away mid-call: that write was not acknowledged.
+          }
+        }
+      });
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(150 + rng() % 250));
+    // Reference answers, over entries whose fate is settled: every id up to
+    // the highest acknowledged one is durable (the log is written in id
+    // order), and no erase is in flight.
+    pause_erases = true;
+    std::vector<std::pair<BowVector, std::vector<client::QueryHit>>> reference;
+    EntryId horizon = 0;
+    {
+      std::lock_guard no_erase(erase_mutex);
+      {
+        std::lock_guard lock(mutex);
+        horizon = acknowledged.empty() ? 0 : acknowledged.rbegin()->first + 1;
+      }
+      for (std::uint32_t q = 0; q < 5; ++q) {
+        DatabaseQueryOptions query;
+        query.max_results = 10;
+        query.max_id = horizon;
+        BowVector probe =
+            TaggedVector(1000000 + q + 10 * static_cast<std::uint32_t>(round), num_words);
+        reference.emplace_back(probe, client.Query("map", probe, query, true));
+      }
+    }
+    // Kill at a random moment while the adds go on.
+    std::this_thread::sleep_for(std::chrono::milliseconds(rng() % 100));
+    server.process().Signal(SIGKILL);
+    EXPECT_EQ(server.process().Wait(), 128 + SIGKILL);
+    stop = true;
+    for (auto& writer : writers) writer.join();
+
+    ServerProcess restarted(vocab_path_, data_dir, "info", compaction);
+    ASSERT_TRUE(restarted.started()) << restarted.process().RestOfOutput();
+    EXPECT_NE(restarted.process().log().find("database 'map' recovered"), std::string::npos)
+        << restarted.process().log();
+    for (const auto& file : std::filesystem::directory_iterator(data_dir)) {
+      EXPECT_EQ(file.path().string().find(".tmp."), std::string::npos)
+          << "an interrupted snapshot was left behind: " << file.path();
+    }
+    client::ClientOptions again_options = options;
+    again_options.server = restarted.address();
+    client::Client again(again_options);
+    for (const auto& [probe, before] : reference) {
+      DatabaseQueryOptions query;
+      query.max_results = 10;
+      query.max_id = horizon;
+      const std::vector<client::QueryHit> after = again.Query("map", probe, query, true);
+      ASSERT_EQ(after.size(), before.size());
+      for (std::size_t i = 0; i < after.size(); ++i) {
+        EXPECT_EQ(after[i].entry, before[i].entry);
+        EXPECT_EQ(after[i].score, before[i].score);
+        EXPECT_EQ(after[i].metadata, before[i].metadata);
+      }
+    }
+    restarted.process().Signal(SIGKILL);
+    restarted.process().Wait();
+  }
+  EXPECT_GT(acknowledged.size(), 20u) << "too few writes got through to test anything";
+  std::cout << acknowledged.size() << " adds and " << erased.size() << " erases acknowledged over "
+            << kRounds << " kills\n";
+}
+
+// What `hbrb_client loops` should print for these options: one line start
+// per verified loop, and the summary line.
+std::pair<std::vector<std::string>, std::string> ExpectedLoopsOutput(
+    const VocabularyPtr& vocabulary, const std::vector<std::string>& paths,
+    const std::vector<Frame>& frames, const LoopDetectorOptions& options) {
+  LoopDetector detector(vocabulary, options);
+  std::vector<std::string> loops;
+  std::map<LoopStatus, std::size_t> statuses;
+  const auto name = [&](std::size_t i) {
+    return std::filesystem::path(paths[i]).filename().string();
+  };
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const LoopResult result = detector.Detect(frames[i], true);
+    ++statuses[result.status];
+    if (result.detected()) loops.push_back(name(i) + " -> " + name(result.match) + "  score ");
+  }
+  std::string summary =
+      std::to_string(loops.size()) + " loops in " + std::to_string(frames.size()) + " frames:";
+  for (LoopStatus status : {LoopStatus::kLoop, LoopStatus::kTooEarly, LoopStatus::kNoCandidate,
+                            LoopStatus::kNotConsistent, LoopStatus::kFailedGeometry}) {
+    summary += std::string(" ") + LoopStatusName(status) + " " + std::to_string(statuses[status]);
+  }
+  return {loops, summary + "\n"};
+}
+
+TEST_F(ProcessTest, LoopsCommandPrintsTheServersLoops) {
+  HBRB_REQUIRE_DATA(vocabulary_path, "interop/dbow3-k10L5/vocabulary.yml.gz");
+  HBRB_REQUIRE_DATA(images, "eval/rtabmap-loops/images");
+  const VocabularyPtr vocabulary = LoadVocabulary(vocabulary_path.string()).vocabulary;
+  const std::vector<std::string> paths = ListNumberedImages(images.string());
+  const std::vector<Frame> frames = ExtractFrames(paths, OrbOptions{}, 0);
+  ServerProcess server(vocabulary_path.string(), (dir_.path() / "data").string());
+  ASSERT_TRUE(server.started());
+  auto loops = [&](std::vector<std::string> args) {
+    args.insert(args.begin(), {ClientBinary(), "--server", server.address(), "loops", "--images",
+                               images.string()});
+    return RunCommand(args);
+  };
+  const auto check = [&](const std::pair<int, std::string>& run,
+                         const LoopDetectorOptions& options) {
+    EXPECT_EQ(run.first, 0) << run.second;
+    const auto [expected_loops, summary] = ExpectedLoopsOutput(vocabulary, paths, frames, options);
+    std::istringstream lines(run.second);
+    std::vector<std::string> printed;
+    for (std::string line; std::getline(lines, line);) {
+      if (line.find(" -> ") != std::string::npos) printed.push_back(line);
+    }
+    ASSERT_EQ(printed.size(), expected_loops.size()) << run.second;
+    for (std::size_t i = 0; i < printed.size(); ++i) {
+      EXPECT_EQ(printed[i].rfind(expected_loops[i], 0), 0u) << printed[i];
+    }
+    EXPECT_NE(run.second.find(summary), std::string::npos) << run.second;
+  };
+
+  const auto defaults = loops({});
+  check(defaults, LoopDetectorOptions{});
+  EXPECT_NE(defaults.second.find("41.jpg -> "), std::string::npos) << defaults.second;
+
+  LoopDetectorOptions loose;
+  loose.recent_exclusion = 10;
+  loose.min_normalized_score = 0.5;
+  loose.temporal_consistency = 1;
+  loose.max_results = 20;
+  loose.verify_geometry = false;
+  check(loops({"--exclude", "10", "--alpha", "0.5", "--consistency", "1", "--max-results", "20",
+               "--no-geometry", "--database", "kept", "--keep"}),
+        loose);
+  LoopDetectorOptions strict;
+  strict.geometry.min_inliers = 100;
+  check(loops({"--min-inliers", "100"}), strict);
+
+  // --keep left the named database with every frame; the others are gone.
+  client::ClientOptions options;
+  options.server = server.address();
+  client::Client client(options);
+  const std::vector<v1::DatabaseInfo> databases = client.ListDatabases();
+  ASSERT_EQ(databases.size(), 1u);
+  EXPECT_EQ(databases[0].name(), "kept");
+  EXPECT_EQ(databases[0].entries(), frames.size());
+  EXPECT_EQ(loops({"--consistency", "0"}).first, 1);
+  EXPECT_EQ(server.Stop(), 0);
+}
+
+}  // namespace
+}  // namespace hbrb
