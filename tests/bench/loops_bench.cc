@@ -43,14 +43,14 @@ const LoopBenchData& Data() {
       return d;
     }
     d.vocabulary = LoadVocabulary(vocabulary.string()).vocabulary;
-    std::vector<std::string> paths = ListNumberedImages(images.string());
+    std::vector<std::string> paths = ListImages({images.string()});
     paths.resize(std::min<std::size_t>(paths.size(), 160));
     OrbOptions orb;
     orb.max_features = 1000;
     d.frames = ExtractFrames(paths, orb, 0);
     const std::filesystem::path others = testing::DataPath("train/bsds500");
     if (!others.empty()) {
-      std::vector<std::string> other_paths = ListNumberedImages(others.string());
+      std::vector<std::string> other_paths = ListImages({others.string()});
       other_paths.resize(std::min<std::size_t>(other_paths.size(), 250));
       d.other_places = ExtractFrames(other_paths, orb, 0);
     }

@@ -160,13 +160,13 @@ TEST(PoseFile, ReadsTranslationsAndNamesBadLines) {
 
 TEST(ImageOrder, NumberedNamesSortByNumber) {
   HBRB_REQUIRE_DATA(folder, "eval/rtabmap-loops/images");
-  const std::vector<std::string> paths = ListNumberedImages(folder.string());
+  const std::vector<std::string> paths = ListImages({folder.string()});
   ASSERT_EQ(paths.size(), 84u);
   for (std::size_t i = 0; i < paths.size(); ++i) {
     EXPECT_EQ(std::filesystem::path(paths[i]).stem().string(), std::to_string(i + 1));
   }
   std::string message;
-  EXPECT_EQ(ErrorCodeOf([&] { ListNumberedImages("/nonexistent/folder"); }, &message),
+  EXPECT_EQ(ErrorCodeOf([&] { ListImages({"/nonexistent/folder"}); }, &message),
             ErrorCode::kNotFound);
 }
 
@@ -233,7 +233,7 @@ TEST(PlaceRecognition, KittiEvenMapOddQueries) {
   HBRB_REQUIRE_DATA(folder, "eval/kitti07/image_0");
   HBRB_REQUIRE_DATA(poses, "eval/kitti07/poses.txt");
   HBRB_REQUIRE_DATA(vocabulary_path, "interop/dbow3-k10L5/vocabulary.yml.gz");
-  std::vector<std::string> paths = ListNumberedImages(folder.string());
+  std::vector<std::string> paths = ListImages({folder.string()});
   paths.resize(40);
   const std::vector<Frame> frames = ExtractFrames(paths, OrbOptions{}, 0);
   const std::vector<std::array<double, 3>> positions = ReadPoseTranslations(poses.string());

@@ -92,7 +92,7 @@ TEST(ImageList, FoldersAndListFiles) {
   HBRB_REQUIRE_DATA(folder, "train/bsds500");
   const std::vector<std::string> all = ListImages({folder.string()});
   ASSERT_GE(all.size(), 3u);
-  EXPECT_TRUE(std::is_sorted(all.begin(), all.end()));
+  EXPECT_TRUE(std::is_sorted(all.begin(), all.end(), NaturalLess));
   testing::TempDir dir;
   const fs::path list = dir.path() / "list.txt";
   std::ofstream(list) << "# two images\n" << all[0] << "\n\n" << all[1] << "\n";

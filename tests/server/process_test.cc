@@ -227,8 +227,8 @@ TEST_F(ProcessTest, ClientCommandsAndDatabasesSurviveARestart) {
   client::ClientOptions options;
   options.server = restarted.address();
   client::Client again(options);
-  EXPECT_EQ(again.GetDatabase("map").entries(), 3u);
-  EXPECT_EQ(again.GetDatabase("map").next_entry_id(), 3u);
+  EXPECT_EQ(again.GetDatabase("map").entries, 3u);
+  EXPECT_EQ(again.GetDatabase("map").next_entry_id, 3u);
   EXPECT_EQ(restarted.Stop(), 0);
 }
 
@@ -271,11 +271,11 @@ TEST_F(ProcessTest, AcknowledgedWritesSurviveSigkill) {
     } else {
       // Every acknowledged entry is back, exactly once; the database may also
       // hold adds that reached the log just before a kill, unacknowledged.
-      const v1::DatabaseInfo info = client.GetDatabase("map");
+      const DatabaseInfo info = client.GetDatabase("map");
       const std::size_t live = acknowledged.size() - erased.size();
       const std::size_t pending_erases = erase_attempted.size() - erased.size();
-      EXPECT_GE(info.entries() + pending_erases, live);
-      EXPECT_LE(info.entries(), live + static_cast<std::size_t>(kWriters * round));
+      EXPECT_GE(info.entries + pending_erases, live);
+      EXPECT_LE(info.entries, live + static_cast<std::size_t>(kWriters * round));
       for (const auto& [id, tag] : acknowledged) {
         DatabaseQueryOptions query;
         query.max_results = 3;
@@ -419,7 +419,7 @@ TEST_F(ProcessTest, LoopsCommandPrintsTheServersLoops) {
   HBRB_REQUIRE_DATA(vocabulary_path, "interop/dbow3-k10L5/vocabulary.yml.gz");
   HBRB_REQUIRE_DATA(images, "eval/rtabmap-loops/images");
   const VocabularyPtr vocabulary = LoadVocabulary(vocabulary_path.string()).vocabulary;
-  const std::vector<std::string> paths = ListNumberedImages(images.string());
+  const std::vector<std::string> paths = ListImages({images.string()});
   const std::vector<Frame> frames = ExtractFrames(paths, OrbOptions{}, 0);
   ServerProcess server(vocabulary_path.string(), (dir_.path() / "data").string());
   ASSERT_TRUE(server.started());
@@ -465,10 +465,10 @@ TEST_F(ProcessTest, LoopsCommandPrintsTheServersLoops) {
   client::ClientOptions options;
   options.server = server.address();
   client::Client client(options);
-  const std::vector<v1::DatabaseInfo> databases = client.ListDatabases();
+  const std::vector<DatabaseInfo> databases = client.ListDatabases();
   ASSERT_EQ(databases.size(), 1u);
-  EXPECT_EQ(databases[0].name(), "kept");
-  EXPECT_EQ(databases[0].entries(), frames.size());
+  EXPECT_EQ(databases[0].name, "kept");
+  EXPECT_EQ(databases[0].entries, frames.size());
   EXPECT_EQ(loops({"--consistency", "0"}).first, 1);
   EXPECT_EQ(server.Stop(), 0);
 }

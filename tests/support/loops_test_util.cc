@@ -19,7 +19,7 @@ const std::vector<Frame>& RtabmapFrames() {
   static const std::vector<Frame> frames = [] {
     const std::filesystem::path folder = DataPath("eval/rtabmap-loops/images");
     if (folder.empty()) return std::vector<Frame>();
-    return ExtractFrames(ListNumberedImages(folder.string()), OrbOptions{}, 0);
+    return ExtractFrames(ListImages({folder.string()}), OrbOptions{}, 0);
   }();
   return frames;
 }

@@ -1,4 +1,5 @@
-// Images to descriptors for the command-line client.
+// Images to descriptors for the command-line client. Folders are listed by
+// hbrb::ListImages (hbrb/util/image_list.h), as hbrb_train lists them.
 #pragma once
 
 #include <cstdint>
@@ -8,10 +9,6 @@
 #include "hbrb/loops/loop_detector.h"
 
 namespace hbrb::client {
-
-// Image files (jpg, jpeg, png, bmp, pgm, ppm, tif, tiff) in a folder, sorted by
-// name, or the file itself; throws Error (kNotFound) when there are none.
-std::vector<std::string> ListImageFiles(const std::string& path);
 
 // ORB descriptors of an image, extracted as hbrb_train extracts them
 // (hbrb::ExtractOrbFromFile, the HBRB reference settings), packed N x 32.

@@ -23,8 +23,4 @@ std::uint32_t NearestAvx512(const std::uint8_t* query, const std::uint8_t* child
 // The kernel for a level (kBest resolved; a level the CPU lacks is lowered).
 NearestFn NearestFor(SimdLevel level);
 
-// CRC-32C (Castagnoli) of a byte range, continuing from `crc` (0 to start).
-std::uint32_t Crc32c(const void* data, std::size_t size, std::uint32_t crc = 0);
-std::uint32_t Crc32cScalar(const void* data, std::size_t size, std::uint32_t crc = 0);
-
 }  // namespace hbrb::kernels

@@ -7,34 +7,6 @@
 
 namespace hbrb {
 
-const char* ErrorCodeName(ErrorCode code) {
-  switch (code) {
-    case ErrorCode::kInvalidArgument:
-      return "invalid argument";
-    case ErrorCode::kNotFound:
-      return "not found";
-    case ErrorCode::kAlreadyExists:
-      return "already exists";
-    case ErrorCode::kCorrupt:
-      return "corrupt";
-    case ErrorCode::kUnsupported:
-      return "unsupported";
-    case ErrorCode::kIo:
-      return "i/o error";
-    case ErrorCode::kResourceExhausted:
-      return "resource exhausted";
-    case ErrorCode::kCancelled:
-      return "cancelled";
-    case ErrorCode::kFailedPrecondition:
-      return "failed precondition";
-    case ErrorCode::kDataLoss:
-      return "data loss";
-    case ErrorCode::kInternal:
-      return "internal";
-  }
-  return "unknown";
-}
-
 namespace {
 constexpr const char* kScoringNames[] = {"l1",         "l2", "chi-square", "kl", "bhattacharyya",
                                          "dot-product"};

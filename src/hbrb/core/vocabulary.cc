@@ -8,6 +8,7 @@
 
 #include "hbrb/core/kernels.h"
 #include "hbrb/core/scoring.h"
+#include "hbrb/util/crc32c.h"
 #include "hbrb/util/error.h"
 
 static_assert(std::endian::native == std::endian::little,
@@ -396,8 +397,8 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
                 "node " + std::to_string(node.id) + ": not reachable from the root (cycle)");
     }
   }
-  layout.payload_crc = kernels::Crc32c(base + kHeaderSize, layout.file_size - kHeaderSize);
-  layout.header_crc = kernels::Crc32c(&layout, offsetof(NativeHeader, header_crc));
+  layout.payload_crc = Crc32c(base + kHeaderSize, layout.file_size - kHeaderSize);
+  layout.header_crc = Crc32c(&layout, offsetof(NativeHeader, header_crc));
   std::memcpy(base, &layout, sizeof(layout));
   impl->BindSections();
   return std::shared_ptr<const Vocabulary>(new Vocabulary(std::move(impl)));
@@ -418,7 +419,7 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromNativeImage(AlignedBuffer file
                 source + ": offset 8: native format version " + std::to_string(h.version) +
                     " is not supported (expected " + std::to_string(kNativeVersion) + ")");
   }
-  if (h.header_crc != kernels::Crc32c(&h, offsetof(NativeHeader, header_crc))) {
+  if (h.header_crc != Crc32c(&h, offsetof(NativeHeader, header_crc))) {
     Corrupt(source, "offset 100: header checksum mismatch");
   }
   const NativeHeader expected = LayoutFor(h.num_blocks, h.num_slots, h.num_words);
@@ -434,7 +435,7 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromNativeImage(AlignedBuffer file
                         std::to_string(h.file_size) +
                         (file.size() < h.file_size ? " (truncated)" : ""));
   }
-  const std::uint32_t crc = kernels::Crc32c(file.data() + kHeaderSize, file.size() - kHeaderSize);
+  const std::uint32_t crc = Crc32c(file.data() + kHeaderSize, file.size() - kHeaderSize);
   if (crc != h.payload_crc) Corrupt(source, "offset 128: payload checksum mismatch");
   auto impl = std::make_unique<Impl>();
   impl->image = std::move(file);

@@ -132,8 +132,7 @@ std::vector<std::pair<std::uint32_t, std::uint32_t>> Correspondences(
 
 // Per-chunk parallel quantisation.
 void QuantizeAll(const Vocabulary& vocabulary, const TrainingSet& set, int levelsup,
-                 std::vector<WordId>* words, std::vector<NodeId>* nodes,
-                 train_internal::WorkerPool* pool) {
+                 std::vector<WordId>* words, std::vector<NodeId>* nodes, ThreadPool* pool) {
   const std::size_t n = set.size();
   words->resize(n);
   if (nodes != nullptr) nodes->resize(n);
@@ -146,7 +145,7 @@ void QuantizeAll(const Vocabulary& vocabulary, const TrainingSet& set, int level
 }
 
 std::vector<BowVector> BowVectors(const Vocabulary& vocabulary, const TrainingSet& set,
-                                  train_internal::WorkerPool* pool) {
+                                  ThreadPool* pool) {
   std::vector<BowVector> bows(set.num_images());
   pool->For(bows.size(), [&](std::size_t i) {
     const std::size_t begin = set.image_offsets[i];
@@ -165,7 +164,7 @@ EvalSet PrepareEvalSet(const std::vector<std::string>& images,
   const int saved_threads = cv::getNumThreads();
   cv::setNumThreads(1);
   {
-    train_internal::WorkerPool pool(options.threads);
+    ThreadPool pool(options.threads);
     pool.For(images.size(), [&](std::size_t i) {
       cv::Mat gray = cv::imread(images[i], cv::IMREAD_GRAYSCALE);
       if (gray.empty()) return;
@@ -225,7 +224,7 @@ EvalSet PrepareEvalSet(const std::vector<std::string>& images,
 EvalResult EvaluateVocabulary(const Vocabulary& vocabulary, const EvalSet& set,
                               const EvalOptions& options) {
   const auto start = Clock::now();
-  train_internal::WorkerPool pool(options.threads);
+  ThreadPool pool(options.threads);
   EvalResult r;
   const int L = vocabulary.L();
   r.words = vocabulary.num_words();

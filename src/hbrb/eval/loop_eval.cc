@@ -17,22 +17,12 @@
 
 #include "hbrb/io/io.h"
 #include "hbrb/place/database.h"
+#include "hbrb/util/bytes.h"
 #include "hbrb/util/error.h"
+#include "hbrb/util/thread_pool.h"
 
 namespace hbrb {
 namespace {
-
-std::uint32_t ReadU32(const std::uint8_t* p) {
-  return static_cast<std::uint32_t>(p[0]) | static_cast<std::uint32_t>(p[1]) << 8 |
-         static_cast<std::uint32_t>(p[2]) << 16 | static_cast<std::uint32_t>(p[3]) << 24;
-}
-std::uint16_t ReadU16(const std::uint8_t* p) {
-  return static_cast<std::uint16_t>(p[0] | p[1] << 8);
-}
-
-[[noreturn]] void Corrupt(const std::string& source, std::size_t offset, const std::string& what) {
-  throw Error(ErrorCode::kCorrupt, source + ": offset " + std::to_string(offset) + ": " + what);
-}
 
 double Distance(const std::array<double, 3>& a, const std::array<double, 3>& b) {
   const double dx = a[0] - b[0];
@@ -103,20 +93,20 @@ std::size_t LoopGroundTruth::frames_with_loops() const {
 
 LoopGroundTruth ParseLoopGroundTruthBmp(const std::uint8_t* data, std::size_t size,
                                         const std::string& source) {
-  if (size < 54) Corrupt(source, 0, "file of " + std::to_string(size) + " bytes is no BMP");
-  if (data[0] != 'B' || data[1] != 'M') Corrupt(source, 0, "no 'BM' signature");
-  const std::uint32_t pixel_offset = ReadU32(data + 10);
-  const std::uint32_t header_size = ReadU32(data + 14);
+  if (size < 54) ThrowCorruptAt(source, 0, "file of " + std::to_string(size) + " bytes is no BMP");
+  if (data[0] != 'B' || data[1] != 'M') ThrowCorruptAt(source, 0, "no 'BM' signature");
+  const std::uint32_t pixel_offset = LoadLittleEndian<std::uint32_t>(data + 10);
+  const std::uint32_t header_size = LoadLittleEndian<std::uint32_t>(data + 14);
   if (header_size < 40) {
     throw Error(ErrorCode::kUnsupported, source + ": offset 14: BMP header of " +
                                              std::to_string(header_size) +
                                              " bytes (only BITMAPINFOHEADER and later)");
   }
-  const std::int32_t width = static_cast<std::int32_t>(ReadU32(data + 18));
-  const std::int32_t height = static_cast<std::int32_t>(ReadU32(data + 22));
-  const std::uint16_t bits = ReadU16(data + 28);
-  const std::uint32_t compression = ReadU32(data + 30);
-  std::uint32_t colors = ReadU32(data + 46);
+  const std::int32_t width = LoadLittleEndian<std::int32_t>(data + 18);
+  const std::int32_t height = LoadLittleEndian<std::int32_t>(data + 22);
+  const std::uint16_t bits = LoadLittleEndian<std::uint16_t>(data + 28);
+  const std::uint32_t compression = LoadLittleEndian<std::uint32_t>(data + 30);
+  std::uint32_t colors = LoadLittleEndian<std::uint32_t>(data + 46);
   if (bits != 8) {
     throw Error(ErrorCode::kUnsupported,
                 source + ": offset 28: " + std::to_string(bits) + " bits per pixel (need 8)");
@@ -126,20 +116,21 @@ LoopGroundTruth ParseLoopGroundTruthBmp(const std::uint8_t* data, std::size_t si
                                              std::to_string(compression) + " (need none)");
   }
   if (width <= 0 || height == 0 || height == std::numeric_limits<std::int32_t>::min()) {
-    Corrupt(source, 18, "image of " + std::to_string(width) + " x " + std::to_string(height));
+    ThrowCorruptAt(source, 18,
+                   "image of " + std::to_string(width) + " x " + std::to_string(height));
   }
   const std::size_t rows = static_cast<std::size_t>(height < 0 ? -height : height);
   const std::size_t columns = static_cast<std::size_t>(width);
   if (rows != columns) {
-    Corrupt(source, 18,
-            "loop matrix must be square, not " + std::to_string(columns) + " x " +
-                std::to_string(rows));
+    ThrowCorruptAt(source, 18,
+                   "loop matrix must be square, not " + std::to_string(columns) + " x " +
+                       std::to_string(rows));
   }
   if (colors == 0) colors = 256;
-  if (colors > 256) Corrupt(source, 46, std::to_string(colors) + " palette colours");
+  if (colors > 256) ThrowCorruptAt(source, 46, std::to_string(colors) + " palette colours");
   const std::size_t palette_offset = 14 + static_cast<std::size_t>(header_size);
   if (palette_offset + 4 * static_cast<std::size_t>(colors) > size) {
-    Corrupt(source, palette_offset, "palette runs past the end of the file");
+    ThrowCorruptAt(source, palette_offset, "palette runs past the end of the file");
   }
   std::vector<bool> white(colors);
   for (std::uint32_t c = 0; c < colors; ++c) {
@@ -148,9 +139,10 @@ LoopGroundTruth ParseLoopGroundTruthBmp(const std::uint8_t* data, std::size_t si
   }
   const std::size_t stride = (columns + 3) / 4 * 4;
   if (pixel_offset < palette_offset || pixel_offset + stride * rows > size) {
-    Corrupt(source, 10,
-            "pixel data at " + std::to_string(pixel_offset) + " (" + std::to_string(stride * rows) +
-                " bytes) outside the file of " + std::to_string(size) + " bytes");
+    ThrowCorruptAt(source, 10,
+                   "pixel data at " + std::to_string(pixel_offset) + " (" +
+                       std::to_string(stride * rows) + " bytes) outside the file of " +
+                       std::to_string(size) + " bytes");
   }
   LoopGroundTruth truth;
   truth.size = static_cast<int>(rows);
@@ -160,9 +152,9 @@ LoopGroundTruth ParseLoopGroundTruthBmp(const std::uint8_t* data, std::size_t si
     const std::uint8_t* line = data + pixel_offset + stored_row * stride;
     for (std::size_t c = 0; c < columns; ++c) {
       if (line[c] >= colors) {
-        Corrupt(source, static_cast<std::size_t>(line - data) + c,
-                "palette index " + std::to_string(line[c]) + " beyond " + std::to_string(colors) +
-                    " colours");
+        ThrowCorruptAt(source, static_cast<std::size_t>(line - data) + c,
+                       "palette index " + std::to_string(line[c]) + " beyond " +
+                           std::to_string(colors) + " colours");
       }
       truth.positive[r * columns + c] = white[line[c]] ? 1 : 0;
     }
@@ -202,70 +194,15 @@ std::vector<std::array<double, 3>> ReadPoseTranslations(const std::string& path)
   return positions;
 }
 
-std::vector<std::string> ListNumberedImages(const std::string& folder) {
-  namespace fs = std::filesystem;
-  std::error_code error;
-  if (!fs::is_directory(folder, error)) {
-    throw Error(ErrorCode::kNotFound, folder + ": no such folder");
-  }
-  struct Named {
-    bool numbered;
-    long long number;
-    std::string path;
-  };
-  std::vector<Named> images;
-  for (const fs::directory_entry& entry : fs::directory_iterator(folder)) {
-    if (!entry.is_regular_file()) continue;
-    std::string extension = entry.path().extension().string();
-    std::transform(extension.begin(), extension.end(), extension.begin(),
-                   [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
-    if (extension != ".png" && extension != ".jpg" && extension != ".jpeg" && extension != ".bmp" &&
-        extension != ".pgm" && extension != ".ppm") {
-      continue;
-    }
-    const std::string stem = entry.path().stem().string();
-    const bool numbered =
-        !stem.empty() && stem.size() < 18 &&
-        std::all_of(stem.begin(), stem.end(), [](unsigned char c) { return std::isdigit(c) != 0; });
-    images.push_back({numbered, numbered ? std::stoll(stem) : 0, entry.path().string()});
-  }
-  if (images.empty()) throw Error(ErrorCode::kNotFound, folder + ": no images");
-  std::sort(images.begin(), images.end(), [](const Named& a, const Named& b) {
-    if (a.numbered != b.numbered) return a.numbered;
-    if (a.number != b.number) return a.number < b.number;
-    return a.path < b.path;
-  });
-  std::vector<std::string> paths;
-  for (Named& image : images) paths.push_back(std::move(image.path));
-  return paths;
-}
-
 std::vector<Frame> ExtractFrames(const std::vector<std::string>& paths, const OrbOptions& orb,
                                  int threads) {
   std::vector<Frame> frames(paths.size());
-  std::size_t workers = threads > 0 ? static_cast<std::size_t>(threads)
-                                    : std::max(1u, std::thread::hardware_concurrency());
-  workers = std::max<std::size_t>(1, std::min(workers, paths.size()));
-  std::atomic<std::size_t> next{0};
-  std::exception_ptr failure;
-  std::mutex failure_mutex;
-  auto work = [&]() {
-    for (std::size_t i = next++; i < paths.size(); i = next++) {
-      try {
-        ImageFeatures features = ExtractOrbFromFile(paths[i], orb);
-        frames[i].descriptors = std::move(features.descriptors);
-        frames[i].keypoints = std::move(features.keypoints);
-      } catch (...) {
-        std::lock_guard lock(failure_mutex);
-        if (!failure) failure = std::current_exception();
-      }
-    }
-  };
-  std::vector<std::thread> pool;
-  for (std::size_t w = 1; w < workers; ++w) pool.emplace_back(work);
-  work();
-  for (std::thread& t : pool) t.join();
-  if (failure) std::rethrow_exception(failure);
+  ThreadPool pool(threads);
+  pool.For(paths.size(), [&](std::size_t i) {
+    ImageFeatures features = ExtractOrbFromFile(paths[i], orb);
+    frames[i].descriptors = std::move(features.descriptors);
+    frames[i].keypoints = std::move(features.keypoints);
+  });
   return frames;
 }
 

@@ -40,11 +40,6 @@ LoopGroundTruth ReadLoopGroundTruth(const std::string& path);
 // matrix per line. Throws Error (kCorrupt) naming the file and line.
 std::vector<std::array<double, 3>> ReadPoseTranslations(const std::string& path);
 
-// The image files of a folder sorted by the number in their names (1.jpg,
-// 2.jpg, ..., 10.jpg), names without a number last in name order. Throws
-// Error (kNotFound) for a missing folder or one without images.
-std::vector<std::string> ListNumberedImages(const std::string& folder);
-
 // ORB frames of the images, in order, on `threads` threads (0: all). Throws
 // the first error met (e.g. an unreadable image).
 std::vector<Frame> ExtractFrames(const std::vector<std::string>& paths, const OrbOptions& orb,

@@ -196,9 +196,9 @@ inline void RunLoopEval(const LoopEvalArgs& args) {
   std::cerr << "extracting " << rtabmap.string() << "\n";
   const LoopGroundTruth truth = ReadLoopGroundTruth((rtabmap / "ground_truth.bmp").string());
   const std::vector<Frame> sequence =
-      ExtractFrames(ListNumberedImages((rtabmap / "images").string()), orb, args.threads);
+      ExtractFrames(ListImages({(rtabmap / "images").string()}), orb, args.threads);
   std::cerr << "extracting " << kitti.string() << "\n";
-  std::vector<std::string> kitti_images = ListNumberedImages((kitti / "image_0").string());
+  std::vector<std::string> kitti_images = ListImages({(kitti / "image_0").string()});
   const std::vector<std::array<double, 3>> positions =
       ReadPoseTranslations((kitti / "poses.txt").string());
   if (kitti_images.size() > positions.size()) kitti_images.resize(positions.size());

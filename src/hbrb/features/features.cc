@@ -24,14 +24,6 @@ namespace fs = std::filesystem;
 constexpr int kDistributedEdge = 19;
 constexpr int kHalfPatch = 15;
 
-bool IsImageFile(const fs::path& path) {
-  std::string ext = path.extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(),
-                 [](unsigned char c) { return std::tolower(c); });
-  return ext == ".jpg" || ext == ".jpeg" || ext == ".png" || ext == ".bmp" || ext == ".tif" ||
-         ext == ".tiff" || ext == ".pgm" || ext == ".ppm" || ext == ".webp";
-}
-
 cv::Ptr<cv::ORB> MakeOrb(const OrbOptions& o, int edge_threshold, int first_level) {
   return cv::ORB::create(o.max_features, o.scale_factor, o.levels, edge_threshold, first_level,
                          o.wta_k, o.harris_score ? cv::ORB::HARRIS_SCORE : cv::ORB::FAST_SCORE,
@@ -283,51 +275,6 @@ ImageFeatures ExtractOrbFromFile(const std::string& path, const OrbOptions& opti
   return ExtractFromMat(image, options);
 }
 
-std::vector<std::string> ListImages(const std::vector<std::string>& sources) {
-  std::vector<std::string> images;
-  for (const std::string& source : sources) {
-    std::error_code ec;
-    if (fs::is_directory(source, ec)) {
-      std::vector<std::string> found;
-      for (const auto& entry : fs::recursive_directory_iterator(source, ec)) {
-        if (entry.is_regular_file() && IsImageFile(entry.path()))
-          found.push_back(entry.path().string());
-      }
-      if (ec) throw Error(ErrorCode::kIo, source + ": cannot list folder: " + ec.message());
-      if (found.empty()) {
-        throw Error(
-            ErrorCode::kNotFound,
-            source + ": folder holds no images (.jpg .jpeg .png .bmp .tif .tiff .pgm .ppm .webp)");
-      }
-      std::sort(found.begin(), found.end());
-      images.insert(images.end(), found.begin(), found.end());
-    } else if (fs::is_regular_file(source, ec)) {
-      if (IsImageFile(source)) {
-        images.push_back(source);
-        continue;
-      }
-      std::ifstream in(source);
-      if (!in) throw Error(ErrorCode::kIo, source + ": cannot read image list");
-      const fs::path base = fs::path(source).parent_path();
-      std::string line;
-      std::size_t added = 0;
-      while (std::getline(in, line)) {
-        while (!line.empty() && (line.back() == '\r' || line.back() == ' ')) line.pop_back();
-        std::size_t start = line.find_first_not_of(" \t");
-        if (start == std::string::npos || line[start] == '#') continue;
-        fs::path p = line.substr(start);
-        if (p.is_relative()) p = base / p;
-        images.push_back(p.string());
-        ++added;
-      }
-      if (added == 0) throw Error(ErrorCode::kNotFound, source + ": image list names no images");
-    } else {
-      throw Error(ErrorCode::kNotFound, source + ": no such folder or image list");
-    }
-  }
-  return images;
-}
-
 TrainingSet ExtractTrainingSet(const std::vector<std::string>& paths, const OrbOptions& options,
                                int threads, ExtractionReport* report,
                                const std::function<void(std::size_t, std::size_t)>& progress) {
@@ -343,7 +290,7 @@ TrainingSet ExtractTrainingSet(const std::vector<std::string>& paths, const OrbO
   std::mutex progress_mutex;
   std::size_t done = 0;
   try {
-    train_internal::WorkerPool pool(threads);
+    ThreadPool pool(threads);
     pool.For(paths.size(), [&](std::size_t i) {
       try {
         outcomes[i].descriptors = ExtractOrbFromFile(paths[i], options).descriptors;

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "hbrb/train/train.h"
+#include "hbrb/util/image_list.h"  // ListImages, for the callers of ExtractTrainingSet.
 
 namespace hbrb {
 
@@ -53,13 +54,6 @@ ImageFeatures ExtractOrb(const std::uint8_t* gray, int width, int height, std::s
 // Reads an image of any format OpenCV decodes, converts it to grayscale and
 // extracts ORB. Throws Error (kNotFound, kCorrupt) naming the file.
 ImageFeatures ExtractOrbFromFile(const std::string& path, const OrbOptions& options);
-
-// Expands image sources into a list of image paths: a folder gives its image
-// files (recursively, sorted by path); any other file is a list, one path per
-// line (blank lines and lines starting with '#' skipped, relative paths taken
-// from the list's folder). Throws Error (kNotFound) for a missing source or a
-// folder without images.
-std::vector<std::string> ListImages(const std::vector<std::string>& sources);
 
 struct ExtractionReport {
   std::size_t images_listed = 0;            // Paths given.

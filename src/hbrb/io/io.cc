@@ -23,10 +23,6 @@ void ThrowCorrupt(const std::string& source, const std::string& where, const std
   throw Error(ErrorCode::kCorrupt, source + ": " + where + ": " + what);
 }
 
-void ThrowCorruptAt(const std::string& source, std::size_t offset, const std::string& what) {
-  ThrowCorrupt(source, "offset " + std::to_string(offset), what);
-}
-
 void SetHeader(long long k, long long L, long long scoring, long long weighting,
                const std::string& source, const std::string& where, TreeSpec* spec) {
   auto check = [&](long long value, long long low, long long high, const char* name) {
@@ -198,46 +194,6 @@ LoadedVocabulary ParseAny(const std::uint8_t* data, std::size_t size, const std:
   return loaded;
 }
 
-[[noreturn]] void ThrowIo(const std::string& what, const std::string& path, int error_number) {
-  ErrorCode code = error_number == ENOENT ? ErrorCode::kNotFound : ErrorCode::kIo;
-  if (error_number == ENOSPC || error_number == EDQUOT) code = ErrorCode::kResourceExhausted;
-  throw Error(code, path + ": " + what + ": " + std::strerror(error_number));
-}
-
-// Reads a whole file into an aligned buffer.
-AlignedBuffer ReadFileAligned(const std::string& path) {
-  int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) ThrowIo("cannot open", path, errno);
-  struct stat info {};
-  if (::fstat(fd, &info) != 0) {
-    int error_number = errno;
-    ::close(fd);
-    ThrowIo("cannot stat", path, error_number);
-  }
-  if (!S_ISREG(info.st_mode)) {
-    ::close(fd);
-    throw Error(ErrorCode::kIo, path + ": not a regular file");
-  }
-  AlignedBuffer buffer(static_cast<std::size_t>(info.st_size));
-  std::size_t done = 0;
-  while (done < buffer.size()) {
-    ssize_t n = ::read(fd, buffer.data() + done, buffer.size() - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) {
-      int error_number = errno;
-      ::close(fd);
-      ThrowIo("read failed", path, error_number);
-    }
-    if (n == 0) {
-      ::close(fd);
-      throw Error(ErrorCode::kIo, path + ": file shrank while being read");
-    }
-    done += static_cast<std::size_t>(n);
-  }
-  ::close(fd);
-  return buffer;
-}
-
 }  // namespace
 
 const char* FormatName(VocabularyFormat format) {
@@ -286,10 +242,10 @@ VocabularyFormat DetectFormat(const std::uint8_t* head, std::size_t size,
   if (StartsWith(head, size, kNativeMagic)) return VocabularyFormat::kNative;
   if (io_internal::IsGzip(head, size)) return VocabularyFormat::kYaml;
   if (size >= 8) {
-    std::uint64_t magic = io_internal::ByteReader::LoadLittleEndian(head, 8);
+    std::uint64_t magic = LoadLittleEndian<std::uint64_t>(head);
     if (magic == kDbow3Magic) return VocabularyFormat::kDbow3;
     if (magic == kFbowMagic) return VocabularyFormat::kFbow;
-    if (io_internal::ByteReader::LoadLittleEndian(head + 4, 4) == kOrbSlamBinaryRecordSize) {
+    if (LoadLittleEndian<std::uint32_t>(head + 4) == kOrbSlamBinaryRecordSize) {
       return VocabularyFormat::kOrbSlamBinary;
     }
   }
@@ -335,53 +291,6 @@ void SaveVocabulary(const Vocabulary& vocabulary, const std::string& path,
                     VocabularyFormat format) {
   std::vector<std::uint8_t> bytes = SerializeVocabulary(vocabulary, format);
   WriteFileAtomically(path, bytes.data(), bytes.size());
-}
-
-std::vector<std::uint8_t> ReadFileBytes(const std::string& path) {
-  AlignedBuffer file = ReadFileAligned(path);
-  return std::vector<std::uint8_t>(file.data(), file.data() + file.size());
-}
-
-void WriteFileAtomically(const std::string& path, const void* data, std::size_t size) {
-  static std::atomic<unsigned> counter{0};
-  std::string temporary =
-      path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter.fetch_add(1));
-  int fd = ::open(temporary.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-  if (fd < 0) ThrowIo("cannot create", temporary, errno);
-  auto fail = [&](const char* what) {
-    int error_number = errno;
-    ::close(fd);
-    ::unlink(temporary.c_str());
-    ThrowIo(what, temporary, error_number);
-  };
-  const auto* bytes = static_cast<const std::uint8_t*>(data);
-  std::size_t done = 0;
-  while (done < size) {
-    ssize_t n = ::write(fd, bytes + done, size - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) fail("write failed");
-    done += static_cast<std::size_t>(n);
-  }
-  if (::fsync(fd) != 0) fail("fsync failed");
-  if (::close(fd) != 0) {
-    int error_number = errno;
-    ::unlink(temporary.c_str());
-    ThrowIo("close failed", temporary, error_number);
-  }
-  if (::rename(temporary.c_str(), path.c_str()) != 0) {
-    int error_number = errno;
-    ::unlink(temporary.c_str());
-    ThrowIo("cannot rename " + temporary + " to", path, error_number);
-  }
-  // The rename is durable only once the directory entry is on disk.
-  const std::size_t slash = path.find_last_of('/');
-  const std::string directory = slash == std::string::npos ? "." : path.substr(0, slash + 1);
-  const int directory_fd = ::open(directory.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (directory_fd < 0) ThrowIo("cannot open directory of", path, errno);
-  const int synced = ::fsync(directory_fd);
-  const int error_number = errno;
-  ::close(directory_fd);
-  if (synced != 0) ThrowIo("directory fsync failed for", path, error_number);
 }
 
 }  // namespace hbrb

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "hbrb/core/vocabulary.h"
+#include "hbrb/util/files.h"  // ReadFileBytes, WriteFileAtomically, for the callers.
 
 namespace hbrb {
 
@@ -91,12 +92,5 @@ bool IsOrbSlamOrdered(const TreeSpec& spec);
 // descended into depth first; words numbered by leaf order). Sibling order is
 // kept, so quantisation is unchanged up to the renumbering.
 TreeSpec OrderForOrbSlam(const TreeSpec& spec);
-
-// Reads a whole file; throws Error (kNotFound / kIo) naming it.
-std::vector<std::uint8_t> ReadFileBytes(const std::string& path);
-// Writes bytes to path atomically and durably (temporary file, fsync, rename,
-// fsync of the directory). Throws Error naming the file: kResourceExhausted
-// when the disk is full, kIo otherwise.
-void WriteFileAtomically(const std::string& path, const void* data, std::size_t size);
 
 }  // namespace hbrb

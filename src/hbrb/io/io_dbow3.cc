@@ -10,8 +10,6 @@
 namespace hbrb {
 namespace {
 
-using io_internal::ThrowCorruptAt;
-
 constexpr std::uint64_t kDbow3Magic = 88877711233ull;
 // u32 id, u32 parent, f64 weight, i32 cols, i32 rows, i32 type.
 constexpr std::size_t kRecordHeaderSize = 24;
@@ -20,7 +18,7 @@ constexpr int kCv8U = 0;
 }  // namespace
 
 TreeSpec ReadDbow3(const std::uint8_t* data, std::size_t size, const std::string& source) {
-  io_internal::ByteReader reader(data, size, source);
+  ByteReader reader(data, size, source);
   if (reader.U64("magic") != kDbow3Magic) ThrowCorruptAt(source, 0, "not a DBoW3 file (magic)");
   const std::uint8_t compressed = reader.U8("compressed flag");
   if (compressed == 1) {

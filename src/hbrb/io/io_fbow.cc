@@ -11,8 +11,6 @@
 namespace hbrb {
 namespace {
 
-using io_internal::ThrowCorruptAt;
-
 constexpr std::uint64_t kFbowMagic = 55824124ull;
 constexpr std::size_t kParamsOffset = 8;
 constexpr std::size_t kParamsSize = 120;
@@ -24,16 +22,15 @@ constexpr std::uint64_t kBlockHeaderSize = 8;
 }  // namespace
 
 TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string& source) {
-  io_internal::ByteReader reader(data, size, source);
+  ByteReader reader(data, size, source);
   if (reader.U64("magic") != kFbowMagic) ThrowCorruptAt(source, 0, "not an FBoW file (magic)");
   reader.Require(kParamsSize, "parameter block");
   const std::uint8_t* params = data + kParamsOffset;
   auto u32_at = [&](std::size_t offset) {
-    return static_cast<std::uint32_t>(
-        io_internal::ByteReader::LoadLittleEndian(params + offset, 4));
+    return LoadLittleEndian<std::uint32_t>(params + offset);
   };
   auto u64_at = [&](std::size_t offset) {
-    return io_internal::ByteReader::LoadLittleEndian(params + offset, 8);
+    return LoadLittleEndian<std::uint64_t>(params + offset);
   };
   const std::uint64_t nblocks = u32_at(56);
   const std::uint64_t desc_wp = u64_at(64);
@@ -111,7 +108,7 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
     stack.pop_back();
     const std::uint64_t block_offset = std::uint64_t{current.block} * block_wp;
     const std::uint8_t* block = blocks + block_offset;
-    const std::uint64_t n = io_internal::ByteReader::LoadLittleEndian(block, 2);
+    const std::uint64_t n = LoadLittleEndian<std::uint16_t>(block);
     if (n == 0 || n > k) {
       ThrowCorruptAt(source, kBlocksOffset + block_offset,
                      "block " + std::to_string(current.block) + " has " + std::to_string(n) +
@@ -124,8 +121,7 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
     children.clear();
     for (std::uint64_t i = 0; i < n; ++i) {
       const std::uint64_t child_at = block_offset + child_off + i * 8;
-      const std::uint32_t ref = static_cast<std::uint32_t>(
-          io_internal::ByteReader::LoadLittleEndian(blocks + child_at, 4));
+      const std::uint32_t ref = LoadLittleEndian<std::uint32_t>(blocks + child_at);
       float weight;
       std::memcpy(&weight, blocks + child_at + 4, sizeof(weight));
       if (!std::isfinite(weight)) {

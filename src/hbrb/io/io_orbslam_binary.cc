@@ -12,8 +12,6 @@
 namespace hbrb {
 namespace {
 
-using io_internal::ThrowCorruptAt;
-
 constexpr std::uint32_t kRecordSize = 41;
 constexpr std::size_t kHeaderSize = 24;
 
@@ -94,7 +92,7 @@ TreeSpec OrderForOrbSlam(const TreeSpec& spec) {
 }
 
 TreeSpec ReadOrbSlamBinary(const std::uint8_t* data, std::size_t size, const std::string& source) {
-  io_internal::ByteReader reader(data, size, source);
+  ByteReader reader(data, size, source);
   std::uint32_t nb_nodes = reader.U32("header (node count)");
   std::uint32_t record_size = reader.U32("header (record size)");
   if (record_size != kRecordSize) {
@@ -164,14 +162,13 @@ std::vector<std::uint8_t> WriteOrbSlamBinary(const Vocabulary& vocabulary) {
   if (spec.nodes.size() + 1 > std::numeric_limits<std::uint32_t>::max()) {
     throw Error(ErrorCode::kInvalidArgument, "tree too large for the ORB-SLAM binary format");
   }
-  std::vector<std::uint8_t> out;
-  out.reserve(kHeaderSize + spec.nodes.size() * kRecordSize);
-  io_internal::AppendU32(static_cast<std::uint32_t>(spec.nodes.size() + 1), &out);
-  io_internal::AppendU32(kRecordSize, &out);
-  io_internal::AppendU32(static_cast<std::uint32_t>(spec.k), &out);
-  io_internal::AppendU32(static_cast<std::uint32_t>(spec.L), &out);
-  io_internal::AppendU32(static_cast<std::uint32_t>(spec.scoring), &out);
-  io_internal::AppendU32(static_cast<std::uint32_t>(spec.weighting), &out);
+  ByteWriter out(kHeaderSize + spec.nodes.size() * kRecordSize);
+  out.U32(static_cast<std::uint32_t>(spec.nodes.size() + 1));
+  out.U32(kRecordSize);
+  out.U32(static_cast<std::uint32_t>(spec.k));
+  out.U32(static_cast<std::uint32_t>(spec.L));
+  out.U32(static_cast<std::uint32_t>(spec.scoring));
+  out.U32(static_cast<std::uint32_t>(spec.weighting));
   for (const NodeRecord& node : spec.nodes) {
     if (node.is_leaf && !(std::abs(node.weight) <= std::numeric_limits<float>::max())) {
       throw Error(ErrorCode::kInvalidArgument,
@@ -179,12 +176,12 @@ std::vector<std::uint8_t> WriteOrbSlamBinary(const Vocabulary& vocabulary) {
                       std::to_string(node.weight) +
                       ", beyond the 32-bit float of the ORB-SLAM binary format");
     }
-    io_internal::AppendU32(node.parent, &out);
-    out.insert(out.end(), node.descriptor.begin(), node.descriptor.end());
-    io_internal::AppendF32(node.is_leaf ? static_cast<float>(node.weight) : 0.0f, &out);
-    out.push_back(node.is_leaf ? 1 : 0);
+    out.U32(node.parent);
+    out.Bytes(node.descriptor.data(), node.descriptor.size());
+    out.F32(node.is_leaf ? static_cast<float>(node.weight) : 0.0f);
+    out.U8(node.is_leaf ? 1 : 0);
   }
-  return out;
+  return out.Take();
 }
 
 }  // namespace hbrb

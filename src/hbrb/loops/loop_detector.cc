@@ -9,22 +9,11 @@
 #include <string>
 
 #include "hbrb/core/scoring.h"
+#include "hbrb/util/bytes.h"
 #include "hbrb/util/error.h"
 
 namespace hbrb {
 namespace {
-
-int Hamming(const std::uint8_t* a, const std::uint8_t* b) {
-  int distance = 0;
-  for (std::size_t i = 0; i < kDescriptorBytes; i += 8) {
-    std::uint64_t x = 0;
-    std::uint64_t y = 0;
-    std::memcpy(&x, a + i, 8);
-    std::memcpy(&y, b + i, 8);
-    distance += __builtin_popcountll(x ^ y);
-  }
-  return distance;
-}
 
 void Require(bool condition, const std::string& field, const std::string& rule) {
   if (!condition) {
@@ -194,8 +183,8 @@ std::vector<FeatureMatch> MatchFeatures(const IndexedFrame& query, const Indexed
       int second = std::numeric_limits<int>::max();
       std::uint32_t best_index = 0;
       for (std::uint32_t mi : m->features) {
-        const int distance = Hamming(query_descriptors + qi * kDescriptorBytes,
-                                     match_descriptors + mi * kDescriptorBytes);
+        const int distance = HammingDistance(query_descriptors + qi * kDescriptorBytes,
+                                             match_descriptors + mi * kDescriptorBytes);
         if (distance < best) {
           second = best;
           best = distance;
@@ -270,36 +259,29 @@ constexpr std::size_t kGeometryKeypointBytes = 16;  // f32 x, y, angle; i32 octa
 
 std::string EncodeFrameGeometry(const Frame& frame) {
   const std::size_t count = frame.keypoints.size();
-  std::string bytes(
-      kGeometryHeaderBytes + count * kGeometryKeypointBytes + frame.descriptors.size(), '\0');
-  char* out = bytes.data();
-  std::memcpy(out, kGeometryMagic, 4);
-  const auto count32 = static_cast<std::uint32_t>(count);
-  std::memcpy(out + 4, &count32, 4);
-  const std::uint32_t flags = frame.timestamp.has_value() ? 1 : 0;
-  std::memcpy(out + 8, &flags, 4);
-  const double timestamp = frame.timestamp.value_or(0);
-  std::memcpy(out + 16, &timestamp, 8);
-  out += kGeometryHeaderBytes;
+  ByteWriter out(kGeometryHeaderBytes + count * kGeometryKeypointBytes + frame.descriptors.size());
+  out.Bytes(kGeometryMagic, 4);
+  out.U32(static_cast<std::uint32_t>(count));
+  out.U32(frame.timestamp.has_value() ? 1 : 0);
+  out.U32(0);
+  out.F64(frame.timestamp.value_or(0));
   for (const Keypoint& keypoint : frame.keypoints) {
-    std::memcpy(out, &keypoint.x, 4);
-    std::memcpy(out + 4, &keypoint.y, 4);
-    std::memcpy(out + 8, &keypoint.angle, 4);
-    std::memcpy(out + 12, &keypoint.octave, 4);
-    out += kGeometryKeypointBytes;
+    out.F32(keypoint.x);
+    out.F32(keypoint.y);
+    out.F32(keypoint.angle);
+    out.I32(keypoint.octave);
   }
-  if (!frame.descriptors.empty()) {
-    std::memcpy(out, frame.descriptors.data(), frame.descriptors.size());
-  }
-  return bytes;
+  out.Bytes(frame.descriptors.data(), frame.descriptors.size());
+  return std::string(AsStringView(out.bytes()));
 }
 
 Frame DecodeFrameGeometry(std::string_view bytes, const std::string& source) {
   if (bytes.size() < kGeometryHeaderBytes || std::memcmp(bytes.data(), kGeometryMagic, 4) != 0) {
     throw Error(ErrorCode::kCorrupt, source + ": not frame geometry (wrong magic or truncated)");
   }
-  std::uint32_t count = 0;
-  std::memcpy(&count, bytes.data() + 4, 4);
+  ByteReader in(bytes, source);
+  in.Skip(4, "magic");
+  const std::uint32_t count = in.U32("keypoint count");
   const std::uint64_t expected =
       kGeometryHeaderBytes + std::uint64_t{count} * (kGeometryKeypointBytes + kDescriptorBytes);
   if (bytes.size() != expected) {
@@ -308,23 +290,19 @@ Frame DecodeFrameGeometry(std::string_view bytes, const std::string& source) {
                                          " keypoints (expected " + std::to_string(expected) + ")");
   }
   Frame frame;
-  std::uint32_t flags = 0;
-  std::memcpy(&flags, bytes.data() + 8, 4);
-  if (flags & 1u) {
-    double timestamp = 0;
-    std::memcpy(&timestamp, bytes.data() + 16, 8);
-    frame.timestamp = timestamp;
-  }
-  const char* in = bytes.data() + kGeometryHeaderBytes;
+  const std::uint32_t flags = in.U32("flags");
+  in.Skip(4, "reserved");
+  const double timestamp = in.F64("time stamp");
+  if (flags & 1u) frame.timestamp = timestamp;
   frame.keypoints.resize(count);
   for (Keypoint& keypoint : frame.keypoints) {
-    std::memcpy(&keypoint.x, in, 4);
-    std::memcpy(&keypoint.y, in + 4, 4);
-    std::memcpy(&keypoint.angle, in + 8, 4);
-    std::memcpy(&keypoint.octave, in + 12, 4);
-    in += kGeometryKeypointBytes;
+    keypoint.x = in.F32("keypoint x");
+    keypoint.y = in.F32("keypoint y");
+    keypoint.angle = in.F32("keypoint angle");
+    keypoint.octave = in.I32("keypoint octave");
   }
-  frame.descriptors.assign(in, in + std::size_t{count} * kDescriptorBytes);
+  const std::uint8_t* descriptors = in.Bytes(std::size_t{count} * kDescriptorBytes, "descriptors");
+  frame.descriptors.assign(descriptors, descriptors + std::size_t{count} * kDescriptorBytes);
   return frame;
 }
 

@@ -8,6 +8,8 @@
 #include <mutex>
 
 #include "hbrb/core/scoring.h"
+#include "hbrb/util/bytes.h"
+#include "hbrb/util/crc32c.h"
 #include "hbrb/util/error.h"
 
 namespace hbrb {
@@ -15,7 +17,9 @@ namespace {
 
 constexpr char kSnapshotMagic[8] = {'H', 'B', 'R', 'B', 'P', 'D', 'B', '\0'};
 // Version 2 added the per-entry geometry bytes; version 1 is still read.
-constexpr std::uint32_t kSnapshotVersion = 2;
+// Version 3 checksums with CRC-32C; versions 1 (no geometry) and 2 carried
+// zlib's CRC-32, still verified when they are read.
+constexpr std::uint32_t kSnapshotVersion = 3;
 
 void ValidateBow(const BowVector& bow) {
   for (std::size_t i = 0; i < bow.size(); ++i) {
@@ -29,54 +33,6 @@ void ValidateBow(const BowVector& bow) {
     }
   }
 }
-
-class Writer {
- public:
-  template <typename T>
-  void Put(T value) {
-    const auto* bytes = reinterpret_cast<const std::uint8_t*>(&value);
-    out_.insert(out_.end(), bytes, bytes + sizeof(T));
-  }
-  void PutBytes(const void* data, std::size_t size) {
-    const auto* bytes = static_cast<const std::uint8_t*>(data);
-    out_.insert(out_.end(), bytes, bytes + size);
-  }
-  std::vector<std::uint8_t>& bytes() { return out_; }
-
- private:
-  std::vector<std::uint8_t> out_;
-};
-
-class Reader {
- public:
-  Reader(const std::uint8_t* data, std::size_t size, const std::string& source)
-      : data_(data), size_(size), source_(source) {}
-  template <typename T>
-  T Get(const char* field) {
-    T value;
-    std::memcpy(&value, Take(sizeof(T), field), sizeof(T));
-    return value;
-  }
-  const std::uint8_t* Take(std::size_t n, const char* field) {
-    if (n > size_ - offset_) {
-      throw Error(ErrorCode::kCorrupt, source_ + ": truncated at offset " +
-                                           std::to_string(offset_) + " reading " + field);
-    }
-    const std::uint8_t* p = data_ + offset_;
-    offset_ += n;
-    return p;
-  }
-  std::size_t offset() const { return offset_; }
-  [[noreturn]] void Fail(const std::string& what) const {
-    throw Error(ErrorCode::kCorrupt, source_ + ": offset " + std::to_string(offset_) + ": " + what);
-  }
-
- private:
-  const std::uint8_t* data_;
-  std::size_t size_;
-  std::size_t offset_ = 0;
-  const std::string& source_;
-};
 
 }  // namespace
 
@@ -430,76 +386,70 @@ void Database::Checkpoint(
 }
 
 std::vector<std::uint8_t> Database::SerializeLocked() const {
-  Writer w;
-  w.PutBytes(kSnapshotMagic, sizeof(kSnapshotMagic));
-  w.Put<std::uint32_t>(kSnapshotVersion);
-  w.Put<std::uint32_t>(vocabulary_checksum_);
-  w.Put<std::int32_t>(static_cast<std::int32_t>(scoring_));
-  w.Put<std::uint64_t>(next_id_);
-  w.Put<std::uint64_t>(entries_.size());
+  ByteWriter w;
+  w.Bytes(kSnapshotMagic, sizeof(kSnapshotMagic));
+  w.U32(kSnapshotVersion);
+  w.U32(vocabulary_checksum_);
+  w.I32(static_cast<std::int32_t>(scoring_));
+  w.U64(next_id_);
+  w.U64(entries_.size());
   for (const auto& [id, entry] : entries_) {
-    w.Put<std::uint64_t>(id);
-    w.Put<double>(entry.metadata.timestamp);
-    w.Put<std::uint32_t>(static_cast<std::uint32_t>(entry.metadata.data.size()));
-    w.PutBytes(entry.metadata.data.data(), entry.metadata.data.size());
-    w.Put<std::uint32_t>(static_cast<std::uint32_t>(entry.bow.size()));
+    w.U64(id);
+    w.F64(entry.metadata.timestamp);
+    w.SizedString(entry.metadata.data);
+    w.U32(static_cast<std::uint32_t>(entry.bow.size()));
     for (const BowEntry& word : entry.bow) {
-      w.Put<std::uint32_t>(word.word);
-      w.Put<double>(word.value);
+      w.U32(word.word);
+      w.F64(word.value);
     }
-    w.Put<std::uint32_t>(static_cast<std::uint32_t>(entry.geometry.size()));
-    w.PutBytes(entry.geometry.data(), entry.geometry.size());
+    w.SizedString(entry.geometry);
   }
-  const auto crc = static_cast<std::uint32_t>(crc32_z(0L, w.bytes().data(), w.bytes().size()));
-  w.Put<std::uint32_t>(crc);
-  return std::move(w.bytes());
+  w.U32(Crc32c(w.bytes().data(), w.size()));
+  return w.Take();
 }
 
 std::unique_ptr<Database> Database::Deserialize(const std::uint8_t* data, std::size_t size,
                                                 const std::string& source) {
-  Reader r(data, size, source);
-  if (std::memcmp(r.Take(sizeof(kSnapshotMagic), "magic"), kSnapshotMagic,
+  ByteReader r(data, size, source);
+  if (std::memcmp(r.Bytes(sizeof(kSnapshotMagic), "magic"), kSnapshotMagic,
                   sizeof(kSnapshotMagic)) != 0) {
     throw Error(ErrorCode::kCorrupt, source + ": not a place database snapshot (wrong magic)");
   }
-  const auto version = r.Get<std::uint32_t>("version");
-  if (version != 1 && version != kSnapshotVersion) {
+  const auto version = r.U32("version");
+  if (version < 1 || version > kSnapshotVersion) {
     r.Fail("unsupported version " + std::to_string(version));
   }
-  if (size < 4) r.Fail("truncated");
-  std::uint32_t stored_crc;
-  std::memcpy(&stored_crc, data + size - 4, 4);
-  if (static_cast<std::uint32_t>(crc32_z(0L, data, size - 4)) != stored_crc) {
-    throw Error(ErrorCode::kCorrupt, source + ": checksum mismatch");
-  }
-  Reader body(data, size - 4, source);
-  body.Take(sizeof(kSnapshotMagic) + 4, "header");
-  const auto checksum = body.Get<std::uint32_t>("vocabulary checksum");
-  const auto scoring = body.Get<std::int32_t>("scoring");
+  r.Require(4, "checksum");
+  const auto stored_crc = LoadLittleEndian<std::uint32_t>(data + size - 4);
+  const std::uint32_t crc = version >= 3 ? Crc32c(data, size - 4)
+                                         : static_cast<std::uint32_t>(crc32_z(0L, data, size - 4));
+  if (crc != stored_crc) throw Error(ErrorCode::kCorrupt, source + ": checksum mismatch");
+  ByteReader body(data, size - 4, source);
+  body.Skip(sizeof(kSnapshotMagic) + 4, "header");
+  const auto checksum = body.U32("vocabulary checksum");
+  const auto scoring = body.I32("scoring");
   if (scoring < 0 || scoring > static_cast<int>(ScoringType::kDotProduct)) {
     body.Fail("invalid scoring type " + std::to_string(scoring));
   }
   auto db = std::make_unique<Database>(checksum, static_cast<ScoringType>(scoring));
-  const auto next_id = body.Get<std::uint64_t>("next id");
+  const auto next_id = body.U64("next id");
   if (next_id > kMaxEntryId + 1) body.Fail("next id " + std::to_string(next_id) + " out of range");
-  const auto count = body.Get<std::uint64_t>("entry count");
+  const auto count = body.U64("entry count");
   if (count > next_id) body.Fail("more entries than ids");
   EntryId previous = 0;
   for (std::uint64_t i = 0; i < count; ++i) {
-    const auto id = body.Get<std::uint64_t>("entry id");
+    const auto id = body.U64("entry id");
     if (id >= next_id || (i > 0 && id <= previous)) body.Fail("entry ids out of order");
     previous = id;
     EntryMetadata metadata;
-    metadata.timestamp = body.Get<double>("timestamp");
-    const auto data_size = body.Get<std::uint32_t>("metadata size");
-    const std::uint8_t* bytes = body.Take(data_size, "metadata");
-    metadata.data.assign(reinterpret_cast<const char*>(bytes), data_size);
-    const auto words = body.Get<std::uint32_t>("word count");
+    metadata.timestamp = body.F64("timestamp");
+    metadata.data = body.SizedString("metadata");
+    const auto words = body.U32("word count");
     if (static_cast<std::uint64_t>(words) * 12 > size) body.Fail("word count too large");
     BowVector bow(words);
     for (auto& word : bow) {
-      word.word = body.Get<std::uint32_t>("word id");
-      word.value = body.Get<double>("word value");
+      word.word = body.U32("word id");
+      word.value = body.F64("word value");
     }
     try {
       ValidateBow(bow);
@@ -508,9 +458,7 @@ std::unique_ptr<Database> Database::Deserialize(const std::uint8_t* data, std::s
     }
     std::string geometry;
     if (version >= 2) {
-      const auto geometry_size = body.Get<std::uint32_t>("geometry size");
-      const std::uint8_t* geometry_bytes = body.Take(geometry_size, "geometry");
-      geometry.assign(reinterpret_cast<const char*>(geometry_bytes), geometry_size);
+      geometry = body.SizedString("geometry");
     }
     db->InsertLocked(id, std::move(bow), std::move(metadata), std::move(geometry));
   }

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "hbrb/io/io.h"
+#include "hbrb/util/bytes.h"
 #include "hbrb/util/error.h"
 
 namespace hbrb {
@@ -20,57 +21,6 @@ namespace {
 // f64 value) per word. Erase: u8 2, u64 id.
 constexpr std::uint8_t kAddRecord = 1;
 constexpr std::uint8_t kEraseRecord = 2;
-
-class RecordWriter {
- public:
-  explicit RecordWriter(std::size_t reserve) { bytes_.reserve(reserve); }
-  template <typename T>
-  void Put(T value) {
-    bytes_.append(reinterpret_cast<const char*>(&value), sizeof(T));
-  }
-  void PutBytes(const std::string& data) {
-    Put<std::uint32_t>(static_cast<std::uint32_t>(data.size()));
-    bytes_.append(data);
-  }
-  const std::string& bytes() const { return bytes_; }
-
- private:
-  std::string bytes_;
-};
-
-class RecordReader {
- public:
-  RecordReader(std::string_view payload, const std::string& source)
-      : payload_(payload), source_(source) {}
-  template <typename T>
-  T Get(const char* field) {
-    T value;
-    std::memcpy(&value, Take(sizeof(T), field), sizeof(T));
-    return value;
-  }
-  std::string GetBytes(const char* field) {
-    const auto size = Get<std::uint32_t>(field);
-    return std::string(Take(size, field), size);
-  }
-  void ExpectEnd() const {
-    if (offset_ != payload_.size()) Fail("trailing bytes");
-  }
-  [[noreturn]] void Fail(const std::string& what) const {
-    throw Error(ErrorCode::kCorrupt, source_ + ": " + what);
-  }
-
- private:
-  const char* Take(std::size_t n, const char* field) {
-    if (n > payload_.size() - offset_) Fail(std::string("record truncated reading ") + field);
-    const char* p = payload_.data() + offset_;
-    offset_ += n;
-    return p;
-  }
-
-  std::string_view payload_;
-  std::size_t offset_ = 0;
-  const std::string& source_;
-};
 
 RecordLogOptions LogOptions(const DurabilityOptions& options) {
   RecordLogOptions log_options;
@@ -139,23 +89,26 @@ std::shared_ptr<DurableDatabase> DurableDatabase::Open(const std::string& dir,
   const std::string log_path = LogPath(dir, name);
   std::size_t record_index = 0;
   auto replay = [&](std::string_view payload) {
-    RecordReader reader(payload, log_path + ": record " + std::to_string(record_index++));
-    const auto type = reader.Get<std::uint8_t>("type");
-    const auto id = reader.Get<std::uint64_t>("entry id");
+    ByteReader reader(payload, log_path + ": record " + std::to_string(record_index++));
+    const auto expect_end = [&reader] {
+      if (reader.remaining() != 0) reader.Fail("trailing bytes");
+    };
+    const auto type = reader.U8("type");
+    const auto id = reader.U64("entry id");
     bool applied = false;
     if (type == kAddRecord) {
       EntryMetadata metadata;
-      metadata.timestamp = reader.Get<double>("timestamp");
-      metadata.data = reader.GetBytes("metadata");
-      std::string geometry = reader.GetBytes("geometry");
-      const auto words = reader.Get<std::uint32_t>("word count");
+      metadata.timestamp = reader.F64("timestamp");
+      metadata.data = reader.SizedString("metadata");
+      std::string geometry = reader.SizedString("geometry");
+      const auto words = reader.U32("word count");
       if (std::uint64_t{words} * 12 > payload.size()) reader.Fail("word count too large");
       BowVector bow(words);
       for (BowEntry& word : bow) {
-        word.word = reader.Get<std::uint32_t>("word id");
-        word.value = reader.Get<double>("word value");
+        word.word = reader.U32("word id");
+        word.value = reader.F64("word value");
       }
-      reader.ExpectEnd();
+      expect_end();
       try {
         applied = database.RestoreAdd(id, std::move(bow), std::move(metadata), std::move(geometry));
       } catch (const Error& e) {
@@ -163,7 +116,7 @@ std::shared_ptr<DurableDatabase> DurableDatabase::Open(const std::string& dir,
       }
       if (applied) ++found.replayed_adds;
     } else if (type == kEraseRecord) {
-      reader.ExpectEnd();
+      expect_end();
       applied = database.RestoreErase(id);
       if (applied) ++found.replayed_erases;
     } else {
@@ -202,26 +155,26 @@ void DurableDatabase::CheckWritable() const {
 std::uint64_t DurableDatabase::OnAdd(EntryId id, const BowVector& bow,
                                      const EntryMetadata& metadata, const std::string& geometry) {
   CheckWritable();
-  RecordWriter record(1 + 8 + 8 + 12 + metadata.data.size() + geometry.size() + 12 * bow.size());
-  record.Put<std::uint8_t>(kAddRecord);
-  record.Put<std::uint64_t>(id);
-  record.Put<double>(metadata.timestamp);
-  record.PutBytes(metadata.data);
-  record.PutBytes(geometry);
-  record.Put<std::uint32_t>(static_cast<std::uint32_t>(bow.size()));
+  ByteWriter record(1 + 8 + 8 + 12 + metadata.data.size() + geometry.size() + 12 * bow.size());
+  record.U8(kAddRecord);
+  record.U64(id);
+  record.F64(metadata.timestamp);
+  record.SizedString(metadata.data);
+  record.SizedString(geometry);
+  record.U32(static_cast<std::uint32_t>(bow.size()));
   for (const BowEntry& word : bow) {
-    record.Put<std::uint32_t>(word.word);
-    record.Put<double>(word.value);
+    record.U32(word.word);
+    record.F64(word.value);
   }
-  return log_->Append(record.bytes());
+  return log_->Append(AsStringView(record.bytes()));
 }
 
 std::uint64_t DurableDatabase::OnErase(EntryId id) {
   CheckWritable();
-  RecordWriter record(9);
-  record.Put<std::uint8_t>(kEraseRecord);
-  record.Put<std::uint64_t>(id);
-  return log_->Append(record.bytes());
+  ByteWriter record(9);
+  record.U8(kEraseRecord);
+  record.U64(id);
+  return log_->Append(AsStringView(record.bytes()));
 }
 
 void DurableDatabase::Commit(std::uint64_t ticket) {

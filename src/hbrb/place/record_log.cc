@@ -8,8 +8,9 @@
 #include <cstring>
 #include <vector>
 
-#include "hbrb/core/kernels.h"
 #include "hbrb/io/io.h"
+#include "hbrb/util/bytes.h"
+#include "hbrb/util/crc32c.h"
 #include "hbrb/util/error.h"
 
 namespace hbrb {
@@ -24,8 +25,8 @@ constexpr std::size_t kFrameBytes = 8;
 }
 
 std::uint32_t FrameCrc(std::uint32_t length, const void* payload) {
-  std::uint32_t crc = kernels::Crc32c(&length, 4);
-  return kernels::Crc32c(payload, length, crc);
+  std::uint32_t crc = Crc32c(&length, 4);
+  return Crc32c(payload, length, crc);
 }
 
 void WriteAll(int fd, const std::uint8_t* data, std::size_t size, const std::string& path) {
@@ -66,9 +67,8 @@ std::unique_ptr<RecordLog> RecordLog::Open(const std::string& path, const Record
         found.reason = "offset " + std::to_string(offset) + ": torn record header";
         break;
       }
-      std::uint32_t length, crc;
-      std::memcpy(&length, bytes.data() + offset, 4);
-      std::memcpy(&crc, bytes.data() + offset + 4, 4);
+      const auto length = LoadLittleEndian<std::uint32_t>(bytes.data() + offset);
+      const auto crc = LoadLittleEndian<std::uint32_t>(bytes.data() + offset + 4);
       if (length > options.max_record_bytes || length > done - offset - kFrameBytes) {
         found.reason = "offset " + std::to_string(offset) + ": record of " +
                        std::to_string(length) + " bytes runs past the end (torn write)";
@@ -176,12 +176,12 @@ std::uint64_t RecordLog::Append(std::string_view payload) {
                 path_ + ": record of " + std::to_string(payload.size()) + " bytes exceeds the " +
                     std::to_string(options_.max_record_bytes) + "-byte limit");
   }
-  std::vector<std::uint8_t> frame(kFrameBytes + payload.size());
   const auto length = static_cast<std::uint32_t>(payload.size());
-  const std::uint32_t crc = FrameCrc(length, payload.data());
-  std::memcpy(frame.data(), &length, 4);
-  std::memcpy(frame.data() + 4, &crc, 4);
-  std::memcpy(frame.data() + kFrameBytes, payload.data(), payload.size());
+  ByteWriter frame_writer(kFrameBytes + payload.size());
+  frame_writer.U32(length);
+  frame_writer.U32(FrameCrc(length, payload.data()));
+  frame_writer.Bytes(payload.data(), payload.size());
+  const std::vector<std::uint8_t> frame = frame_writer.Take();
   std::unique_lock<std::mutex> lock(mutex_);
   if (!failure_.empty()) throw Error(failure_code_, failure_);
   try {

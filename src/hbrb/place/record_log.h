@@ -66,8 +66,11 @@ class RecordLog {
   RecordLog& operator=(const RecordLog&) = delete;
 
   // Writes one record; returns its sequence number (increasing, in file order).
-  // Throws Error (kIo) when the write fails (the log is then unusable and every
-  // later call fails too), or kResourceExhausted for an oversized record.
+  // Throws Error (kIo, or kResourceExhausted for a full disk) when the write
+  // fails: the partial frame is cut off and the log stays usable; only when
+  // that cut fails too (or an fdatasync has failed) is the log unusable, every
+  // later call then failing with the first error. Throws kResourceExhausted
+  // for a record over max_record_bytes, without writing anything.
   std::uint64_t Append(std::string_view payload);
   // Blocks until record `sequence` is durable under the policy. Throws Error
   // (kIo) when the sync failed.

@@ -2,8 +2,9 @@
 
 #include <cstring>
 
-#include "hbrb/core/kernels.h"
 #include "hbrb/io/io.h"
+#include "hbrb/util/bytes.h"
+#include "hbrb/util/crc32c.h"
 #include "hbrb/util/error.h"
 
 namespace hbrb {
@@ -12,48 +13,24 @@ namespace {
 constexpr char kMagic[8] = {'H', 'B', 'R', 'B', 'D', 'E', 'S', 'C'};
 constexpr std::size_t kHeaderBytes = 32;
 
-void Put32(std::vector<std::uint8_t>* out, std::uint32_t v) {
-  for (int i = 0; i < 4; ++i) out->push_back(static_cast<std::uint8_t>(v >> (8 * i)));
-}
-void Put64(std::vector<std::uint8_t>* out, std::uint64_t v) {
-  for (int i = 0; i < 8; ++i) out->push_back(static_cast<std::uint8_t>(v >> (8 * i)));
-}
-std::uint32_t Get32(const std::uint8_t* p) {
-  std::uint32_t v = 0;
-  for (int i = 0; i < 4; ++i) v |= static_cast<std::uint32_t>(p[i]) << (8 * i);
-  return v;
-}
-std::uint64_t Get64(const std::uint8_t* p) {
-  std::uint64_t v = 0;
-  for (int i = 0; i < 8; ++i) v |= static_cast<std::uint64_t>(p[i]) << (8 * i);
-  return v;
-}
-
-[[noreturn]] void Corrupt(const std::string& source, std::size_t offset, const std::string& what) {
-  throw Error(ErrorCode::kCorrupt, source + ": offset " + std::to_string(offset) + ": " + what);
-}
-
 }  // namespace
 
 std::vector<std::uint8_t> SerializeDescriptorFile(const TrainingSet& set) {
-  std::vector<std::uint8_t> out;
-  out.reserve(kHeaderBytes + set.descriptors.size() + set.num_images() * 16 + 4);
-  out.resize(8);
-  std::memcpy(out.data(), kMagic, 8);
-  Put32(&out, kDescriptorFileVersion);
-  Put32(&out, static_cast<std::uint32_t>(kDescriptorBytes));
-  Put64(&out, set.num_images());
-  Put64(&out, set.size());
+  ByteWriter out(kHeaderBytes + set.descriptors.size() + set.num_images() * 16 + 4);
+  out.Bytes(kMagic, 8);
+  out.U32(kDescriptorFileVersion);
+  out.U32(static_cast<std::uint32_t>(kDescriptorBytes));
+  out.U64(set.num_images());
+  out.U64(set.size());
   for (std::size_t i = 0; i < set.num_images(); ++i) {
     const std::size_t count = set.image_offsets[i + 1] - set.image_offsets[i];
     const std::string name = i < set.image_names.size() ? set.image_names[i] : std::string();
-    Put32(&out, static_cast<std::uint32_t>(count));
-    Put32(&out, static_cast<std::uint32_t>(name.size()));
-    out.insert(out.end(), name.begin(), name.end());
+    out.U32(static_cast<std::uint32_t>(count));
+    out.SizedString(name);
   }
-  out.insert(out.end(), set.descriptors.begin(), set.descriptors.end());
-  Put32(&out, kernels::Crc32c(out.data(), out.size()));
-  return out;
+  out.Bytes(set.descriptors.data(), set.descriptors.size());
+  out.U32(Crc32c(out.bytes().data(), out.size()));
+  return out.Take();
 }
 
 void WriteDescriptorFile(const std::string& path, const TrainingSet& set) {
@@ -63,26 +40,29 @@ void WriteDescriptorFile(const std::string& path, const TrainingSet& set) {
 
 TrainingSet ParseDescriptorFile(const std::uint8_t* data, std::size_t size,
                                 const std::string& source) {
-  if (size < kHeaderBytes + 4) Corrupt(source, size, "truncated: shorter than the 36-byte minimum");
-  if (std::memcmp(data, kMagic, 8) != 0) Corrupt(source, 0, "not a descriptor file (bad magic)");
-  const std::uint32_t version = Get32(data + 8);
+  if (size < kHeaderBytes + 4)
+    ThrowCorruptAt(source, size, "truncated: shorter than the 36-byte minimum");
+  if (std::memcmp(data, kMagic, 8) != 0)
+    ThrowCorruptAt(source, 0, "not a descriptor file (bad magic)");
+  const std::uint32_t version = LoadLittleEndian<std::uint32_t>(data + 8);
   if (version != kDescriptorFileVersion) {
-    Corrupt(source, 8, "unsupported version " + std::to_string(version));
+    ThrowCorruptAt(source, 8, "unsupported version " + std::to_string(version));
   }
-  const std::uint32_t bytes_per = Get32(data + 12);
+  const std::uint32_t bytes_per = LoadLittleEndian<std::uint32_t>(data + 12);
   if (bytes_per != kDescriptorBytes) {
-    Corrupt(source, 12, "descriptor size " + std::to_string(bytes_per) + ", expected 32");
+    ThrowCorruptAt(source, 12, "descriptor size " + std::to_string(bytes_per) + ", expected 32");
   }
-  const std::uint32_t stored_crc = Get32(data + size - 4);
-  const std::uint32_t crc = kernels::Crc32c(data, size - 4);
-  if (stored_crc != crc) Corrupt(source, size - 4, "checksum mismatch");
-  const std::uint64_t images = Get64(data + 16);
-  const std::uint64_t count = Get64(data + 24);
+  const std::uint32_t stored_crc = LoadLittleEndian<std::uint32_t>(data + size - 4);
+  const std::uint32_t crc = Crc32c(data, size - 4);
+  if (stored_crc != crc) ThrowCorruptAt(source, size - 4, "checksum mismatch");
+  const std::uint64_t images = LoadLittleEndian<std::uint64_t>(data + 16);
+  const std::uint64_t count = LoadLittleEndian<std::uint64_t>(data + 24);
   const std::size_t body_end = size - 4;
   if (images > body_end / 8)
-    Corrupt(source, 16, "image count " + std::to_string(images) + " too large");
+    ThrowCorruptAt(source, 16, "image count " + std::to_string(images) + " too large");
   if (count > body_end / kDescriptorBytes) {
-    Corrupt(source, 24, "descriptor count " + std::to_string(count) + " exceeds the file size");
+    ThrowCorruptAt(source, 24,
+                   "descriptor count " + std::to_string(count) + " exceeds the file size");
   }
   TrainingSet set;
   set.image_offsets.reserve(images + 1);
@@ -91,31 +71,32 @@ TrainingSet ParseDescriptorFile(const std::uint8_t* data, std::size_t size,
   std::uint64_t total = 0;
   for (std::uint64_t i = 0; i < images; ++i) {
     if (offset + 8 > body_end)
-      Corrupt(source, offset, "truncated image record " + std::to_string(i));
-    const std::uint32_t n = Get32(data + offset);
-    const std::uint32_t name_length = Get32(data + offset + 4);
+      ThrowCorruptAt(source, offset, "truncated image record " + std::to_string(i));
+    const std::uint32_t n = LoadLittleEndian<std::uint32_t>(data + offset);
+    const std::uint32_t name_length = LoadLittleEndian<std::uint32_t>(data + offset + 4);
     if (name_length > body_end - offset - 8) {
-      Corrupt(source, offset + 4,
-              "name length " + std::to_string(name_length) + " of image " + std::to_string(i) +
-                  " runs past the end");
+      ThrowCorruptAt(source, offset + 4,
+                     "name length " + std::to_string(name_length) + " of image " +
+                         std::to_string(i) + " runs past the end");
     }
     set.image_names.emplace_back(reinterpret_cast<const char*>(data + offset + 8), name_length);
     total += n;
     if (total > count) {
-      Corrupt(source, offset, "image counts exceed the descriptor count " + std::to_string(count));
+      ThrowCorruptAt(source, offset,
+                     "image counts exceed the descriptor count " + std::to_string(count));
     }
     set.image_offsets.push_back(total);
     offset += 8 + name_length;
   }
   if (total != count) {
-    Corrupt(
+    ThrowCorruptAt(
         source, offset,
         "image counts sum to " + std::to_string(total) + ", header says " + std::to_string(count));
   }
   if (body_end - offset != count * kDescriptorBytes) {
-    Corrupt(source, offset,
-            "payload of " + std::to_string(body_end - offset) + " bytes, expected " +
-                std::to_string(count * kDescriptorBytes));
+    ThrowCorruptAt(source, offset,
+                   "payload of " + std::to_string(body_end - offset) + " bytes, expected " +
+                       std::to_string(count * kDescriptorBytes));
   }
   set.descriptors.assign(data + offset, data + body_end);
   return set;

@@ -38,4 +38,10 @@ class Error : public std::runtime_error {
   ErrorCode code_;
 };
 
+// Throws Error for a failed system call on `path` with errno `error_number`:
+// kNotFound for ENOENT, kResourceExhausted for a full disk or quota (ENOSPC,
+// EDQUOT), kIo otherwise; the message is "<path>: <what>: <strerror>".
+[[noreturn]] void ThrowSystemError(const std::string& what, const std::string& path,
+                                   int error_number);
+
 }  // namespace hbrb

@@ -1,14 +1,14 @@
 #include "hbrb/util/thread_pool.h"
 
-namespace hbrb::train_internal {
+namespace hbrb {
 
-WorkerPool::WorkerPool(int threads) {
+ThreadPool::ThreadPool(int threads) {
   if (threads <= 0) threads = static_cast<int>(std::thread::hardware_concurrency());
   if (threads <= 0) threads = 1;
   for (int i = 1; i < threads; ++i) workers_.emplace_back([this] { WorkerLoop(); });
 }
 
-WorkerPool::~WorkerPool() {
+ThreadPool::~ThreadPool() {
   {
     std::lock_guard<std::mutex> lock(mutex_);
     stopping_ = true;
@@ -17,7 +17,7 @@ WorkerPool::~WorkerPool() {
   for (std::thread& worker : workers_) worker.join();
 }
 
-void WorkerPool::RunTasks() {
+void ThreadPool::RunTasks() {
   while (!failed_.load(std::memory_order_relaxed)) {
     const std::size_t i = next_.fetch_add(1, std::memory_order_relaxed);
     if (i >= count_) break;
@@ -31,7 +31,7 @@ void WorkerPool::RunTasks() {
   }
 }
 
-void WorkerPool::WorkerLoop() {
+void ThreadPool::WorkerLoop() {
   std::size_t seen = 0;
   for (;;) {
     {
@@ -50,7 +50,7 @@ void WorkerPool::WorkerLoop() {
   }
 }
 
-void WorkerPool::For(std::size_t count, const std::function<void(std::size_t)>& task) {
+void ThreadPool::For(std::size_t count, const std::function<void(std::size_t)>& task) {
   if (count == 0) return;
   if (workers_.empty() || count == 1) {
     for (std::size_t i = 0; i < count; ++i) task(i);
@@ -78,4 +78,4 @@ void WorkerPool::For(std::size_t count, const std::function<void(std::size_t)>& 
   if (error) std::rethrow_exception(error);
 }
 
-}  // namespace hbrb::train_internal
+}  // namespace hbrb

@@ -1,4 +1,5 @@
-// A small fixed pool of worker threads for the trainer and the tools.
+// The one pool of worker threads of the libraries and tools (training, feature
+// extraction, evaluation): a fixed set of threads running index ranges.
 #pragma once
 
 #include <atomic>
@@ -10,15 +11,15 @@
 #include <thread>
 #include <vector>
 
-namespace hbrb::train_internal {
+namespace hbrb {
 
-class WorkerPool {
+class ThreadPool {
  public:
   // threads <= 0: one per hardware thread. The calling thread counts as one.
-  explicit WorkerPool(int threads);
-  ~WorkerPool();
-  WorkerPool(const WorkerPool&) = delete;
-  WorkerPool& operator=(const WorkerPool&) = delete;
+  explicit ThreadPool(int threads);
+  ~ThreadPool();
+  ThreadPool(const ThreadPool&) = delete;
+  ThreadPool& operator=(const ThreadPool&) = delete;
 
   int size() const { return static_cast<int>(workers_.size()) + 1; }
 
@@ -45,4 +46,4 @@ class WorkerPool {
   std::atomic<bool> failed_{false};
 };
 
-}  // namespace hbrb::train_internal
+}  // namespace hbrb
