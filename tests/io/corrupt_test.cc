@@ -210,7 +210,7 @@ TEST(Corrupt, WrongHeaders) {
        std::vector<std::pair<std::string, std::string>>{{"vocabulary:", "other:"},
                                                         {"descriptor:\"", "descriptor:\"1 "},
                                                         {"descriptor:\"", "descriptor:\"300 "},
-                                                        {"k: 3", "k: 30"},
+                                                        {"k: 3", "k: 300"},
                                                         {"wordId:0,", "wordId:999,"},
                                                         {"nodeId:1,", "nodeId:1000,"},
                                                         {"weight:", "weight:\"x\" ,w:"}}) {

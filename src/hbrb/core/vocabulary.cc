@@ -10,6 +10,7 @@
 #include "hbrb/core/scoring.h"
 #include "hbrb/util/crc32c.h"
 #include "hbrb/util/error.h"
+#include "hbrb/util/limits.h"
 
 static_assert(std::endian::native == std::endian::little,
               "the native vocabulary layout is little-endian");
@@ -112,12 +113,17 @@ class Vocabulary::Impl {
 
 void Vocabulary::Impl::Validate(const std::string& source) const {
   const NativeHeader& h = header;
-  if (h.k < 0 || h.k > 65535) Corrupt(source, "field k: " + std::to_string(h.k) + " out of range");
-  if (h.L < 1 || h.L > 64)
-    Corrupt(source, "field L: " + std::to_string(h.L) + " out of range 1..64");
-  if (h.scoring < 0 || h.scoring > 5)
+  if (h.k < 0 || h.k > kMaxBranching) {
+    Corrupt(source, "field k: " + std::to_string(h.k) + " out of range 0.." +
+                        std::to_string(kMaxBranching));
+  }
+  if (h.L < kMinDepth || h.L > kMaxDepth) {
+    Corrupt(source,
+            "field L: " + std::to_string(h.L) + " out of range 1.." + std::to_string(kMaxDepth));
+  }
+  if (h.scoring < 0 || h.scoring > kMaxScoringType)
     Corrupt(source, "field scoring: " + std::to_string(h.scoring) + " out of range 0..5");
-  if (h.weighting < 0 || h.weighting > 3)
+  if (h.weighting < 0 || h.weighting > kMaxWeightingType)
     Corrupt(source, "field weighting: " + std::to_string(h.weighting) + " out of range 0..3");
   if (h.num_blocks < 1) Corrupt(source, "field num_blocks: the tree has no root");
   if (h.num_slots < h.num_blocks || h.num_slots >= kLeafBit)
@@ -263,14 +269,19 @@ void AssignWordIdsInFileOrder(TreeSpec* spec) {
 
 std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
                                                        const std::string& source) {
-  if (spec.k < 0 || spec.k > 65535)
-    Corrupt(source, "k = " + std::to_string(spec.k) + " out of range");
-  if (spec.L < 1 || spec.L > 64)
-    Corrupt(source, "L = " + std::to_string(spec.L) + " out of range 1..64");
-  if (static_cast<int>(spec.scoring) < 0 || static_cast<int>(spec.scoring) > 5) {
+  if (spec.k < 0 || spec.k > kMaxBranching) {
+    Corrupt(source,
+            "k = " + std::to_string(spec.k) + " out of range 0.." + std::to_string(kMaxBranching));
+  }
+  if (spec.L < kMinDepth || spec.L > kMaxDepth) {
+    Corrupt(source,
+            "L = " + std::to_string(spec.L) + " out of range 1.." + std::to_string(kMaxDepth));
+  }
+  if (static_cast<int>(spec.scoring) < 0 || static_cast<int>(spec.scoring) > kMaxScoringType) {
     Corrupt(source, "scoring type out of range 0..5");
   }
-  if (static_cast<int>(spec.weighting) < 0 || static_cast<int>(spec.weighting) > 3) {
+  if (static_cast<int>(spec.weighting) < 0 ||
+      static_cast<int>(spec.weighting) > kMaxWeightingType) {
     Corrupt(source, "weighting type out of range 0..3");
   }
   const std::size_t n = spec.nodes.size();

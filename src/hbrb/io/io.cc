@@ -24,7 +24,7 @@ void ThrowCorrupt(const std::string& source, const std::string& where, const std
 }
 
 void SetHeader(long long k, long long L, long long scoring, long long weighting,
-               const std::string& source, const std::string& where, TreeSpec* spec) {
+               const std::string& source, const std::string& where, int max_k, TreeSpec* spec) {
   auto check = [&](long long value, long long low, long long high, const char* name) {
     if (value < low || value > high) {
       ThrowCorrupt(source, where,
@@ -32,14 +32,24 @@ void SetHeader(long long k, long long L, long long scoring, long long weighting,
                        std::to_string(low) + ".." + std::to_string(high));
     }
   };
-  check(k, 0, kMaxK, "k");
-  check(L, 1, kMaxL, "L");
-  check(scoring, 0, kMaxScoring, "scoring type");
-  check(weighting, 0, kMaxWeighting, "weighting type");
+  check(k, 0, max_k, "k");
+  check(L, kMinDepth, kMaxDepth, "L");
+  check(scoring, 0, kMaxScoringType, "scoring type");
+  check(weighting, 0, kMaxWeightingType, "weighting type");
   spec->k = static_cast<int>(k);
   spec->L = static_cast<int>(L);
   spec->scoring = static_cast<ScoringType>(scoring);
   spec->weighting = static_cast<WeightingType>(weighting);
+}
+
+void CheckOrbSlamShape(const Vocabulary& vocabulary, const char* format) {
+  if (vocabulary.k() > kOrbSlamMaxBranching || vocabulary.L() > kOrbSlamMaxDepth) {
+    throw Error(ErrorCode::kInvalidArgument,
+                std::string(format) + ": k = " + std::to_string(vocabulary.k()) + ", L = " +
+                    std::to_string(vocabulary.L()) + " cannot be written: ORB-SLAM's loader " +
+                    "accepts k up to " + std::to_string(kOrbSlamMaxBranching) + " and L up to " +
+                    std::to_string(kOrbSlamMaxDepth) + " (write the native format instead)");
+  }
 }
 
 bool IsGzip(const std::uint8_t* data, std::size_t size) {

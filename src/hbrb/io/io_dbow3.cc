@@ -37,7 +37,7 @@ TreeSpec ReadDbow3(const std::uint8_t* data, std::size_t size, const std::string
   std::int32_t scoring = reader.I32("header (scoring type)");
   std::int32_t weighting = reader.I32("header (weighting type)");
   io_internal::SetHeader(k, L, scoring, weighting, source,
-                         "offset " + std::to_string(header_offset), &spec);
+                         "offset " + std::to_string(header_offset), kMaxBranching, &spec);
   const std::uint64_t records = nnodes - 1;
   if (records * (kRecordHeaderSize + kDescriptorBytes) > reader.remaining()) {
     ThrowCorruptAt(source, size,

@@ -51,9 +51,9 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
                     std::to_string(desc_size) +
                     " bytes; only 32-byte ORB descriptors (type 0) are supported");
   }
-  if (k < 1 || k > static_cast<std::uint64_t>(io_internal::kMaxK)) {
-    field_error(
-        112, "k is " + std::to_string(k) + ", expected 1.." + std::to_string(io_internal::kMaxK));
+  if (k < 1 || k > static_cast<std::uint64_t>(kMaxBranching)) {
+    field_error(112,
+                "k is " + std::to_string(k) + ", expected 1.." + std::to_string(kMaxBranching));
   }
   if (nblocks == 0) field_error(56, "no blocks (the root is block 0)");
   if (desc_wp < kDescriptorBytes || desc_wp > (1u << 16)) {
@@ -114,9 +114,9 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
                      "block " + std::to_string(current.block) + " has " + std::to_string(n) +
                          " children, expected 1.." + std::to_string(k));
     }
-    if (current.depth + 1 > io_internal::kMaxL) {
+    if (current.depth + 1 > kMaxDepth) {
       ThrowCorruptAt(source, kBlocksOffset + block_offset,
-                     "tree deeper than " + std::to_string(io_internal::kMaxL) + " levels");
+                     "tree deeper than " + std::to_string(kMaxDepth) + " levels");
     }
     children.clear();
     for (std::uint64_t i = 0; i < n; ++i) {

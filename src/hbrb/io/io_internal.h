@@ -11,22 +11,23 @@
 #include "hbrb/core/vocabulary.h"
 #include "hbrb/util/bytes.h"
 #include "hbrb/util/error.h"
+#include "hbrb/util/limits.h"
 
 namespace hbrb::io_internal {
-
-// Header ranges accepted by the ORB-SLAM loader, applied to every format.
-inline constexpr int kMaxK = 20;
-inline constexpr int kMaxL = 10;
-inline constexpr int kMaxScoring = 5;
-inline constexpr int kMaxWeighting = 3;
 
 // Throws Error (kCorrupt) "<source>: <where>: <what>".
 [[noreturn]] void ThrowCorrupt(const std::string& source, const std::string& where,
                                const std::string& what);
-// Checks k, L, scoring and weighting against the ranges above and stores them
-// in `spec`; `where` names the place of the header in errors.
+// Checks k (0..max_k), L (kMinDepth..kMaxDepth), scoring and weighting
+// against hbrb/util/limits.h and stores them in `spec`; `where` names the
+// place of the header in errors. The ORB-SLAM formats pass
+// kOrbSlamMaxBranching, every other format kMaxBranching.
 void SetHeader(long long k, long long L, long long scoring, long long weighting,
-               const std::string& source, const std::string& where, TreeSpec* spec);
+               const std::string& source, const std::string& where, int max_k, TreeSpec* spec);
+
+// Throws Error (kInvalidArgument) unless ORB-SLAM's loader would accept the
+// tree's k and L; `format` names the format being written.
+void CheckOrbSlamShape(const Vocabulary& vocabulary, const char* format);
 
 // True when `data` starts with the gzip magic.
 bool IsGzip(const std::uint8_t* data, std::size_t size);

@@ -103,7 +103,7 @@ TreeSpec ReadOrbSlamBinary(const std::uint8_t* data, std::size_t size, const std
   std::int32_t scoring = reader.I32("header (scoring type)");
   std::int32_t weighting = reader.I32("header (weighting type)");
   TreeSpec spec;
-  io_internal::SetHeader(k, L, scoring, weighting, source, "offset 8", &spec);
+  io_internal::SetHeader(k, L, scoring, weighting, source, "offset 8", kOrbSlamMaxBranching, &spec);
   if (nb_nodes == 0) ThrowCorruptAt(source, 0, "node count is 0 (the root is counted)");
   const std::uint64_t records = nb_nodes - 1;
   const std::uint64_t expected = kHeaderSize + records * kRecordSize;
@@ -157,6 +157,7 @@ TreeSpec ReadOrbSlamBinary(const std::uint8_t* data, std::size_t size, const std
 }
 
 std::vector<std::uint8_t> WriteOrbSlamBinary(const Vocabulary& vocabulary) {
+  io_internal::CheckOrbSlamShape(vocabulary, "ORB-SLAM binary format");
   TreeSpec spec = vocabulary.ToSpec();
   if (!IsOrbSlamOrdered(spec)) spec = OrderForOrbSlam(spec);
   if (spec.nodes.size() + 1 > std::numeric_limits<std::uint32_t>::max()) {

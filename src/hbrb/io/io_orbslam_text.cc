@@ -175,7 +175,7 @@ TreeSpec ReadOrbSlamText(std::string_view text, const std::string& source) {
   std::size_t header_line = cursor.line();
   cursor.EndOfLine();
   io_internal::SetHeader(k, L, scoring, weighting, source, "line " + std::to_string(header_line),
-                         &spec);
+                         kOrbSlamMaxBranching, &spec);
 
   // Every node line holds at least 36 characters, which bounds the count.
   spec.nodes.reserve(std::min<std::size_t>(
@@ -209,6 +209,7 @@ TreeSpec ReadOrbSlamText(std::string_view text, const std::string& source) {
 }
 
 std::string WriteOrbSlamText(const Vocabulary& vocabulary) {
+  io_internal::CheckOrbSlamShape(vocabulary, "ORB-SLAM text format");
   TreeSpec spec = vocabulary.ToSpec();
   if (!IsOrbSlamOrdered(spec)) spec = OrderForOrbSlam(spec);
   std::string out;

@@ -336,7 +336,7 @@ TreeSpec ParseYamlText(std::string_view text, const std::string& source) {
       long long probe[4] = {1, 1, 0, 0};
       probe[h] = header[h];
       io_internal::SetHeader(probe[0], probe[1], probe[2], probe[3], source,
-                             "line " + std::to_string(line), &checked);
+                             "line " + std::to_string(line), kMaxBranching, &checked);
       known = true;
     }
     if (key == "nodes" || key == "words") {
@@ -391,7 +391,8 @@ TreeSpec ParseYamlText(std::string_view text, const std::string& source) {
   }
   if (!have_nodes) cursor.Fail("vocabulary has no nodes");
   if (!have_words) cursor.Fail("vocabulary has no words");
-  io_internal::SetHeader(header[0], header[1], header[2], header[3], source, "vocabulary", &spec);
+  io_internal::SetHeader(header[0], header[1], header[2], header[3], source, "vocabulary",
+                         kMaxBranching, &spec);
 
   // Node ids must be 1..N (N nodes but the root); position_of[id] = index + 1.
   const std::size_t count = spec.nodes.size();
