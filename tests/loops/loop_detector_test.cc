@@ -437,3 +437,52 @@ TEST_F(RealData, ErasedEntriesStopBeingCandidates) {
 
 }  // namespace
 }  // namespace hbrb
+
+namespace hbrb {
+namespace {
+
+TEST(LoopDetectorOptionsCheck, BoundsEveryClientSettableCost) {
+  LoopDetectorOptions options;
+  EXPECT_NO_THROW(options.Check());
+  const auto expect_refused = [](LoopDetectorOptions bad, const std::string& field) {
+    std::string message;
+    EXPECT_EQ(testing::ErrorCodeOf([&] { bad.Check(); }, &message), ErrorCode::kInvalidArgument)
+        << field;
+    EXPECT_NE(message.find(field), std::string::npos) << message;
+  };
+  LoopDetectorOptions bad = options;
+  bad.max_results = std::size_t{1} << 63;
+  expect_refused(bad, "max_results");
+  bad = options;
+  bad.geometry.orientation_bins = 25'000'000;
+  expect_refused(bad, "geometry.orientation_bins");
+  bad = options;
+  bad.geometry.ransac_max_iterations = 2'000'000'000;
+  expect_refused(bad, "geometry.ransac_max_iterations");
+  bad = options;
+  bad.geometry.levelsup = 1 << 30;
+  expect_refused(bad, "geometry.levelsup");
+  bad = options;
+  bad.min_prior_score = std::numeric_limits<double>::infinity();
+  expect_refused(bad, "min_prior_score");
+  // The limits themselves are accepted.
+  LoopDetectorOptions edge = options;
+  edge.max_results = kMaxLoopResults;
+  edge.geometry.orientation_bins = kMaxOrientationBins;
+  edge.geometry.ransac_max_iterations = kMaxRansacIterations;
+  EXPECT_NO_THROW(edge.Check());
+}
+
+TEST(LoopDetectorOptionsCheck, EqualityComparesEveryField) {
+  const LoopDetectorOptions a;
+  LoopDetectorOptions b;
+  EXPECT_TRUE(a == b);
+  b.geometry.ransac_confidence = 0.98;
+  EXPECT_FALSE(a == b);
+  b = a;
+  b.verify_geometry = false;
+  EXPECT_FALSE(a == b);
+}
+
+}  // namespace
+}  // namespace hbrb

@@ -11,6 +11,7 @@
 #include "hbrb/core/scoring.h"
 #include "hbrb/util/bytes.h"
 #include "hbrb/util/error.h"
+#include "hbrb/util/limits.h"
 
 namespace hbrb {
 namespace {
@@ -19,30 +20,6 @@ void Require(bool condition, const std::string& field, const std::string& rule) 
   if (!condition) {
     throw Error(ErrorCode::kInvalidArgument, "LoopDetectorOptions." + field + " must be " + rule);
   }
-}
-
-void ValidateOptions(const LoopDetectorOptions& options) {
-  Require(options.max_results >= 1, "max_results", ">= 1");
-  Require(std::isfinite(options.min_score), "min_score", "finite");
-  Require(options.min_prior_score >= 0, "min_prior_score", ">= 0");
-  Require(std::isfinite(options.min_normalized_score), "min_normalized_score", "finite");
-  Require(options.island_gap >= 1, "island_gap", ">= 1");
-  Require(options.min_island_size >= 1, "min_island_size", ">= 1");
-  Require(options.temporal_consistency >= 1, "temporal_consistency", ">= 1");
-  const GeometryOptions& geometry = options.geometry;
-  Require(geometry.levelsup >= 0, "geometry.levelsup", ">= 0");
-  Require(geometry.max_hamming >= 0 && geometry.max_hamming <= 256, "geometry.max_hamming",
-          "in [0, 256]");
-  Require(geometry.ratio > 0 && geometry.ratio <= 1, "geometry.ratio", "in (0, 1]");
-  Require(geometry.orientation_bins >= 1, "geometry.orientation_bins", ">= 1");
-  Require(geometry.min_inliers >= 1, "geometry.min_inliers", ">= 1");
-  Require(geometry.min_inlier_ratio >= 0 && geometry.min_inlier_ratio <= 1,
-          "geometry.min_inlier_ratio", "in [0, 1]");
-  Require(geometry.ransac_threshold > 0 && std::isfinite(geometry.ransac_threshold),
-          "geometry.ransac_threshold", "finite and > 0");
-  Require(geometry.ransac_confidence > 0 && geometry.ransac_confidence < 1,
-          "geometry.ransac_confidence", "in (0, 1)");
-  Require(geometry.ransac_max_iterations >= 1, "geometry.ransac_max_iterations", ">= 1");
 }
 
 // Keeps the matches whose angle difference falls in the three most populated
@@ -95,6 +72,36 @@ void ValidateFrame(const Frame& frame, bool need_keypoints) {
 }
 
 }  // namespace
+
+void GeometryOptions::Check() const {
+  Require(levelsup >= 0 && levelsup <= kMaxDepth, "geometry.levelsup",
+          "in [0, " + std::to_string(kMaxDepth) + "]");
+  Require(max_hamming >= 0 && max_hamming <= 256, "geometry.max_hamming", "in [0, 256]");
+  Require(ratio > 0 && ratio <= 1, "geometry.ratio", "in (0, 1]");
+  Require(orientation_bins >= 1 && orientation_bins <= kMaxOrientationBins,
+          "geometry.orientation_bins", "in [1, " + std::to_string(kMaxOrientationBins) + "]");
+  Require(min_inliers >= 1, "geometry.min_inliers", ">= 1");
+  Require(min_inlier_ratio >= 0 && min_inlier_ratio <= 1, "geometry.min_inlier_ratio", "in [0, 1]");
+  Require(ransac_threshold > 0 && std::isfinite(ransac_threshold), "geometry.ransac_threshold",
+          "finite and > 0");
+  Require(ransac_confidence > 0 && ransac_confidence < 1, "geometry.ransac_confidence",
+          "in (0, 1)");
+  Require(ransac_max_iterations >= 1 && ransac_max_iterations <= kMaxRansacIterations,
+          "geometry.ransac_max_iterations", "in [1, " + std::to_string(kMaxRansacIterations) + "]");
+}
+
+void LoopDetectorOptions::Check() const {
+  Require(max_results >= 1 && max_results <= kMaxLoopResults, "max_results",
+          "in [1, " + std::to_string(kMaxLoopResults) + "]");
+  Require(std::isfinite(min_score), "min_score", "finite");
+  Require(min_prior_score >= 0 && std::isfinite(min_prior_score), "min_prior_score",
+          "finite and >= 0");
+  Require(std::isfinite(min_normalized_score), "min_normalized_score", "finite");
+  Require(island_gap >= 1, "island_gap", ">= 1");
+  Require(min_island_size >= 1, "min_island_size", ">= 1");
+  Require(temporal_consistency >= 1, "temporal_consistency", ">= 1");
+  geometry.Check();
+}
 
 const char* LoopStatusName(LoopStatus status) {
   switch (status) {
@@ -316,7 +323,7 @@ LoopDetector::LoopDetector(VocabularyPtr vocabulary, const LoopDetectorOptions& 
                                vocabulary_ ? vocabulary_->scoring() : ScoringType::kL1)),
       consistency_(options.max_query_gap, options.max_island_distance) {
   if (!vocabulary_) throw Error(ErrorCode::kInvalidArgument, "LoopDetector: no vocabulary");
-  ValidateOptions(options_);
+  options_.Check();
   if (vocabulary_->scoring() == ScoringType::kKL) {
     throw Error(ErrorCode::kInvalidArgument,
                 "LoopDetector: scoring kl is a divergence; loop detection needs a similarity");

@@ -33,6 +33,12 @@ struct Frame {
   std::optional<double> timestamp;        // Caller's time stamp, kept as entry metadata.
 };
 
+// Upper bounds of the options a client may set (they bound the memory and
+// time of one query): result list, histogram and RANSAC work.
+inline constexpr std::size_t kMaxLoopResults = 10000;
+inline constexpr int kMaxOrientationBins = 360;
+inline constexpr int kMaxRansacIterations = 10000;
+
 struct GeometryOptions {
   int levelsup = 2;               // FeatureVector level: features match within these nodes.
   int max_hamming = 50;           // Largest Hamming distance of an accepted match.
@@ -46,6 +52,12 @@ struct GeometryOptions {
   double ransac_threshold = 2.0;    // Largest epipolar distance of an inlier, pixels.
   double ransac_confidence = 0.99;  // RANSAC confidence.
   int ransac_max_iterations = 500;  // RANSAC iteration cap.
+
+  // Throws Error (kInvalidArgument) naming the first field out of its range
+  // (levelsup 0..kMaxDepth, bins 1..kMaxOrientationBins, iterations
+  // 1..kMaxRansacIterations, ratios in their intervals).
+  void Check() const;
+  bool operator==(const GeometryOptions&) const = default;
 };
 
 // Defaults follow DLoopDetector (algorithm.md section 5).
@@ -66,6 +78,13 @@ struct LoopDetectorOptions {
   EntryId max_query_gap = 2;          // Queries further apart than this break the consistency.
   bool verify_geometry = true;        // Run the geometric check (else accept consistent islands).
   GeometryOptions geometry;           // The geometric check.
+
+  // Throws Error (kInvalidArgument) naming the first field out of its range
+  // (max_results 1..kMaxLoopResults, finite thresholds, gaps and sizes >= 1),
+  // then checks `geometry`. LoopDetector's constructor calls it.
+  void Check() const;
+  // Every field compared: a new field changes equality without further code.
+  bool operator==(const LoopDetectorOptions&) const = default;
 };
 
 enum class LoopStatus {
