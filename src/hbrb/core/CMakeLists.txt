@@ -13,6 +13,6 @@ foreach(_t hbrb_core_avx2 hbrb_core_avx512)
 endforeach()
 
 hbrb_add_library(core
-  SOURCES types.cc vocabulary.cc scoring.cc kernels_scalar.cc
+  SOURCES types.cc vocabulary.cc scoring.cc dbow2_order.cc kernels_scalar.cc
           $<TARGET_OBJECTS:hbrb_core_avx2> $<TARGET_OBJECTS:hbrb_core_avx512>
   PUBLIC hbrb_util_lib)

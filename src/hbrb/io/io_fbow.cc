@@ -5,6 +5,7 @@
 #include <string>
 #include <vector>
 
+#include "hbrb/core/dbow2_order.h"
 #include "hbrb/io/io.h"
 #include "hbrb/io/io_internal.h"
 
@@ -91,21 +92,19 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
   spec.L = 1;
   spec.scoring = ScoringType::kL1;
   spec.weighting = WeightingType::kTfIdf;
-  // DBoW2 numbering: a block's children get consecutive ids, then each child
-  // block is descended into, first child first.
+  // Blocks are read breadth first with provisional ids (order of reading),
+  // then numbered as DBoW2 numbers them.
   struct Pending {
     std::uint32_t block;
     NodeId node;
     int depth;
   };
   std::vector<std::uint8_t> seen(nblocks, 0);
-  std::vector<Pending> stack = {{0, 0, 0}};
+  std::vector<Pending> queue = {{0, 0, 0}};
   seen[0] = 1;
-  std::vector<Pending> children;
   int max_depth = 0;
-  while (!stack.empty()) {
-    Pending current = stack.back();
-    stack.pop_back();
+  for (std::size_t head = 0; head < queue.size(); ++head) {
+    const Pending current = queue[head];
     const std::uint64_t block_offset = std::uint64_t{current.block} * block_wp;
     const std::uint8_t* block = blocks + block_offset;
     const std::uint64_t n = LoadLittleEndian<std::uint16_t>(block);
@@ -118,7 +117,6 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
       ThrowCorruptAt(source, kBlocksOffset + block_offset,
                      "tree deeper than " + std::to_string(kMaxDepth) + " levels");
     }
-    children.clear();
     for (std::uint64_t i = 0; i < n; ++i) {
       const std::uint64_t child_at = block_offset + child_off + i * 8;
       const std::uint32_t ref = LoadLittleEndian<std::uint32_t>(blocks + child_at);
@@ -143,12 +141,11 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
                              (ref >= nblocks ? " does not exist" : " is referenced twice"));
         }
         seen[ref] = 1;
-        children.push_back({ref, node.id, current.depth + 1});
+        queue.push_back({ref, node.id, current.depth + 1});
       }
       max_depth = std::max(max_depth, current.depth + 1);
       spec.nodes.push_back(node);
     }
-    for (auto it = children.rbegin(); it != children.rend(); ++it) stack.push_back(*it);
   }
   for (std::uint64_t b = 0; b < nblocks; ++b) {
     if (!seen[b]) {
@@ -157,6 +154,7 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
     }
   }
   spec.L = max_depth;
+  NumberNodesInDbow2Order(&spec);
   return spec;
 }
 

@@ -1,0 +1,19 @@
+// DBoW2's node numbering, the one implementation of it (the ORB-SLAM writers,
+// the FBoW reader and the trainer all number through it).
+#pragma once
+
+#include "hbrb/core/vocabulary.h"
+
+namespace hbrb {
+
+// Renumbers the nodes of `spec` as DBoW2 numbers them when it builds a tree:
+// the root is 0, all children of a node get consecutive ids, then the first
+// child's subtree is numbered, then the second's, and so on. Siblings keep
+// their order of appearance in spec->nodes (so quantisation is unchanged);
+// parent links are remapped and spec->nodes is left sorted by the new ids.
+// Word ids are not touched. The input ids only need to be unique, with parent
+// 0 for the children of the root. Throws Error (kInternal) naming the node
+// when a parent is unknown or a node is not reachable from the root.
+void NumberNodesInDbow2Order(TreeSpec* spec);
+
+}  // namespace hbrb
