@@ -39,3 +39,12 @@ endif()
 if(HBRB_FUZZ AND EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/fuzz/CMakeLists.txt")
   add_subdirectory(fuzz)
 endif()
+
+# core and io stand alone: the link check program (src/link_check) loads a
+# vocabulary with nothing but them, and links no OpenCV, gRPC or protobuf.
+add_test(NAME core_io_link_check
+  COMMAND hbrb_core_io_link_check ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/seeds/orbslam_text/tiny.txt)
+set_tests_properties(core_io_link_check PROPERTIES PASS_REGULAR_EXPRESSION "orbslam-txt words")
+add_test(NAME core_io_link_check_no_heavy_dependencies
+  COMMAND sh -c "! ldd \"$0\" | grep -E 'opencv|grpc|protobuf|spdlog'"
+          $<TARGET_FILE:hbrb_core_io_link_check>)
