@@ -80,7 +80,7 @@ TEST_F(DurabilityServiceTest, ADamagedSnapshotMakesOnlyThatDatabaseUnavailable) 
 
   auto server = StartServer(data_dir_);
   Client client(Options(*server));
-  EXPECT_EQ(client.GetDatabase("good").entries(), 5u);
+  EXPECT_EQ(client.GetDatabase("good").entries, 5u);
   try {
     client.Query("bad", Vector(1));
     FAIL() << "a damaged database answered";
@@ -91,13 +91,13 @@ TEST_F(DurabilityServiceTest, ADamagedSnapshotMakesOnlyThatDatabaseUnavailable) 
   EXPECT_EQ(CodeOf([&] { client.AddEntry("bad", Vector(9)); }), grpc::StatusCode::DATA_LOSS);
   EXPECT_EQ(CodeOf([&] { client.CreateDatabase("bad"); }), grpc::StatusCode::ALREADY_EXISTS);
   // Listed apart, with the reason; its file is left as it was.
-  std::vector<v1::UnavailableDatabase> unavailable;
-  const std::vector<v1::DatabaseInfo> listed = client.ListDatabases(&unavailable);
+  std::vector<UnavailableDatabase> unavailable;
+  const std::vector<DatabaseInfo> listed = client.ListDatabases(&unavailable);
   ASSERT_EQ(listed.size(), 1u);
-  EXPECT_EQ(listed[0].name(), "good");
+  EXPECT_EQ(listed[0].name, "good");
   ASSERT_EQ(unavailable.size(), 1u);
-  EXPECT_EQ(unavailable[0].name(), "bad");
-  EXPECT_NE(unavailable[0].error().find(bad_snapshot), std::string::npos);
+  EXPECT_EQ(unavailable[0].name, "bad");
+  EXPECT_NE(unavailable[0].error.find(bad_snapshot), std::string::npos);
   server->Shutdown();
   EXPECT_EQ(ReadFileBytes(bad_snapshot), bytes);
 
@@ -107,7 +107,7 @@ TEST_F(DurabilityServiceTest, ADamagedSnapshotMakesOnlyThatDatabaseUnavailable) 
   admin.DropDatabase("bad");
   EXPECT_FALSE(fs::exists(bad_snapshot));
   admin.CreateDatabase("bad");
-  EXPECT_EQ(admin.GetDatabase("bad").entries(), 0u);
+  EXPECT_EQ(admin.GetDatabase("bad").entries, 0u);
   again->Shutdown();
 }
 
@@ -143,7 +143,7 @@ TEST_F(DurabilityServiceTest, ATornLogTailIsDroppedAndTheRestServed) {
   auto server = StartServer(crashed);
   Client client(Options(*server));
   // The last add was torn: the five before it are there.
-  EXPECT_EQ(client.GetDatabase("map").entries(), 5u);
+  EXPECT_EQ(client.GetDatabase("map").entries, 5u);
   EXPECT_EQ(client.AddEntry("map", Vector(100)), 5u);
   const auto hits = client.Query("map", Vector(3));
   ASSERT_FALSE(hits.empty());
@@ -170,8 +170,8 @@ TEST_F(DurabilityServiceTest, AFullDiskIsAnErrorAndNothingIsAcknowledged) {
     EXPECT_EQ(e.status_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
     EXPECT_NE(std::string(e.what()).find("No space left"), std::string::npos) << e.what();
   }
-  EXPECT_EQ(again.GetDatabase("map").entries(), 1u);
-  EXPECT_EQ(again.GetDatabase("map").next_entry_id(), 1u);
+  EXPECT_EQ(again.GetDatabase("map").entries, 1u);
+  EXPECT_EQ(again.GetDatabase("map").next_entry_id, 1u);
   server->Shutdown();
 }
 

@@ -183,7 +183,7 @@ TEST_F(LoopServiceTest, AnswersAsTheLibraryDetectorOverTheWholeWalk) {
   EXPECT_LT(*first_not_consistent, *first_loop);
   EXPECT_GE(*first_loop, 40u);
   EXPECT_GE(static_cast<double>(true_loops), 0.9 * static_cast<double>(loops));
-  EXPECT_EQ(client_->GetDatabase("walk").next_entry_id(), frames);
+  EXPECT_EQ(client_->GetDatabase("walk").next_entry_id, frames);
 }
 
 TEST_F(LoopServiceTest, RepeatedFramesBecomeAVerifiedLoop) {
@@ -261,8 +261,8 @@ TEST_F(LoopServiceTest, QueryOnlyAddsNothing) {
   ExpectSameResult(result, oracle.Detect(frame, false), "query only");
   EXPECT_FALSE(result.added);
   EXPECT_EQ(result.query_id, 25u);
-  EXPECT_EQ(client_->GetDatabase("walk").next_entry_id(), 25u);
-  EXPECT_EQ(client_->GetDatabase("walk").entries(), 25u);
+  EXPECT_EQ(client_->GetDatabase("walk").next_entry_id, 25u);
+  EXPECT_EQ(client_->GetDatabase("walk").entries, 25u);
   // The next added frame gets the id the query would have had.
   EXPECT_EQ(client_->DetectLoop("walk", StampedFrame(25)).query_id, 25u);
 }
@@ -278,9 +278,9 @@ TEST_F(LoopServiceTest, QueryOnlyNeedsReadAndAddingNeedsWrite) {
   EXPECT_EQ(CodeOf([&] { reader.DetectLoop("walk", frame, /*add=*/true); }),
             grpc::StatusCode::PERMISSION_DENIED);
   EXPECT_EQ(CodeOf([&] { reader.DetectLoop("walk", frame, /*add=*/false); }), grpc::StatusCode::OK);
-  EXPECT_EQ(reader.GetDatabase("walk").entries(), 0u);
+  EXPECT_EQ(reader.GetDatabase("walk").entries, 0u);
   EXPECT_TRUE(writer.DetectLoop("walk", frame, /*add=*/true).added);
-  EXPECT_EQ(reader.GetDatabase("walk").entries(), 1u);
+  EXPECT_EQ(reader.GetDatabase("walk").entries, 1u);
 }
 
 TEST(LoopOptionsConversion, UnsetMeansDefaultAndEveryFieldRoundTrips) {
@@ -430,7 +430,7 @@ TEST_F(LoopServiceTest, NewOptionsStartANewSequenceOnTheSameDatabase) {
   const std::vector<LoopResult> results = Stream("walk", &changed_oracle, 25, 35, changed);
   EXPECT_EQ(results.front().prior_score, 0);
   EXPECT_GT(results[1].prior_score, 0);
-  EXPECT_EQ(client_->GetDatabase("walk").next_entry_id(), 35u);
+  EXPECT_EQ(client_->GetDatabase("walk").next_entry_id, 35u);
 }
 
 TEST_F(LoopServiceTest, BadRequestsGiveClearStatusCodes) {
@@ -465,7 +465,7 @@ TEST_F(LoopServiceTest, BadRequestsGiveClearStatusCodes) {
   expect_error(StampedFrame(3), bad_consistency, grpc::StatusCode::INVALID_ARGUMENT,
                "temporal_consistency");
   // None of them touched the database or the sequence.
-  EXPECT_EQ(client_->GetDatabase("walk").next_entry_id(), 3u);
+  EXPECT_EQ(client_->GetDatabase("walk").next_entry_id, 3u);
   const LoopResult next = client_->DetectLoop("walk", StampedFrame(3));
   EXPECT_EQ(next.query_id, 3u);
   EXPECT_GT(next.prior_score, 0);
@@ -485,7 +485,7 @@ TEST_F(LoopServiceTest, AKlScoredVocabularyCannotDetectLoops) {
     EXPECT_EQ(e.status_code(), grpc::StatusCode::FAILED_PRECONDITION) << e.what();
     EXPECT_NE(std::string(e.what()).find("KL"), std::string::npos) << e.what();
   }
-  EXPECT_EQ(client.GetDatabase("walk").entries(), 0u);
+  EXPECT_EQ(client.GetDatabase("walk").entries, 0u);
 }
 
 TEST_F(LoopServiceTest, DropAndRecreateStartsANewDetector) {

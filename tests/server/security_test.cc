@@ -86,7 +86,7 @@ TEST(Tls, ServerCertificateIsVerified) {
   good.tls_ca = certs("ca.pem");
   good.tls_server_name = "localhost";
   Client tls_client(good);
-  EXPECT_EQ(tls_client.Info().k(), 5u);
+  EXPECT_EQ(tls_client.Info().k, 5);
 
   Client plain(OptionsFor(*server));
   EXPECT_EQ(CodeOf([&] { plain.Info(); }), grpc::StatusCode::UNAVAILABLE);
@@ -124,7 +124,7 @@ TEST(Tls, MutualTlsRequiresAClientCertificate) {
   member.tls_cert = certs("client.pem");
   member.tls_key = certs("client.key");
   Client signed_client(member);
-  EXPECT_EQ(signed_client.Info().k(), 5u);
+  EXPECT_EQ(signed_client.Info().k, 5);
 }
 
 TEST(Tls, MissingCertificateFilesStopStart) {

@@ -38,18 +38,17 @@ VocabularyPtr RandomVocabulary(std::uint32_t seed, int k = 8, int L = 3) {
 // A trainer that makes a random tree of the requested shape (fast, and a
 // different checksum for every seed).
 server::TrainerFunction RandomTrainer() {
-  return [](TrainingSet data, const v1::TrainOptions& options, const server::JobProgress& progress,
-            const server::JobCancelled&) {
+  return [](TrainingSet data, const TrainingJobOptions& options,
+            const server::JobProgress& progress, const server::JobCancelled&) {
     progress(0.5, "clustering");
     EXPECT_GT(data.size(), 0u);
-    return RandomVocabulary(static_cast<std::uint32_t>(options.seed()) + 1000,
-                            static_cast<int>(options.k()), static_cast<int>(options.l()));
+    return RandomVocabulary(static_cast<std::uint32_t>(options.seed) + 1000, options.k, options.L);
   };
 }
 
 // A trainer that runs until it is cancelled.
 server::TrainerFunction BlockingTrainer(std::atomic<int>* running) {
-  return [running](TrainingSet, const v1::TrainOptions&, const server::JobProgress& progress,
+  return [running](TrainingSet, const TrainingJobOptions&, const server::JobProgress& progress,
                    const server::JobCancelled& cancelled) -> VocabularyPtr {
     ++*running;
     while (!cancelled()) {
@@ -95,11 +94,11 @@ std::vector<std::vector<std::uint8_t>> RandomImages(std::size_t count, std::size
   return images;
 }
 
-v1::TrainOptions SmallTrainOptions(std::uint64_t seed = 1) {
-  v1::TrainOptions options;
-  options.set_k(3);
-  options.set_l(2);
-  options.set_seed(seed);
+TrainingJobOptions SmallTrainOptions(std::uint64_t seed = 1) {
+  TrainingJobOptions options;
+  options.k = 3;
+  options.L = 2;
+  options.seed = seed;
   return options;
 }
 
@@ -131,17 +130,17 @@ class ServiceTest : public ::testing::Test {
 };
 
 TEST_F(ServiceTest, InfoDescribesTheServedVocabulary) {
-  const v1::InfoResponse info = client_->Info();
-  EXPECT_EQ(info.k(), static_cast<std::uint32_t>(vocabulary_->k()));
-  EXPECT_EQ(info.l(), static_cast<std::uint32_t>(vocabulary_->L()));
-  EXPECT_EQ(info.num_words(), vocabulary_->num_words());
-  EXPECT_EQ(info.num_nodes(), vocabulary_->num_nodes());
-  EXPECT_EQ(info.checksum(), vocabulary_->checksum());
-  EXPECT_EQ(info.scoring(), v1::SCORING_L1);
-  EXPECT_EQ(info.weighting(), v1::WEIGHTING_TF_IDF);
-  EXPECT_EQ(info.source(), "test");
-  EXPECT_EQ(info.server_version(), HBRB_VERSION);
-  EXPECT_EQ(info.dead_words(), vocabulary_->Stats().dead_words);
+  const VocabularyInfo info = client_->Info();
+  EXPECT_EQ(info.k, vocabulary_->k());
+  EXPECT_EQ(info.L, vocabulary_->L());
+  EXPECT_EQ(info.num_words, vocabulary_->num_words());
+  EXPECT_EQ(info.num_nodes, vocabulary_->num_nodes());
+  EXPECT_EQ(info.checksum, vocabulary_->checksum());
+  EXPECT_EQ(info.scoring, ScoringType::kL1);
+  EXPECT_EQ(info.weighting, WeightingType::kTfIdf);
+  EXPECT_EQ(info.source, "test");
+  EXPECT_EQ(info.server_version, HBRB_VERSION);
+  EXPECT_EQ(info.dead_words, vocabulary_->Stats().dead_words);
   EXPECT_TRUE(client_->Healthy());
 }
 
@@ -241,13 +240,13 @@ TEST_F(ServiceTest, MalformedInputIsInvalidArgument) {
   EXPECT_EQ(CodeOf([&] { client_->Query("m", beyond); }), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_EQ(CodeOf([&] { client_->CreateDatabase("bad/name"); }),
             grpc::StatusCode::INVALID_ARGUMENT);
-  EXPECT_EQ(client_->GetDatabase("m").entries(), 0u);
+  EXPECT_EQ(client_->GetDatabase("m").entries, 0u);
 }
 
 TEST_F(ServiceTest, DatabaseLifecycleAndQueriesEqualTheLibrary) {
-  const v1::DatabaseInfo created = client_->CreateDatabase("map");
-  EXPECT_EQ(created.vocabulary_checksum(), vocabulary_->checksum());
-  EXPECT_TRUE(created.usable());
+  const DatabaseInfo created = client_->CreateDatabase("map");
+  EXPECT_EQ(created.vocabulary_checksum, vocabulary_->checksum());
+  EXPECT_TRUE(created.usable);
   EXPECT_EQ(CodeOf([&] { client_->CreateDatabase("map"); }), grpc::StatusCode::ALREADY_EXISTS);
   client_->CreateDatabase("other");
 
@@ -263,8 +262,8 @@ TEST_F(ServiceTest, DatabaseLifecycleAndQueriesEqualTheLibrary) {
   reference.Erase(5);
   EXPECT_EQ(CodeOf([&] { client_->EraseEntry("map", 5); }), grpc::StatusCode::NOT_FOUND);
   EXPECT_EQ(CodeOf([&] { client_->EraseEntry("map", 999); }), grpc::StatusCode::NOT_FOUND);
-  EXPECT_EQ(client_->GetDatabase("map").entries(), 29u);
-  EXPECT_EQ(client_->GetDatabase("map").next_entry_id(), 30u);
+  EXPECT_EQ(client_->GetDatabase("map").entries, 29u);
+  EXPECT_EQ(client_->GetDatabase("map").next_entry_id, 30u);
 
   for (std::size_t q = 0; q < 6; ++q) {
     DatabaseQueryOptions options;
@@ -287,8 +286,8 @@ TEST_F(ServiceTest, DatabaseLifecycleAndQueriesEqualTheLibrary) {
 
   const auto listed = client_->ListDatabases();
   ASSERT_EQ(listed.size(), 2u);
-  EXPECT_EQ(listed[0].name(), "map");
-  EXPECT_EQ(listed[1].name(), "other");
+  EXPECT_EQ(listed[0].name, "map");
+  EXPECT_EQ(listed[1].name, "other");
   client_->DropDatabase("other");
   EXPECT_EQ(CodeOf([&] { client_->DropDatabase("other"); }), grpc::StatusCode::NOT_FOUND);
   EXPECT_EQ(CodeOf([&] { client_->GetDatabase("other"); }), grpc::StatusCode::NOT_FOUND);
@@ -305,21 +304,21 @@ TEST_F(ServiceTest, TrainingWatchDownloadActivate) {
       SmallTrainOptions(3), images, [&](std::size_t) { ++progress_calls; }, 5);
   EXPECT_FALSE(job.empty());
   EXPECT_EQ(progress_calls, 3u);
-  std::vector<v1::JobState> states;
-  const v1::JobStatus done =
-      client_->WatchJob(job, [&](const v1::JobStatus& s) { states.push_back(s.state()); });
-  EXPECT_EQ(done.state(), v1::JOB_STATE_SUCCEEDED);
-  EXPECT_EQ(done.images(), 12u);
-  EXPECT_EQ(done.descriptors(), 1200u);
-  EXPECT_EQ(done.progress(), 1.0);
+  std::vector<JobState> states;
+  const TrainingJob done =
+      client_->WatchJob(job, [&](const TrainingJob& s) { states.push_back(s.state); });
+  EXPECT_EQ(done.state, JobState::kSucceeded);
+  EXPECT_EQ(done.images, 12u);
+  EXPECT_EQ(done.descriptors, 1200u);
+  EXPECT_EQ(done.progress, 1.0);
   ASSERT_FALSE(states.empty());
-  EXPECT_EQ(states.back(), v1::JOB_STATE_SUCCEEDED);
-  EXPECT_EQ(client_->GetJob(job).state(), v1::JOB_STATE_SUCCEEDED);
+  EXPECT_EQ(states.back(), JobState::kSucceeded);
+  EXPECT_EQ(client_->GetJob(job).state, JobState::kSucceeded);
   EXPECT_EQ(client_->ListJobs().size(), 1u);
   EXPECT_EQ(CodeOf([&] { client_->GetJob("job-404"); }), grpc::StatusCode::NOT_FOUND);
 
   const VocabularyPtr trained = RandomVocabulary(3 + 1000, 3, 2);
-  EXPECT_EQ(done.vocabulary_checksum(), trained->checksum());
+  EXPECT_EQ(done.vocabulary_checksum, trained->checksum());
   for (VocabularyFormat format : {VocabularyFormat::kNative, VocabularyFormat::kOrbSlamText,
                                   VocabularyFormat::kOrbSlamBinary}) {
     const std::vector<std::uint8_t> file = client_->DownloadVocabulary(job, format);
@@ -355,17 +354,17 @@ TEST_F(ServiceTest, TrainingWatchDownloadActivate) {
   // The served vocabulary can be downloaded too.
   EXPECT_EQ(client_->DownloadVocabulary("", VocabularyFormat::kNative), vocabulary_->NativeImage());
 
-  const v1::InfoResponse now = client_->ActivateVocabulary(job);
-  EXPECT_EQ(now.checksum(), trained->checksum());
-  EXPECT_EQ(client_->Info().checksum(), trained->checksum());
-  EXPECT_EQ(client_->Info().source(), "job:" + job);
-  EXPECT_TRUE(client_->GetJob(job).active());
+  const VocabularyInfo now = client_->ActivateVocabulary(job);
+  EXPECT_EQ(now.checksum, trained->checksum());
+  EXPECT_EQ(client_->Info().checksum, trained->checksum());
+  EXPECT_EQ(client_->Info().source, "job:" + job);
+  EXPECT_TRUE(client_->GetJob(job).active);
   const auto probe = testing::RandomDescriptors(50, 9);
   BowVector expected;
   trained->Transform(probe.data(), 50, &expected);
   EXPECT_EQ(client_->Transform(probe).bow, expected);
   // The database of the old vocabulary is kept but unusable.
-  EXPECT_FALSE(client_->GetDatabase("before").usable());
+  EXPECT_FALSE(client_->GetDatabase("before").usable);
   EXPECT_EQ(CodeOf([&] { client_->Query("before", probe); }),
             grpc::StatusCode::FAILED_PRECONDITION);
   EXPECT_EQ(CodeOf([&] { client_->AddEntry("before", probe); }),
@@ -382,12 +381,12 @@ TEST_F(ServiceTest, TrainingInputErrors) {
   EXPECT_EQ(
       CodeOf([&] { client_->UploadTraining(SmallTrainOptions(), {std::vector<std::uint8_t>{}}); }),
       grpc::StatusCode::INVALID_ARGUMENT);
-  v1::TrainOptions k1 = SmallTrainOptions();
-  k1.set_k(1);
+  TrainingJobOptions k1 = SmallTrainOptions();
+  k1.k = 1;
   EXPECT_EQ(CodeOf([&] { client_->UploadTraining(k1, RandomImages(2, 10, 1)); }),
             grpc::StatusCode::INVALID_ARGUMENT);
-  v1::TrainOptions l0 = SmallTrainOptions();
-  l0.set_l(0);
+  TrainingJobOptions l0 = SmallTrainOptions();
+  l0.L = 0;
   EXPECT_EQ(CodeOf([&] { client_->UploadTraining(l0, RandomImages(2, 10, 1)); }),
             grpc::StatusCode::INVALID_ARGUMENT);
   std::vector<std::uint8_t> ragged(33, 0);
@@ -431,13 +430,13 @@ TEST(ServiceLimits, TrainingMemoryCapAndQueueBound) {
   EXPECT_EQ(CodeOf([&] { client.UploadTraining(SmallTrainOptions(), RandomImages(3, 1024, 2)); }),
             grpc::StatusCode::RESOURCE_EXHAUSTED);
   const std::string second = client.UploadTraining(SmallTrainOptions(), RandomImages(1, 512, 3));
-  EXPECT_EQ(client.GetJob(second).state(), v1::JOB_STATE_QUEUED);
+  EXPECT_EQ(client.GetJob(second).state, JobState::kQueued);
   // One job may wait: a third is refused.
   EXPECT_EQ(CodeOf([&] { client.UploadTraining(SmallTrainOptions(), RandomImages(1, 16, 4)); }),
             grpc::StatusCode::RESOURCE_EXHAUSTED);
-  EXPECT_EQ(client.CancelJob(second).state(), v1::JOB_STATE_CANCELLED);
+  EXPECT_EQ(client.CancelJob(second).state, JobState::kCancelled);
   client.CancelJob(first);
-  EXPECT_EQ(client.WatchJob(first).state(), v1::JOB_STATE_CANCELLED);
+  EXPECT_EQ(client.WatchJob(first).state, JobState::kCancelled);
   EXPECT_EQ(running.load(), 0);
   EXPECT_EQ(server->jobs().reserved_bytes(), 0u);
   EXPECT_EQ(CodeOf([&] { client.ActivateVocabulary(first); }),
@@ -473,7 +472,7 @@ TEST(ServiceDeadlines, AreHonoured) {
               grpc::StatusCode::DEADLINE_EXCEEDED);
   }
   client.CancelJob(job);
-  EXPECT_EQ(client.WatchJob(job).state(), v1::JOB_STATE_CANCELLED);
+  EXPECT_EQ(client.WatchJob(job).state, JobState::kCancelled);
 }
 
 TEST(ServiceUploads, CancelledAndDisconnectedUploadsLeaveNoJob) {
@@ -484,7 +483,7 @@ TEST(ServiceUploads, CancelledAndDisconnectedUploadsLeaveNoJob) {
                        v1::UploadTrainingResponse* response) {
     auto writer = stub->UploadTraining(context, response);
     v1::UploadTrainingRequest message;
-    *message.mutable_options() = SmallTrainOptions();
+    proto::ToProto(SmallTrainOptions(), message.mutable_options());
     message.add_images(images[0].data(), images[0].size());
     EXPECT_TRUE(writer->Write(message));
     message.Clear();
@@ -531,15 +530,15 @@ TEST(ServiceTraining, RealTrainerEndToEnd) {
   TestServer server(RandomVocabulary(2), {}, server::LibraryTrainer(1));
   Client client(server.Options());
   const auto images = RandomImages(10, 80, 21);
-  v1::TrainOptions options = SmallTrainOptions(5);
+  const TrainingJobOptions options = SmallTrainOptions(5);
   const std::string job = client.UploadTraining(options, images);
-  const v1::JobStatus done = client.WatchJob(job);
-  ASSERT_EQ(done.state(), v1::JOB_STATE_SUCCEEDED) << done.message();
+  const TrainingJob done = client.WatchJob(job);
+  ASSERT_EQ(done.state, JobState::kSucceeded) << done.message;
 
   TrainingSet set;
   for (const auto& image : images) set.AddImage(image.data(), image.size() / 32);
   const TrainResult local = TrainVocabulary(std::move(set), server::ToTrainOptions(options, 1));
-  EXPECT_EQ(done.vocabulary_checksum(), local.vocabulary->checksum());
+  EXPECT_EQ(done.vocabulary_checksum, local.vocabulary->checksum());
   const auto file = client.DownloadVocabulary(job, VocabularyFormat::kNative);
   EXPECT_EQ(file, local.vocabulary->NativeImage());
 }
@@ -574,7 +573,7 @@ TEST(ServiceConcurrency, EightClientsGetTheLibrarysResults) {
   for (auto& thread : threads) thread.join();
   EXPECT_EQ(mismatches.load(), 0);
   EXPECT_EQ(calls.load(), 8 * 15 * 3);
-  EXPECT_EQ(setup.GetDatabase("shared").entries(), 8u * 15u);
+  EXPECT_EQ(setup.GetDatabase("shared").entries, 8u * 15u);
 }
 
 TEST(ServiceConcurrency, HotSwapUnderLoad) {
@@ -582,7 +581,7 @@ TEST(ServiceConcurrency, HotSwapUnderLoad) {
   TestServer server(before);
   Client control(server.Options());
   const std::string job = control.UploadTraining(SmallTrainOptions(8), RandomImages(3, 50, 1));
-  ASSERT_EQ(control.WatchJob(job).state(), v1::JOB_STATE_SUCCEEDED);
+  ASSERT_EQ(control.WatchJob(job).state, JobState::kSucceeded);
   const VocabularyPtr after = RandomVocabulary(8 + 1000, 3, 2);
 
   std::atomic<bool> stop{false};
@@ -624,6 +623,51 @@ TEST(ServiceConcurrency, HotSwapUnderLoad) {
   EXPECT_EQ(wrong.load(), 0);
   EXPECT_EQ(old_after_swap.load(), 0);
   EXPECT_GT(seen_new.load(), 0);
+}
+
+// A job reports its options as submitted: "not given" survives the round trip
+// and is not replaced by the default it stands for.
+TEST(TrainingJobConversion, OptionsAndStatusRoundTrip) {
+  TrainingJobOptions options = SmallTrainOptions(9);
+  options.scoring = ScoringType::kL2;
+  options.label = "night";
+  options.threads = 2;
+  v1::TrainOptions message;
+  proto::ToProto(options, &message);
+  EXPECT_EQ(message.clusterer(), v1::CLUSTERER_UNSPECIFIED);
+  EXPECT_EQ(message.weighting(), v1::WEIGHTING_UNSPECIFIED);
+  EXPECT_EQ(message.scoring(), v1::SCORING_L2);
+  const TrainingJobOptions back = proto::FromProto(message);
+  EXPECT_EQ(back.k, 3);
+  EXPECT_EQ(back.L, 2);
+  EXPECT_EQ(back.seed, 9u);
+  EXPECT_FALSE(back.clusterer.has_value());
+  EXPECT_FALSE(back.weighting.has_value());
+  EXPECT_EQ(back.scoring, ScoringType::kL2);
+  EXPECT_EQ(back.label, "night");
+  EXPECT_EQ(back.threads, 2);
+
+  message.set_clusterer(static_cast<v1::Clusterer>(99));
+  EXPECT_THROW(proto::FromProto(message), Error);
+
+  TrainingJob job;
+  job.id = "job-3";
+  job.state = JobState::kSucceeded;
+  job.progress = 1.0;
+  job.options = options;
+  job.vocabulary_checksum = 0x1234abcd;
+  job.active = true;
+  v1::JobStatus status;
+  proto::ToProto(job, &status);
+  EXPECT_EQ(status.state(), v1::JOB_STATE_SUCCEEDED);
+  const TrainingJob job_back = proto::FromProto(status);
+  EXPECT_EQ(job_back.id, "job-3");
+  EXPECT_EQ(job_back.state, JobState::kSucceeded);
+  EXPECT_EQ(job_back.vocabulary_checksum, 0x1234abcdu);
+  EXPECT_TRUE(job_back.active);
+  EXPECT_EQ(job_back.options.label, "night");
+  status.set_state(v1::JOB_STATE_UNSPECIFIED);
+  EXPECT_THROW(proto::FromProto(status), Error);
 }
 
 }  // namespace

@@ -39,14 +39,6 @@ std::string ReadText(const std::string& path) {
   return std::string(bytes.begin(), bytes.end());
 }
 
-TransformResult FromResponse(const v1::TransformResponse& response) {
-  TransformResult result;
-  result.bow = proto::FromProto(response.bow(), "response.bow");
-  result.features = proto::FromProto(response.features());
-  result.vocabulary_checksum = response.vocabulary_checksum();
-  return result;
-}
-
 }  // namespace
 
 RpcError::RpcError(const std::string& method, const grpc::Status& status)
@@ -136,13 +128,13 @@ bool Client::Healthy() {
   return response.status() == grpc::health::v1::HealthCheckResponse::SERVING;
 }
 
-v1::InfoResponse Client::Info() {
+VocabularyInfo Client::Info() {
   v1::InfoRequest request;
   v1::InfoResponse response;
   stubs_->Run(options_, "Info", true, [&](grpc::ClientContext& context) {
     return stubs_->vocabulary->Info(&context, request, &response);
   });
-  return response;
+  return proto::FromProto(response);
 }
 
 TransformResult Client::Transform(const std::uint8_t* descriptors, std::size_t n,
@@ -161,7 +153,7 @@ TransformResult Client::Transform(const std::vector<std::uint8_t>& descriptors, 
   stubs_->Run(options_, "Transform", true, [&](grpc::ClientContext& context) {
     return stubs_->vocabulary->Transform(&context, request, &response);
   });
-  return FromResponse(response);
+  return proto::FromProto(response);
 }
 
 TransformResult Client::Transform(const cv::Mat& descriptors, bool with_features, int levelsup) {
@@ -182,7 +174,7 @@ std::vector<TransformResult> Client::TransformBatch(
     return stubs_->vocabulary->TransformBatch(&context, request, &response);
   });
   std::vector<TransformResult> results;
-  for (const auto& one : response.results()) results.push_back(FromResponse(one));
+  for (const auto& one : response.results()) results.push_back(proto::FromProto(one));
   return results;
 }
 
@@ -212,14 +204,14 @@ double Client::ScoreDescriptors(const std::vector<std::uint8_t>& a,
   return response.score();
 }
 
-v1::DatabaseInfo Client::CreateDatabase(const std::string& name) {
+DatabaseInfo Client::CreateDatabase(const std::string& name) {
   v1::CreateDatabaseRequest request;
   request.set_name(name);
   v1::DatabaseInfo response;
   stubs_->Run(options_, "CreateDatabase", false, [&](grpc::ClientContext& context) {
     return stubs_->databases->CreateDatabase(&context, request, &response);
   });
-  return response;
+  return proto::FromProto(response);
 }
 
 void Client::DropDatabase(const std::string& name) {
@@ -231,40 +223,37 @@ void Client::DropDatabase(const std::string& name) {
   });
 }
 
-std::vector<v1::DatabaseInfo> Client::ListDatabases(
-    std::vector<v1::UnavailableDatabase>* unavailable) {
+std::vector<DatabaseInfo> Client::ListDatabases(std::vector<UnavailableDatabase>* unavailable) {
   v1::ListDatabasesRequest request;
   v1::ListDatabasesResponse response;
   stubs_->Run(options_, "ListDatabases", true, [&](grpc::ClientContext& context) {
     return stubs_->databases->ListDatabases(&context, request, &response);
   });
   if (unavailable != nullptr) {
-    unavailable->assign(response.unavailable().begin(), response.unavailable().end());
+    unavailable->clear();
+    for (const auto& database : response.unavailable()) {
+      unavailable->push_back(proto::FromProto(database));
+    }
   }
-  return {response.databases().begin(), response.databases().end()};
+  std::vector<DatabaseInfo> databases;
+  for (const auto& database : response.databases()) databases.push_back(proto::FromProto(database));
+  return databases;
 }
 
-v1::DatabaseInfo Client::GetDatabase(const std::string& name) {
+DatabaseInfo Client::GetDatabase(const std::string& name) {
   v1::GetDatabaseRequest request;
   request.set_name(name);
   v1::DatabaseInfo response;
   stubs_->Run(options_, "GetDatabase", true, [&](grpc::ClientContext& context) {
     return stubs_->databases->GetDatabase(&context, request, &response);
   });
-  return response;
+  return proto::FromProto(response);
 }
 
 namespace {
 void SetMetadata(const EntryMetadata& metadata, v1::AddEntryRequest* request) {
   request->set_metadata(metadata.data);
   request->set_timestamp(metadata.timestamp);
-}
-void SetQueryOptions(const DatabaseQueryOptions& options, bool with_metadata,
-                     v1::QueryRequest* request) {
-  request->set_max_results(static_cast<std::uint32_t>(options.max_results));
-  if (options.max_id.has_value()) request->set_max_id(*options.max_id);  // Never 0 here.
-  request->set_min_score(options.min_score);
-  request->set_with_metadata(with_metadata);
 }
 }  // namespace
 
@@ -307,10 +296,7 @@ void Client::EraseEntry(const std::string& database, EntryId entry) {
 namespace {
 std::vector<QueryHit> Hits(const v1::QueryResponse& response) {
   std::vector<QueryHit> hits;
-  for (const auto& result : response.results()) {
-    hits.push_back(
-        QueryHit{result.entry_id(), result.score(), result.timestamp(), result.metadata()});
-  }
+  for (const auto& result : response.results()) hits.push_back(proto::FromProto(result));
   return hits;
 }
 }  // namespace
@@ -322,7 +308,7 @@ std::vector<QueryHit> Client::Query(const std::string& database,
   v1::QueryRequest request;
   request.set_database(database);
   request.set_descriptors(descriptors.data(), descriptors.size());
-  SetQueryOptions(options, with_metadata, &request);
+  proto::ToProto(options, with_metadata, &request);  // A max_id of 0 never gets here.
   v1::QueryResponse response;
   stubs_->Run(options_, "Query", true, [&](grpc::ClientContext& context) {
     return stubs_->databases->Query(&context, request, &response);
@@ -336,7 +322,7 @@ std::vector<QueryHit> Client::Query(const std::string& database, const BowVector
   v1::QueryRequest request;
   request.set_database(database);
   proto::ToProto(bow, request.mutable_bow());
-  SetQueryOptions(options, with_metadata, &request);
+  proto::ToProto(options, with_metadata, &request);  // A max_id of 0 never gets here.
   v1::QueryResponse response;
   stubs_->Run(options_, "Query", true, [&](grpc::ClientContext& context) {
     return stubs_->databases->Query(&context, request, &response);
@@ -358,18 +344,20 @@ LoopResult Client::DetectLoop(const std::string& database, const Frame& frame, b
   return proto::FromProto(response);
 }
 
-std::string Client::UploadTraining(const v1::TrainOptions& options,
+std::string Client::UploadTraining(const TrainingJobOptions& options,
                                    const std::vector<std::vector<std::uint8_t>>& images,
                                    const std::function<void(std::size_t sent)>& progress,
                                    std::size_t batch_images) {
   v1::UploadTrainingResponse response;
+  v1::TrainOptions wire_options;
+  proto::ToProto(options, &wire_options);
   batch_images = std::max<std::size_t>(batch_images, 1);
   stubs_->Run(
       options_, "UploadTraining", false,
       [&](grpc::ClientContext& context) {
         auto writer = stubs_->training->UploadTraining(&context, &response);
         v1::UploadTrainingRequest message;
-        *message.mutable_options() = options;
+        *message.mutable_options() = wire_options;
         std::size_t sent = 0;
         bool open = true;
         do {
@@ -386,48 +374,50 @@ std::string Client::UploadTraining(const v1::TrainOptions& options,
   return response.job_id();
 }
 
-v1::JobStatus Client::GetJob(const std::string& job_id) {
+TrainingJob Client::GetJob(const std::string& job_id) {
   v1::JobRequest request;
   request.set_job_id(job_id);
   v1::JobStatus response;
   stubs_->Run(options_, "GetJob", true, [&](grpc::ClientContext& context) {
     return stubs_->training->GetJob(&context, request, &response);
   });
-  return response;
+  return proto::FromProto(response);
 }
 
-std::vector<v1::JobStatus> Client::ListJobs() {
+std::vector<TrainingJob> Client::ListJobs() {
   v1::ListJobsRequest request;
   v1::ListJobsResponse response;
   stubs_->Run(options_, "ListJobs", true, [&](grpc::ClientContext& context) {
     return stubs_->training->ListJobs(&context, request, &response);
   });
-  return {response.jobs().begin(), response.jobs().end()};
+  std::vector<TrainingJob> jobs;
+  for (const auto& job : response.jobs()) jobs.push_back(proto::FromProto(job));
+  return jobs;
 }
 
-v1::JobStatus Client::CancelJob(const std::string& job_id) {
+TrainingJob Client::CancelJob(const std::string& job_id) {
   v1::JobRequest request;
   request.set_job_id(job_id);
   v1::JobStatus response;
   stubs_->Run(options_, "CancelJob", true, [&](grpc::ClientContext& context) {
     return stubs_->training->CancelJob(&context, request, &response);
   });
-  return response;
+  return proto::FromProto(response);
 }
 
-v1::JobStatus Client::WatchJob(const std::string& job_id,
-                               const std::function<void(const v1::JobStatus&)>& update) {
+TrainingJob Client::WatchJob(const std::string& job_id,
+                             const std::function<void(const TrainingJob&)>& update) {
   v1::JobRequest request;
   request.set_job_id(job_id);
-  v1::JobStatus last;
+  TrainingJob last;
   stubs_->Run(
       options_, "WatchJob", true,
       [&](grpc::ClientContext& context) {
         auto reader = stubs_->training->WatchJob(&context, request);
         v1::JobStatus status;
         while (reader->Read(&status)) {
-          last = status;
-          if (update) update(status);
+          last = proto::FromProto(status);
+          if (update) update(last);
         }
         return reader->Finish();
       },
@@ -462,14 +452,14 @@ std::vector<std::uint8_t> Client::DownloadVocabulary(const std::string& job_id,
   return file;
 }
 
-v1::InfoResponse Client::ActivateVocabulary(const std::string& job_id) {
+VocabularyInfo Client::ActivateVocabulary(const std::string& job_id) {
   v1::JobRequest request;
   request.set_job_id(job_id);
   v1::InfoResponse response;
   stubs_->Run(options_, "ActivateVocabulary", true, [&](grpc::ClientContext& context) {
     return stubs_->training->ActivateVocabulary(&context, request, &response);
   });
-  return response;
+  return proto::FromProto(response);
 }
 
 }  // namespace hbrb::client

@@ -17,8 +17,8 @@
 #include "hbrb/io/io.h"
 #include "hbrb/loops/loop_detector.h"
 #include "hbrb/place/database.h"
+#include "hbrb/rpc/service_types.h"
 #include "hbrb/util/error.h"
-#include "hbrb/v1/hbrb.pb.h"
 
 namespace cv {
 class Mat;
@@ -55,20 +55,16 @@ class RpcError : public Error {
   grpc::StatusCode status_code_;
 };
 
-// A Transform result.
-struct TransformResult {
-  BowVector bow;                          // Bag-of-words vector.
-  FeatureVector features;                 // When requested.
-  std::uint32_t vocabulary_checksum = 0;  // Vocabulary that made it.
-};
-
-// One query hit.
-struct QueryHit {
-  EntryId entry = 0;     // Entry id.
-  double score = 0;      // Score.
-  double timestamp = 0;  // Entry time stamp.
-  std::string metadata;  // Entry metadata (when asked for).
-};
+// What the calls answer with: library types of hbrb/rpc/service_types.h,
+// named here too for the client's users.
+using hbrb::DatabaseInfo;
+using hbrb::JobState;
+using hbrb::QueryHit;
+using hbrb::TrainingJob;
+using hbrb::TrainingJobOptions;
+using hbrb::TransformResult;
+using hbrb::UnavailableDatabase;
+using hbrb::VocabularyInfo;
 
 // Descriptor bytes of a CV_8U matrix with 32 columns (one row per feature);
 // throws Error (kInvalidArgument) otherwise.
@@ -86,7 +82,7 @@ class Client {
   // True when the health service reports SERVING.
   bool Healthy();
 
-  v1::InfoResponse Info();
+  VocabularyInfo Info();
   TransformResult Transform(const std::uint8_t* descriptors, std::size_t n,
                             bool with_features = false, int levelsup = 0);
   // The bytes are sent as they are (a length that is not a multiple of 32 is
@@ -102,13 +98,12 @@ class Client {
   double ScoreDescriptors(const std::vector<std::uint8_t>& a, const std::vector<std::uint8_t>& b,
                           std::optional<ScoringType> scoring = std::nullopt);
 
-  v1::DatabaseInfo CreateDatabase(const std::string& name);
+  DatabaseInfo CreateDatabase(const std::string& name);
   void DropDatabase(const std::string& name);
   // Available databases; those that failed recovery on the server go to
   // `unavailable` when given.
-  std::vector<v1::DatabaseInfo> ListDatabases(
-      std::vector<v1::UnavailableDatabase>* unavailable = nullptr);
-  v1::DatabaseInfo GetDatabase(const std::string& name);
+  std::vector<DatabaseInfo> ListDatabases(std::vector<UnavailableDatabase>* unavailable = nullptr);
+  DatabaseInfo GetDatabase(const std::string& name);
   EntryId AddEntry(const std::string& database, const std::vector<std::uint8_t>& descriptors,
                    const EntryMetadata& metadata = {});
   EntryId AddEntry(const std::string& database, const BowVector& bow,
@@ -129,20 +124,20 @@ class Client {
 
   // Streams the images' descriptors (one message per `batch_images`) and
   // returns the job id. `progress` (optional) is told images sent so far.
-  std::string UploadTraining(const v1::TrainOptions& options,
+  std::string UploadTraining(const TrainingJobOptions& options,
                              const std::vector<std::vector<std::uint8_t>>& images,
                              const std::function<void(std::size_t sent)>& progress = {},
                              std::size_t batch_images = 16);
-  v1::JobStatus GetJob(const std::string& job_id);
-  std::vector<v1::JobStatus> ListJobs();
-  v1::JobStatus CancelJob(const std::string& job_id);
+  TrainingJob GetJob(const std::string& job_id);
+  std::vector<TrainingJob> ListJobs();
+  TrainingJob CancelJob(const std::string& job_id);
   // Calls `update` for each status until the job ends; returns the last one.
   // Not bound by the per-call deadline.
-  v1::JobStatus WatchJob(const std::string& job_id,
-                         const std::function<void(const v1::JobStatus&)>& update = {});
+  TrainingJob WatchJob(const std::string& job_id,
+                       const std::function<void(const TrainingJob&)>& update = {});
   // The job's (empty: the served) vocabulary as a file in `format`.
   std::vector<std::uint8_t> DownloadVocabulary(const std::string& job_id, VocabularyFormat format);
-  v1::InfoResponse ActivateVocabulary(const std::string& job_id);
+  VocabularyInfo ActivateVocabulary(const std::string& job_id);
 
   std::shared_ptr<grpc::Channel> channel() const;
 

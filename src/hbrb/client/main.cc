@@ -14,7 +14,9 @@
 #include "hbrb/client/images.h"
 #include "hbrb/io/io.h"
 #include "hbrb/loops/loop_detector.h"
+#include "hbrb/rpc/convert.h"
 #include "hbrb/util/error.h"
+#include "hbrb/util/image_list.h"
 
 namespace {
 
@@ -147,33 +149,31 @@ std::string Hex(std::uint32_t value) {
   return text;
 }
 
-const char* Name(hbrb::v1::JobState state) {
+const char* Name(hbrb::JobState state) {
   switch (state) {
-    case hbrb::v1::JOB_STATE_QUEUED:
+    case hbrb::JobState::kQueued:
       return "queued";
-    case hbrb::v1::JOB_STATE_RUNNING:
+    case hbrb::JobState::kRunning:
       return "running";
-    case hbrb::v1::JOB_STATE_SUCCEEDED:
+    case hbrb::JobState::kSucceeded:
       return "succeeded";
-    case hbrb::v1::JOB_STATE_FAILED:
+    case hbrb::JobState::kFailed:
       return "failed";
-    case hbrb::v1::JOB_STATE_CANCELLED:
+    case hbrb::JobState::kCancelled:
       return "cancelled";
-    default:
-      return "unknown";
   }
+  return "unknown";
 }
 
-void PrintJob(const hbrb::v1::JobStatus& job) {
-  std::cout << job.job_id() << "  " << Name(job.state()) << "  "
-            << static_cast<int>(job.progress() * 100) << "%  " << job.images() << " images, "
-            << job.descriptors() << " descriptors, k=" << job.options().k()
-            << " L=" << job.options().l();
-  if (job.state() == hbrb::v1::JOB_STATE_SUCCEEDED) {
-    std::cout << ", " << job.num_words() << " words, checksum " << Hex(job.vocabulary_checksum());
+void PrintJob(const hbrb::TrainingJob& job) {
+  std::cout << job.id << "  " << Name(job.state) << "  " << static_cast<int>(job.progress * 100)
+            << "%  " << job.images << " images, " << job.descriptors
+            << " descriptors, k=" << job.options.k << " L=" << job.options.L;
+  if (job.state == hbrb::JobState::kSucceeded) {
+    std::cout << ", " << job.num_words << " words, checksum " << Hex(job.vocabulary_checksum);
   }
-  if (job.active()) std::cout << "  [served]";
-  if (!job.message().empty()) std::cout << "  " << job.message();
+  if (job.active) std::cout << "  [served]";
+  if (!job.message.empty()) std::cout << "  " << job.message;
   std::cout << "\n";
 }
 
@@ -191,16 +191,16 @@ void EndProgress() {
 }
 
 int RunInfo(Client& client) {
-  const hbrb::v1::InfoResponse info = client.Info();
-  std::cout << "source      " << info.source() << "\n"
-            << "k, L        " << info.k() << ", " << info.l() << "\n"
-            << "words       " << info.num_words() << " (" << info.dead_words() << " of weight 0)\n"
-            << "nodes       " << info.num_nodes() << "\n"
-            << "scoring     " << hbrb::v1::Scoring_Name(info.scoring()) << "\n"
-            << "weighting   " << hbrb::v1::Weighting_Name(info.weighting()) << "\n"
-            << "checksum    " << Hex(info.checksum()) << "\n"
-            << "memory      " << info.memory_bytes() << " bytes\n"
-            << "server      hbrb_server " << info.server_version() << "\n";
+  const hbrb::VocabularyInfo info = client.Info();
+  std::cout << "source      " << info.source << "\n"
+            << "k, L        " << info.k << ", " << info.L << "\n"
+            << "words       " << info.num_words << " (" << info.dead_words << " of weight 0)\n"
+            << "nodes       " << info.num_nodes << "\n"
+            << "scoring     " << hbrb::proto::ScoringName(info.scoring) << "\n"
+            << "weighting   " << hbrb::proto::WeightingName(info.weighting) << "\n"
+            << "checksum    " << Hex(info.checksum) << "\n"
+            << "memory      " << info.memory_bytes << " bytes\n"
+            << "server      hbrb_server " << info.server_version << "\n";
   return 0;
 }
 
@@ -232,14 +232,13 @@ int RunDb(Client& client, const Arguments& args) {
   Need(args, 1, "hbrb_client db create|drop|list|info|add|erase|query ...");
   const std::string& action = args.positional[0];
   if (action == "list") {
-    std::vector<hbrb::v1::UnavailableDatabase> unavailable;
+    std::vector<hbrb::UnavailableDatabase> unavailable;
     for (const auto& db : client.ListDatabases(&unavailable)) {
-      std::cout << db.name() << "  " << db.entries() << " entries  vocabulary "
-                << Hex(db.vocabulary_checksum()) << (db.usable() ? "" : "  (other vocabulary)")
-                << "\n";
+      std::cout << db.name << "  " << db.entries << " entries  vocabulary "
+                << Hex(db.vocabulary_checksum) << (db.usable ? "" : "  (other vocabulary)") << "\n";
     }
     for (const auto& db : unavailable) {
-      std::cout << db.name() << "  UNAVAILABLE  " << db.error() << "\n";
+      std::cout << db.name << "  UNAVAILABLE  " << db.error << "\n";
     }
     return 0;
   }
@@ -247,14 +246,13 @@ int RunDb(Client& client, const Arguments& args) {
   const std::string& name = args.positional[1];
   if (action == "create") {
     const auto db = client.CreateDatabase(name);
-    std::cout << "created " << db.name() << " (vocabulary " << Hex(db.vocabulary_checksum())
-              << ")\n";
+    std::cout << "created " << db.name << " (vocabulary " << Hex(db.vocabulary_checksum) << ")\n";
   } else if (action == "drop") {
     client.DropDatabase(name);
     std::cout << "dropped " << name << "\n";
   } else if (action == "info") {
     const auto db = client.GetDatabase(name);
-    std::cout << db.entries() << "\n";
+    std::cout << db.entries << "\n";
   } else if (action == "add") {
     Need(args, 3, "hbrb_client db add NAME IMAGE...");
     for (std::size_t i = 2; i < args.positional.size(); ++i) {
@@ -285,11 +283,11 @@ int RunDb(Client& client, const Arguments& args) {
   return 0;
 }
 
-hbrb::v1::Clusterer ParseClusterer(const std::string& name) {
-  if (name == "hbrb") return hbrb::v1::CLUSTERER_HBRB;
-  if (name == "kmajority") return hbrb::v1::CLUSTERER_KMAJORITY;
-  if (name == "local-brb") return hbrb::v1::CLUSTERER_LOCAL_BRB;
-  if (name == "consistent") return hbrb::v1::CLUSTERER_CONSISTENT;
+hbrb::Clusterer ParseClusterer(const std::string& name) {
+  if (name == "hbrb") return hbrb::Clusterer::kHbrb;
+  if (name == "kmajority") return hbrb::Clusterer::kKMajority;
+  if (name == "local-brb") return hbrb::Clusterer::kLocalBrb;
+  if (name == "consistent") return hbrb::Clusterer::kConsistent;
   throw UsageError("--clusterer must be hbrb, kmajority, local-brb or consistent");
 }
 
@@ -304,17 +302,14 @@ void SaveDownload(Client& client, const std::string& job_id, const std::string& 
 int RunTrain(Client& client, const Arguments& args) {
   const std::vector<std::string> folders = args.All("--images");
   if (folders.empty()) throw UsageError("usage: hbrb_client train --images DIR... [options]");
-  hbrb::v1::TrainOptions options;
-  options.set_k(static_cast<std::uint32_t>(args.Number("--k", 10)));
-  options.set_l(static_cast<std::uint32_t>(args.Number("--L", 6)));
-  options.set_clusterer(ParseClusterer(args.Get("--clusterer", "hbrb")));
-  options.set_seed(static_cast<std::uint64_t>(args.Number("--seed", 0)));
+  hbrb::TrainingJobOptions options;
+  options.k = static_cast<int>(args.Number("--k", 10));
+  options.L = static_cast<int>(args.Number("--L", 6));
+  options.clusterer = ParseClusterer(args.Get("--clusterer", "hbrb"));
+  options.seed = static_cast<std::uint64_t>(args.Number("--seed", 0));
   const int max_features = static_cast<int>(args.Number("--max-features", 1000));
 
-  std::vector<std::string> paths;
-  for (const std::string& folder : folders) {
-    for (std::string& path : hbrb::client::ListImageFiles(folder)) paths.push_back(std::move(path));
-  }
+  const std::vector<std::string> paths = hbrb::ListImages(folders);
   std::vector<std::vector<std::uint8_t>> images;
   std::size_t descriptors = 0;
   for (std::size_t i = 0; i < paths.size(); ++i) {
@@ -339,15 +334,15 @@ int RunTrain(Client& client, const Arguments& args) {
   std::cout << "job " << job_id << "\n";
   if (args.Has("--no-wait")) return 0;
 
-  const hbrb::v1::JobStatus final_status = client.WatchJob(
-      job_id, [](const hbrb::v1::JobStatus& s) { ProgressBar("train", s.progress(), s.stage()); });
+  const hbrb::TrainingJob final_status = client.WatchJob(
+      job_id, [](const hbrb::TrainingJob& s) { ProgressBar("train", s.progress, s.stage); });
   EndProgress();
   PrintJob(final_status);
-  if (final_status.state() != hbrb::v1::JOB_STATE_SUCCEEDED) return 1;
+  if (final_status.state != hbrb::JobState::kSucceeded) return 1;
   SaveDownload(client, job_id, args.Get("--out", "vocabulary.hbrb"));
   if (args.Has("--activate")) {
     const auto info = client.ActivateVocabulary(job_id);
-    std::cout << "now serving " << Hex(info.checksum()) << "\n";
+    std::cout << "now serving " << Hex(info.checksum) << "\n";
   }
   return 0;
 }
@@ -374,7 +369,7 @@ int RunLoops(Client& client, const Arguments& args) {
   if (folder.empty()) throw UsageError("usage: hbrb_client loops --images DIR [options]");
   const hbrb::LoopDetectorOptions options = LoopOptionsFromFlags(args);
   const int max_features = static_cast<int>(args.Number("--max-features", 1000));
-  const std::vector<std::string> paths = hbrb::client::ListImageFiles(folder);
+  const std::vector<std::string> paths = hbrb::ListImages({folder});
   const std::string db = args.Get("--database", "loops-" + std::to_string(::getpid()));
   bool created = false;
   try {
@@ -447,7 +442,7 @@ int Dispatch(Client& client, const std::string& command, const Arguments& args) 
     if (command == "job") PrintJob(client.GetJob(id));
     if (command == "cancel") PrintJob(client.CancelJob(id));
     if (command == "activate") {
-      std::cout << "now serving " << Hex(client.ActivateVocabulary(id).checksum()) << "\n";
+      std::cout << "now serving " << Hex(client.ActivateVocabulary(id).checksum) << "\n";
     }
     return 0;
   }

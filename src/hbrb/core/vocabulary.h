@@ -61,8 +61,8 @@ class Vocabulary {
   static std::shared_ptr<const Vocabulary> FromSpec(const TreeSpec& spec,
                                                     const std::string& source);
 
-  // Parses a whole native file held in memory (see native_format.md in
-  // common/), adopting the buffer without copying. Throws Error (kCorrupt)
+  // Parses a whole native file held in memory (see docs/formats.md,
+  // section 2), adopting the buffer without copying. Throws Error (kCorrupt)
   // naming `source` and the offset or field on any inconsistency: wrong magic
   // or version, truncation, checksum mismatch, a structure that is not a tree.
   static std::shared_ptr<const Vocabulary> FromNativeImage(AlignedBuffer file,

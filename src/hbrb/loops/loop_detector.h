@@ -60,7 +60,7 @@ struct GeometryOptions {
   bool operator==(const GeometryOptions&) const = default;
 };
 
-// Defaults follow DLoopDetector (algorithm.md section 5).
+// Defaults follow DLoopDetector (docs/algorithms.md section 5).
 struct LoopDetectorOptions {
   // Entries whose id is within this distance of the query (query_id - id <=
   // recent_exclusion) are never candidates; a query before any entry is that

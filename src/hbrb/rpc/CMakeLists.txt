@@ -38,4 +38,4 @@ set(HBRB_PROTO_DIR ${HBRB_PROTO_ROOT} CACHE INTERNAL "hbrb .proto root")
 # one place where v1:: messages meet library types.
 hbrb_add_library(rpc
   SOURCES convert.cc
-  PUBLIC hbrb_proto hbrb_loops_lib)
+  PUBLIC hbrb_proto hbrb_loops_lib hbrb_train_lib)

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace hbrb::proto {
 
@@ -329,6 +330,262 @@ LoopResult FromProto(const v1::DetectLoopResponse& response) {
               result.fundamental.begin());
   }
   if (response.has_match_timestamp()) result.match_timestamp = response.match_timestamp().value();
+  return result;
+}
+
+namespace {
+
+// A required enum of a response: UNSPECIFIED is as bad as an unknown value.
+template <typename T>
+T Required(const std::optional<T>& value, const char* field) {
+  if (!value.has_value()) throw Error(ErrorCode::kInvalidArgument, std::string(field) + ": unset");
+  return *value;
+}
+
+}  // namespace
+
+std::string ScoringName(ScoringType scoring) { return v1::Scoring_Name(ToProto(scoring)); }
+
+std::string WeightingName(WeightingType weighting) {
+  return v1::Weighting_Name(ToProto(weighting));
+}
+
+std::string JobStateName(JobState state) { return v1::JobState_Name(ToProto(state)); }
+
+void ToProto(const VocabularyInfo& info, v1::InfoResponse* out) {
+  out->set_k(static_cast<std::uint32_t>(info.k));
+  out->set_l(static_cast<std::uint32_t>(info.L));
+  out->set_num_words(info.num_words);
+  out->set_num_nodes(info.num_nodes);
+  out->set_scoring(ToProto(info.scoring));
+  out->set_weighting(ToProto(info.weighting));
+  out->set_checksum(info.checksum);
+  out->set_source_format(ToProto(info.source_format));
+  out->set_source(info.source);
+  out->set_server_version(info.server_version);
+  out->set_memory_bytes(info.memory_bytes);
+  out->set_dead_words(info.dead_words);
+  out->clear_nodes_at_depth();
+  for (std::uint64_t count : info.nodes_at_depth) out->add_nodes_at_depth(count);
+}
+
+VocabularyInfo FromProto(const v1::InfoResponse& info) {
+  VocabularyInfo result;
+  result.k = static_cast<int>(info.k());
+  result.L = static_cast<int>(info.l());
+  result.num_words = info.num_words();
+  result.num_nodes = info.num_nodes();
+  result.scoring = Required(FromProto(info.scoring()), "scoring");
+  result.weighting = Required(FromProto(info.weighting()), "weighting");
+  result.checksum = info.checksum();
+  result.source_format = Required(FromProto(info.source_format()), "source_format");
+  result.source = info.source();
+  result.server_version = info.server_version();
+  result.memory_bytes = info.memory_bytes();
+  result.dead_words = info.dead_words();
+  result.nodes_at_depth.assign(info.nodes_at_depth().begin(), info.nodes_at_depth().end());
+  return result;
+}
+
+void ToProto(const DatabaseInfo& info, v1::DatabaseInfo* out) {
+  out->set_name(info.name);
+  out->set_entries(info.entries);
+  out->set_vocabulary_checksum(info.vocabulary_checksum);
+  out->set_next_entry_id(info.next_entry_id);
+  out->set_usable(info.usable);
+}
+
+DatabaseInfo FromProto(const v1::DatabaseInfo& info) {
+  return DatabaseInfo{info.name(), info.entries(), info.vocabulary_checksum(), info.next_entry_id(),
+                      info.usable()};
+}
+
+void ToProto(const UnavailableDatabase& database, v1::UnavailableDatabase* out) {
+  out->set_name(database.name);
+  out->set_error(database.error);
+}
+
+UnavailableDatabase FromProto(const v1::UnavailableDatabase& database) {
+  return UnavailableDatabase{database.name(), database.error()};
+}
+
+DatabaseQueryOptions QueryOptionsFromProto(const v1::QueryRequest& request) {
+  DatabaseQueryOptions options;
+  options.max_results = request.max_results() == 0 ? 10 : request.max_results();
+  if (request.max_id() > 0) options.max_id = request.max_id();
+  options.min_score = request.min_score();
+  return options;
+}
+
+void ToProto(const DatabaseQueryOptions& options, bool with_metadata, v1::QueryRequest* out) {
+  out->set_max_results(static_cast<std::uint32_t>(options.max_results));
+  if (options.max_id.has_value()) out->set_max_id(*options.max_id);
+  out->set_min_score(options.min_score);
+  out->set_with_metadata(with_metadata);
+}
+
+void ToProto(const DatabaseQueryResult& hit, bool with_metadata, v1::QueryResult* out) {
+  out->set_entry_id(hit.entry);
+  out->set_score(hit.score);
+  out->set_timestamp(hit.metadata.timestamp);
+  if (with_metadata) out->set_metadata(hit.metadata.data);
+}
+
+QueryHit FromProto(const v1::QueryResult& result) {
+  return QueryHit{result.entry_id(), result.score(), result.timestamp(), result.metadata()};
+}
+
+TransformResult FromProto(const v1::TransformResponse& response) {
+  TransformResult result;
+  result.bow = FromProto(response.bow(), "response.bow");
+  result.features = FromProto(response.features());
+  result.vocabulary_checksum = response.vocabulary_checksum();
+  return result;
+}
+
+namespace {
+
+v1::Clusterer ToProto(Clusterer clusterer) {
+  switch (clusterer) {
+    case Clusterer::kHbrb:
+      return v1::CLUSTERER_HBRB;
+    case Clusterer::kKMajority:
+      return v1::CLUSTERER_KMAJORITY;
+    case Clusterer::kLocalBrb:
+      return v1::CLUSTERER_LOCAL_BRB;
+    case Clusterer::kConsistent:
+      return v1::CLUSTERER_CONSISTENT;
+  }
+  return v1::CLUSTERER_UNSPECIFIED;
+}
+
+std::optional<Clusterer> FromProto(v1::Clusterer clusterer) {
+  switch (clusterer) {
+    case v1::CLUSTERER_UNSPECIFIED:
+      return std::nullopt;
+    case v1::CLUSTERER_HBRB:
+      return Clusterer::kHbrb;
+    case v1::CLUSTERER_KMAJORITY:
+      return Clusterer::kKMajority;
+    case v1::CLUSTERER_LOCAL_BRB:
+      return Clusterer::kLocalBrb;
+    case v1::CLUSTERER_CONSISTENT:
+      return Clusterer::kConsistent;
+    default:
+      break;
+  }
+  throw Error(ErrorCode::kInvalidArgument, "options.clusterer: unknown value");
+}
+
+}  // namespace
+
+void ToProto(const TrainingJobOptions& options, v1::TrainOptions* out) {
+  out->set_k(static_cast<std::uint32_t>(options.k));
+  out->set_l(static_cast<std::uint32_t>(options.L));
+  out->set_clusterer(options.clusterer.has_value() ? ToProto(*options.clusterer)
+                                                   : v1::CLUSTERER_UNSPECIFIED);
+  out->set_seed(options.seed);
+  out->set_weighting(options.weighting.has_value() ? ToProto(*options.weighting)
+                                                   : v1::WEIGHTING_UNSPECIFIED);
+  out->set_scoring(options.scoring.has_value() ? ToProto(*options.scoring)
+                                               : v1::SCORING_UNSPECIFIED);
+  out->set_max_iterations(static_cast<std::uint32_t>(options.max_iterations));
+  out->set_label(options.label);
+  out->set_threads(static_cast<std::uint32_t>(options.threads));
+}
+
+TrainingJobOptions FromProto(const v1::TrainOptions& options) {
+  if (options.k() < 2) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "options.k: " + std::to_string(options.k()) + " (must be at least 2)");
+  }
+  if (options.k() > 255) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "options.k: " + std::to_string(options.k()) + " (must be at most 255)");
+  }
+  if (options.l() < 1 || options.l() > 10) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "options.L: " + std::to_string(options.l()) + " (must be 1 to 10)");
+  }
+  TrainingJobOptions result;
+  result.k = static_cast<int>(options.k());
+  result.L = static_cast<int>(options.l());
+  result.clusterer = FromProto(options.clusterer());
+  result.scoring = FromProto(options.scoring());
+  result.weighting = FromProto(options.weighting());
+  result.seed = options.seed();
+  // Both are unsigned on the wire; a value past INT_MAX saturates rather
+  // than turning negative.
+  result.max_iterations = static_cast<int>(
+      std::min<std::uint32_t>(options.max_iterations(), std::numeric_limits<int>::max()));
+  result.threads =
+      static_cast<int>(std::min<std::uint32_t>(options.threads(), std::numeric_limits<int>::max()));
+  result.label = options.label();
+  return result;
+}
+
+v1::JobState ToProto(JobState state) {
+  switch (state) {
+    case JobState::kQueued:
+      return v1::JOB_STATE_QUEUED;
+    case JobState::kRunning:
+      return v1::JOB_STATE_RUNNING;
+    case JobState::kSucceeded:
+      return v1::JOB_STATE_SUCCEEDED;
+    case JobState::kFailed:
+      return v1::JOB_STATE_FAILED;
+    case JobState::kCancelled:
+      return v1::JOB_STATE_CANCELLED;
+  }
+  return v1::JOB_STATE_UNSPECIFIED;
+}
+
+JobState FromProto(v1::JobState state) {
+  switch (state) {
+    case v1::JOB_STATE_QUEUED:
+      return JobState::kQueued;
+    case v1::JOB_STATE_RUNNING:
+      return JobState::kRunning;
+    case v1::JOB_STATE_SUCCEEDED:
+      return JobState::kSucceeded;
+    case v1::JOB_STATE_FAILED:
+      return JobState::kFailed;
+    case v1::JOB_STATE_CANCELLED:
+      return JobState::kCancelled;
+    default:
+      break;
+  }
+  throw Error(ErrorCode::kInvalidArgument,
+              "state: unknown value " + std::to_string(static_cast<int>(state)));
+}
+
+void ToProto(const TrainingJob& job, v1::JobStatus* out) {
+  out->set_job_id(job.id);
+  out->set_state(ToProto(job.state));
+  out->set_progress(job.progress);
+  out->set_stage(job.stage);
+  out->set_message(job.message);
+  out->set_images(job.images);
+  out->set_descriptors(job.descriptors);
+  ToProto(job.options, out->mutable_options());
+  out->set_vocabulary_checksum(job.vocabulary_checksum);
+  out->set_num_words(job.num_words);
+  out->set_active(job.active);
+}
+
+TrainingJob FromProto(const v1::JobStatus& job) {
+  TrainingJob result;
+  result.id = job.job_id();
+  result.state = FromProto(job.state());
+  result.progress = job.progress();
+  result.stage = job.stage();
+  result.message = job.message();
+  result.images = job.images();
+  result.descriptors = job.descriptors();
+  result.options = FromProto(job.options());
+  result.vocabulary_checksum = job.vocabulary_checksum();
+  result.num_words = job.num_words();
+  result.active = job.active();
   return result;
 }
 

@@ -1,5 +1,6 @@
-// Conversions between the hbrb.v1 messages and the library's types, and the
-// one mapping between hbrb::Error and grpc::Status. Shared by server and client.
+// Conversions between the hbrb.v1 messages and the library's types (those of
+// hbrb/rpc/service_types.h included), and the one mapping between hbrb::Error
+// and grpc::Status. Shared by server and client: nothing else converts.
 #pragma once
 
 #include <grpcpp/support/status.h>
@@ -11,6 +12,8 @@
 #include "hbrb/core/types.h"
 #include "hbrb/io/io.h"
 #include "hbrb/loops/loop_detector.h"
+#include "hbrb/place/database.h"
+#include "hbrb/rpc/service_types.h"
 #include "hbrb/util/error.h"
 #include "hbrb/v1/hbrb.pb.h"
 
@@ -56,6 +59,43 @@ void ToProto(const LoopResult& result, v1::DetectLoopResponse* out);
 // Throws Error (kInvalidArgument) for a bad status or a fundamental matrix
 // that is neither empty nor 9 values.
 LoopResult FromProto(const v1::DetectLoopResponse& response);
+
+// The API's names of the enum values (e.g. "SCORING_L1"), for display.
+std::string ScoringName(ScoringType scoring);
+std::string WeightingName(WeightingType weighting);
+std::string JobStateName(JobState state);
+
+void ToProto(const VocabularyInfo& info, v1::InfoResponse* out);
+// Throws Error (kInvalidArgument) for an unspecified or unknown enum value.
+VocabularyInfo FromProto(const v1::InfoResponse& info);
+
+void ToProto(const DatabaseInfo& info, v1::DatabaseInfo* out);
+DatabaseInfo FromProto(const v1::DatabaseInfo& info);
+void ToProto(const UnavailableDatabase& database, v1::UnavailableDatabase* out);
+UnavailableDatabase FromProto(const v1::UnavailableDatabase& database);
+
+// The query settings of a request: max_results 0 means 10, max_id 0 no limit.
+// A max_id of 0 therefore cannot be sent (ToProto would send "no limit"): the
+// client answers such a query itself, as no id is below 0.
+DatabaseQueryOptions QueryOptionsFromProto(const v1::QueryRequest& request);
+void ToProto(const DatabaseQueryOptions& options, bool with_metadata, v1::QueryRequest* out);
+void ToProto(const DatabaseQueryResult& hit, bool with_metadata, v1::QueryResult* out);
+QueryHit FromProto(const v1::QueryResult& result);
+
+// The bow vector, features (when present) and checksum of a response.
+TransformResult FromProto(const v1::TransformResponse& response);
+
+// Every field is sent as given; "not given" stays UNSPECIFIED (or 0).
+void ToProto(const TrainingJobOptions& options, v1::TrainOptions* out);
+// Validates (k 2..255, L 1..10, known enum values) and converts; throws
+// Error (kInvalidArgument) naming the field.
+TrainingJobOptions FromProto(const v1::TrainOptions& options);
+
+v1::JobState ToProto(JobState state);
+// Throws Error (kInvalidArgument) for UNSPECIFIED or a value outside the enum.
+JobState FromProto(v1::JobState state);
+void ToProto(const TrainingJob& job, v1::JobStatus* out);
+TrainingJob FromProto(const v1::JobStatus& job);
 
 // The one place library errors become gRPC status codes.
 grpc::Status ToStatus(const Error& error);

@@ -1,8 +1,10 @@
 # hbrb_server_lib: the gRPC services; hbrb_server: the daemon.
 hbrb_add_library(server
-  SOURCES auth.cc database_registry.cc job_manager.cc loop_detectors.cc served_vocabulary.cc
-          server.cc services.cc trainer.cc
-  PUBLIC hbrb_rpc_lib hbrb_loops_lib gRPC::grpc++ gRPC::grpc++_reflection spdlog::spdlog)
+  SOURCES auth.cc call_helpers.cc database_registry.cc job_manager.cc loop_detectors.cc
+          place_database_service.cc served_vocabulary.cc server.cc trainer.cc
+          training_service.cc vocabulary_service.cc
+  PUBLIC hbrb_rpc_lib hbrb_loops_lib hbrb_train_lib gRPC::grpc++ gRPC::grpc++_reflection
+         spdlog::spdlog)
 target_compile_definitions(hbrb_server_lib PUBLIC HBRB_VERSION="${PROJECT_VERSION}")
 
 add_executable(hbrb_server main.cc)

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 
+#include "hbrb/rpc/convert.h"
 #include "hbrb/util/error.h"
 
 namespace hbrb::server {
@@ -19,11 +20,6 @@ JobManager::~JobManager() {
   }
   work_ready_.notify_all();
   worker_.join();
-}
-
-bool JobManager::IsFinal(v1::JobState state) {
-  return state == v1::JOB_STATE_SUCCEEDED || state == v1::JOB_STATE_FAILED ||
-         state == v1::JOB_STATE_CANCELLED;
 }
 
 void JobManager::Reserve(std::size_t bytes) {
@@ -55,7 +51,7 @@ void JobManager::CheckQueueSpace() const {
   }
 }
 
-std::string JobManager::Submit(TrainingSet data, const v1::TrainOptions& options) {
+std::string JobManager::Submit(TrainingSet data, const TrainingJobOptions& options) {
   std::string id;
   {
     std::lock_guard lock(mutex_);
@@ -66,12 +62,12 @@ std::string JobManager::Submit(TrainingSet data, const v1::TrainOptions& options
     }
     id = "job-" + std::to_string(next_job_++);
     auto job = std::make_unique<Job>();
-    job->status.set_job_id(id);
-    job->status.set_state(v1::JOB_STATE_QUEUED);
-    job->status.set_stage("queued");
-    job->status.set_images(data.num_images());
-    job->status.set_descriptors(data.descriptors.size() / 32);
-    *job->status.mutable_options() = options;
+    job->status.id = id;
+    job->status.state = JobState::kQueued;
+    job->status.stage = "queued";
+    job->status.images = data.num_images();
+    job->status.descriptors = data.descriptors.size() / 32;
+    job->status.options = options;
     job->memory = data.descriptors.size();
     job->data = std::move(data);
     jobs_.emplace(id, std::move(job));
@@ -89,9 +85,9 @@ void JobManager::Discard(const std::string& id) {
   if (it == jobs_.end()) return;
   Job& job = *it->second;
   job.cancel_requested = true;
-  if (job.status.state() == v1::JOB_STATE_RUNNING) {
+  if (job.status.state == JobState::kRunning) {
     // The worker owns it until the trainer returns; it drops the job then.
-    job.status.set_job_id("");
+    job.status.id.clear();
     return;
   }
   reserved_bytes_ -= std::min(job.memory, reserved_bytes_);
@@ -103,39 +99,39 @@ void JobManager::Discard(const std::string& id) {
 
 JobManager::Job& JobManager::FindLocked(const std::string& id) const {
   auto it = jobs_.find(id);
-  if (it == jobs_.end() || it->second->status.job_id().empty()) {
+  if (it == jobs_.end() || it->second->status.id.empty()) {
     throw Error(ErrorCode::kNotFound, "training job '" + id + "' does not exist");
   }
   return *it->second;
 }
 
-v1::JobStatus JobManager::Status(const std::string& id) const {
+TrainingJob JobManager::Status(const std::string& id) const {
   std::lock_guard lock(mutex_);
   return FindLocked(id).status;
 }
 
-std::vector<v1::JobStatus> JobManager::List() const {
+std::vector<TrainingJob> JobManager::List() const {
   std::lock_guard lock(mutex_);
-  std::vector<v1::JobStatus> result;
+  std::vector<TrainingJob> result;
   for (const std::string& id : order_) {
     const Job& job = *jobs_.at(id);
-    if (!job.status.job_id().empty()) result.push_back(job.status);
+    if (!job.status.id.empty()) result.push_back(job.status);
   }
   return result;
 }
 
-v1::JobStatus JobManager::Cancel(const std::string& id) {
+TrainingJob JobManager::Cancel(const std::string& id) {
   std::lock_guard lock(mutex_);
   Job& job = FindLocked(id);
-  if (IsFinal(job.status.state())) return job.status;
+  if (IsFinal(job.status.state)) return job.status;
   job.cancel_requested = true;
-  if (job.status.state() == v1::JOB_STATE_QUEUED) {
+  if (job.status.state == JobState::kQueued) {
     queue_.erase(std::remove(queue_.begin(), queue_.end(), id), queue_.end());
     reserved_bytes_ -= std::min(job.memory, reserved_bytes_);
     job.memory = 0;
     job.data = TrainingSet{};
-    job.status.set_state(v1::JOB_STATE_CANCELLED);
-    job.status.set_stage("cancelled");
+    job.status.state = JobState::kCancelled;
+    job.status.stage = "cancelled";
     NotifyLocked(job);
   }
   return job.status;
@@ -144,10 +140,10 @@ v1::JobStatus JobManager::Cancel(const std::string& id) {
 VocabularyPtr JobManager::Result(const std::string& id) const {
   std::lock_guard lock(mutex_);
   const Job& job = FindLocked(id);
-  if (job.status.state() != v1::JOB_STATE_SUCCEEDED) {
+  if (job.status.state != JobState::kSucceeded) {
     throw Error(ErrorCode::kFailedPrecondition, "training job '" + id +
                                                     "' has no vocabulary (state " +
-                                                    v1::JobState_Name(job.status.state()) + ")");
+                                                    proto::JobStateName(job.status.state) + ")");
   }
   return job.result;
 }
@@ -156,8 +152,8 @@ void JobManager::SetActive(const std::string& id) {
   std::lock_guard lock(mutex_);
   for (auto& [job_id, job] : jobs_) {
     const bool active = job_id == id;
-    if (job->status.active() != active) {
-      job->status.set_active(active);
+    if (job->status.active != active) {
+      job->status.active = active;
       NotifyLocked(*job);
     }
   }
@@ -179,16 +175,16 @@ void JobManager::Unsubscribe(std::uint64_t subscription) {
 
 void JobManager::NotifyLocked(const Job& job) {
   for (auto& [subscription, entry] : listeners_) {
-    if (entry.first == job.status.job_id()) entry.second(job.status);
+    if (entry.first == job.status.id) entry.second(job.status);
   }
 }
 
 void JobManager::ForgetOldLocked() {
   std::size_t finished = 0;
-  for (const std::string& id : order_) finished += IsFinal(jobs_.at(id)->status.state());
+  for (const std::string& id : order_) finished += IsFinal(jobs_.at(id)->status.state);
   for (auto it = order_.begin(); finished > options_.max_kept_jobs && it != order_.end();) {
     Job& job = *jobs_.at(*it);
-    if (IsFinal(job.status.state()) && !job.status.active()) {
+    if (IsFinal(job.status.state) && !job.status.active) {
       jobs_.erase(*it);
       it = order_.erase(it);
       --finished;
@@ -206,8 +202,8 @@ void JobManager::WorkerLoop() {
     const std::string id = queue_.front();
     queue_.pop_front();
     Job* job = jobs_.at(id).get();
-    job->status.set_state(v1::JOB_STATE_RUNNING);
-    job->status.set_stage("starting");
+    job->status.state = JobState::kRunning;
+    job->status.stage = "starting";
     NotifyLocked(*job);
     lock.unlock();
 
@@ -216,8 +212,8 @@ void JobManager::WorkerLoop() {
     bool cancelled = false;
     auto progress = [this, job](double fraction, const std::string& stage) {
       std::lock_guard progress_lock(mutex_);
-      job->status.set_progress(std::clamp(fraction, 0.0, 1.0));
-      job->status.set_stage(stage);
+      job->status.progress = std::clamp(fraction, 0.0, 1.0);
+      job->status.stage = stage;
       NotifyLocked(*job);
     };
     auto is_cancelled = [this, job] {
@@ -228,7 +224,7 @@ void JobManager::WorkerLoop() {
       if (!trainer_) throw Error(ErrorCode::kUnsupported, "this server has no trainer");
       TrainingSet data = std::move(job->data);
       job->data = TrainingSet{};
-      result = trainer_(std::move(data), job->status.options(), progress, is_cancelled);
+      result = trainer_(std::move(data), job->status.options, progress, is_cancelled);
       if (is_cancelled()) cancelled = true;
     } catch (const Error& e) {
       cancelled = e.code() == ErrorCode::kCancelled || is_cancelled();
@@ -243,26 +239,26 @@ void JobManager::WorkerLoop() {
     reserved_bytes_ -= std::min(job->memory, reserved_bytes_);
     job->memory = 0;
     job->data = TrainingSet{};
-    if (job->status.job_id().empty()) {  // Discarded while running.
+    if (job->status.id.empty()) {  // Discarded while running.
       order_.erase(std::remove(order_.begin(), order_.end(), id), order_.end());
       jobs_.erase(id);
       continue;
     }
     if (cancelled) {
-      job->status.set_state(v1::JOB_STATE_CANCELLED);
-      job->status.set_stage("cancelled");
+      job->status.state = JobState::kCancelled;
+      job->status.stage = "cancelled";
     } else if (!failure.empty() || result == nullptr) {
-      job->status.set_state(v1::JOB_STATE_FAILED);
-      job->status.set_stage("failed");
-      job->status.set_message(failure.empty() ? "trainer returned no vocabulary" : failure);
-      spdlog::warn("training {} failed: {}", id, job->status.message());
+      job->status.state = JobState::kFailed;
+      job->status.stage = "failed";
+      job->status.message = failure.empty() ? "trainer returned no vocabulary" : failure;
+      spdlog::warn("training {} failed: {}", id, job->status.message);
     } else {
       job->result = result;
-      job->status.set_state(v1::JOB_STATE_SUCCEEDED);
-      job->status.set_stage("done");
-      job->status.set_progress(1.0);
-      job->status.set_vocabulary_checksum(result->checksum());
-      job->status.set_num_words(result->num_words());
+      job->status.state = JobState::kSucceeded;
+      job->status.stage = "done";
+      job->status.progress = 1.0;
+      job->status.vocabulary_checksum = result->checksum();
+      job->status.num_words = result->num_words();
       spdlog::info("training {} done: {} words, checksum {:08x}", id, result->num_words(),
                    result->checksum());
     }

@@ -14,8 +14,8 @@
 #include <vector>
 
 #include "hbrb/core/vocabulary.h"
+#include "hbrb/rpc/service_types.h"
 #include "hbrb/train/train.h"
-#include "hbrb/v1/hbrb.pb.h"
 
 namespace hbrb::server {
 
@@ -24,7 +24,7 @@ using JobCancelled = std::function<bool()>;
 // Trains a vocabulary from the images' descriptors (moved in); throws
 // hbrb::Error (kCancelled when it stopped because `cancelled` returned true).
 using TrainerFunction =
-    std::function<VocabularyPtr(TrainingSet data, const v1::TrainOptions& options,
+    std::function<VocabularyPtr(TrainingSet data, const TrainingJobOptions& options,
                                 const JobProgress& progress, const JobCancelled& cancelled)>;
 
 struct JobManagerOptions {
@@ -36,7 +36,7 @@ struct JobManagerOptions {
 class JobManager {
  public:
   // Receives the status of one job whenever it changes.
-  using Listener = std::function<void(const v1::JobStatus&)>;
+  using Listener = std::function<void(const TrainingJob&)>;
 
   JobManager(TrainerFunction trainer, JobManagerOptions options);
   ~JobManager();  // Cancels running work and joins the worker.
@@ -56,13 +56,13 @@ class JobManager {
 
   // Queues a job; its memory (data.descriptors.size(), already reserved) is
   // released when the job ends. Throws Error (kResourceExhausted) when full.
-  std::string Submit(TrainingSet data, const v1::TrainOptions& options);
+  std::string Submit(TrainingSet data, const TrainingJobOptions& options);
   // Forgets a job as if it had never been submitted (cancelling it).
   void Discard(const std::string& id);
 
-  v1::JobStatus Status(const std::string& id) const;  // Throws Error (kNotFound).
-  std::vector<v1::JobStatus> List() const;
-  v1::JobStatus Cancel(const std::string& id);
+  TrainingJob Status(const std::string& id) const;  // Throws Error (kNotFound).
+  std::vector<TrainingJob> List() const;
+  TrainingJob Cancel(const std::string& id);
   // The job's vocabulary; throws kNotFound, or kFailedPrecondition unless it
   // succeeded.
   VocabularyPtr Result(const std::string& id) const;
@@ -75,11 +75,9 @@ class JobManager {
   std::uint64_t Subscribe(const std::string& id, Listener listener);
   void Unsubscribe(std::uint64_t subscription);
 
-  static bool IsFinal(v1::JobState state);
-
  private:
   struct Job {
-    v1::JobStatus status;
+    TrainingJob status;  // An empty id marks a job discarded while running.
     TrainingSet data;
     std::size_t memory = 0;  // Bytes reserved for data.
     VocabularyPtr result;

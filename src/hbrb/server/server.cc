@@ -123,7 +123,7 @@ void Server::Start() {
     builder.SetResourceQuota(quota);
   }
   vocabulary_service_ = MakeVocabularyService(context_);
-  database_service_ = MakeDatabaseService(context_);
+  database_service_ = MakePlaceDatabaseService(context_);
   training_service_ = MakeTrainingService(context_);
   builder.RegisterService(vocabulary_service_.get());
   builder.RegisterService(database_service_.get());

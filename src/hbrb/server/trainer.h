@@ -9,7 +9,8 @@ namespace hbrb::server {
 // when a job does not ask for a thread count.
 TrainerFunction LibraryTrainer(int default_threads);
 
-// The library's options for a job's options; throws Error (kInvalidArgument).
-TrainOptions ToTrainOptions(const v1::TrainOptions& options, int default_threads);
+// The library's options for a job's options, the defaults filled in where the
+// job gave none.
+TrainOptions ToTrainOptions(const TrainingJobOptions& options, int default_threads);
 
 }  // namespace hbrb::server

@@ -1,0 +1,118 @@
+#include "hbrb/server/call_helpers.h"
+
+#include <spdlog/spdlog.h>
+
+#include <memory>
+#include <new>
+
+#include "hbrb/rpc/convert.h"
+#include "hbrb/util/error.h"
+
+namespace hbrb::server {
+
+using Clock = std::chrono::steady_clock;
+
+grpc::Status Guarded(const std::function<grpc::Status()>& body) {
+  try {
+    return body();
+  } catch (const Error& e) {
+    return proto::ToStatus(e);
+  } catch (const std::bad_alloc&) {
+    return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, "server out of memory");
+  } catch (const std::exception& e) {
+    return grpc::Status(grpc::StatusCode::INTERNAL, std::string("internal error: ") + e.what());
+  }
+}
+
+CallRecord::CallRecord(ServerStats* stats, const char* method,
+                       const grpc::ServerContextBase* context)
+    : stats_(stats), method_(method), context_(context), start_(Clock::now()) {}
+
+void CallRecord::Done(const grpc::Status& status) {
+  const auto micros =
+      std::chrono::duration_cast<std::chrono::microseconds>(Clock::now() - start_).count();
+  stats_->requests.fetch_add(1, std::memory_order_relaxed);
+  stats_->busy_micros.fetch_add(static_cast<std::uint64_t>(micros), std::memory_order_relaxed);
+  if (!status.ok()) stats_->errors.fetch_add(1, std::memory_order_relaxed);
+  if (spdlog::should_log(spdlog::level::debug)) {
+    spdlog::debug("{} {} -> {} ({} us){}{}", context_->peer(), method_,
+                  static_cast<int>(status.error_code()), micros, status.ok() ? "" : ": ",
+                  status.error_message());
+  }
+}
+
+grpc::ServerUnaryReactor* Unary(const ServiceContext& env, grpc::CallbackServerContext* context,
+                                const char* method, Role role,
+                                const std::function<grpc::Status()>& body) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  CallRecord record(env.stats, method, context);
+  grpc::Status status = env.authorizer->Check(*context, role);
+  if (status.ok()) status = Guarded(body);
+  record.Done(status);
+  reactor->Finish(status);
+  return reactor;
+}
+
+grpc::ServerUnaryReactor* DeferredUnary(const ServiceContext& env,
+                                        grpc::CallbackServerContext* context, const char* method,
+                                        Role role, const std::function<void(Finisher)>& body) {
+  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  auto record = std::make_shared<CallRecord>(env.stats, method, context);
+  auto finish = [reactor, record](const grpc::Status& status) {
+    record->Done(status);
+    reactor->Finish(status);
+  };
+  grpc::Status status = env.authorizer->Check(*context, role);
+  if (!status.ok()) {
+    finish(status);
+    return reactor;
+  }
+  bool started = false;
+  status = Guarded([&] {
+    body(finish);
+    started = true;
+    return grpc::Status::OK;
+  });
+  if (!started) finish(status);
+  return reactor;
+}
+
+grpc::Status CommitStatus(std::exception_ptr failure) {
+  if (!failure) return grpc::Status::OK;
+  return Guarded([&]() -> grpc::Status { std::rethrow_exception(failure); });
+}
+
+bool DeadlinePassed(const grpc::CallbackServerContext* context) {
+  return context->deadline() < std::chrono::system_clock::now() || context->IsCancelled();
+}
+
+VocabularyInfo DescribeServed(const ServedVocabulary& served) {
+  const Vocabulary& vocabulary = *served.vocabulary;
+  VocabularyInfo info;
+  info.k = vocabulary.k();
+  info.L = vocabulary.L();
+  info.num_words = vocabulary.num_words();
+  info.num_nodes = vocabulary.num_nodes();
+  info.scoring = vocabulary.scoring();
+  info.weighting = vocabulary.weighting();
+  info.checksum = vocabulary.checksum();
+  info.source_format = served.format;
+  info.source = served.source;
+  info.server_version = HBRB_VERSION;
+  info.memory_bytes = vocabulary.memory_bytes();
+  info.dead_words = served.stats.dead_words;
+  info.nodes_at_depth.assign(served.stats.nodes_at_depth.begin(),
+                             served.stats.nodes_at_depth.end());
+  return info;
+}
+
+void CheckWords(const BowVector& bow, const Vocabulary& vocabulary, const std::string& field) {
+  if (!bow.empty() && bow.back().word >= vocabulary.num_words()) {
+    throw Error(ErrorCode::kInvalidArgument, field + ": word id " +
+                                                 std::to_string(bow.back().word) +
+                                                 " is not below the vocabulary's " +
+                                                 std::to_string(vocabulary.num_words()) + " words");
+  }
+}
+
+}  // namespace hbrb::server

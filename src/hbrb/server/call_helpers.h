@@ -1,0 +1,65 @@
+// What the service classes share: the shape of a handler (authorise, run,
+// count, finish), exceptions turned into statuses, and the descriptions of
+// served things that more than one service answers with.
+#pragma once
+
+#include <grpcpp/grpcpp.h>
+
+#include <chrono>
+#include <exception>
+#include <functional>
+#include <string>
+
+#include "hbrb/core/types.h"
+#include "hbrb/core/vocabulary.h"
+#include "hbrb/rpc/service_types.h"
+#include "hbrb/server/auth.h"
+#include "hbrb/server/served_vocabulary.h"
+#include "hbrb/server/server.h"
+
+namespace hbrb::server {
+
+// Runs a handler body, turning every exception into a status: no library
+// exception escapes a handler.
+grpc::Status Guarded(const std::function<grpc::Status()>& body);
+
+// Counts and (at debug level) logs one finished call.
+class CallRecord {
+ public:
+  CallRecord(ServerStats* stats, const char* method, const grpc::ServerContextBase* context);
+  void Done(const grpc::Status& status);
+
+ private:
+  ServerStats* stats_;
+  const char* method_;
+  const grpc::ServerContextBase* context_;
+  std::chrono::steady_clock::time_point start_;
+};
+
+// The common shape of every unary handler.
+grpc::ServerUnaryReactor* Unary(const ServiceContext& env, grpc::CallbackServerContext* context,
+                                const char* method, Role role,
+                                const std::function<grpc::Status()>& body);
+
+// A unary handler whose answer may come later: `body` gets the function that
+// finishes the call and must call it exactly once, now or from another
+// thread, unless it throws (the call then finishes with the error). Writes
+// answer once their record is durable without holding a gRPC thread.
+using Finisher = std::function<void(const grpc::Status&)>;
+grpc::ServerUnaryReactor* DeferredUnary(const ServiceContext& env,
+                                        grpc::CallbackServerContext* context, const char* method,
+                                        Role role, const std::function<void(Finisher)>& body);
+
+// The status of a deferred commit.
+grpc::Status CommitStatus(std::exception_ptr failure);
+
+bool DeadlinePassed(const grpc::CallbackServerContext* context);
+
+// What Info (and ActivateVocabulary) tell about the served vocabulary.
+VocabularyInfo DescribeServed(const ServedVocabulary& served);
+
+// Word ids of a client vector must exist in the vocabulary; throws Error
+// (kInvalidArgument) naming `field`.
+void CheckWords(const BowVector& bow, const Vocabulary& vocabulary, const std::string& field);
+
+}  // namespace hbrb::server
