@@ -284,13 +284,13 @@ TEST_F(LoopServiceTest, QueryOnlyNeedsReadAndAddingNeedsWrite) {
 }
 
 TEST(LoopOptionsConversion, UnsetMeansDefaultAndEveryFieldRoundTrips) {
-  EXPECT_TRUE(server::SameLoopOptions(proto::FromProto(v1::LoopOptions()), LoopDetectorOptions()));
+  EXPECT_TRUE((proto::FromProto(v1::LoopOptions()) == LoopDetectorOptions()));
 
   const LoopDetectorOptions unusual = UnusualOptions();
-  EXPECT_FALSE(server::SameLoopOptions(unusual, LoopDetectorOptions()));
+  EXPECT_FALSE((unusual == LoopDetectorOptions()));
   v1::LoopOptions message;
   proto::ToProto(unusual, &message);
-  EXPECT_TRUE(server::SameLoopOptions(proto::FromProto(message), unusual));
+  EXPECT_TRUE((proto::FromProto(message) == unusual));
   // Each field on its own: set in the message, it alone differs from the defaults.
   const google::protobuf::Descriptor* descriptor = v1::LoopOptions::descriptor();
   const google::protobuf::Reflection* reflection = message.GetReflection();
@@ -302,8 +302,7 @@ TEST(LoopOptionsConversion, UnsetMeansDefaultAndEveryFieldRoundTrips) {
     single.GetReflection()
         ->MutableMessage(&single, field)
         ->CopyFrom(reflection->GetMessage(message, field));
-    EXPECT_FALSE(server::SameLoopOptions(proto::FromProto(single), LoopDetectorOptions()))
-        << field->name();
+    EXPECT_FALSE((proto::FromProto(single) == LoopDetectorOptions())) << field->name();
   }
   const google::protobuf::Descriptor* geometry = v1::GeometryOptions::descriptor();
   for (int f = 0; f < geometry->field_count(); ++f) {
@@ -315,7 +314,7 @@ TEST(LoopOptionsConversion, UnsetMeansDefaultAndEveryFieldRoundTrips) {
         ->GetReflection()
         ->MutableMessage(single.mutable_geometry(), field)
         ->CopyFrom(message.geometry().GetReflection()->GetMessage(message.geometry(), field));
-    EXPECT_FALSE(server::SameLoopOptions(proto::FromProto(single), LoopDetectorOptions()))
+    EXPECT_FALSE((proto::FromProto(single) == LoopDetectorOptions()))
         << "geometry." << field->name();
   }
 

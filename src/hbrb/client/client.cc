@@ -6,6 +6,7 @@
 #include <thread>
 
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "hbrb/features/opencv.h"
 #include "hbrb/rpc/convert.h"
 #include "hbrb/v1/hbrb.grpc.pb.h"
 
@@ -47,20 +48,7 @@ RpcError::RpcError(const std::string& method, const grpc::Status& status)
       status_code_(status.error_code()) {}
 
 std::vector<std::uint8_t> DescriptorsFromMat(const cv::Mat& descriptors) {
-  if (descriptors.empty()) return {};
-  if (descriptors.type() != CV_8UC1 || descriptors.cols != static_cast<int>(kDescriptorBytes)) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "descriptors: expected a CV_8UC1 matrix with 32 columns, got " +
-                    std::to_string(descriptors.rows) + "x" + std::to_string(descriptors.cols) +
-                    " of type " + std::to_string(descriptors.type()));
-  }
-  std::vector<std::uint8_t> bytes(static_cast<std::size_t>(descriptors.rows) * kDescriptorBytes);
-  for (int row = 0; row < descriptors.rows; ++row) {
-    const std::uint8_t* source = descriptors.ptr<std::uint8_t>(row);
-    std::copy(source, source + kDescriptorBytes,
-              bytes.begin() + static_cast<std::ptrdiff_t>(row) * kDescriptorBytes);
-  }
-  return bytes;
+  return PackDescriptors(descriptors);
 }
 
 struct Client::Stubs {

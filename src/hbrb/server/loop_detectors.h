@@ -40,7 +40,4 @@ class LoopDetectors {
   std::map<std::string, Slot> detectors_;
 };
 
-// Field by field equality of two option sets.
-bool SameLoopOptions(const LoopDetectorOptions& a, const LoopDetectorOptions& b);
-
 }  // namespace hbrb::server
