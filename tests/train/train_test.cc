@@ -3,16 +3,21 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <cstring>
+#include <functional>
 #include <map>
 #include <random>
 #include <set>
+#include <string>
 #include <vector>
 
 #include "hbrb/features/features.h"
+#include "hbrb/train/train_internal.h"
 #include "hbrb/util/error.h"
+#include "hbrb/util/simd.h"
 #include "test_support.h"
 
 namespace hbrb {
@@ -272,6 +277,248 @@ TEST(Train, RejectsBadInput) {
   }
   EXPECT_THROW(ParseClusterer("kmeans"), Error);
   for (Clusterer c : kAllClusterers) EXPECT_EQ(ParseClusterer(ClustererName(c)), c);
+}
+
+// The message of the Error (kInvalidArgument) that fn throws; "" otherwise.
+std::string InvalidArgumentMessage(const std::function<void()>& fn) {
+  try {
+    fn();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument) << e.what();
+    return e.what();
+  }
+  return "";
+}
+
+TEST(TrainOptions, CheckNamesTheFieldAndTheRange) {
+  EXPECT_NO_THROW(TrainOptions().Check());
+  struct Case {
+    std::function<void(TrainOptions*)> set;
+    std::string expected;  // Part of the message.
+  };
+  const std::vector<Case> cases = {
+      {[](TrainOptions* o) { o->k = kTrainMinK - 1; }, "TrainOptions.k must be in 2..255, got 1"},
+      {[](TrainOptions* o) { o->k = kTrainMaxK + 1; }, "TrainOptions.k must be in 2..255, got 256"},
+      {[](TrainOptions* o) { o->L = kTrainMinL - 1; }, "TrainOptions.L must be in 1..10, got 0"},
+      {[](TrainOptions* o) { o->L = kTrainMaxL + 1; }, "TrainOptions.L must be in 1..10, got 11"},
+      {[](TrainOptions* o) { o->clusterer = static_cast<Clusterer>(9); },
+       "TrainOptions.clusterer must be one of hbrb, kmajority, local-brb, consistent, got 9"},
+      {[](TrainOptions* o) { o->max_iterations = 0; }, "TrainOptions.max_iterations must be >= 1"},
+      {[](TrainOptions* o) { o->tolerance = -1; }, "TrainOptions.tolerance must be >= 0"},
+      {[](TrainOptions* o) { o->tolerance = std::nan(""); }, "TrainOptions.tolerance must be >= 0"},
+      {[](TrainOptions* o) { o->seeding_candidates = 0; },
+       "TrainOptions.seeding_candidates must be >= 1"},
+      {[](TrainOptions* o) { o->polish_iterations = 0; },
+       "TrainOptions.polish_iterations must be >= 1"},
+      {[](TrainOptions* o) { o->threads = -1; }, "TrainOptions.threads must be >= 0, got -1"},
+      {[](TrainOptions* o) { o->weighting = static_cast<WeightingType>(7); },
+       "TrainOptions.weighting must be one of tf-idf"},
+      {[](TrainOptions* o) { o->scoring = static_cast<ScoringType>(7); },
+       "TrainOptions.scoring must be one of l1"},
+      {[](TrainOptions* o) { o->simd = static_cast<SimdLevel>(7); },
+       "TrainOptions.simd must be one of scalar, avx2, avx512, best, got 7"},
+  };
+  const TrainingSet set = PlantedClusters(2, 5, 1, 1, nullptr);
+  for (const Case& c : cases) {
+    TrainOptions options;
+    c.set(&options);
+    EXPECT_NE(InvalidArgumentMessage([&] { options.Check(); }).find(c.expected), std::string::npos)
+        << c.expected;
+    // TrainVocabulary checks the options the same way.
+    EXPECT_NE(InvalidArgumentMessage([&] { TrainVocabulary(set, options); }).find(c.expected),
+              std::string::npos)
+        << c.expected;
+  }
+  TrainOptions edges;
+  edges.k = kTrainMaxK;
+  edges.L = kTrainMaxL;
+  edges.tolerance = 0;
+  edges.threads = 0;
+  EXPECT_NO_THROW(edges.Check());
+}
+
+TEST(TrainOptions, EqualityComparesEveryField) {
+  TrainOptions a, b;
+  EXPECT_EQ(a, b);
+  b.simd = SimdLevel::kScalar;
+  EXPECT_NE(a, b);
+  b = a;
+  b.seed = 1;
+  EXPECT_NE(a, b);
+}
+
+TEST(TrainOptions, ParseClustererListsTheNames) {
+  const std::string message = InvalidArgumentMessage([] { ParseClusterer("kmeans"); });
+  EXPECT_NE(message.find("'kmeans'"), std::string::npos) << message;
+  EXPECT_NE(message.find("hbrb, kmajority, local-brb, consistent"), std::string::npos) << message;
+  EXPECT_STREQ(ClustererName(static_cast<Clusterer>(9)), "unknown");
+}
+
+// The levels this CPU runs, scalar first.
+std::vector<SimdLevel> SupportedLevels() {
+  std::vector<SimdLevel> levels;
+  for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+    if (CpuSupports(level)) levels.push_back(level);
+  }
+  return levels;
+}
+
+// Trains `set` at every supported level and expects the scalar level's
+// vocabulary and training words from each.
+void ExpectSameAtEveryLevel(const TrainingSet& set, TrainOptions options) {
+  options.simd = SimdLevel::kScalar;
+  const TrainResult reference = TrainVocabulary(set, options);
+  const std::vector<std::uint8_t> image = reference.vocabulary->NativeImage();
+  for (SimdLevel level : SupportedLevels()) {
+    if (level == SimdLevel::kScalar) continue;
+    options.simd = level;
+    const TrainResult result = TrainVocabulary(set, options);
+    EXPECT_TRUE(result.vocabulary->NativeImage() == image)
+        << SimdLevelName(level) << " " << ClustererName(options.clusterer) << " k=" << options.k;
+    EXPECT_TRUE(result.training_words == reference.training_words)
+        << SimdLevelName(level) << " " << ClustererName(options.clusterer) << " k=" << options.k;
+  }
+}
+
+TEST(TrainSimd, EveryLevelTrainsTheSameVocabulary) {
+  if (SupportedLevels().size() == 1) GTEST_SKIP() << "this CPU runs the scalar level only";
+  // The root (6400 members) uses byte tables, small nodes nibble tables; k = 8
+  // takes the bounded assignment, k = 20 two lane groups.
+  const TrainingSet set = PlantedClusters(32, 200, 30, 11, nullptr);
+  for (Clusterer clusterer : kAllClusterers) {
+    for (int k : {8, 20}) {
+      TrainOptions options;
+      options.k = k;
+      options.L = 3;
+      options.clusterer = clusterer;
+      options.seed = 5;
+      options.threads = 2;
+      ExpectSameAtEveryLevel(set, options);
+    }
+  }
+}
+
+TEST(TrainSimd, EveryLevelTrainsTheSameVocabularyOnRealDescriptors) {
+  if (SupportedLevels().size() == 1) GTEST_SKIP() << "this CPU runs the scalar level only";
+  HBRB_REQUIRE_DATA(folder, "train/bsds500");
+  const TrainingSet set = RealDescriptors(folder, 10);
+  for (Clusterer clusterer : kAllClusterers) {
+    TrainOptions options;
+    options.k = 10;
+    options.L = 3;
+    options.clusterer = clusterer;
+    options.threads = 2;
+    ExpectSameAtEveryLevel(set, options);
+  }
+}
+
+// 64-byte aligned floats.
+class AlignedFloats {
+ public:
+  explicit AlignedFloats(std::size_t n) : storage_(n + 16, 0.f) {}
+  float* data() {
+    const std::uintptr_t a = reinterpret_cast<std::uintptr_t>(storage_.data());
+    return reinterpret_cast<float*>((a + 63) / 64 * 64);
+  }
+
+ private:
+  std::vector<float> storage_;
+};
+
+// Expects the same bytes in two arrays of n T.
+template <typename T>
+void ExpectSameBits(const T* a, const T* b, std::size_t n, const std::string& what) {
+  EXPECT_EQ(std::memcmp(a, b, n * sizeof(T)), 0) << what;
+}
+
+// Every kernel of a level against the scalar one, on random input, bit for bit.
+TEST(TrainSimd, EveryKernelReturnsTheScalarBits) {
+  using train_internal::kByteTableFloatsPerGroup;
+  using train_internal::KernelsFor;
+  using train_internal::kTableFloatsPerGroup;
+  using train_internal::LaneGroups;
+  using train_internal::TrainKernels;
+  const TrainKernels& scalar = train_internal::ScalarTrainKernels();
+  constexpr std::size_t m = 1001;  // Odd: the pairwise loop leaves one.
+  const std::vector<std::uint8_t> x = testing::RandomDescriptors(m, 21);
+  std::mt19937 rng(22);
+  std::uniform_real_distribution<float> unit(0.f, 1.f);
+  for (SimdLevel level : SupportedLevels()) {
+    const TrainKernels& kernels = KernelsFor(level);
+    const std::string name = SimdLevelName(level);
+    for (int k : {3, 16, 20, 40}) {
+      std::vector<float> centroids(static_cast<std::size_t>(k) * 256);
+      for (float& c : centroids) c = unit(rng);
+      const std::size_t groups = static_cast<std::size_t>(LaneGroups(k));
+      for (bool bytes : {false, true}) {
+        const std::string what = name + " k=" + std::to_string(k) + (bytes ? " bytes" : " nibbles");
+        const std::size_t floats =
+            groups * (bytes ? kByteTableFloatsPerGroup : kTableFloatsPerGroup);
+        AlignedFloats t0(floats), t1(floats), b0(groups * 16), b1(groups * 16);
+        const auto build =
+            bytes ? &TrainKernels::build_byte_tables : &TrainKernels::build_nibble_tables;
+        (scalar.*build)(centroids.data(), k, t0.data(), b0.data());
+        (kernels.*build)(centroids.data(), k, t1.data(), b1.data());
+        ExpectSameBits(t0.data(), t1.data(), floats, what + " tables");
+        ExpectSameBits(b0.data(), b1.data(), groups * 16, what + " bias");
+        const auto assign = bytes ? &TrainKernels::assign_real_bytes : &TrainKernels::assign_real;
+        std::vector<std::uint8_t> l0(m), l1(m);
+        std::vector<float> d0(m), d1(m);
+        (scalar.*assign)(x.data(), m, t0.data(), b0.data(), k, l0.data(), d0.data());
+        (kernels.*assign)(x.data(), m, t0.data(), b0.data(), k, l1.data(), d1.data());
+        EXPECT_TRUE(l0 == l1) << what << " labels";
+        ExpectSameBits(d0.data(), d1.data(), m, what + " distances");
+        if (k > 16) continue;
+        // The bounded assignment from stale bounds: some members kept, some
+        // recomputed.
+        std::vector<float> shifts(k), u0(m), u1, w0(m), w1;
+        for (float& s : shifts) s = 0.1f * unit(rng);
+        for (std::size_t i = 0; i < m; ++i) {
+          l0[i] = static_cast<std::uint8_t>(rng() % k);
+          u0[i] = 4.f * unit(rng);
+          w0[i] = 4.f * unit(rng) + (i % 2 == 0 ? 4.f : 0.f);
+        }
+        l1 = l0;
+        u1 = u0;
+        w1 = w0;
+        const std::size_t c0 =
+            scalar.assign_real_bounded(x.data(), m, bytes, t0.data(), b0.data(), k, shifts.data(),
+                                       l0.data(), u0.data(), w0.data());
+        const std::size_t c1 =
+            kernels.assign_real_bounded(x.data(), m, bytes, t0.data(), b0.data(), k, shifts.data(),
+                                        l1.data(), u1.data(), w1.data());
+        EXPECT_EQ(c0, c1) << what;
+        EXPECT_GT(c0, 0u) << what;
+        EXPECT_LT(c0, m) << what;
+        EXPECT_TRUE(l0 == l1) << what << " bounded labels";
+        ExpectSameBits(u0.data(), u1.data(), m, what + " upper");
+        ExpectSameBits(w0.data(), w1.data(), m, what + " lower");
+      }
+      // Hamming kernels and bit counts.
+      const std::vector<std::uint8_t> centres = testing::RandomDescriptors(k, 23 + k);
+      std::vector<std::uint8_t> l0(m), l1(m);
+      std::vector<std::uint32_t> h0(m), h1(m);
+      scalar.assign_hamming(x.data(), m, centres.data(), k, l0.data(), h0.data());
+      kernels.assign_hamming(x.data(), m, centres.data(), k, l1.data(), h1.data());
+      EXPECT_TRUE(l0 == l1) << name << " hamming labels";
+      EXPECT_TRUE(h0 == h1) << name << " hamming distances";
+      scalar.hamming_to_point(x.data(), m, centres.data(), h0.data());
+      kernels.hamming_to_point(x.data(), m, centres.data(), h1.data());
+      EXPECT_TRUE(h0 == h1) << name << " hamming to point";
+      std::vector<std::uint32_t> n0(static_cast<std::size_t>(k) * 256, 0), n1 = n0;
+      scalar.accumulate_bits(x.data(), m, l0.data(), k, n0.data());
+      kernels.accumulate_bits(x.data(), m, l0.data(), k, n1.data());
+      EXPECT_TRUE(n0 == n1) << name << " bit counts";
+      std::vector<std::uint8_t> moved = l0;
+      for (std::size_t i = 0; i < m; i += 3) moved[i] = static_cast<std::uint8_t>(rng() % k);
+      const std::size_t changed0 =
+          scalar.update_bits_for_changed(x.data(), m, moved.data(), l0.data(), k, n0.data());
+      const std::size_t changed1 =
+          kernels.update_bits_for_changed(x.data(), m, moved.data(), l0.data(), k, n1.data());
+      EXPECT_EQ(changed0, changed1) << name;
+      EXPECT_TRUE(n0 == n1) << name << " updated bit counts";
+    }
+  }
 }
 
 }  // namespace

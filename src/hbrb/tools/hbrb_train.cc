@@ -174,6 +174,7 @@ int main(int argc, char** argv) {
     options.threads = ToInt(args, "--threads", 0);
     options.weighting = hbrb::ParseWeighting(args.Get("--weighting", "tf-idf"));
     options.scoring = hbrb::ParseScoring(args.Get("--scoring", "l1"));
+    options.Check();  // Before the extraction, which can take long.
     const hbrb::VocabularyFormat format = args.Has("--format")
                                               ? hbrb::ParseWritableFormat(args.Get("--format", ""))
                                               : hbrb::FormatFromExtension(output);

@@ -19,14 +19,10 @@
 namespace hbrb {
 namespace {
 
-using train_internal::AccumulateBits;
-using train_internal::AssignHamming;
-using train_internal::AssignReal;
-using train_internal::BuildNibbleTables;
-using train_internal::HammingToPoint;
+using train_internal::kByteTableFloatsPerGroup;
 using train_internal::kTableFloatsPerGroup;
 using train_internal::LaneGroups;
-using train_internal::WorkerPool;
+using train_internal::TrainKernels;
 using Clock = std::chrono::steady_clock;
 
 // Descriptors per chunk of the work inside one node. Fixed, so that the split
@@ -137,7 +133,7 @@ class Monitor {
 // Runs fn(chunk, begin, end) over fixed chunks of [0, m), on the pool when one
 // is given, in order otherwise.
 template <typename Fn>
-void ForChunks(WorkerPool* pool, std::size_t m, Fn&& fn) {
+void ForChunks(ThreadPool* pool, std::size_t m, Fn&& fn) {
   const std::size_t chunks = (m + kChunk - 1) / kChunk;
   auto run = [&](std::size_t c) {
     const std::size_t begin = c * kChunk;
@@ -171,8 +167,9 @@ struct Split {
 
 class NodeClusterer {
  public:
-  NodeClusterer(const TrainOptions& options, Monitor* monitor, WorkerPool* pool)
-      : options_(options), k_(options.k), monitor_(monitor), pool_(pool) {}
+  NodeClusterer(const TrainOptions& options, const TrainKernels& kernels, Monitor* monitor,
+                ThreadPool* pool)
+      : options_(options), kernels_(kernels), k_(options.k), monitor_(monitor), pool_(pool) {}
 
   Split Cluster(const NodeData& node) {
     switch (options_.clusterer) {
@@ -220,7 +217,7 @@ class NodeClusterer {
     std::vector<std::uint64_t> sums(ChunkCount(node.m), 0);
     ForChunks(pool_, node.m, [&](std::size_t c, std::size_t begin, std::size_t end) {
       std::uint32_t d[kChunk];
-      HammingToPoint(Row(node, begin), end - begin, point, d);
+      kernels_.hamming_to_point(Row(node, begin), end - begin, point, d);
       std::uint64_t s = 0;
       for (std::size_t i = begin; i < end; ++i) {
         const std::uint32_t v = std::min(node.distances[i], d[i - begin]);
@@ -274,13 +271,13 @@ class NodeClusterer {
       std::uint32_t* counts = chunk_counts_.data() + c * stride;
       if (!incremental) {
         assign(begin, end);
-        AccumulateBits(Row(node, begin), end - begin, node.labels + begin, k_, counts);
+        kernels_.accumulate_bits(Row(node, begin), end - begin, node.labels + begin, k_, counts);
         changed[c] = end - begin;
         return;
       }
       std::memcpy(node.prev_labels + begin, node.labels + begin, end - begin);
       assign(begin, end);
-      changed[c] = train_internal::UpdateBitsForChanged(
+      changed[c] = kernels_.update_bits_for_changed(
           Row(node, begin), end - begin, node.labels + begin, node.prev_labels + begin, k_, counts);
     });
     ReduceCounts(node, chunks);
@@ -301,27 +298,27 @@ class NodeClusterer {
       shifts_.assign(k_, std::numeric_limits<float>::infinity());
       std::fill(node.labels, node.labels + node.m, std::uint8_t{0});
     }
-    const std::size_t per_group =
-        bytes ? train_internal::kByteTableFloatsPerGroup : kTableFloatsPerGroup;
+    const std::size_t per_group = bytes ? kByteTableFloatsPerGroup : kTableFloatsPerGroup;
     tables_.resize(groups * per_group + 16);
     bias_.resize(groups * 16 + 16);
     float* tables = Aligned(tables_.data());
     float* bias = Aligned(bias_.data());
     if (bytes) {
-      train_internal::BuildByteTables(centroids_.data(), k_, tables, bias);
+      kernels_.build_byte_tables(centroids_.data(), k_, tables, bias);
     } else {
-      BuildNibbleTables(centroids_.data(), k_, tables, bias);
+      kernels_.build_nibble_tables(centroids_.data(), k_, tables, bias);
     }
     AssignAndCount(node, incremental, [&](std::size_t begin, std::size_t end) {
       if (bounded) {
-        train_internal::AssignRealBounded(Row(node, begin), end - begin, bytes, tables, bias, k_,
-                                          shifts_.data(), node.labels + begin,
-                                          upper_.data() + begin, lower_.data() + begin);
+        kernels_.assign_real_bounded(Row(node, begin), end - begin, bytes, tables, bias, k_,
+                                     shifts_.data(), node.labels + begin, upper_.data() + begin,
+                                     lower_.data() + begin);
       } else if (bytes) {
-        train_internal::AssignRealBytes(Row(node, begin), end - begin, tables, bias, k_,
-                                        node.labels + begin, nullptr);
+        kernels_.assign_real_bytes(Row(node, begin), end - begin, tables, bias, k_,
+                                   node.labels + begin, nullptr);
       } else {
-        AssignReal(Row(node, begin), end - begin, tables, bias, k_, node.labels + begin, nullptr);
+        kernels_.assign_real(Row(node, begin), end - begin, tables, bias, k_, node.labels + begin,
+                             nullptr);
       }
     });
   }
@@ -376,7 +373,7 @@ class NodeClusterer {
       std::vector<float> table(kTableFloatsPerGroup + 16), bias(32);
       float* t = Aligned(table.data());
       float* b = Aligned(bias.data());
-      if (!binary) BuildNibbleTables(mean.data(), 1, t, b);
+      if (!binary) kernels_.build_nibble_tables(mean.data(), 1, t, b);
       const std::size_t chunks = ChunkCount(node.m);
       std::vector<std::pair<double, std::size_t>> far(chunks, {-1.0, 0});
       ForChunks(pool_, node.m, [&](std::size_t c, std::size_t begin, std::size_t end) {
@@ -384,9 +381,10 @@ class NodeClusterer {
         std::vector<std::uint32_t> hd(end - begin);
         std::vector<std::uint8_t> dummy(end - begin);
         if (binary) {
-          HammingToPoint(Row(node, begin), end - begin, (*centres)[largest].data(), hd.data());
+          kernels_.hamming_to_point(Row(node, begin), end - begin, (*centres)[largest].data(),
+                                    hd.data());
         } else {
-          AssignReal(Row(node, begin), end - begin, t, b, 1, dummy.data(), d.data());
+          kernels_.assign_real(Row(node, begin), end - begin, t, b, 1, dummy.data(), d.data());
         }
         std::pair<double, std::size_t> best{-1.0, 0};
         for (std::size_t i = begin; i < end; ++i) {
@@ -480,8 +478,8 @@ class NodeClusterer {
 
   void AssignHammingAll(const NodeData& node, const std::vector<Descriptor>& centres) {
     ForChunks(pool_, node.m, [&](std::size_t, std::size_t begin, std::size_t end) {
-      AssignHamming(Row(node, begin), end - begin, centres[0].data(), k_, node.labels + begin,
-                    nullptr);
+      kernels_.assign_hamming(Row(node, begin), end - begin, centres[0].data(), k_,
+                              node.labels + begin, nullptr);
     });
   }
 
@@ -511,8 +509,8 @@ class NodeClusterer {
       monitor_->Tick();
       const std::size_t total_changed =
           AssignAndCount(node, iteration > 0, [&](std::size_t begin, std::size_t end) {
-            AssignHamming(Row(node, begin), end - begin, centres[0].data(), k_, node.labels + begin,
-                          nullptr);
+            kernels_.assign_hamming(Row(node, begin), end - begin, centres[0].data(), k_,
+                                    node.labels + begin, nullptr);
           });
       const bool fixed = FixEmptyClusters(node, true, &centres);
       if (iteration > 0 && total_changed == 0 && !fixed) {
@@ -546,9 +544,10 @@ class NodeClusterer {
   }
 
   const TrainOptions& options_;
+  const TrainKernels& kernels_;
   const int k_;
   Monitor* monitor_;
-  WorkerPool* pool_;
+  ThreadPool* pool_;
   std::vector<float> centroids_;
   std::vector<float> tables_;
   std::vector<float> bias_;
@@ -606,18 +605,146 @@ bool AllIdentical(const std::uint8_t* x, std::size_t m) {
   return true;
 }
 
-void Validate(const TrainingSet& data, const TrainOptions& options) {
-  if (options.k < 2 || options.k > 255) {
+// Every clusterer, in enum order.
+constexpr Clusterer kClusterers[] = {Clusterer::kHbrb, Clusterer::kKMajority, Clusterer::kLocalBrb,
+                                     Clusterer::kConsistent};
+
+// Throws Error (kInvalidArgument) unless low <= value <= high.
+void CheckRange(const char* field, long long value, long long low, long long high) {
+  if (value >= low && value <= high) return;
+  throw Error(ErrorCode::kInvalidArgument, std::string("TrainOptions.") + field + " must be in " +
+                                               std::to_string(low) + ".." + std::to_string(high) +
+                                               ", got " + std::to_string(value));
+}
+
+// Throws Error (kInvalidArgument) unless value >= low.
+void CheckAtLeast(const char* field, long long value, long long low) {
+  if (value >= low) return;
+  throw Error(ErrorCode::kInvalidArgument, std::string("TrainOptions.") + field +
+                                               " must be >= " + std::to_string(low) + ", got " +
+                                               std::to_string(value));
+}
+
+// Throws Error (kInvalidArgument) unless the enum's value is one of `known`.
+template <typename Enum, std::size_t kCount>
+void CheckEnum(const char* field, Enum value, const Enum (&known)[kCount],
+               const char* (*name)(Enum)) {
+  std::string names;
+  for (Enum e : known) {
+    if (e == value) return;
+    names += std::string(names.empty() ? "" : ", ") + name(e);
+  }
+  throw Error(ErrorCode::kInvalidArgument, std::string("TrainOptions.") + field +
+                                               " must be one of " + names + ", got " +
+                                               std::to_string(static_cast<long long>(value)));
+}
+
+// The names of the clusterers, comma-separated.
+std::string ClustererNames() {
+  std::string names;
+  for (Clusterer c : kClusterers)
+    names += std::string(names.empty() ? "" : ", ") + ClustererName(c);
+  return names;
+}
+
+}  // namespace
+
+const char* ClustererName(Clusterer clusterer) {
+  switch (clusterer) {
+    case Clusterer::kHbrb:
+      return "hbrb";
+    case Clusterer::kKMajority:
+      return "kmajority";
+    case Clusterer::kLocalBrb:
+      return "local-brb";
+    case Clusterer::kConsistent:
+      return "consistent";
+  }
+  return "unknown";
+}
+
+Clusterer ParseClusterer(const std::string& name) {
+  for (Clusterer c : kClusterers) {
+    if (name == ClustererName(c)) return c;
+  }
+  throw Error(ErrorCode::kInvalidArgument,
+              "unknown clusterer '" + name + "' (expected " + ClustererNames() + ")");
+}
+
+void TrainOptions::Check() const {
+  CheckRange("k", k, kTrainMinK, kTrainMaxK);
+  CheckRange("L", L, kTrainMinL, kTrainMaxL);
+  CheckEnum("clusterer", clusterer, kClusterers, ClustererName);
+  CheckAtLeast("max_iterations", max_iterations, 1);
+  if (!(tolerance >= 0)) {
     throw Error(ErrorCode::kInvalidArgument,
-                "TrainOptions.k must be in 2..255, got " + std::to_string(options.k));
+                "TrainOptions.tolerance must be >= 0, got " + std::to_string(tolerance));
   }
-  if (options.L < 1 || options.L > 10) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "TrainOptions.L must be in 1..10, got " + std::to_string(options.L));
+  CheckAtLeast("seeding_candidates", seeding_candidates, 1);
+  CheckAtLeast("polish_iterations", polish_iterations, 1);
+  CheckAtLeast("threads", threads, 0);
+  CheckEnum(
+      "weighting", weighting,
+      {WeightingType::kTfIdf, WeightingType::kTf, WeightingType::kIdf, WeightingType::kBinary},
+      WeightingName);
+  CheckEnum("scoring", scoring,
+            {ScoringType::kL1, ScoringType::kL2, ScoringType::kChiSquare, ScoringType::kKL,
+             ScoringType::kBhattacharyya, ScoringType::kDotProduct},
+            ScoringName);
+  CheckEnum("simd", simd,
+            {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512, SimdLevel::kBest},
+            SimdLevelName);
+}
+
+void TrainingSet::AddImage(const std::uint8_t* packed, std::size_t n, const std::string& name) {
+  if (image_offsets.empty()) image_offsets.push_back(0);
+  descriptors.insert(descriptors.end(), packed, packed + n * kDescriptorBytes);
+  image_offsets.push_back(size());
+  if (!name.empty() || !image_names.empty()) {
+    image_names.resize(num_images() - 1);
+    image_names.push_back(name);
   }
-  if (options.max_iterations < 1) {
-    throw Error(ErrorCode::kInvalidArgument, "TrainOptions.max_iterations must be >= 1");
+}
+
+Descriptor MajorityDescriptor(const std::uint8_t* packed, std::size_t n) {
+  Descriptor d{};
+  if (n == 0) return d;
+  std::vector<std::uint32_t> counts(256, 0);
+  std::vector<std::uint8_t> labels(n, 0);
+  train_internal::KernelsFor(SimdLevel::kBest)
+      .accumulate_bits(packed, n, labels.data(), 1, counts.data());
+  for (int i = 0; i < 256; ++i) {
+    if (counts[i] >= n / 2 + n % 2) d[i / 8] |= static_cast<std::uint8_t>(1u << (7 - i % 8));
   }
+  return d;
+}
+
+Descriptor BinarizeCentroid(const float* centroid) {
+  Descriptor d{};
+  for (int i = 0; i < 256; ++i) {
+    if (centroid[i] >= 0.5f) d[i / 8] |= static_cast<std::uint8_t>(1u << (7 - i % 8));
+  }
+  return d;
+}
+
+std::size_t PeakResidentBytes() {
+  struct rusage usage {};
+  getrusage(RUSAGE_SELF, &usage);
+  return static_cast<std::size_t>(usage.ru_maxrss) * 1024;
+}
+
+namespace {
+
+double ProcessCpuSeconds() {
+  struct rusage usage {};
+  getrusage(RUSAGE_SELF, &usage);
+  return static_cast<double>(usage.ru_utime.tv_sec + usage.ru_stime.tv_sec) +
+         1e-6 * static_cast<double>(usage.ru_utime.tv_usec + usage.ru_stime.tv_usec);
+}
+
+// Throws Error unless the set is non-empty, whole descriptors, at most 2^32 of
+// them, with image offsets rising from 0 to its size.
+void CheckTrainingSet(const TrainingSet& data) {
   if (data.descriptors.size() % kDescriptorBytes != 0) {
     throw Error(ErrorCode::kInvalidArgument, "TrainingSet.descriptors: size " +
                                                  std::to_string(data.descriptors.size()) +
@@ -638,188 +765,323 @@ void Validate(const TrainingSet& data, const TrainOptions& options) {
   }
 }
 
-}  // namespace
+// The nodes of one level that get children, and how.
+struct LevelPlan {
+  std::vector<std::size_t> shared;          // Clustered by all threads together, in id order.
+  std::vector<std::size_t> single;          // Clustered one per thread, largest first.
+  std::vector<std::size_t> per_descriptor;  // At most k members: one child per descriptor.
+};
 
-const char* ClustererName(Clusterer clusterer) {
-  switch (clusterer) {
-    case Clusterer::kHbrb:
-      return "hbrb";
-    case Clusterer::kKMajority:
-      return "kmajority";
-    case Clusterer::kLocalBrb:
-      return "local-brb";
-    case Clusterer::kConsistent:
-      return "consistent";
+// Builds one vocabulary from a checked set and checked options.
+// TrainVocabulary runs its phases in order, each using what the earlier ones
+// left in the members.
+class VocabularyBuilder {
+ public:
+  VocabularyBuilder(TrainingSet data, const TrainOptions& options, const TrainCallbacks& callbacks)
+      : options_(options),
+        kernels_(train_internal::KernelsFor(options.simd)),
+        data_(std::move(data)),
+        n_(data_.size()),
+        monitor_(callbacks, n_ * static_cast<std::size_t>(options.L)),
+        cpu_start_(ProcessCpuSeconds()),
+        pool_(options.threads) {
+    result_.stats.descriptors = n_;
+    result_.stats.images = data_.num_images();
   }
-  return "unknown";
-}
 
-Clusterer ParseClusterer(const std::string& name) {
-  for (Clusterer c :
-       {Clusterer::kHbrb, Clusterer::kKMajority, Clusterer::kLocalBrb, Clusterer::kConsistent}) {
-    if (name == ClustererName(c)) return c;
+  // Clusters the tree level by level down to depth L, reordering the work
+  // arrays so that each node's members are contiguous.
+  void ClusterTree() {
+    work_ = data_.descriptors.data();
+    order_.resize(n_);
+    for (std::size_t i = 0; i < n_; ++i) order_[i] = static_cast<std::uint32_t>(i);
+    labels_.resize(n_);
+    prev_labels_.resize(n_);
+    distances_.resize(n_);
+    nodes_.resize(1);
+    nodes_[0].end = static_cast<std::uint32_t>(n_);
+    nodes_[0].key = Mix(options_.seed ^ 0x6862726276ull);
+    std::size_t level_begin = 0;
+    for (int depth = 0; depth < options_.L; ++depth) {
+      const std::size_t level_end = nodes_.size();
+      ClusterLevel(depth, level_begin, level_end);
+      level_begin = level_end;
+      if (level_begin == nodes_.size()) break;
+    }
+    labels_ = {};
+    prev_labels_ = {};
   }
-  throw Error(ErrorCode::kInvalidArgument,
-              "unknown clusterer '" + name + "' (expected hbrb, kmajority, local-brb, consistent)");
-}
 
-void TrainingSet::AddImage(const std::uint8_t* packed, std::size_t n, const std::string& name) {
-  if (image_offsets.empty()) image_offsets.push_back(0);
-  descriptors.insert(descriptors.end(), packed, packed + n * kDescriptorBytes);
-  image_offsets.push_back(size());
-  if (!name.empty() || !image_names.empty()) {
-    image_names.resize(num_images() - 1);
-    image_names.push_back(name);
+  // Gives the nodes DBoW2's ids: all children of a node get consecutive ids,
+  // then the first child's subtree is numbered, then the second's, ...
+  void NumberNodes() {
+    new_id_.assign(nodes_.size(), 0);
+    std::uint32_t next = 1;
+    std::vector<std::pair<std::uint32_t, std::uint32_t>> stack;  // (node, next child to visit)
+    stack.push_back({0, 0});
+    const BuildNode& root = nodes_[0];
+    for (std::uint32_t c = 0; c < root.num_children; ++c) new_id_[root.first_child + c] = next++;
+    while (!stack.empty()) {
+      auto& [id, child] = stack.back();
+      const BuildNode& node = nodes_[id];
+      if (child == node.num_children) {
+        stack.pop_back();
+        continue;
+      }
+      const std::uint32_t c = node.first_child + child++;
+      const BuildNode& cn = nodes_[c];
+      if (cn.num_children == 0) continue;
+      for (std::uint32_t g = 0; g < cn.num_children; ++g) new_id_[cn.first_child + g] = next++;
+      stack.push_back({c, 0});
+    }
   }
-}
 
-Descriptor MajorityDescriptor(const std::uint8_t* packed, std::size_t n) {
-  Descriptor d{};
-  if (n == 0) return d;
-  std::vector<std::uint32_t> counts(256, 0);
-  std::vector<std::uint8_t> labels(n, 0);
-  AccumulateBits(packed, n, labels.data(), 1, counts.data());
-  for (int i = 0; i < 256; ++i) {
-    if (counts[i] >= n / 2 + n % 2) d[i / 8] |= static_cast<std::uint8_t>(1u << (7 - i % 8));
+  // Writes the tree as a TreeSpec in id order and numbers the words in
+  // node-id order; ends the clustering stage.
+  void MakeSpec() {
+    spec_.k = options_.k;
+    spec_.L = options_.L;
+    spec_.scoring = options_.scoring;
+    spec_.weighting = options_.weighting;
+    spec_.nodes.resize(nodes_.size() - 1);
+    for (std::size_t id = 1; id < nodes_.size(); ++id) {
+      NodeRecord& record = spec_.nodes[new_id_[id] - 1];
+      record.id = new_id_[id];
+      record.parent = new_id_[nodes_[id].parent];
+      record.descriptor = nodes_[id].descriptor;
+      record.is_leaf = nodes_[id].num_children == 0;
+    }
+    // The build node of each id.
+    std::vector<std::uint32_t> build_of_id(nodes_.size(), 0);
+    for (std::size_t id = 1; id < nodes_.size(); ++id)
+      build_of_id[new_id_[id]] = static_cast<std::uint32_t>(id);
+    word_of_build_.assign(nodes_.size(), 0);
+    for (NodeRecord& record : spec_.nodes) {
+      if (!record.is_leaf) continue;
+      record.word = words_;
+      word_of_build_[build_of_id[record.id]] = words_;
+      word_record_.push_back(record.id - 1);
+      ++words_;
+    }
+    result_.stats.clustering_seconds = monitor_.Seconds();
+    result_.stats.clustering_cpu_seconds = ProcessCpuSeconds() - cpu_start_;
+    result_.stats.nodes = nodes_.size();
+    result_.stats.words = words_;
   }
-  return d;
-}
 
-Descriptor BinarizeCentroid(const float* centroid) {
-  Descriptor d{};
-  for (int i = 0; i < 256; ++i) {
-    if (centroid[i] >= 0.5f) d[i / 8] |= static_cast<std::uint8_t>(1u << (7 - i % 8));
+  // The word each descriptor was trained in (work order); drops the build
+  // tree.
+  void FindTrainingWords() {
+    monitor_.SetStage("weighting");
+    train_word_work_.resize(n_);
+    for (std::size_t id = 1; id < nodes_.size(); ++id) {
+      if (nodes_[id].num_children != 0) continue;
+      for (std::size_t i = nodes_[id].begin; i < nodes_[id].end; ++i) {
+        train_word_work_[i] = word_of_build_[id];
+      }
+    }
+    nodes_ = {};
   }
-  return d;
-}
 
-namespace {
+  // The query-time word of every training descriptor (work order), and the
+  // distortion and train/query mismatch they give.
+  void QuantizeTrainingSet() {
+    VocabularyPtr unweighted = Vocabulary::FromSpec(spec_, "trained tree");
+    std::vector<WordId>& query_work = distances_;  // Reused: same size, no longer needed.
+    ForChunks(&pool_, n_, [&](std::size_t, std::size_t begin, std::size_t end) {
+      unweighted->Quantize(work_ + begin * 32, end - begin, query_work.data() + begin);
+      monitor_.Tick();
+    });
+    unweighted.reset();
+    std::vector<std::uint64_t> distortion(ChunkCount(n_), 0);
+    std::vector<std::size_t> mismatched(ChunkCount(n_), 0);
+    ForChunks(&pool_, n_, [&](std::size_t c, std::size_t begin, std::size_t end) {
+      std::uint64_t d = 0;
+      std::size_t mm = 0;
+      for (std::size_t i = begin; i < end; ++i) {
+        d += static_cast<std::uint64_t>(HammingDistance(
+            work_ + i * 32, spec_.nodes[word_record_[query_work[i]]].descriptor.data()));
+        mm += query_work[i] != train_word_work_[i];
+      }
+      distortion[c] = d;
+      mismatched[c] = mm;
+    });
+    std::uint64_t distortion_sum = 0;
+    for (std::size_t c = 0; c < distortion.size(); ++c) {
+      distortion_sum += distortion[c];
+      result_.stats.mismatched += mismatched[c];
+    }
+    result_.stats.mean_distortion = static_cast<double>(distortion_sum) / static_cast<double>(n_);
+  }
 
-double ProcessCpuSeconds() {
-  struct rusage usage {};
-  getrusage(RUSAGE_SELF, &usage);
-  return static_cast<double>(usage.ru_utime.tv_sec + usage.ru_stime.tv_sec) +
-         1e-6 * static_cast<double>(usage.ru_utime.tv_usec + usage.ru_stime.tv_usec);
-}
+  // Puts the query-time and (when recorded) training words in input order;
+  // drops the work arrays.
+  void RestoreInputOrder() {
+    if (options_.record_training_words) result_.training_words.assign(n_, 0);
+    query_words_.resize(n_);
+    for (std::size_t i = 0; i < n_; ++i) {
+      query_words_[order_[i]] = distances_[i];
+      if (options_.record_training_words) result_.training_words[order_[i]] = train_word_work_[i];
+    }
+    train_word_work_ = {};
+    order_ = {};
+    distances_ = {};
+    data_.descriptors = {};
+    work_ = nullptr;
+  }
 
-}  // namespace
+  // Weights the words, idf = ln(N / N_i) over the images reaching each word at
+  // query time, and counts the dead and zero-weight words.
+  void SetWeights() {
+    std::vector<std::uint32_t> images_with_word(words_, 0);
+    std::vector<std::uint32_t> descriptors_in_word(words_, 0);
+    std::vector<std::uint32_t> last_image(words_, std::numeric_limits<std::uint32_t>::max());
+    for (std::size_t image = 0; image + 1 < data_.image_offsets.size(); ++image) {
+      for (std::size_t i = data_.image_offsets[image]; i < data_.image_offsets[image + 1]; ++i) {
+        const WordId w = query_words_[i];
+        ++descriptors_in_word[w];
+        if (last_image[w] != image) {
+          last_image[w] = static_cast<std::uint32_t>(image);
+          ++images_with_word[w];
+        }
+      }
+    }
+    const double images = static_cast<double>(data_.num_images());
+    const bool idf =
+        options_.weighting == WeightingType::kTfIdf || options_.weighting == WeightingType::kIdf;
+    for (NodeRecord& record : spec_.nodes) {
+      if (!record.is_leaf) continue;
+      if (!idf) {
+        record.weight = 1.0;
+      } else if (images_with_word[record.word] > 0) {
+        record.weight = std::log(images / images_with_word[record.word]);
+      }
+    }
+    for (WordId w = 0; w < words_; ++w) result_.stats.dead_words += descriptors_in_word[w] == 0;
+    for (const NodeRecord& record : spec_.nodes) {
+      result_.stats.zero_weight_words += record.is_leaf && record.weight == 0;
+    }
+  }
 
-std::size_t PeakResidentBytes() {
-  struct rusage usage {};
-  getrusage(RUSAGE_SELF, &usage);
-  return static_cast<std::size_t>(usage.ru_maxrss) * 1024;
-}
+  // The weighted vocabulary, with the timings and the final progress report.
+  TrainResult Finish() {
+    result_.vocabulary = Vocabulary::FromSpec(spec_, "trained tree");
+    result_.stats.weighting_seconds = monitor_.Seconds() - result_.stats.clustering_seconds;
+    result_.stats.total_seconds = monitor_.Seconds();
+    result_.stats.peak_rss_bytes = PeakResidentBytes();
+    monitor_.ForceReport();
+    return std::move(result_);
+  }
 
-TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
-                            const TrainCallbacks& callbacks) {
-  Validate(data, options);
-  const std::size_t n = data.size();
-  const int k = options.k;
-  const int L = options.L;
-  Monitor monitor(callbacks, n * static_cast<std::size_t>(L));
-  const double cpu_start = ProcessCpuSeconds();
-  WorkerPool pool(options.threads);
-  TrainResult result;
-  result.stats.descriptors = n;
-  result.stats.images = data.num_images();
+ private:
+  std::size_t Members(std::size_t id) const { return nodes_[id].end - nodes_[id].begin; }
 
-  // Work arrays: the descriptors reordered so that each node's members are
-  // contiguous, and the input index of each.
-  std::uint8_t* work = data.descriptors.data();
-  std::vector<std::uint32_t> order(n);
-  for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<std::uint32_t>(i);
-  std::vector<std::uint8_t> labels(n), prev_labels(n);
-  std::vector<std::uint32_t> distances(n);
+  // Creates the children of the nodes [level_begin, level_end) at depth
+  // `depth`.
+  void ClusterLevel(int depth, std::size_t level_begin, std::size_t level_end) {
+    monitor_.SetLevel(depth + 1);
+    const LevelPlan plan = PlanLevel(depth, level_begin, level_end);
+    std::vector<Split> splits(level_end - level_begin);
+    // Large nodes with every thread inside the node, then the others one node
+    // per thread. Either way a node's result is the same.
+    for (std::size_t id : plan.shared) splits[id - level_begin] = ClusterNode(id, &pool_);
+    pool_.For(plan.single.size(), [&](std::size_t i) {
+      splits[plan.single[i] - level_begin] = ClusterNode(plan.single[i], nullptr);
+    });
+    for (std::size_t id : plan.per_descriptor) {
+      splits[id - level_begin] = SplitPerDescriptor(id);
+    }
+    AddChildren(level_begin, level_end, &splits);
+    monitor_.SetNodes(nodes_.size());
+  }
 
-  // A deque grows without copying, so the tree under construction never
-  // needs twice its size.
-  std::deque<BuildNode> nodes(1);
-  nodes[0].end = static_cast<std::uint32_t>(n);
-  nodes[0].key = Mix(options.seed ^ 0x6862726276ull);
-  const bool consistent = options.clusterer == Clusterer::kConsistent;
-
-  std::size_t level_begin = 0;
-  for (int depth = 0; depth < L; ++depth) {
-    const std::size_t level_end = nodes.size();
-    monitor.SetLevel(depth + 1);
-    // Which nodes of this level get children, and how.
-    std::vector<std::size_t> clustered, per_descriptor;
+  // Which nodes of a level get children, and how.
+  LevelPlan PlanLevel(int depth, std::size_t level_begin, std::size_t level_end) const {
+    const bool consistent = options_.clusterer == Clusterer::kConsistent;
+    std::vector<std::size_t> clustered;
+    LevelPlan plan;
     for (std::size_t id = level_begin; id < level_end; ++id) {
-      const BuildNode& node = nodes[id];
-      const std::size_t m = node.end - node.begin;
+      const std::size_t m = Members(id);
       if (depth > 0 && m <= 1) continue;
       if (m == 0) continue;
-      if (consistent && m > 1 && AllIdentical(work + node.begin * 32, m)) {
+      if (consistent && m > 1 && AllIdentical(work_ + nodes_[id].begin * 32, m)) {
         if (depth > 0) continue;
       }
-      if (m <= static_cast<std::size_t>(k)) {
-        per_descriptor.push_back(id);
+      if (m <= static_cast<std::size_t>(options_.k)) {
+        plan.per_descriptor.push_back(id);
       } else {
         clustered.push_back(id);
       }
     }
-    std::vector<Split> splits(level_end - level_begin);
-    auto cluster_node = [&](std::size_t id, WorkerPool* inner) {
-      const BuildNode& node = nodes[id];
-      NodeData nd;
-      nd.x = work + node.begin * 32;
-      nd.m = node.end - node.begin;
-      nd.labels = labels.data() + node.begin;
-      nd.prev_labels = prev_labels.data() + node.begin;
-      nd.distances = distances.data() + node.begin;
-      nd.key = node.key;
-      NodeClusterer clusterer(options, &monitor, inner);
-      splits[id - level_begin] = clusterer.Cluster(nd);
-      monitor.Tick(nd.m);
-    };
-    // Large nodes with every thread inside the node, then the others one node
-    // per thread. Either way a node's result is the same.
-    const std::size_t level_members = nodes[level_end - 1].end - nodes[level_begin].begin;
-    std::vector<std::size_t> shared, single;
+    const std::size_t level_members = nodes_[level_end - 1].end - nodes_[level_begin].begin;
     for (std::size_t id : clustered) {
-      const std::size_t m = nodes[id].end - nodes[id].begin;
-      if (pool.size() > 1 && m >= kSharedNodeMin &&
-          m * 4 * static_cast<std::size_t>(pool.size()) > level_members) {
-        shared.push_back(id);
+      const std::size_t m = Members(id);
+      if (pool_.size() > 1 && m >= kSharedNodeMin &&
+          m * 4 * static_cast<std::size_t>(pool_.size()) > level_members) {
+        plan.shared.push_back(id);
       } else {
-        single.push_back(id);
+        plan.single.push_back(id);
       }
     }
-    for (std::size_t id : shared) cluster_node(id, &pool);
-    std::sort(single.begin(), single.end(), [&](std::size_t a, std::size_t b) {
-      const std::size_t ma = nodes[a].end - nodes[a].begin, mb = nodes[b].end - nodes[b].begin;
+    std::sort(plan.single.begin(), plan.single.end(), [&](std::size_t a, std::size_t b) {
+      const std::size_t ma = Members(a), mb = Members(b);
       return ma != mb ? ma > mb : a < b;
     });
-    pool.For(single.size(), [&](std::size_t i) { cluster_node(single[i], nullptr); });
-    for (std::size_t id : per_descriptor) {
-      const BuildNode& node = nodes[id];
-      Split& split = splits[id - level_begin];
-      const std::size_t m = node.end - node.begin;
-      for (std::size_t i = 0; i < m; ++i) {
-        const std::uint8_t* x = work + (node.begin + i) * 32;
-        std::size_t label = split.children.size();
-        if (consistent) {
-          for (std::size_t c = 0; c < split.children.size(); ++c) {
-            if (std::memcmp(split.children[c].data(), x, 32) == 0) label = c;
-          }
+    return plan;
+  }
+
+  // Clusters one node, on `inner` when given.
+  Split ClusterNode(std::size_t id, ThreadPool* inner) {
+    const BuildNode& node = nodes_[id];
+    NodeData nd;
+    nd.x = work_ + node.begin * 32;
+    nd.m = node.end - node.begin;
+    nd.labels = labels_.data() + node.begin;
+    nd.prev_labels = prev_labels_.data() + node.begin;
+    nd.distances = distances_.data() + node.begin;
+    nd.key = node.key;
+    NodeClusterer clusterer(options_, kernels_, &monitor_, inner);
+    Split split = clusterer.Cluster(nd);
+    monitor_.Tick(nd.m);
+    return split;
+  }
+
+  // One child per descriptor of a node of at most k members (kConsistent: per
+  // distinct descriptor).
+  Split SplitPerDescriptor(std::size_t id) {
+    const bool consistent = options_.clusterer == Clusterer::kConsistent;
+    const BuildNode& node = nodes_[id];
+    Split split;
+    const std::size_t m = node.end - node.begin;
+    for (std::size_t i = 0; i < m; ++i) {
+      const std::uint8_t* x = work_ + (node.begin + i) * 32;
+      std::size_t label = split.children.size();
+      if (consistent) {
+        for (std::size_t c = 0; c < split.children.size(); ++c) {
+          if (std::memcmp(split.children[c].data(), x, 32) == 0) label = c;
         }
-        if (label == split.children.size()) {
-          split.children.emplace_back();
-          std::memcpy(split.children.back().data(), x, 32);
-          split.sizes.push_back(0);
-        }
-        ++split.sizes[label];
-        labels[node.begin + i] = static_cast<std::uint8_t>(label);
       }
-      monitor.Tick(m);
+      if (label == split.children.size()) {
+        split.children.emplace_back();
+        std::memcpy(split.children.back().data(), x, 32);
+        split.sizes.push_back(0);
+      }
+      ++split.sizes[label];
+      labels_[node.begin + i] = static_cast<std::uint8_t>(label);
     }
-    // Children, in parent order then child order.
+    monitor_.Tick(m);
+    return split;
+  }
+
+  // Appends the children of the level's nodes, in parent order then child
+  // order, each parent's members partitioned by child.
+  void AddChildren(std::size_t level_begin, std::size_t level_end, std::vector<Split>* splits) {
     for (std::size_t id = level_begin; id < level_end; ++id) {
-      Split& split = splits[id - level_begin];
+      Split& split = (*splits)[id - level_begin];
       if (split.children.empty()) continue;
-      BuildNode& parent = nodes[id];
-      PartitionByLabel(work, order.data(), labels.data(), parent.begin, split.sizes);
-      parent.first_child = static_cast<std::uint32_t>(nodes.size());
+      BuildNode& parent = nodes_[id];
+      PartitionByLabel(work_, order_.data(), labels_.data(), parent.begin, split.sizes);
+      parent.first_child = static_cast<std::uint32_t>(nodes_.size());
       parent.num_children = static_cast<std::uint32_t>(split.children.size());
       std::size_t position = parent.begin;
       const std::uint64_t parent_key = parent.key;
@@ -831,157 +1093,54 @@ TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
         child.end = static_cast<std::uint32_t>(position);
         child.key = Mix(parent_key + 0x632BE59BD9B4E019ull * (c + 1));
         child.descriptor = split.children[c];
-        nodes.push_back(child);
+        nodes_.push_back(child);
       }
       split = Split();
     }
-    monitor.SetNodes(nodes.size());
-    level_begin = level_end;
-    if (level_begin == nodes.size()) break;
   }
-  labels = {};
-  prev_labels = {};
 
-  // DBoW2 numbering: all children of a node get consecutive ids, then the
-  // first child's subtree is numbered, then the second's, ...
-  std::vector<std::uint32_t> new_id(nodes.size(), 0);
-  {
-    std::uint32_t next = 1;
-    std::vector<std::pair<std::uint32_t, std::uint32_t>> stack;  // (node, next child to visit)
-    stack.push_back({0, 0});
-    const BuildNode& root = nodes[0];
-    for (std::uint32_t c = 0; c < root.num_children; ++c) new_id[root.first_child + c] = next++;
-    while (!stack.empty()) {
-      auto& [id, child] = stack.back();
-      const BuildNode& node = nodes[id];
-      if (child == node.num_children) {
-        stack.pop_back();
-        continue;
-      }
-      const std::uint32_t c = node.first_child + child++;
-      const BuildNode& cn = nodes[c];
-      if (cn.num_children == 0) continue;
-      for (std::uint32_t g = 0; g < cn.num_children; ++g) new_id[cn.first_child + g] = next++;
-      stack.push_back({c, 0});
-    }
-  }
-  TreeSpec spec;
-  spec.k = k;
-  spec.L = L;
-  spec.scoring = options.scoring;
-  spec.weighting = options.weighting;
-  spec.nodes.resize(nodes.size() - 1);
-  for (std::size_t id = 1; id < nodes.size(); ++id) {
-    NodeRecord& record = spec.nodes[new_id[id] - 1];
-    record.id = new_id[id];
-    record.parent = new_id[nodes[id].parent];
-    record.descriptor = nodes[id].descriptor;
-    record.is_leaf = nodes[id].num_children == 0;
-  }
-  // Words in node-id order; the build node of each.
-  std::vector<std::uint32_t> build_of_id(nodes.size(), 0);
-  for (std::size_t id = 1; id < nodes.size(); ++id)
-    build_of_id[new_id[id]] = static_cast<std::uint32_t>(id);
-  std::vector<WordId> word_of_build(nodes.size(), 0);
-  std::vector<std::uint32_t> word_record;  // Index in spec.nodes of each word.
-  WordId words = 0;
-  for (NodeRecord& record : spec.nodes) {
-    if (!record.is_leaf) continue;
-    record.word = words;
-    word_of_build[build_of_id[record.id]] = words;
-    word_record.push_back(record.id - 1);
-    ++words;
-  }
-  result.stats.clustering_seconds = monitor.Seconds();
-  result.stats.clustering_cpu_seconds = ProcessCpuSeconds() - cpu_start;
-  result.stats.nodes = nodes.size();
-  result.stats.words = words;
+  const TrainOptions& options_;
+  const TrainKernels& kernels_;
+  TrainingSet data_;
+  const std::size_t n_;
+  Monitor monitor_;
+  const double cpu_start_;
+  ThreadPool pool_;
+  TrainResult result_;
+  // Work arrays: the descriptors reordered so that each node's members are
+  // contiguous, the input index of each, and per-descriptor scratch.
+  std::uint8_t* work_ = nullptr;
+  std::vector<std::uint32_t> order_;
+  std::vector<std::uint8_t> labels_;
+  std::vector<std::uint8_t> prev_labels_;
+  std::vector<std::uint32_t> distances_;
+  // The tree under construction. A deque grows without copying, so it never
+  // needs twice its size.
+  std::deque<BuildNode> nodes_;
+  std::vector<std::uint32_t> new_id_;  // DBoW2 id of each build node.
+  TreeSpec spec_;
+  std::vector<WordId> word_of_build_;       // Word of each leaf build node.
+  std::vector<std::uint32_t> word_record_;  // Index in spec_.nodes of each word.
+  WordId words_ = 0;
+  std::vector<WordId> train_word_work_;  // Training word of each descriptor, work order.
+  std::vector<WordId> query_words_;      // Query-time word of each descriptor, input order.
+};
 
-  // Training word of every descriptor, in input order.
-  monitor.SetStage("weighting");
-  if (options.record_training_words) result.training_words.assign(n, 0);
-  std::vector<WordId> train_word_work(n);
-  for (std::size_t id = 1; id < nodes.size(); ++id) {
-    if (nodes[id].num_children != 0) continue;
-    for (std::size_t i = nodes[id].begin; i < nodes[id].end; ++i) {
-      train_word_work[i] = word_of_build[id];
-    }
-  }
-  nodes = {};
+}  // namespace
 
-  // Query-time words of the training set, then idf.
-  VocabularyPtr unweighted = Vocabulary::FromSpec(spec, "trained tree");
-  std::vector<WordId>& query_work = distances;  // Reused: same size, no longer needed.
-  ForChunks(&pool, n, [&](std::size_t, std::size_t begin, std::size_t end) {
-    unweighted->Quantize(work + begin * 32, end - begin, query_work.data() + begin);
-    monitor.Tick();
-  });
-  unweighted.reset();
-  std::vector<std::uint64_t> distortion(ChunkCount(n), 0);
-  std::vector<std::size_t> mismatched(ChunkCount(n), 0);
-  ForChunks(&pool, n, [&](std::size_t c, std::size_t begin, std::size_t end) {
-    std::uint64_t d = 0;
-    std::size_t mm = 0;
-    for (std::size_t i = begin; i < end; ++i) {
-      d += static_cast<std::uint64_t>(
-          HammingDistance(work + i * 32, spec.nodes[word_record[query_work[i]]].descriptor.data()));
-      mm += query_work[i] != train_word_work[i];
-    }
-    distortion[c] = d;
-    mismatched[c] = mm;
-  });
-  std::uint64_t distortion_sum = 0;
-  for (std::size_t c = 0; c < distortion.size(); ++c) {
-    distortion_sum += distortion[c];
-    result.stats.mismatched += mismatched[c];
-  }
-  result.stats.mean_distortion = static_cast<double>(distortion_sum) / static_cast<double>(n);
-  std::vector<WordId> query_words(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    query_words[order[i]] = query_work[i];
-    if (options.record_training_words) result.training_words[order[i]] = train_word_work[i];
-  }
-  train_word_work = {};
-  order = {};
-  distances = {};
-  data.descriptors = {};
-
-  std::vector<std::uint32_t> images_with_word(words, 0);
-  std::vector<std::uint32_t> descriptors_in_word(words, 0);
-  {
-    std::vector<std::uint32_t> last_image(words, std::numeric_limits<std::uint32_t>::max());
-    for (std::size_t image = 0; image + 1 < data.image_offsets.size(); ++image) {
-      for (std::size_t i = data.image_offsets[image]; i < data.image_offsets[image + 1]; ++i) {
-        const WordId w = query_words[i];
-        ++descriptors_in_word[w];
-        if (last_image[w] != image) {
-          last_image[w] = static_cast<std::uint32_t>(image);
-          ++images_with_word[w];
-        }
-      }
-    }
-  }
-  const double images = static_cast<double>(data.num_images());
-  const bool idf =
-      options.weighting == WeightingType::kTfIdf || options.weighting == WeightingType::kIdf;
-  for (NodeRecord& record : spec.nodes) {
-    if (!record.is_leaf) continue;
-    if (!idf) {
-      record.weight = 1.0;
-    } else if (images_with_word[record.word] > 0) {
-      record.weight = std::log(images / images_with_word[record.word]);
-    }
-  }
-  for (WordId w = 0; w < words; ++w) result.stats.dead_words += descriptors_in_word[w] == 0;
-  for (const NodeRecord& record : spec.nodes) {
-    result.stats.zero_weight_words += record.is_leaf && record.weight == 0;
-  }
-  result.vocabulary = Vocabulary::FromSpec(spec, "trained tree");
-  result.stats.weighting_seconds = monitor.Seconds() - result.stats.clustering_seconds;
-  result.stats.total_seconds = monitor.Seconds();
-  result.stats.peak_rss_bytes = PeakResidentBytes();
-  monitor.ForceReport();
-  return result;
+TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
+                            const TrainCallbacks& callbacks) {
+  options.Check();
+  CheckTrainingSet(data);
+  VocabularyBuilder builder(std::move(data), options, callbacks);
+  builder.ClusterTree();
+  builder.NumberNodes();
+  builder.MakeSpec();
+  builder.FindTrainingWords();
+  builder.QuantizeTrainingSet();
+  builder.RestoreInputOrder();
+  builder.SetWeights();
+  return builder.Finish();
 }
 
 }  // namespace hbrb

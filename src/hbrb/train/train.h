@@ -21,6 +21,7 @@
 
 #include "hbrb/core/types.h"
 #include "hbrb/core/vocabulary.h"
+#include "hbrb/util/simd.h"
 
 namespace hbrb {
 
@@ -42,9 +43,11 @@ enum class Clusterer {
   kConsistent,
 };
 
-// "hbrb", "kmajority", "local-brb", "consistent".
+// "hbrb", "kmajority", "local-brb", "consistent"; "unknown" for a value that
+// is none of the enumerators.
 const char* ClustererName(Clusterer clusterer);
-// Parses a name as printed by ClustererName; throws Error (kInvalidArgument).
+// Parses a name as printed by ClustererName; throws Error (kInvalidArgument)
+// whose message lists the accepted names.
 Clusterer ParseClusterer(const std::string& name);
 
 // Packed descriptors grouped by the image they came from.
@@ -60,19 +63,48 @@ struct TrainingSet {
   void AddImage(const std::uint8_t* packed, std::size_t n, const std::string& name = {});
 };
 
+// Accepted ranges of TrainOptions::k and TrainOptions::L. Labels are bytes,
+// hence k <= 255.
+inline constexpr int kTrainMinK = 2;
+inline constexpr int kTrainMaxK = 255;
+inline constexpr int kTrainMinL = 1;
+inline constexpr int kTrainMaxL = 10;
+
 struct TrainOptions {
-  int k = 10;                              // Branching factor (2..255).
-  int L = 6;                               // Depth of the tree (1..10).
-  Clusterer clusterer = Clusterer::kHbrb;  // Clustering algorithm.
-  int max_iterations = 100;                // Cap on k-means / k-majority iterations per node.
-  double tolerance = 1e-8;  // Real k-means stops when the largest squared centre shift is <= this.
-  int seeding_candidates = 3;   // k-means++ candidates per centre (real k-means; OpenCV uses 3).
-  int polish_iterations = 100;  // Cap on the binary polishing iterations of kConsistent.
-  std::uint64_t seed = 0;       // Seed of every random choice.
-  int threads = 0;              // Worker threads; 0 = all hardware threads.
-  WeightingType weighting = WeightingType::kTfIdf;  // Weighting of the vocabulary.
-  ScoringType scoring = ScoringType::kL1;           // Scoring of the vocabulary.
-  bool record_training_words = true;  // Keep each descriptor's training word in the result.
+  // Branching factor, kTrainMinK..kTrainMaxK (2..255).
+  int k = 10;
+  // Depth of the tree, kTrainMinL..kTrainMaxL (1..10).
+  int L = 6;
+  // Clustering algorithm.
+  Clusterer clusterer = Clusterer::kHbrb;
+  // Cap on k-means / k-majority iterations per node, >= 1.
+  int max_iterations = 100;
+  // Real k-means stops when the largest squared centre shift is <= this; >= 0.
+  double tolerance = 1e-8;
+  // k-means++ candidates per centre (real k-means; OpenCV uses 3), >= 1.
+  int seeding_candidates = 3;
+  // Cap on the binary polishing iterations of kConsistent, >= 1.
+  int polish_iterations = 100;
+  // Seed of every random choice (any value).
+  std::uint64_t seed = 0;
+  // Worker threads, >= 0; 0 = all hardware threads.
+  int threads = 0;
+  // Weighting of the vocabulary.
+  WeightingType weighting = WeightingType::kTfIdf;
+  // Scoring of the vocabulary.
+  ScoringType scoring = ScoringType::kL1;
+  // Keep each descriptor's training word in the result.
+  bool record_training_words = true;
+  // Instruction set of the trainer's kernels. kBest is the best the CPU has
+  // (lowered by HBRB_SIMD, see hbrb/util/simd.h); a level the CPU lacks is
+  // lowered to one it has. Every level gives the same vocabulary.
+  SimdLevel simd = SimdLevel::kBest;
+
+  // Throws Error (kInvalidArgument) naming the first field outside its
+  // accepted range, and the range.
+  void Check() const;
+
+  bool operator==(const TrainOptions&) const = default;
 };
 
 // A snapshot of a running build.
@@ -121,8 +153,8 @@ struct TrainResult {
 
 // Trains a vocabulary. Takes the set by value so that a caller that moves it in
 // lets the builder reorder it in place (no copy of the descriptors). Throws
-// Error (kInvalidArgument) for bad options or an empty set, Error (kCancelled)
-// when cancelled.
+// Error (kInvalidArgument) for bad options (see TrainOptions::Check) or a
+// malformed or empty set, Error (kCancelled) when cancelled.
 TrainResult TrainVocabulary(TrainingSet data, const TrainOptions& options,
                             const TrainCallbacks& callbacks = {});
 

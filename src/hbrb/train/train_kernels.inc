@@ -1,5 +1,22 @@
-#include <array>
-#include <cmath>
+// The trainer's kernels, included once by each train_kernels_<level>.cc: each
+// includer is compiled for one SIMD level (see CMakeLists.txt), and everything
+// here has internal linkage, so every level gets its own copy of every kernel
+// (and of every helper it inlines). The source is the same for all levels and
+// the objects are built without FMA contraction, so every level performs the
+// same float operations in the same order and returns the same bits.
+//
+// Only builtins and this file's own helpers are used, never an inline function
+// of the standard library: such a function would be emitted by every level's
+// object under one name, and the linker could hand the AVX-512 copy to the
+// scalar code.
+//
+// Every kernel computes each descriptor's result on its own, in a fixed order
+// of float operations, so results do not depend on how the descriptors are
+// split between threads. The contracts are those of TrainKernels
+// (train_internal.h).
+
+#include <cstddef>
+#include <cstdint>
 #include <cstring>
 #include <limits>
 
@@ -8,32 +25,37 @@
 namespace hbrb::train_internal {
 namespace {
 
+constexpr float kInfinity = std::numeric_limits<float>::infinity();
+
+// LaneGroups(k), with internal linkage.
+inline int Groups(int k) { return (k + kLanes - 1) / kLanes; }
+
 typedef float Lanes16 __attribute__((vector_size(64)));
 
 // kExpand[v]: byte j (least significant first) is bit 7 - j of v, so that
 // adding expansions counts the dimensions 8 b + j of a byte in parallel.
-constexpr std::array<std::uint64_t, 256> MakeExpandTable() {
-  std::array<std::uint64_t, 256> table{};
+struct ExpandTable {
+  std::uint64_t values[256];
+  constexpr std::uint64_t operator[](int v) const { return values[v]; }
+};
+constexpr ExpandTable MakeExpandTable() {
+  ExpandTable table{};
   for (int v = 0; v < 256; ++v) {
     std::uint64_t e = 0;
     for (int j = 0; j < 8; ++j) {
       if ((v >> (7 - j)) & 1) e |= std::uint64_t{1} << (8 * j);
     }
-    table[v] = e;
+    table.values[v] = e;
   }
   return table;
 }
-constexpr std::array<std::uint64_t, 256> kExpand = MakeExpandTable();
+constexpr ExpandTable kExpand = MakeExpandTable();
 
 inline std::uint64_t Load64(const std::uint8_t* p) {
   std::uint64_t v;
   std::memcpy(&v, p, 8);
   return v;
 }
-
-}  // namespace
-
-namespace {
 
 // Fills `table` (`chunks` runs of 2^bits entries of kLanes floats) so that entry
 // v of chunk p holds, per lane, the sum of the lane's weights over the set bits
@@ -61,14 +83,14 @@ void BuildSubsetSums(const float (&weights)[256][kLanes], float* table) {
 template <int kBits>
 void BuildTables(const float* centroids, int k, float* tables, float* bias,
                  std::size_t floats_per_group) {
-  const int groups = LaneGroups(k);
+  const int groups = Groups(k);
   for (int g = 0; g < groups; ++g) {
     float* group_bias = bias + g * kLanes;
     float weights[256][kLanes];
     for (int lane = 0; lane < kLanes; ++lane) {
       const int c = g * kLanes + lane;
       if (c >= k) {
-        group_bias[lane] = std::numeric_limits<float>::infinity();
+        group_bias[lane] = kInfinity;
         for (int i = 0; i < 256; ++i) weights[i][lane] = 0.f;
         continue;
       }
@@ -84,13 +106,9 @@ void BuildTables(const float* centroids, int k, float* tables, float* bias,
   }
 }
 
-}  // namespace
-
 void BuildNibbleTables(const float* centroids, int k, float* tables, float* bias) {
   BuildTables<4>(centroids, k, tables, bias, kTableFloatsPerGroup);
 }
-
-namespace {
 
 // Index of the smallest of the first `lanes` values; ties to the lowest.
 inline int ArgMin(const float* values, int lanes, float* best) {
@@ -107,8 +125,8 @@ inline int ArgMin(const float* values, int lanes, float* best) {
 
 // Folds the kLanes distances of centroid group g (sums without the bias) into
 // the running best over all groups; ties keep the earlier centroid.
-__attribute__((always_inline)) inline void FoldGroup(Lanes16 sums, const float* bias, int g, int k,
-                                                     float* best_distance, int* best_label) {
+__attribute__((always_inline)) inline void FoldGroup(const Lanes16& sums, const float* bias, int g,
+                                                     int k, float* best_distance, int* best_label) {
   Lanes16 group_bias;
   std::memcpy(&group_bias, bias + g * kLanes, sizeof(group_bias));
   const Lanes16 distance = sums + group_bias;
@@ -123,19 +141,16 @@ __attribute__((always_inline)) inline void FoldGroup(Lanes16 sums, const float* 
   }
 }
 
-}  // namespace
-
 void BuildByteTables(const float* centroids, int k, float* tables, float* bias) {
   BuildTables<8>(centroids, k, tables, bias, kByteTableFloatsPerGroup);
 }
 
-__attribute__((target_clones("avx512f", "avx2", "default"))) void AssignReal(
-    const std::uint8_t* descriptors, std::size_t m, const float* tables, const float* bias, int k,
-    std::uint8_t* labels, float* best) {
-  const int groups = LaneGroups(k);
+void AssignReal(const std::uint8_t* descriptors, std::size_t m, const float* tables,
+                const float* bias, int k, std::uint8_t* labels, float* best) {
+  const int groups = Groups(k);
   for (std::size_t i = 0; i < m; ++i) {
     const std::uint8_t* x = descriptors + i * 32;
-    float best_distance = std::numeric_limits<float>::infinity();
+    float best_distance = kInfinity;
     int best_label = 0;
     for (int g = 0; g < groups; ++g) {
       const Lanes16* table = reinterpret_cast<const Lanes16*>(tables + g * kTableFloatsPerGroup);
@@ -154,10 +169,9 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void AssignReal(
   }
 }
 
-__attribute__((target_clones("avx512f", "avx2", "default"))) void AssignRealBytes(
-    const std::uint8_t* descriptors, std::size_t m, const float* tables, const float* bias, int k,
-    std::uint8_t* labels, float* best) {
-  const int groups = LaneGroups(k);
+void AssignRealBytes(const std::uint8_t* descriptors, std::size_t m, const float* tables,
+                     const float* bias, int k, std::uint8_t* labels, float* best) {
+  const int groups = Groups(k);
   std::size_t i = 0;
   if (groups == 1) {
     const Lanes16* table = reinterpret_cast<const Lanes16*>(tables);
@@ -190,7 +204,7 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void AssignRealByte
   }
   for (; i < m; ++i) {
     const std::uint8_t* x = descriptors + i * 32;
-    float best_distance = std::numeric_limits<float>::infinity();
+    float best_distance = kInfinity;
     int best_label = 0;
     for (int g = 0; g < groups; ++g) {
       const Lanes16* table =
@@ -208,10 +222,9 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void AssignRealByte
   }
 }
 
-__attribute__((target_clones("avx512f", "avx2", "default"))) std::size_t AssignRealBounded(
-    const std::uint8_t* descriptors, std::size_t m, bool byte_tables, const float* tables,
-    const float* bias, int k, const float* shifts, std::uint8_t* labels, float* upper,
-    float* lower) {
+std::size_t AssignRealBounded(const std::uint8_t* descriptors, std::size_t m, bool byte_tables,
+                              const float* tables, const float* bias, int k, const float* shifts,
+                              std::uint8_t* labels, float* upper, float* lower) {
   // Largest and second largest centre shift, for the lower bounds.
   int top = 0;
   for (int c = 1; c < k; ++c) {
@@ -269,7 +282,7 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) std::size_t AssignR
       float values[kLanes];
       std::memcpy(values, &distance, sizeof(values));
       int label = 0;
-      float best = values[0], second = std::numeric_limits<float>::infinity();
+      float best = values[0], second = kInfinity;
       for (int lane = 1; lane < k; ++lane) {
         const float v = values[lane];
         const bool below_best = v < best;
@@ -279,16 +292,15 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) std::size_t AssignR
         label = below_best ? lane : label;
       }
       labels[i] = static_cast<std::uint8_t>(label);
-      upper[i] = std::sqrt(best > 0.f ? best : 0.f);
-      lower[i] = std::sqrt(second > 0.f ? second : 0.f);
+      upper[i] = __builtin_sqrtf(best > 0.f ? best : 0.f);
+      lower[i] = __builtin_sqrtf(second > 0.f ? second : 0.f);
     }
   }
   return computed;
 }
 
-__attribute__((target_clones("popcnt", "default"))) void AssignHamming(
-    const std::uint8_t* descriptors, std::size_t m, const std::uint8_t* centres, int k,
-    std::uint8_t* labels, std::uint32_t* distances) {
+void AssignHamming(const std::uint8_t* descriptors, std::size_t m, const std::uint8_t* centres,
+                   int k, std::uint8_t* labels, std::uint32_t* distances) {
   for (std::size_t i = 0; i < m; ++i) {
     const std::uint8_t* x = descriptors + i * 32;
     const std::uint64_t x0 = Load64(x), x1 = Load64(x + 8), x2 = Load64(x + 16),
@@ -310,9 +322,8 @@ __attribute__((target_clones("popcnt", "default"))) void AssignHamming(
   }
 }
 
-__attribute__((target_clones("popcnt", "default"))) void HammingToPoint(
-    const std::uint8_t* descriptors, std::size_t m, const std::uint8_t* point,
-    std::uint32_t* distances) {
+void HammingToPoint(const std::uint8_t* descriptors, std::size_t m, const std::uint8_t* point,
+                    std::uint32_t* distances) {
   const std::uint64_t y0 = Load64(point), y1 = Load64(point + 8), y2 = Load64(point + 16),
                       y3 = Load64(point + 24);
   for (std::size_t i = 0; i < m; ++i) {
@@ -398,4 +409,18 @@ std::size_t UpdateBitsForChanged(const std::uint8_t* descriptors, std::size_t m,
   return changed;
 }
 
+// This level's kernels.
+constexpr TrainKernels kLevelKernels = {
+    .build_nibble_tables = BuildNibbleTables,
+    .build_byte_tables = BuildByteTables,
+    .assign_real = AssignReal,
+    .assign_real_bytes = AssignRealBytes,
+    .assign_real_bounded = AssignRealBounded,
+    .assign_hamming = AssignHamming,
+    .hamming_to_point = HammingToPoint,
+    .accumulate_bits = AccumulateBits,
+    .update_bits_for_changed = UpdateBitsForChanged,
+};
+
+}  // namespace
 }  // namespace hbrb::train_internal
