@@ -12,6 +12,7 @@
 #include <mutex>
 #include <utility>
 
+#include "hbrb/core/dbow2_order.h"
 #include "hbrb/train/train_internal.h"
 #include "hbrb/util/error.h"
 #include "hbrb/util/thread_pool.h"
@@ -812,28 +813,12 @@ class VocabularyBuilder {
     prev_labels_ = {};
   }
 
-  // Gives the nodes DBoW2's ids: all children of a node get consecutive ids,
-  // then the first child's subtree is numbered, then the second's, ...
+  // Gives the nodes DBoW2's ids (core/dbow2_order.h); a node's children are
+  // contiguous in nodes_, in sibling order.
   void NumberNodes() {
-    new_id_.assign(nodes_.size(), 0);
-    std::uint32_t next = 1;
-    std::vector<std::pair<std::uint32_t, std::uint32_t>> stack;  // (node, next child to visit)
-    stack.push_back({0, 0});
-    const BuildNode& root = nodes_[0];
-    for (std::uint32_t c = 0; c < root.num_children; ++c) new_id_[root.first_child + c] = next++;
-    while (!stack.empty()) {
-      auto& [id, child] = stack.back();
-      const BuildNode& node = nodes_[id];
-      if (child == node.num_children) {
-        stack.pop_back();
-        continue;
-      }
-      const std::uint32_t c = node.first_child + child++;
-      const BuildNode& cn = nodes_[c];
-      if (cn.num_children == 0) continue;
-      for (std::uint32_t g = 0; g < cn.num_children; ++g) new_id_[cn.first_child + g] = next++;
-      stack.push_back({c, 0});
-    }
+    std::vector<std::uint32_t> parent(nodes_.size(), 0);
+    for (std::size_t i = 1; i < nodes_.size(); ++i) parent[i] = nodes_[i].parent;
+    new_id_ = Dbow2NodeIds(parent);
   }
 
   // Writes the tree as a TreeSpec in id order and numbers the words in

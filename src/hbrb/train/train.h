@@ -21,6 +21,7 @@
 
 #include "hbrb/core/types.h"
 #include "hbrb/core/vocabulary.h"
+#include "hbrb/util/limits.h"
 #include "hbrb/util/simd.h"
 
 namespace hbrb {
@@ -63,12 +64,12 @@ struct TrainingSet {
   void AddImage(const std::uint8_t* packed, std::size_t n, const std::string& name = {});
 };
 
-// Accepted ranges of TrainOptions::k and TrainOptions::L. Labels are bytes,
-// hence k <= 255.
-inline constexpr int kTrainMinK = 2;
-inline constexpr int kTrainMaxK = 255;
-inline constexpr int kTrainMinL = 1;
-inline constexpr int kTrainMaxL = 10;
+// Accepted ranges of TrainOptions::k and TrainOptions::L: the limits of
+// hbrb/util/limits.h (labels are bytes, hence k <= 255).
+inline constexpr int kTrainMinK = kMinTrainBranching;
+inline constexpr int kTrainMaxK = kMaxBranching;
+inline constexpr int kTrainMinL = kMinDepth;
+inline constexpr int kTrainMaxL = kMaxDepth;
 
 struct TrainOptions {
   // Branching factor, kTrainMinK..kTrainMaxK (2..255).
