@@ -40,15 +40,4 @@ WeightingType ParseWeighting(const std::string& name) {
               "unknown weighting type '" + name + "' (expected tf-idf, tf, idf or binary)");
 }
 
-int HammingDistance(const std::uint8_t* a, const std::uint8_t* b) {
-  int distance = 0;
-  for (std::size_t i = 0; i < kDescriptorBytes; i += 8) {
-    std::uint64_t x, y;
-    std::memcpy(&x, a + i, 8);
-    std::memcpy(&y, b + i, 8);
-    distance += std::popcount(x ^ y);
-  }
-  return distance;
-}
-
 }  // namespace hbrb

@@ -3,8 +3,10 @@
 #pragma once
 
 #include <array>
+#include <bit>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <string>
 #include <vector>
 
@@ -66,7 +68,19 @@ struct FeatureNode {
 // Sparse feature vector, sorted by node id.
 using FeatureVector = std::vector<FeatureNode>;
 
-// Hamming distance between two packed descriptors (portable scalar code).
-int HammingDistance(const std::uint8_t* a, const std::uint8_t* b);
+// Hamming distance between two packed descriptors: the one scalar Hamming
+// distance (portable code; inline, so the scalar reference kernel and the
+// loop detector's matcher pay no call per descriptor).
+inline int HammingDistance(const std::uint8_t* a, const std::uint8_t* b) {
+  int distance = 0;
+  for (std::size_t i = 0; i < kDescriptorBytes; i += 8) {
+    std::uint64_t x;
+    std::uint64_t y;
+    std::memcpy(&x, a + i, 8);
+    std::memcpy(&y, b + i, 8);
+    distance += std::popcount(x ^ y);
+  }
+  return distance;
+}
 
 }  // namespace hbrb
