@@ -5,11 +5,14 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstring>
 #include <random>
 #include <thread>
 
 #include "hbrb/core/scoring.h"
 #include "hbrb/core/vocabulary.h"
+#include "hbrb/util/crc32c.h"
+#include "hbrb/util/limits.h"
 #include "hbrb/util/error.h"
 #include "test_support.h"
 
@@ -343,6 +346,56 @@ TEST_F(DatabaseTest, RestoreIsIdempotentOverASnapshot) {
   const auto hits = earlier.Query(Image(3));
   ASSERT_FALSE(hits.empty());
   EXPECT_EQ(hits[0].entry, 3u);
+}
+
+}  // namespace
+}  // namespace hbrb
+
+namespace hbrb {
+namespace {
+
+// A snapshot whose checksum is right but whose one entry holds `word`.
+std::vector<std::uint8_t> SnapshotWithWord(WordId word) {
+  Database small(7, ScoringType::kL1);
+  small.Add({{3, 1.0}});
+  std::vector<std::uint8_t> bytes = small.Serialize();
+  // Layout: 8 magic, 4 version, 4 checksum, 4 scoring, 8 next id, 8 count,
+  // then 8 id, 8 time stamp, 4 + 0 metadata, 4 word count, 4 word id.
+  const std::size_t word_at = 8 + 4 + 4 + 4 + 8 + 8 + 8 + 8 + 4 + 4;
+  std::memcpy(bytes.data() + word_at, &word, 4);
+  const std::uint32_t crc = Crc32c(bytes.data(), bytes.size() - 4);
+  std::memcpy(bytes.data() + bytes.size() - 4, &crc, 4);
+  return bytes;
+}
+
+TEST(DatabaseWordIds, CraftedHugeWordIdIsCorruptNotAnAllocation) {
+  const std::vector<std::uint8_t> good = SnapshotWithWord(3);
+  EXPECT_EQ(Database::Deserialize(good.data(), good.size(), "good")->size(), 1u);
+  for (WordId word : {WordId{0xFFFFFFF0u}, WordId{kMaxWords}}) {
+    const std::vector<std::uint8_t> bad = SnapshotWithWord(word);
+    std::string message;
+    EXPECT_EQ(testing::ErrorCodeOf([&] { Database::Deserialize(bad.data(), bad.size(), "bad"); },
+                                   &message),
+              ErrorCode::kCorrupt)
+        << word;
+    EXPECT_NE(message.find("beyond"), std::string::npos) << message;
+  }
+  Database database(7, ScoringType::kL1);
+  EXPECT_EQ(testing::ErrorCodeOf([&] { database.Add({{0xFFFFFFF0u, 1.0}}); }),
+            ErrorCode::kInvalidArgument);
+  EXPECT_EQ(database.size(), 0u);
+}
+
+TEST(DatabaseWordIds, LargestWordIdIsIndexedAndFound) {
+  Database database(7, ScoringType::kL1);
+  const EntryId far = database.Add({{kMaxWords - 1, 1.0}});
+  const EntryId near = database.Add({{5, 0.5}, {kMaxWords - 1, 0.5}});
+  const std::vector<DatabaseQueryResult> results = database.Query({{kMaxWords - 1, 1.0}}, {});
+  ASSERT_EQ(results.size(), 2u);
+  EXPECT_EQ(results[0].entry, far);
+  EXPECT_EQ(results[1].entry, near);
+  database.Erase(far);
+  EXPECT_EQ(database.Query({{kMaxWords - 1, 1.0}}, {}).size(), 1u);
 }
 
 }  // namespace

@@ -128,6 +128,10 @@ void Vocabulary::Impl::Validate(const std::string& source) const {
   if (h.num_blocks < 1) Corrupt(source, "field num_blocks: the tree has no root");
   if (h.num_slots < h.num_blocks || h.num_slots >= kLeafBit)
     Corrupt(source, "field num_slots out of range");
+  if (h.num_words > kMaxWords) {
+    Corrupt(source, "field num_words: " + std::to_string(h.num_words) + " beyond the limit of " +
+                        std::to_string(kMaxWords) + " words");
+  }
   if (h.num_words == 0 || h.num_words != h.num_slots - (h.num_blocks - 1)) {
     Corrupt(source, "field num_words: " + std::to_string(h.num_words) +
                         " does not equal the number of leaves");
@@ -301,6 +305,10 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
     index_of[node.id] = static_cast<std::uint32_t>(i);
     if (node.is_leaf) ++num_leaves;
   }
+  if (num_leaves > kMaxWords) {
+    Corrupt(source, std::to_string(num_leaves) + " words, beyond the limit of " +
+                        std::to_string(kMaxWords));
+  }
   // Children of each node (root = id 0), in order of appearance.
   std::vector<std::uint32_t> child_begin(n + 2, 0);
   for (const NodeRecord& node : spec.nodes) {
@@ -462,8 +470,9 @@ void Vocabulary::Quantize(const std::uint8_t* descriptors, std::size_t n, WordId
                           NodeId* fv_nodes, int levelsup, SimdLevel level) const {
   const Impl& v = *impl_;
   const kernels::NearestFn nearest = kernels::NearestFor(level);
-  // Depth of the FeatureVector node; <= 0 means the root.
-  const int fv_depth = L() - levelsup;
+  // Depth of the FeatureVector node; 0 means the root. Any int is safe:
+  // levelsup >= L gives the root, a negative one the leaves (as 0).
+  const int fv_depth = levelsup >= L() ? 0 : L() - std::max(levelsup, 0);
   // Descriptors descend in groups, one level at a time, so that the memory
   // loads of one group's next level overlap (prefetched) with the Hamming work
   // of the others.

@@ -11,6 +11,7 @@
 #include "hbrb/util/bytes.h"
 #include "hbrb/util/crc32c.h"
 #include "hbrb/util/error.h"
+#include "hbrb/util/limits.h"
 
 namespace hbrb {
 namespace {
@@ -23,6 +24,12 @@ constexpr std::uint32_t kSnapshotVersion = 3;
 
 void ValidateBow(const BowVector& bow) {
   for (std::size_t i = 0; i < bow.size(); ++i) {
+    if (bow[i].word >= kMaxWords) {
+      throw Error(ErrorCode::kInvalidArgument, "bow vector entry " + std::to_string(i) +
+                                                   ": word id " + std::to_string(bow[i].word) +
+                                                   " beyond the " + std::to_string(kMaxWords) +
+                                                   " words of the largest vocabulary");
+    }
     if (i > 0 && bow[i].word <= bow[i - 1].word) {
       throw Error(ErrorCode::kInvalidArgument, "bow vector entry " + std::to_string(i) +
                                                    ": word ids must be strictly increasing");
@@ -41,7 +48,6 @@ Database::Database(std::uint32_t vocabulary_checksum, ScoringType scoring)
 
 void Database::InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata,
                             std::string geometry) {
-  if (!bow.empty() && bow.back().word >= inverted_.size()) inverted_.resize(bow.back().word + 1);
   const auto entry = static_cast<std::uint32_t>(id);
   // Each word touches two cold places, its list's header and its list's end:
   // both are fetched a few words ahead.
@@ -49,15 +55,15 @@ void Database::InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata,
   constexpr std::size_t kTailAhead = 8;
   const std::size_t n = bow.size();
   for (std::size_t i = 0; i < std::min(n, kHeaderAhead); ++i) {
-    __builtin_prefetch(&inverted_[bow[i].word]);
+    __builtin_prefetch(&Postings(bow[i].word));
   }
   for (std::size_t i = 0; i < n; ++i) {
-    if (i + kHeaderAhead < n) __builtin_prefetch(&inverted_[bow[i + kHeaderAhead].word]);
+    if (i + kHeaderAhead < n) __builtin_prefetch(&Postings(bow[i + kHeaderAhead].word));
     if (i + kTailAhead < n) {
-      const std::vector<Posting>& ahead = inverted_[bow[i + kTailAhead].word];
+      const std::vector<Posting>& ahead = Postings(bow[i + kTailAhead].word);
       __builtin_prefetch(ahead.data() + ahead.size(), 1);
     }
-    inverted_[bow[i].word].push_back(Posting{entry, bow[i].value});
+    Postings(bow[i].word).push_back(Posting{entry, bow[i].value});
   }
   entries_.emplace_hint(entries_.end(), id,
                         Entry{std::move(bow), std::move(metadata), std::move(geometry)});
@@ -67,7 +73,7 @@ void Database::InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata,
 void Database::EraseLocked(std::map<EntryId, Entry>::iterator entry) {
   const EntryId id = entry->first;
   for (const BowEntry& word : entry->second.bow) {
-    auto& postings = inverted_[word.word];
+    std::vector<Posting>& postings = Postings(word.word);
     auto it = std::lower_bound(postings.begin(), postings.end(), id,
                                [](const Posting& p, EntryId value) { return p.entry < value; });
     if (it != postings.end() && it->entry == id) postings.erase(it);
@@ -275,9 +281,9 @@ std::vector<DatabaseQueryResult> Database::Query(const BowVector& query,
   std::vector<ListCursor<Posting>> lists;
   lists.reserve(query.size());
   for (const BowEntry& word : query) {
-    if (word.word >= inverted_.size() || inverted_[word.word].empty()) continue;
-    const std::vector<Posting>& postings = inverted_[word.word];
-    lists.push_back({word.value, postings.data(), postings.data() + postings.size()});
+    const std::vector<Posting>* postings = FindPostings(word.word);
+    if (postings == nullptr || postings->empty()) continue;
+    lists.push_back({word.value, postings->data(), postings->data() + postings->size()});
   }
 
   // The best max_results so far, worst on top.

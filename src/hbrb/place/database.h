@@ -2,6 +2,7 @@
 // "which earlier images look like this one" (DBoW2's Database semantics).
 #pragma once
 
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <exception>
@@ -162,9 +163,26 @@ class Database {
   mutable std::shared_mutex mutex_;   // Guards the state below.
   std::map<EntryId, Entry> entries_;  // Live entries by id.
   EntryId next_id_ = 0;               // Id of the next add.
-  // Posting lists indexed by word id (grown to the largest word seen), each by
-  // increasing entry id.
-  std::vector<std::vector<Posting>> inverted_;
+  // Posting lists by word id, each by increasing entry id: chunks of
+  // kWordsPerChunk lists made on first use, so a large word id costs one
+  // chunk, not a list per smaller id.
+  static constexpr unsigned kChunkBits = 12;
+  static constexpr std::size_t kWordsPerChunk = std::size_t{1} << kChunkBits;
+  using PostingChunk = std::array<std::vector<Posting>, kWordsPerChunk>;
+  // The list of `word`, made (with its chunk) if needed.
+  std::vector<Posting>& Postings(WordId word) {
+    const std::size_t chunk = word >> kChunkBits;
+    if (chunk >= inverted_.size()) inverted_.resize(chunk + 1);
+    if (!inverted_[chunk]) inverted_[chunk] = std::make_unique<PostingChunk>();
+    return (*inverted_[chunk])[word & (kWordsPerChunk - 1)];
+  }
+  // The list of `word`, or null when it has none.
+  const std::vector<Posting>* FindPostings(WordId word) const {
+    const std::size_t chunk = word >> kChunkBits;
+    if (chunk >= inverted_.size() || !inverted_[chunk]) return nullptr;
+    return &(*inverted_[chunk])[word & (kWordsPerChunk - 1)];
+  }
+  std::vector<std::unique_ptr<PostingChunk>> inverted_;
   MutationListener* listener_ = nullptr;
 };
 

@@ -3,6 +3,8 @@
 // with an error naming the format and the limit.
 #pragma once
 
+#include <cstdint>
+
 namespace hbrb {
 
 // Branching factor k of any tree hbrb builds or loads. Training labels are
@@ -13,6 +15,9 @@ inline constexpr int kMinTrainBranching = 2;
 // Depth L (levels below the root) of any tree hbrb builds or loads.
 inline constexpr int kMinDepth = 1;
 inline constexpr int kMaxDepth = 10;
+// Words of any vocabulary (and so word ids of any bag of words a place
+// database stores): 2^24, sixteen times a k = 10, L = 6 tree.
+inline constexpr std::uint32_t kMaxWords = std::uint32_t{1} << 24;
 // Largest ScoringType and WeightingType values (DBoW2's enums, 0-based).
 inline constexpr int kMaxScoringType = 5;
 inline constexpr int kMaxWeightingType = 3;
