@@ -33,6 +33,12 @@ if(HBRB_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
 endif()
 
+# The fuzz build instruments the whole library with ASan and UBSan (the
+# fuzz targets would miss memory errors in uninstrumented library code).
+if(HBRB_FUZZ AND NOT HBRB_SANITIZE)
+  set(HBRB_SANITIZE address,undefined)
+endif()
+
 if(HBRB_SANITIZE)
   string(REPLACE "," ";" _san_list "${HBRB_SANITIZE}")
   foreach(_san IN LISTS _san_list)
@@ -52,4 +58,9 @@ add_subdirectory(src)
 if(HBRB_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+# With HBRB_BUILD_TESTS=OFF the fuzz targets are still defined (tests/ adds
+# them itself otherwise): -DHBRB_FUZZ=ON needs only the libraries.
+if(HBRB_FUZZ AND NOT HBRB_BUILD_TESTS)
+  add_subdirectory(tests/fuzz ${CMAKE_BINARY_DIR}/tests/fuzz)
 endif()

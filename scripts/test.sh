@@ -1,10 +1,14 @@
 #!/usr/bin/env bash
 # Installs every dependency by Debian package name, builds hbrb (Release) and
 # runs the whole test suite through ctest; then builds and runs it again under
-# AddressSanitizer and UndefinedBehaviorSanitizer.
+# AddressSanitizer and UndefinedBehaviorSanitizer; then builds the libFuzzer
+# targets with clang and runs each for a bounded time from its seeds
+# (tests/fuzz/README.md).
 #
-#   bash scripts/test.sh             # both passes
-#   HBRB_SANITIZERS=0 bash scripts/test.sh   # the Release pass only
+#   bash scripts/test.sh                      # all three passes
+#   HBRB_SANITIZERS=0 bash scripts/test.sh    # without the sanitizer pass
+#   HBRB_FUZZ_SECONDS=0 bash scripts/test.sh  # without the fuzz pass
+#   HBRB_FUZZ_SECONDS=60 bash scripts/test.sh # each fuzz target for 60 s (default 30)
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -32,4 +36,25 @@ if [ "${HBRB_SANITIZERS:-1}" != 0 ]; then
   # false maybe-uninitialized warnings from GCC 12, so they stay warnings here.
   run_suite "$root/build-sanitize" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     -DHBRB_SANITIZE=address,undefined -DHBRB_BUILD_BENCHMARKS=OFF -DHBRB_WERROR=OFF
+fi
+
+# Fuzzing: the clang build of the libraries (ASan + UBSan + coverage) and the
+# fuzz targets only, each run from a fresh copy of its seeds; any finding
+# fails the script.
+fuzz_seconds=${HBRB_FUZZ_SECONDS:-30}
+if [ "$fuzz_seconds" = 0 ]; then
+  echo "== fuzz: skipped (HBRB_FUZZ_SECONDS=0)"
+elif ! command -v clang >/dev/null || ! command -v clang++ >/dev/null; then
+  echo "== fuzz: SKIPPED: clang/clang++ not found (scripts/install_deps.sh installs clang and libclang-rt-14-dev)"
+else
+  fuzz_start=$SECONDS
+  echo "== configure $root/build-fuzz (clang, HBRB_FUZZ=ON)"
+  CC=clang CXX=clang++ cmake -S "$root" -B "$root/build-fuzz" -G Ninja \
+    -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHBRB_FUZZ=ON -DHBRB_BUILD_TESTS=OFF \
+    -DHBRB_BUILD_BENCHMARKS=OFF -DHBRB_WERROR=OFF
+  echo "== build $root/build-fuzz (fuzz targets only)"
+  cmake --build "$root/build-fuzz" -j"$jobs" --target hbrb_fuzz
+  echo "== fuzz: every target for ${fuzz_seconds}s"
+  bash "$root/tests/fuzz/run.sh" "$root/build-fuzz" "$fuzz_seconds"
+  echo "== fuzz: done in $((SECONDS - fuzz_start))s"
 fi

@@ -4,8 +4,11 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <string>
+#include <system_error>
 
 #include "fuzz_common.h"
 #include "hbrb/loops/loop_detector.h"
@@ -16,12 +19,26 @@ namespace {
 
 using hbrb::fuzzing::Check;
 
+// HBRB_FUZZ_VERBOSE=1 prints what each part made of the input (to check seeds).
+bool Verbose() {
+  static const bool verbose = std::getenv("HBRB_FUZZ_VERBOSE") != nullptr;
+  return verbose;
+}
+
+void Refused(const char* part, const hbrb::Error& e) {
+  if (Verbose()) std::fprintf(stderr, "fuzz_database: %s refused: %s\n", part, e.what());
+}
+
 void FuzzSnapshot(const std::uint8_t* data, std::size_t size) {
   std::unique_ptr<hbrb::Database> database;
   try {
     database = hbrb::Database::Deserialize(data, size, "fuzz");
-  } catch (const hbrb::Error&) {
+  } catch (const hbrb::Error& e) {
+    Refused("snapshot", e);
     return;
+  }
+  if (Verbose()) {
+    std::fprintf(stderr, "fuzz_database: snapshot of %zu entries\n", database->size());
   }
   // Written again (as the current version) and read back: the same bytes.
   const std::vector<std::uint8_t> first = database->Serialize();
@@ -35,8 +52,12 @@ void FuzzGeometry(const std::uint8_t* data, std::size_t size) {
   try {
     frame = hbrb::DecodeFrameGeometry(std::string_view(reinterpret_cast<const char*>(data), size),
                                       "fuzz");
-  } catch (const hbrb::Error&) {
+  } catch (const hbrb::Error& e) {
+    Refused("geometry", e);
     return;
+  }
+  if (Verbose()) {
+    std::fprintf(stderr, "fuzz_database: geometry of %zu keypoints\n", frame.keypoints.size());
   }
   Check(frame.descriptors.size() == frame.keypoints.size() * hbrb::kDescriptorBytes);
   const hbrb::Frame again = hbrb::DecodeFrameGeometry(hbrb::EncodeFrameGeometry(frame), "again");
@@ -46,10 +67,21 @@ void FuzzGeometry(const std::uint8_t* data, std::size_t size) {
 // The input as the log of an empty database: recovery keeps a prefix of
 // valid records or fails with hbrb::Error, and what it kept reopens the same.
 void FuzzLogRecovery(const std::uint8_t* data, std::size_t size) {
+  // On tmpfs where there is one: Create and recovery fsync, which costs
+  // nothing there (on a disk it held the target to a few runs a second).
   static const std::string dir = [] {
-    char pattern[] = "/tmp/hbrb-fuzz-XXXXXX";
-    const char* made = ::mkdtemp(pattern);
+    std::string pattern = ::access("/dev/shm", W_OK) == 0 ? "/dev/shm" : "/tmp";
+    pattern += "/hbrb-fuzz-XXXXXX";
+    const char* made = ::mkdtemp(pattern.data());
     if (made == nullptr) std::abort();
+    // Removed at exit (left behind only by a crash); a plain array, as `dir`
+    // itself is destroyed before the handler runs.
+    static char removed_at_exit[256];
+    std::snprintf(removed_at_exit, sizeof(removed_at_exit), "%s", made);
+    std::atexit([] {
+      std::error_code ignored;
+      std::filesystem::remove_all(removed_at_exit, ignored);
+    });
     return std::string(made);
   }();
   hbrb::DurableDatabase::Remove(dir, "db");
@@ -65,8 +97,13 @@ void FuzzLogRecovery(const std::uint8_t* data, std::size_t size) {
   try {
     auto durable = hbrb::DurableDatabase::Open(dir, "db", options, &recovery);
     recovered = durable->database()->Serialize();
-  } catch (const hbrb::Error&) {
+  } catch (const hbrb::Error& e) {
+    Refused("log", e);
     return;
+  }
+  if (Verbose()) {
+    std::fprintf(stderr, "fuzz_database: log of %zu records (%zu adds, %zu erases)\n",
+                 recovery.log.records, recovery.replayed_adds, recovery.replayed_erases);
   }
   Check(recovery.log.valid_bytes + recovery.log.dropped_bytes == size);
   if (!recovery.log.saved_tail_path.empty()) std::remove(recovery.log.saved_tail_path.c_str());
