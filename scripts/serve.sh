@@ -2,7 +2,7 @@
 # The main job on a fresh Debian 12 machine: installs the dependencies, builds
 # hbrb, makes the default vocabulary (once) and starts hbrb_server on it at
 # 127.0.0.1:50051, then shows one client call against it. Extra arguments go
-# to hbrb_server (e.g. --listen 127.0.0.1:6000 --log-level debug).
+# to hbrb_server (e.g. --listen 127.0.0.1:6000 --log-level debug; `hbrb_server --help`).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build="$root/build"
@@ -16,7 +16,10 @@ vocab="$build/default-vocabulary.hbrb"
 listen=127.0.0.1:50051
 args=("$@")
 for ((i = 0; i < ${#args[@]}; ++i)); do
-  [ "${args[$i]}" = "--listen" ] && listen=${args[$((i + 1))]}
+  case "${args[$i]}" in
+    --listen) listen=${args[$((i + 1))]} ;;
+    --listen=*) listen=${args[$i]#--listen=} ;;
+  esac
 done
 "$build/bin/hbrb_server" --vocab "$vocab" --data-dir "$build/data" "$@" &
 server=$!

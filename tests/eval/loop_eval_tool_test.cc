@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <chrono>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -121,6 +122,52 @@ TEST(LoopEvalTool, EvalLoopsSubcommandReportsUsage) {
   EXPECT_NE(Slurp(out).find("usage: hbrb_eval loops --vocab"), std::string::npos) << Slurp(out);
   EXPECT_EQ(RunCommand(eval_tool.string() + " --help", out, err), 0);
   EXPECT_NE(Slurp(out).find("hbrb_eval loops --vocab"), std::string::npos) << Slurp(out);
+}
+
+TEST(LoopEvalTool, CommandLineIsCheckedBeforeAnyWork) {
+  testing::TempDir dir;
+  const fs::path out = dir.path() / "out.txt";
+  const fs::path err = dir.path() / "err.txt";
+  for (const std::string& program :
+       {std::string(HBRB_LOOP_EVAL_PATH), EvalToolPath().string() + " loops"}) {
+    EXPECT_EQ(RunCommand(program + " -h", out, err), 0) << program;
+    EXPECT_NE(Slurp(out).find("--min-inliers"), std::string::npos) << Slurp(out);
+    EXPECT_EQ(RunCommand(program + " --version", out, err), 0) << program;
+    EXPECT_NE(Slurp(out).find(" 0."), std::string::npos) << Slurp(out);
+    // A misspelt flag, with its suggestion.
+    EXPECT_EQ(RunCommand(program + " --vocab x.bin --consistensy 2", out, err), 2) << program;
+    EXPECT_NE(Slurp(err).find("did you mean '--consistency'"), std::string::npos) << Slurp(err);
+    // Ranges and the detector's own checks.
+    for (const char* bad : {"--threads -1", "--features 0", "--levelsup 11", "--min-inliers=0",
+                            "--consistency ten", "--radius -2"}) {
+      EXPECT_EQ(RunCommand(program + " --vocab x.bin " + bad, out, err), 2) << bad;
+    }
+    // An output folder that cannot be made (under a file), before reading the data.
+    const fs::path file = dir.path() / "file";
+    std::ofstream(file) << "not a folder";
+    const auto start = std::chrono::steady_clock::now();
+    EXPECT_EQ(RunCommand(program + " --vocab x.bin --out=" + (file / "results").string(), out, err),
+              2);
+    EXPECT_NE(Slurp(err).find(file.string() + " is not a folder"), std::string::npos) << Slurp(err);
+    EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), 5.0);
+  }
+}
+
+TEST(LoopEvalTool, EveryVocabularyIsLoadedBeforeTheExtraction) {
+  HBRB_REQUIRE_DATA(vocabulary, "interop/dbow2-k9L3/small_voc.yml.gz");
+  HBRB_REQUIRE_DATA(rtabmap, "eval/rtabmap-loops/ground_truth.bmp");
+  HBRB_REQUIRE_DATA(kitti, "eval/kitti07/poses.txt");
+  testing::TempDir dir;
+  const fs::path err = dir.path() / "err.txt";
+  const auto start = std::chrono::steady_clock::now();
+  EXPECT_EQ(RunLoopEval(
+                "--vocab " + vocabulary.string() + " " + (dir.path() / "absent.bin").string() +
+                    " --data=" + testing::DataDir().string() + " -o " + (dir.path() / "o").string(),
+                dir.path() / "out.txt", err),
+            1);
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), 10.0);
+  EXPECT_NE(Slurp(err).find("absent.bin"), std::string::npos) << Slurp(err);
+  EXPECT_EQ(Slurp(err).find("extracting"), std::string::npos) << Slurp(err);
 }
 
 }  // namespace

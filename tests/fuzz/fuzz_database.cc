@@ -5,6 +5,7 @@
 
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -61,7 +62,11 @@ void FuzzGeometry(const std::uint8_t* data, std::size_t size) {
   }
   Check(frame.descriptors.size() == frame.keypoints.size() * hbrb::kDescriptorBytes);
   const hbrb::Frame again = hbrb::DecodeFrameGeometry(hbrb::EncodeFrameGeometry(frame), "again");
-  Check(again.descriptors == frame.descriptors && again.timestamp == frame.timestamp);
+  // Time stamps compared bit for bit: a stored NaN comes back as the same NaN.
+  Check(again.descriptors == frame.descriptors &&
+        again.timestamp.has_value() == frame.timestamp.has_value() &&
+        (!frame.timestamp.has_value() ||
+         std::memcmp(&*again.timestamp, &*frame.timestamp, sizeof(double)) == 0));
 }
 
 // The input as the log of an empty database: recovery keeps a prefix of

@@ -19,3 +19,13 @@ set_tests_properties(service_python_client PROPERTIES SKIP_RETURN_CODE 77 TIMEOU
 hbrb_add_gtest(hbrb_loop_service_test
   SOURCES loop_service_test.cc
   LIBS hbrb_server_lib hbrb_client_lib hbrb_loops_test_support)
+
+# The registry's start-up on real data directories.
+hbrb_add_gtest(hbrb_registry_test SOURCES registry_test.cc LIBS hbrb_server_lib)
+
+# Hostile clients: thread, memory and lock exhaustion, huge echoed input,
+# unauthenticated huge requests, port and TLS-file mistakes.
+hbrb_add_gtest(hbrb_hostile_test
+  SOURCES hostile_test.cc
+  LIBS hbrb_server_lib hbrb_client_lib)
+add_dependencies(hbrb_hostile_test hbrb_server)

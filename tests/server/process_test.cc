@@ -473,5 +473,110 @@ TEST_F(ProcessTest, LoopsCommandPrintsTheServersLoops) {
   EXPECT_EQ(server.Stop(), 0);
 }
 
+// The command lines (CLI11): help, version, misspelt flags with a suggestion,
+// ranges, and the checks made before any connection or work.
+TEST_F(ProcessTest, CommandLinesAreChecked) {
+  for (const auto& [binary, name] :
+       {std::pair{ServerBinary(), "hbrb_server"}, std::pair{ClientBinary(), "hbrb_client"}}) {
+    for (const char* flag : {"-h", "--help"}) {
+      auto [code, help] = RunCommand({binary, flag});
+      EXPECT_EQ(code, 0) << name << " " << flag;
+      EXPECT_EQ(help.rfind(std::string("usage: ") + name, 0), 0u) << help;
+    }
+    auto [code, version] = RunCommand({binary, "--version"});
+    EXPECT_EQ(code, 0) << name;
+    EXPECT_EQ(version, std::string(name) + " " + HBRB_VERSION + "\n");
+  }
+  auto [sub_help_code, sub_help] = RunCommand({ClientBinary(), "db", "query", "--help"});
+  EXPECT_EQ(sub_help_code, 0);
+  EXPECT_NE(sub_help.find("--min-score"), std::string::npos) << sub_help;
+
+  const auto refused = [](std::vector<std::string> args, const std::string& expected) {
+    auto [code, output] = RunCommand(args);
+    EXPECT_EQ(code, 2) << args[1] << " ...: " << output;
+    EXPECT_NE(output.find(expected), std::string::npos) << output;
+  };
+  // Misspelt flags and commands.
+  refused({ServerBinary(), "--vocab", vocab_path_, "--listne", "127.0.0.1:0"},
+          "did you mean '--listen'");
+  refused(
+      {ClientBinary(), "--server", "127.0.0.1:1", "db", "query", "map", images_[0], "--topp", "2"},
+      "did you mean '--top'");
+  refused({ClientBinary(), "infoo"}, "did you mean 'info'");
+  refused({ClientBinary(), "--servr=127.0.0.1:1", "info"}, "did you mean '--server'");
+  // Ranges and values.
+  refused({ServerBinary(), "--vocab", vocab_path_, "--threads", "0"}, "--threads");
+  refused({ServerBinary(), "--vocab", vocab_path_, "--max-message-mb", "4096"}, "--max-message-mb");
+  refused({ServerBinary(), "--vocab", vocab_path_, "--compact-mb", "-1"}, "--compact-mb");
+  refused({ServerBinary(), "--vocab", vocab_path_, "--sync", "sometimes"}, "--sync");
+  refused({ServerBinary(), "--vocab", vocab_path_, "--tls-key", "key.pem"}, "--tls-cert");
+  refused({ServerBinary(), "--vocab", vocab_path_, "--train-queue", "99999999999999999999999"},
+          "--train-queue");
+  refused({ClientBinary(), "--deadline-ms", "0", "info"}, "--deadline-ms");
+  refused({ClientBinary(), "train", "--images", dir_.path().string(), "--k", "1"}, "--k");
+  refused({ClientBinary(), "train", "--images", dir_.path().string(), "--seed", "-1"}, "--seed");
+  refused({ClientBinary(), "db", "erase", "map", "1x"}, "ID");
+  // Output files are checked before any connection (the server address is
+  // unreachable: connecting would give 3) and any extraction.
+  refused({ClientBinary(), "--server", "127.0.0.1:1", "download", "--out", "served.yml"},
+          ".hbrb native");
+  refused({ClientBinary(), "--server", "127.0.0.1:1", "train", "--images", dir_.path().string(),
+           "--out", "/nonexistent/dir/v.hbrb"},
+          "/nonexistent/dir");
+}
+
+TEST_F(ProcessTest, ConfigFileGlobalOptionsAnywhereAndTokenFromTheEnvironment) {
+  const std::string tokens = (dir_.path() / "tokens").string();
+  std::ofstream(tokens) << "reader-token read\nadmin-token admin\n";
+  const std::string config = (dir_.path() / "server.toml").string();
+  std::ofstream(config) << "# hbrb_server options\n"
+                        << "vocab = \"" << vocab_path_ << "\"\n"
+                        << "listen = \"127.0.0.1:0\"\n"
+                        << "data-dir = \"" << (dir_.path() / "data").string() << "\"\n"
+                        << "log-level = \"info\"\n"
+                        << "sync = \"none\"\n"
+                        << "tokens = \"" << tokens << "\"\n";
+  Process server({ServerBinary(), "--config", config});
+  const std::string port = server.ReadUntil("(port ", ")");
+  ASSERT_FALSE(port.empty()) << server.RestOfOutput();
+  EXPECT_NE(server.log().find("tokens required"), std::string::npos) << server.log();
+  const std::string address = "127.0.0.1:" + port;
+  char checksum[16];
+  std::snprintf(checksum, sizeof(checksum), "%08x", vocabulary_->checksum());
+
+  // Global options after the command (and in --flag=value form).
+  auto [info_code, info] =
+      RunCommand({ClientBinary(), "info", "--server", address, "--token", "reader-token"});
+  EXPECT_EQ(info_code, 0) << info;
+  EXPECT_NE(info.find(checksum), std::string::npos) << info;
+  EXPECT_EQ(RunCommand({ClientBinary(), "--token=admin-token", "db", "create", "map",
+                        "--server=" + address})
+                .first,
+            0);
+  auto [list_code, list] = RunCommand({ClientBinary(), "db", "list", "--deadline-ms=5000",
+                                       "--server", address, "--token", "reader-token"});
+  EXPECT_EQ(list_code, 0) << list;
+  EXPECT_NE(list.find("map  0 entries"), std::string::npos) << list;
+  // Without a token: not authorised; with HBRB_TOKEN: accepted.
+  unsetenv("HBRB_TOKEN");
+  EXPECT_EQ(RunCommand({ClientBinary(), "--server", address, "info"}).first, 4);
+  setenv("HBRB_TOKEN", "reader-token", 1);
+  auto [env_code, env_info] = RunCommand({ClientBinary(), "info", "--server", address});
+  unsetenv("HBRB_TOKEN");
+  EXPECT_EQ(env_code, 0) << env_info;
+  server.Signal(SIGTERM);
+  EXPECT_EQ(server.Wait(), 0);
+
+  // A misspelt key of the configuration file is refused like a misspelt flag.
+  const std::string bad = (dir_.path() / "bad.toml").string();
+  std::ofstream(bad) << "vocab = \"" << vocab_path_ << "\"\nlistne = \"127.0.0.1:0\"\n";
+  auto [bad_code, bad_output] = RunCommand({ServerBinary(), "--config", bad});
+  EXPECT_EQ(bad_code, 2) << bad_output;
+  EXPECT_NE(bad_output.find("listne"), std::string::npos) << bad_output;
+  auto [missing_code, missing] =
+      RunCommand({ServerBinary(), "--config", (dir_.path() / "absent.toml").string()});
+  EXPECT_EQ(missing_code, 2) << missing;
+}
+
 }  // namespace
 }  // namespace hbrb

@@ -330,26 +330,27 @@ TEST_F(ServiceTest, TrainingWatchDownloadActivate) {
       EXPECT_EQ(file, trained->NativeImage());
     }
   }
-  // Small chunks arrive in order and add up to the file.
+  // The smallest chunks (4 KiB) arrive in order and add up to the file
+  // (hostile_test checks many chunks on a larger vocabulary).
   {
     auto stub = v1::TrainingService::NewStub(client_->channel());
     grpc::ClientContext context;
     v1::DownloadRequest request;
     request.set_job_id(job);
-    request.set_chunk_bytes(100);
+    request.set_chunk_bytes(4096);
     auto reader = stub->DownloadVocabulary(&context, request);
     v1::VocabularyChunk chunk;
     std::size_t chunks = 0;
     std::uint64_t offset = 0;
     while (reader->Read(&chunk)) {
       EXPECT_EQ(chunk.offset(), offset);
-      EXPECT_LE(chunk.data().size(), 100u);
+      EXPECT_LE(chunk.data().size(), 4096u);
       offset += chunk.data().size();
       ++chunks;
     }
     EXPECT_TRUE(reader->Finish().ok());
     EXPECT_EQ(offset, trained->NativeImage().size());
-    EXPECT_GT(chunks, 1u);
+    EXPECT_EQ(chunks, (trained->NativeImage().size() + 4095) / 4096);
   }
   // The served vocabulary can be downloaded too.
   EXPECT_EQ(client_->DownloadVocabulary("", VocabularyFormat::kNative), vocabulary_->NativeImage());

@@ -1,13 +1,21 @@
 // hbrb_client: the command line of the hbrb vocabulary service.
 #include <unistd.h>
 
+#include <CLI/CLI.hpp>
 #include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <iostream>
+#include <limits>
 #include <map>
+#include <memory>
 #include <string>
+#include <system_error>
+#include <type_traits>
 #include <vector>
 
 #include "hbrb/client/client.h"
@@ -15,6 +23,8 @@
 #include "hbrb/io/io.h"
 #include "hbrb/loops/loop_detector.h"
 #include "hbrb/rpc/convert.h"
+#include "hbrb/train/train.h"
+#include "hbrb/util/cli.h"
 #include "hbrb/util/error.h"
 #include "hbrb/util/image_list.h"
 
@@ -23,125 +33,50 @@ namespace {
 using hbrb::client::Client;
 using hbrb::client::ClientOptions;
 
-constexpr const char* kUsage = R"(Usage: hbrb_client [global options] COMMAND [arguments]
+using namespace hbrb::cli;  // NOLINT: the command-line plumbing of every program.
 
-Commands:
-  info                          describe the served vocabulary
-  health                        exit 0 when the server reports SERVING
-  transform IMAGE... [--words]  bag-of-words vector of each image
-  score A B                     similarity of two images
-  db create NAME                create a place database
-  db drop NAME                  drop a database (admin)
-  db list                       list databases
-  db info NAME                  print a database's entry count
-  db add NAME IMAGE...          add images; prints one entry id per image
-  db erase NAME ID              erase an entry
-  db query NAME IMAGE [--top N] [--max-id ID] [--min-score S]
-  train --images DIR... [--k 10] [--L 6] [--clusterer hbrb|kmajority|local-brb|consistent]
-        [--seed N] [--max-features 1000] [--out FILE] [--activate] [--no-wait]
-                                extract ORB locally, upload, watch, download
-  jobs                          list training jobs
-  job JOB | cancel JOB | activate JOB
-  download [--job JOB] --out FILE   download a vocabulary (format from the extension:
-                                .txt ORB-SLAM text, .bin ORB-SLAM binary, else native)
-  loops --images DIR [--database NAME] [--keep] [--exclude 20] [--alpha 0.3]
-        [--consistency 3] [--min-inliers 12] [--no-geometry] [--max-results 50]
-        [--max-features 1000]
-                                loop detection on the server (DetectLoop), one call per
-                                image in order, each frame added to the database; prints
-                                every verified loop and a count of each status. --exclude:
-                                recent frames never matched; --alpha: least normalised
-                                score; --consistency: consistent queries needed; the
-                                database (default loops-PID, created when absent) is
-                                dropped at the end unless --keep or it existed before
-
-Global options:
-  --server HOST:PORT   server address (default 127.0.0.1:50051)
-  --token TOKEN        bearer token (default: $HBRB_TOKEN)
-  --tls                connect over TLS
-  --tls-ca FILE        PEM CA to verify the server (implies --tls)
-  --tls-cert FILE      PEM client certificate for mTLS (implies --tls)
-  --tls-key FILE       PEM key of --tls-cert
-  --tls-server-name N  name to verify in the server certificate
-  --deadline-ms N      per-call deadline (default 30000)
-
-Exit codes: 0 success, 1 the server refused the request, 2 usage error,
-3 server unreachable or too slow, 4 not authorised, 5 a local file problem.
-)";
-
+// A bad command line found after parsing: exit status 2.
 struct UsageError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-// Positional arguments and --flag [value] options of one command.
-struct Arguments {
-  std::vector<std::string> positional;
-  std::multimap<std::string, std::string> flags;
+// The format of an output file from its name; throws UsageError for a folder
+// that cannot be written or an unknown extension.
+hbrb::VocabularyFormat CheckedOutput(const std::string& out) {
+  if (const std::string problem = OutputPathProblem(out); !problem.empty()) {
+    throw UsageError("--out: " + problem);
+  }
+  try {
+    return hbrb::FormatFromExtension(out);
+  } catch (const hbrb::Error& e) {
+    throw UsageError(std::string("--out: ") + e.what());
+  }
+}
 
-  bool Has(const std::string& flag) const { return flags.count(flag) > 0; }
-  std::string Get(const std::string& flag, const std::string& fallback) const {
-    auto it = flags.find(flag);
-    return it == flags.end() ? fallback : it->second;
-  }
-  std::vector<std::string> All(const std::string& flag) const {
-    std::vector<std::string> values;
-    for (auto [it, end] = flags.equal_range(flag); it != end; ++it) values.push_back(it->second);
-    return values;
-  }
-  long Number(const std::string& flag, long fallback) const {
-    const std::string value = Get(flag, "");
-    if (value.empty()) return fallback;
-    try {
-      std::size_t used = 0;
-      const long parsed = std::stol(value, &used);
-      if (used == value.size() && parsed >= 0) return parsed;
-    } catch (const std::exception&) {
-    }
-    throw UsageError(flag + " expects a non-negative integer, got '" + value + "'");
-  }
-  double Real(const std::string& flag, double fallback) const {
-    const std::string value = Get(flag, "");
-    if (value.empty()) return fallback;
-    try {
-      return std::stod(value);
-    } catch (const std::exception&) {
-      throw UsageError(flag + " expects a number, got '" + value + "'");
-    }
-  }
+// Everything the commands read from the command line.
+struct Args {
+  std::vector<std::string> images;      // transform IMAGE..., db add NAME IMAGE..., train --images.
+  std::string image_a, image_b;         // score A B.
+  std::string name;                     // db NAME.
+  std::string image;                    // db query NAME IMAGE.
+  hbrb::EntryId id = 0;                 // db erase NAME ID.
+  std::size_t top = 10;                 // db query --top.
+  hbrb::EntryId max_id = 0;             // db query --max-id.
+  double min_score = 0;                 // db query --min-score.
+  bool words = false;                   // transform --words.
+  std::string job;                      // job/cancel/activate JOB, download --job.
+  std::string out = "vocabulary.hbrb";  // train/download --out.
+  int k = 10, L = 6;                    // train.
+  std::string clusterer = "hbrb";       // train.
+  std::uint64_t seed = 0;               // train.
+  int max_features = 1000;              // train, loops.
+  bool activate = false, no_wait = false;  // train.
+  std::string folder;                      // loops --images.
+  std::string database;                    // loops --database.
+  bool keep = false;                       // loops --keep.
+  bool no_geometry = false;                // loops --no-geometry.
+  hbrb::LoopDetectorOptions loops;         // loops.
 };
-
-// Flags that take no value.
-bool IsSwitch(const std::string& flag) {
-  return flag == "--words" || flag == "--activate" || flag == "--no-wait" || flag == "--keep" ||
-         flag == "--no-geometry" || flag == "--tls";
-}
-
-Arguments Parse(const std::vector<std::string>& args, std::size_t from) {
-  Arguments parsed;
-  for (std::size_t i = from; i < args.size(); ++i) {
-    const std::string& arg = args[i];
-    if (arg.rfind("--", 0) == 0) {
-      if (IsSwitch(arg)) {
-        parsed.flags.emplace(arg, "1");
-      } else if (i + 1 < args.size()) {
-        parsed.flags.emplace(arg, args[++i]);
-        // --images takes several folders.
-        while (arg == "--images" && i + 1 < args.size() && args[i + 1].rfind("--", 0) != 0) {
-          parsed.flags.emplace(arg, args[++i]);
-        }
-      } else {
-        throw UsageError(arg + " needs a value");
-      }
-    } else {
-      parsed.positional.push_back(arg);
-    }
-  }
-  return parsed;
-}
-
-void Need(const Arguments& args, std::size_t count, const char* what) {
-  if (args.positional.size() < count) throw UsageError(std::string("usage: ") + what);
-}
 
 std::string Hex(std::uint32_t value) {
   char text[16];
@@ -204,14 +139,13 @@ int RunInfo(Client& client) {
   return 0;
 }
 
-int RunTransform(Client& client, const Arguments& args) {
-  Need(args, 1, "hbrb_client transform IMAGE... [--words]");
-  for (const std::string& path : args.positional) {
+int RunTransform(Client& client, const Args& args) {
+  for (const std::string& path : args.images) {
     const std::vector<std::uint8_t> descriptors = hbrb::client::ImageDescriptors(path);
     const hbrb::client::TransformResult result = client.Transform(descriptors);
     std::cout << path << ": " << descriptors.size() / 32 << " descriptors, " << result.bow.size()
               << " words (vocabulary " << Hex(result.vocabulary_checksum) << ")\n";
-    if (args.Has("--words")) {
+    if (args.words) {
       for (const hbrb::BowEntry& entry : result.bow) {
         std::cout << "  " << entry.word << " " << entry.value << "\n";
       }
@@ -220,17 +154,15 @@ int RunTransform(Client& client, const Arguments& args) {
   return 0;
 }
 
-int RunScore(Client& client, const Arguments& args) {
-  Need(args, 2, "hbrb_client score IMAGE_A IMAGE_B");
-  const double score = client.ScoreDescriptors(hbrb::client::ImageDescriptors(args.positional[0]),
-                                               hbrb::client::ImageDescriptors(args.positional[1]));
+int RunScore(Client& client, const Args& args) {
+  const double score = client.ScoreDescriptors(hbrb::client::ImageDescriptors(args.image_a),
+                                               hbrb::client::ImageDescriptors(args.image_b));
   std::cout << score << "\n";
   return 0;
 }
 
-int RunDb(Client& client, const Arguments& args) {
-  Need(args, 1, "hbrb_client db create|drop|list|info|add|erase|query ...");
-  const std::string& action = args.positional[0];
+int RunDb(Client& client, const std::string& action, const Args& args, bool has_max_id) {
+  const std::string& name = args.name;
   if (action == "list") {
     std::vector<hbrb::UnavailableDatabase> unavailable;
     for (const auto& db : client.ListDatabases(&unavailable)) {
@@ -240,11 +172,7 @@ int RunDb(Client& client, const Arguments& args) {
     for (const auto& db : unavailable) {
       std::cout << db.name << "  UNAVAILABLE  " << db.error << "\n";
     }
-    return 0;
-  }
-  Need(args, 2, "hbrb_client db <action> NAME ...");
-  const std::string& name = args.positional[1];
-  if (action == "create") {
+  } else if (action == "create") {
     const auto db = client.CreateDatabase(name);
     std::cout << "created " << db.name << " (vocabulary " << Hex(db.vocabulary_checksum) << ")\n";
   } else if (action == "drop") {
@@ -254,69 +182,62 @@ int RunDb(Client& client, const Arguments& args) {
     const auto db = client.GetDatabase(name);
     std::cout << db.entries << "\n";
   } else if (action == "add") {
-    Need(args, 3, "hbrb_client db add NAME IMAGE...");
-    for (std::size_t i = 2; i < args.positional.size(); ++i) {
-      const std::string& path = args.positional[i];
-      hbrb::EntryMetadata metadata{static_cast<double>(i - 2), path};
+    for (std::size_t i = 0; i < args.images.size(); ++i) {
+      const std::string& path = args.images[i];
+      hbrb::EntryMetadata metadata{static_cast<double>(i), path};
       std::cout << client.AddEntry(name, hbrb::client::ImageDescriptors(path), metadata) << "\n";
     }
   } else if (action == "erase") {
-    Need(args, 3, "hbrb_client db erase NAME ID");
-    Arguments id_flag;
-    id_flag.flags.emplace("id", args.positional[2]);
-    client.EraseEntry(name, static_cast<hbrb::EntryId>(id_flag.Number("id", 0)));
-    std::cout << "erased " << args.positional[2] << "\n";
+    client.EraseEntry(name, args.id);
+    std::cout << "erased " << args.id << "\n";
   } else if (action == "query") {
-    Need(args, 3, "hbrb_client db query NAME IMAGE [--top N]");
     hbrb::DatabaseQueryOptions options;
-    options.max_results = static_cast<std::size_t>(args.Number("--top", 10));
-    if (args.Has("--max-id"))
-      options.max_id = static_cast<hbrb::EntryId>(args.Number("--max-id", 0));
-    options.min_score = args.Real("--min-score", 0);
-    for (const auto& hit : client.Query(name, hbrb::client::ImageDescriptors(args.positional[2]),
-                                        options, /*with_metadata=*/true)) {
+    options.max_results = args.top;
+    if (has_max_id) options.max_id = args.max_id;
+    options.min_score = args.min_score;
+    for (const auto& hit : client.Query(name, hbrb::client::ImageDescriptors(args.image), options,
+                                        /*with_metadata=*/true)) {
       std::cout << hit.entry << "  " << hit.score << "  " << hit.metadata << "\n";
     }
-  } else {
-    throw UsageError("unknown db action '" + action + "'");
   }
   return 0;
 }
 
-hbrb::Clusterer ParseClusterer(const std::string& name) {
-  if (name == "hbrb") return hbrb::Clusterer::kHbrb;
-  if (name == "kmajority") return hbrb::Clusterer::kKMajority;
-  if (name == "local-brb") return hbrb::Clusterer::kLocalBrb;
-  if (name == "consistent") return hbrb::Clusterer::kConsistent;
-  throw UsageError("--clusterer must be hbrb, kmajority, local-brb or consistent");
-}
-
-void SaveDownload(Client& client, const std::string& job_id, const std::string& out) {
-  const hbrb::VocabularyFormat format = hbrb::FormatFromExtension(out);
+void SaveDownload(Client& client, const std::string& job_id, const std::string& out,
+                  hbrb::VocabularyFormat format) {
   const std::vector<std::uint8_t> file = client.DownloadVocabulary(job_id, format);
   hbrb::WriteFileAtomically(out, file.data(), file.size());
   std::cout << "wrote " << out << " (" << file.size() << " bytes, " << hbrb::FormatName(format)
             << ")\n";
 }
 
-int RunTrain(Client& client, const Arguments& args) {
-  const std::vector<std::string> folders = args.All("--images");
-  if (folders.empty()) throw UsageError("usage: hbrb_client train --images DIR... [options]");
+int RunTrain(Client& client, const Args& args) {
+  // The options and the output are checked before the extraction.
+  const hbrb::VocabularyFormat format = CheckedOutput(args.out);
   hbrb::TrainingJobOptions options;
-  options.k = static_cast<int>(args.Number("--k", 10));
-  options.L = static_cast<int>(args.Number("--L", 6));
-  options.clusterer = ParseClusterer(args.Get("--clusterer", "hbrb"));
-  options.seed = static_cast<std::uint64_t>(args.Number("--seed", 0));
-  const int max_features = static_cast<int>(args.Number("--max-features", 1000));
+  options.k = args.k;
+  options.L = args.L;
+  options.clusterer = hbrb::ParseClusterer(args.clusterer);
+  options.seed = args.seed;
+  hbrb::TrainOptions check;
+  check.k = options.k;
+  check.L = options.L;
+  check.clusterer = *options.clusterer;
+  check.seed = options.seed;
+  try {
+    check.Check();
+  } catch (const hbrb::Error& e) {
+    throw UsageError(e.what());
+  }
+  const std::vector<std::string> paths = hbrb::ListImages(args.images);
 
-  const std::vector<std::string> paths = hbrb::ListImages(folders);
   std::vector<std::vector<std::uint8_t>> images;
   std::size_t descriptors = 0;
   for (std::size_t i = 0; i < paths.size(); ++i) {
     ProgressBar("extract", static_cast<double>(i + 1) / static_cast<double>(paths.size()),
                 std::to_string(i + 1) + "/" + std::to_string(paths.size()) + " images");
     try {
-      images.push_back(hbrb::client::ImageDescriptors(paths[i], max_features));
+      images.push_back(hbrb::client::ImageDescriptors(paths[i], args.max_features));
       descriptors += images.back().size() / 32;
     } catch (const hbrb::Error& e) {
       EndProgress();
@@ -332,45 +253,35 @@ int RunTrain(Client& client, const Arguments& args) {
   });
   EndProgress();
   std::cout << "job " << job_id << "\n";
-  if (args.Has("--no-wait")) return 0;
+  if (args.no_wait) return 0;
 
   const hbrb::TrainingJob final_status = client.WatchJob(
       job_id, [](const hbrb::TrainingJob& s) { ProgressBar("train", s.progress, s.stage); });
   EndProgress();
   PrintJob(final_status);
   if (final_status.state != hbrb::JobState::kSucceeded) return 1;
-  SaveDownload(client, job_id, args.Get("--out", "vocabulary.hbrb"));
-  if (args.Has("--activate")) {
+  SaveDownload(client, job_id, args.out, format);
+  if (args.activate) {
     const auto info = client.ActivateVocabulary(job_id);
     std::cout << "now serving " << Hex(info.checksum) << "\n";
   }
   return 0;
 }
 
-// The loop detector's options from the command line: the library's defaults
-// where a flag is absent.
-hbrb::LoopDetectorOptions LoopOptionsFromFlags(const Arguments& args) {
-  hbrb::LoopDetectorOptions options;
-  options.recent_exclusion = static_cast<std::size_t>(
-      args.Number("--exclude", static_cast<long>(options.recent_exclusion)));
-  options.max_results = static_cast<std::size_t>(
-      args.Number("--max-results", static_cast<long>(options.max_results)));
-  options.min_normalized_score = args.Real("--alpha", options.min_normalized_score);
-  options.temporal_consistency =
-      static_cast<int>(args.Number("--consistency", options.temporal_consistency));
-  options.geometry.min_inliers = static_cast<std::size_t>(
-      args.Number("--min-inliers", static_cast<long>(options.geometry.min_inliers)));
-  if (args.Has("--no-geometry")) options.verify_geometry = false;
-  return options;
-}
-
-int RunLoops(Client& client, const Arguments& args) {
-  const std::string folder = args.Get("--images", "");
-  if (folder.empty()) throw UsageError("usage: hbrb_client loops --images DIR [options]");
-  const hbrb::LoopDetectorOptions options = LoopOptionsFromFlags(args);
-  const int max_features = static_cast<int>(args.Number("--max-features", 1000));
-  const std::vector<std::string> paths = hbrb::ListImages({folder});
-  const std::string db = args.Get("--database", "loops-" + std::to_string(::getpid()));
+int RunLoops(Client& client, const Args& args) {
+  hbrb::LoopDetectorOptions options = args.loops;
+  if (args.no_geometry) options.verify_geometry = false;
+  // Options the server would refuse (exit 1) are refused before the work.
+  try {
+    options.Check();
+  } catch (const hbrb::Error& e) {
+    std::cerr << "hbrb_client: " << e.what() << "\n";
+    return 1;
+  }
+  const int max_features = args.max_features;
+  const std::vector<std::string> paths = hbrb::ListImages({args.folder});
+  const std::string db =
+      args.database.empty() ? "loops-" + std::to_string(::getpid()) : args.database;
   bool created = false;
   try {
     client.GetDatabase(db);
@@ -402,7 +313,7 @@ int RunLoops(Client& client, const Arguments& args) {
       std::cout << name_of(paths[i]) << " -> " << match_name << text << "\n";
     }
   } catch (...) {
-    if (created && !args.Has("--keep")) client.DropDatabase(db);
+    if (created && !args.keep) client.DropDatabase(db);
     throw;
   }
   std::cout << statuses[hbrb::LoopStatus::kLoop] << " loops in " << paths.size() << " frames:";
@@ -412,7 +323,7 @@ int RunLoops(Client& client, const Arguments& args) {
     std::cout << " " << hbrb::LoopStatusName(status) << " " << statuses[status];
   }
   std::cout << "\n";
-  if (created && !args.Has("--keep")) {
+  if (created && !args.keep) {
     client.DropDatabase(db);
   } else {
     std::cerr << "kept database " << db << "\n";
@@ -420,88 +331,176 @@ int RunLoops(Client& client, const Arguments& args) {
   return 0;
 }
 
-int Dispatch(Client& client, const std::string& command, const Arguments& args) {
-  if (command == "info") return RunInfo(client);
-  if (command == "health") {
+constexpr char kDescription[] =
+    "The command line of hbrb_server. Global options may come before or after the\n"
+    "command.";
+
+constexpr char kFooter[] =
+    "Run 'hbrb_client COMMAND --help' for a command's arguments.\n"
+    "Exit codes: 0 success, 1 the server refused the request, 2 usage error,\n"
+    "3 server unreachable or too slow, 4 not authorised, 5 a local file problem.";
+
+// The whole command line: global options and every command.
+void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, Args& args) {
+  app.formatter(std::make_shared<UsageFormatter>(
+      "usage: hbrb_client [global options] COMMAND [arguments] [global options]"));
+  app.description(kDescription);
+  app.footer(kFooter);
+  app.set_version_flag("--version", std::string("hbrb_client ") + HBRB_VERSION);
+  app.fallthrough();  // Global options after the command, inherited by every command.
+  app.require_subcommand(1);
+  const std::string global = "Global options";
+  app.add_option("--server", options.server, "server address HOST:PORT")
+      ->capture_default_str()
+      ->group(global);
+  app.add_option("--token", options.token, "bearer token")->envname("HBRB_TOKEN")->group(global);
+  app.add_flag("--tls", options.tls, "connect over TLS")->group(global);
+  app.add_option("--tls-ca", options.tls_ca, "PEM CA to verify the server (implies --tls)")
+      ->group(global);
+  app.add_option("--tls-cert", options.tls_cert, "PEM client certificate for mTLS (implies --tls)")
+      ->group(global);
+  app.add_option("--tls-key", options.tls_key, "PEM key of --tls-cert")->group(global);
+  app.add_option("--tls-server-name", options.tls_server_name,
+                 "name to verify in the server certificate")
+      ->group(global);
+  AddNumber(app, "--deadline-ms", deadline_ms, "per-call deadline", 1LL, 1LL << 40)->group(global);
+
+  app.add_subcommand("info", "describe the served vocabulary");
+  app.add_subcommand("health", "exit 0 when the server reports SERVING");
+  CLI::App* transform = app.add_subcommand("transform", "bag-of-words vector of each image");
+  transform->add_option("IMAGE", args.images, "images")->required();
+  transform->add_flag("--words", args.words, "print every word and its value");
+  CLI::App* score = app.add_subcommand("score", "similarity of two images");
+  score->add_option("A", args.image_a, "first image")->required();
+  score->add_option("B", args.image_b, "second image")->required();
+
+  CLI::App* db = app.add_subcommand("db", "place databases");
+  db->require_subcommand(1);
+  db->add_subcommand("create", "create a place database")
+      ->add_option("NAME", args.name, "database")
+      ->required();
+  db->add_subcommand("drop", "drop a database (admin)")
+      ->add_option("NAME", args.name, "database")
+      ->required();
+  db->add_subcommand("list", "list databases");
+  db->add_subcommand("info", "print a database's entry count")
+      ->add_option("NAME", args.name, "database")
+      ->required();
+  CLI::App* add = db->add_subcommand("add", "add images; prints one entry id per image");
+  add->add_option("NAME", args.name, "database")->required();
+  add->add_option("IMAGE", args.images, "images")->required();
+  CLI::App* erase = db->add_subcommand("erase", "erase an entry");
+  erase->add_option("NAME", args.name, "database")->required();
+  erase->add_option("ID", args.id, "entry id")
+      ->required()
+      ->transform(DecimalInteger(/*is_unsigned=*/true));
+  CLI::App* query = db->add_subcommand("query", "the entries most like an image");
+  query->add_option("NAME", args.name, "database")->required();
+  query->add_option("IMAGE", args.image, "image")->required();
+  AddNumber(*query, "--top", args.top, "results", std::size_t{0}, std::size_t{1} << 30);
+  AddNumber(*query, "--max-id", args.max_id, "only entries with a lower id", hbrb::EntryId{0},
+            std::numeric_limits<hbrb::EntryId>::max());
+  AddReal(*query, "--min-score", args.min_score, "least score");
+
+  CLI::App* train =
+      app.add_subcommand("train", "extract ORB locally, upload, watch training, download");
+  train->add_option("--images", args.images, "image folders or list files")->required();
+  AddNumber(*train, "--k", args.k, "branching factor", hbrb::kTrainMinK, hbrb::kTrainMaxK);
+  AddNumber(*train, "--L", args.L, "depth", hbrb::kTrainMinL, hbrb::kTrainMaxL);
+  train->add_option("--clusterer", args.clusterer, "clustering algorithm")
+      ->check(CLI::IsMember({"hbrb", "kmajority", "local-brb", "consistent"}))
+      ->capture_default_str();
+  AddNumber(*train, "--seed", args.seed, "random seed", std::uint64_t{0},
+            std::numeric_limits<std::uint64_t>::max());
+  AddNumber(*train, "--max-features", args.max_features, "ORB features per image", 1, 1 << 20);
+  train->add_option("--out", args.out, "vocabulary file (.hbrb native, .txt or .bin ORB-SLAM)")
+      ->capture_default_str();
+  train->add_flag("--activate", args.activate, "serve the new vocabulary");
+  train->add_flag("--no-wait", args.no_wait, "print the job id and return");
+
+  app.add_subcommand("jobs", "list training jobs");
+  for (const auto& [command, what] :
+       {std::pair{"job", "print a training job"}, std::pair{"cancel", "cancel a training job"},
+        std::pair{"activate", "serve the vocabulary of a finished training job"}}) {
+    app.add_subcommand(command, what)->add_option("JOB", args.job, "job id")->required();
+  }
+  CLI::App* download = app.add_subcommand("download", "download a vocabulary");
+  download->add_option("--job", args.job, "job (default: the served vocabulary)");
+  download->add_option("--out", args.out, "file: .hbrb native, .txt ORB-SLAM text, .bin binary")
+      ->required();
+
+  CLI::App* loops = app.add_subcommand(
+      "loops",
+      "loop detection on the server (DetectLoop), one call per image in order, each\n"
+      "frame added to the database; prints every verified loop and a count of each status");
+  hbrb::LoopDetectorOptions& detector = args.loops;
+  loops->add_option("--images", args.folder, "image folder")->required();
+  loops->add_option("--database", args.database,
+                    "database (default loops-PID, created when absent), dropped at the end\n"
+                    "unless --keep or it existed before");
+  loops->add_flag("--keep", args.keep, "keep the database");
+  AddNumber(*loops, "--exclude", detector.recent_exclusion, "recent frames never matched",
+            std::size_t{0}, std::size_t{1} << 30);
+  AddReal(*loops, "--alpha", detector.min_normalized_score, "least normalised score");
+  AddNumber(*loops, "--consistency", detector.temporal_consistency, "consistent queries needed", 0,
+            1 << 20);
+  AddNumber(*loops, "--min-inliers", detector.geometry.min_inliers, "RANSAC inliers needed",
+            std::size_t{0}, std::size_t{1} << 30);
+  loops->add_flag("--no-geometry", args.no_geometry, "no geometric check");
+  AddNumber(*loops, "--max-results", detector.max_results, "database results per query",
+            std::size_t{0}, std::size_t{1} << 30);
+  AddNumber(*loops, "--max-features", args.max_features, "ORB features per image", 1, 1 << 20);
+}
+
+int Dispatch(Client& client, const CLI::App& app, const Args& args) {
+  const CLI::App* command = app.get_subcommands().at(0);
+  const std::string& name = command->get_name();
+  if (name == "info") return RunInfo(client);
+  if (name == "health") {
     const bool healthy = client.Healthy();
     std::cout << (healthy ? "SERVING" : "NOT_SERVING") << "\n";
     return healthy ? 0 : 1;
   }
-  if (command == "transform") return RunTransform(client, args);
-  if (command == "score") return RunScore(client, args);
-  if (command == "db") return RunDb(client, args);
-  if (command == "train") return RunTrain(client, args);
-  if (command == "loops") return RunLoops(client, args);
-  if (command == "jobs") {
+  if (name == "transform") return RunTransform(client, args);
+  if (name == "score") return RunScore(client, args);
+  if (name == "db") {
+    const CLI::App* action = command->get_subcommands().at(0);
+    const bool has_max_id = action->get_name() == "query" && action->count("--max-id") > 0;
+    return RunDb(client, action->get_name(), args, has_max_id);
+  }
+  if (name == "train") return RunTrain(client, args);
+  if (name == "loops") return RunLoops(client, args);
+  if (name == "jobs") {
     for (const auto& job : client.ListJobs()) PrintJob(job);
     return 0;
   }
-  if (command == "job" || command == "cancel" || command == "activate") {
-    Need(args, 1, "hbrb_client job|cancel|activate JOB");
-    const std::string& id = args.positional[0];
-    if (command == "job") PrintJob(client.GetJob(id));
-    if (command == "cancel") PrintJob(client.CancelJob(id));
-    if (command == "activate") {
-      std::cout << "now serving " << Hex(client.ActivateVocabulary(id).checksum) << "\n";
-    }
-    return 0;
+  if (name == "job") PrintJob(client.GetJob(args.job));
+  if (name == "cancel") PrintJob(client.CancelJob(args.job));
+  if (name == "activate") {
+    std::cout << "now serving " << Hex(client.ActivateVocabulary(args.job).checksum) << "\n";
   }
-  if (command == "download") {
-    if (!args.Has("--out")) throw UsageError("usage: hbrb_client download [--job JOB] --out FILE");
-    SaveDownload(client, args.Get("--job", ""), args.Get("--out", ""));
-    return 0;
-  }
-  throw UsageError("unknown command '" + command + "'");
+  if (name == "download") SaveDownload(client, args.job, args.out, CheckedOutput(args.out));
+  return 0;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  const std::vector<std::string> all(argv + 1, argv + argc);
   ClientOptions options;
-  if (const char* token = std::getenv("HBRB_TOKEN")) options.token = token;
+  long long deadline_ms = options.deadline.count();
+  Args args;
+  CLI::App app(std::string(), "hbrb_client");
+  AddCommands(app, options, deadline_ms, args);
+  if (const int code = ParseCli(app, argc, argv); code >= 0) return code;
+  options.deadline = std::chrono::milliseconds(deadline_ms);
+  if (!options.tls_ca.empty() || !options.tls_cert.empty() || !options.tls_key.empty()) {
+    options.tls = true;
+  }
   try {
-    std::size_t i = 0;
-    for (; i < all.size() && all[i].rfind("--", 0) == 0; ++i) {
-      const std::string& flag = all[i];
-      if (flag == "--help" || flag == "-h") {
-        std::cout << kUsage;
-        return 0;
-      }
-      if (flag == "--tls") {
-        options.tls = true;
-        continue;
-      }
-      if (i + 1 >= all.size()) throw UsageError(flag + " needs a value");
-      const std::string& value = all[++i];
-      if (flag == "--server")
-        options.server = value;
-      else if (flag == "--token")
-        options.token = value;
-      else if (flag == "--tls-ca")
-        options.tls = true, options.tls_ca = value;
-      else if (flag == "--tls-cert")
-        options.tls = true, options.tls_cert = value;
-      else if (flag == "--tls-key")
-        options.tls = true, options.tls_key = value;
-      else if (flag == "--tls-server-name")
-        options.tls_server_name = value;
-      else if (flag == "--deadline-ms") {
-        Arguments deadline;
-        deadline.flags.emplace(flag, value);
-        options.deadline = std::chrono::milliseconds(deadline.Number(flag, 30000));
-      } else {
-        throw UsageError("unknown option " + flag);
-      }
-    }
-    if (i >= all.size()) throw UsageError("no command given");
-    const std::string command = all[i];
-    const Arguments args = Parse(all, i + 1);
     Client client(options);
-    return Dispatch(client, command, args);
+    return Dispatch(client, app, args);
   } catch (const UsageError& e) {
-    std::cerr << "hbrb_client: " << e.what() << "\nRun 'hbrb_client --help' for usage.\n";
-    return 2;
+    return CliUsageError(app, e.what());
   } catch (const hbrb::client::RpcError& e) {
     std::cerr << "hbrb_client: " << e.what() << "\n";
     switch (e.status_code()) {

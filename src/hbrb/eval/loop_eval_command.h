@@ -3,8 +3,14 @@
 // vocabularies on the shared real sequences, as one comparison table.
 #pragma once
 
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
 #include <algorithm>
 #include <array>
+#include <charconv>
+#include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
@@ -12,38 +18,26 @@
 #include <fstream>
 #include <iostream>
 #include <string>
+#include <system_error>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
 #include "hbrb/eval/loop_eval.h"
 #include "hbrb/features/features.h"
 #include "hbrb/io/io.h"
+#include "hbrb/loops/loop_detector.h"
+#include "hbrb/util/cli.h"
 #include "hbrb/util/error.h"
+#include "hbrb/util/limits.h"
 
 namespace hbrb::tools {
 
-// The usage text, `program` being the command line that starts the command.
-inline std::string LoopEvalUsage(const std::string& program) {
-  return "usage: " + program + R"( --vocab FILE... [options]
+using namespace hbrb::cli;  // NOLINT: the command-line plumbing of every program.
 
-Runs data/eval/rtabmap-loops through loop detection (precision, recall, recall at
-100% precision, raw top-1 retrieval curve) and data/eval/kitti07 as place
-recognition (even frames the map, odd frames the queries: recall@1, recall@5
-within 5 m) for every vocabulary, and prints one markdown table.
-
-  --vocab [NAME=]FILE... vocabulary files (any readable format), optionally named
-                         (default name: the file name up to its first dot)
-  --data DIR             shared data folder ($HBRB_DATA_DIR, else ../shared/data)
-  -o, --out DIR          output folder for CSV and PNG files (loop_eval)
-  --threads N            feature extraction threads, 0 = all (0)
-  --features N           ORB features per image (1000)
-  --levelsup N           FeatureVector level of the geometric check (2)
-  --consistency N        consecutive consistent queries needed (3)
-  --min-inliers N        RANSAC inliers needed (12)
-  --alpha X              minimum normalised score of the operating point (0.3)
-  --radius X             place recognition radius in metres (5)
-  --help                 this text
-)";
+// The usage synopsis, `program` being the command line that starts the command.
+inline std::string LoopEvalSynopsis(const std::string& program) {
+  return "usage: " + program + " --vocab [NAME=]FILE... [options]";
 }
 
 struct LoopEvalArgs {
@@ -59,83 +53,61 @@ struct LoopEvalArgs {
   double radius = 5;                      // Place recognition radius in metres.
 };
 
-[[noreturn]] inline void LoopEvalUsageError(const std::string& program,
-                                            const std::string& message) {
-  std::cerr << program << ": " << message << "\n\n" << LoopEvalUsage(program);
-  std::exit(2);
+// The loop detector's options of the command line.
+inline LoopDetectorOptions LoopEvalDetectorOptions(const LoopEvalArgs& args) {
+  LoopDetectorOptions detector;
+  detector.geometry.levelsup = args.levelsup;
+  detector.temporal_consistency = args.consistency;
+  detector.geometry.min_inliers = static_cast<std::size_t>(args.min_inliers);
+  detector.min_normalized_score = args.alpha;
+  return detector;
 }
 
-inline double ParseLoopEvalNumber(const std::string& program, const std::string& flag,
-                                  const std::string& text) {
+// Fills `app` (named after the command) with the command's options.
+inline void AddLoopEvalOptions(CLI::App& app, LoopEvalArgs& args) {
+  app.formatter(std::make_shared<UsageFormatter>(LoopEvalSynopsis(app.get_name())));
+  app.description(
+      "Runs data/eval/rtabmap-loops through loop detection (precision, recall, recall at\n"
+      "100% precision, raw top-1 retrieval curve) and data/eval/kitti07 as place\n"
+      "recognition (even frames the map, odd frames the queries: recall@1, recall@5\n"
+      "within 5 m) for every vocabulary, and prints one markdown table.");
+  app.set_version_flag("--version", std::string(app.get_name()) + " " + HBRB_VERSION);
+  app.add_option("--vocab", args.vocabularies,
+                 "vocabulary files (any readable format), optionally named NAME=FILE\n"
+                 "(default name: the file name up to its first dot)");
+  app.add_option("--data", args.data, "shared data folder ($HBRB_DATA_DIR, else ../shared/data)");
+  app.add_option("-o,--out", args.out, "output folder for CSV and PNG files")
+      ->capture_default_str();
+  AddNumber(app, "--threads", args.threads, "feature extraction threads, 0 = all", 0, 4096);
+  AddNumber(app, "--features", args.features, "ORB features per image", 1, 1 << 20);
+  AddNumber(app, "--levelsup", args.levelsup, "FeatureVector level of the geometric check", 0,
+            kMaxDepth);
+  AddNumber(app, "--consistency", args.consistency, "consecutive consistent queries needed", 1,
+            1 << 20);
+  AddNumber(app, "--min-inliers", args.min_inliers, "RANSAC inliers needed", 1, 1 << 20);
+  AddReal(app, "--alpha", args.alpha, "minimum normalised score of the operating point");
+  AddReal(app, "--radius", args.radius, "place recognition radius in metres",
+          CLI::NonNegativeNumber);
+  app.footer(
+      "Exit status: 0 success, 1 an error (missing data, unreadable vocabulary), 2 bad usage.");
+}
+
+// Checks the command line after parsing (the vocabulary list, the detector
+// options, the output folder); fills the default data folder. Returns "" or
+// what is wrong.
+inline std::string CheckLoopEvalArgs(LoopEvalArgs* args) {
+  if (args->vocabularies.empty()) return "--vocab needs at least one file";
   try {
-    std::size_t used = 0;
-    const double value = std::stod(text, &used);
-    if (used == text.size()) return value;
-  } catch (const std::exception&) {
+    LoopEvalDetectorOptions(*args).Check();
+  } catch (const Error& e) {
+    return e.what();
   }
-  LoopEvalUsageError(program, flag + ": '" + text + "' is not a number");
-}
-
-inline int ParseLoopEvalInt(const std::string& program, const std::string& flag,
-                            const std::string& text) {
-  const double value = ParseLoopEvalNumber(program, flag, text);
-  if (value != static_cast<int>(value)) {
-    LoopEvalUsageError(program, flag + ": '" + text + "' is not an integer");
-  }
-  return static_cast<int>(value);
-}
-
-// Parses argv[first..argc); prints the usage and exits (0 for --help, 2 for
-// a bad command line).
-inline LoopEvalArgs ParseLoopEvalArgs(const std::string& program, int argc, char** argv,
-                                      int first) {
-  LoopEvalArgs args;
-  for (int i = first; i < argc; ++i) {
-    std::string flag = argv[i];
-    if (flag == "--help") {
-      std::cout << LoopEvalUsage(program);
-      std::exit(0);
-    }
-    if (flag == "-o") flag = "--out";
-    if (flag == "--vocab") {
-      while (i + 1 < argc && std::string(argv[i + 1]).rfind("--", 0) != 0 &&
-             std::string(argv[i + 1]) != "-o") {
-        args.vocabularies.push_back(argv[++i]);
-      }
-      continue;
-    }
-    if (i + 1 >= argc) LoopEvalUsageError(program, flag + " needs a value");
-    const std::string value = argv[++i];
-    if (flag == "--data") {
-      args.data = value;
-    } else if (flag == "--out") {
-      args.out = value;
-    } else if (flag == "--threads") {
-      args.threads = ParseLoopEvalInt(program, flag, value);
-    } else if (flag == "--features") {
-      args.features = ParseLoopEvalInt(program, flag, value);
-    } else if (flag == "--levelsup") {
-      args.levelsup = ParseLoopEvalInt(program, flag, value);
-    } else if (flag == "--consistency") {
-      args.consistency = ParseLoopEvalInt(program, flag, value);
-    } else if (flag == "--min-inliers") {
-      args.min_inliers = ParseLoopEvalInt(program, flag, value);
-    } else if (flag == "--alpha") {
-      args.alpha = ParseLoopEvalNumber(program, flag, value);
-    } else if (flag == "--radius") {
-      args.radius = ParseLoopEvalNumber(program, flag, value);
-    } else {
-      LoopEvalUsageError(program, "unknown option '" + flag + "'");
-    }
-  }
-  if (args.vocabularies.empty()) LoopEvalUsageError(program, "--vocab needs at least one file");
-  if (args.features < 1) LoopEvalUsageError(program, "--features must be >= 1");
-  if (args.min_inliers < 1) LoopEvalUsageError(program, "--min-inliers must be >= 1");
-  if (args.data.empty()) {
+  if (std::string problem = OutputFolderProblem(args->out); !problem.empty()) return problem;
+  if (args->data.empty()) {
     const char* env = std::getenv("HBRB_DATA_DIR");
-    args.data = env && *env ? env : "../shared/data";
+    args->data = env && *env ? env : "../shared/data";
   }
-  return args;
+  return {};
 }
 
 // Splits "NAME=FILE" (a NAME without '/'); names default to the file name up
@@ -189,32 +161,34 @@ inline void RunLoopEval(const LoopEvalArgs& args) {
   const fs::path data = args.data;
   const fs::path rtabmap = data / "eval/rtabmap-loops";
   const fs::path kitti = data / "eval/kitti07";
+
+  // Every input is read or checked before the long work: the ground truth,
+  // the image lists, the poses and every vocabulary.
+  const LoopGroundTruth truth = ReadLoopGroundTruth((rtabmap / "ground_truth.bmp").string());
+  const std::vector<std::string> rtabmap_images = ListImages({(rtabmap / "images").string()});
+  std::vector<std::string> kitti_images = ListImages({(kitti / "image_0").string()});
+  const std::vector<std::array<double, 3>> positions =
+      ReadPoseTranslations((kitti / "poses.txt").string());
+  if (kitti_images.size() > positions.size()) kitti_images.resize(positions.size());
+  std::vector<std::string> paths = args.vocabularies;
+  std::vector<std::string> names;
+  SplitVocabularyNames(&paths, &names);
+  std::vector<VocabularyPtr> vocabularies;
+  for (const std::string& path : paths) vocabularies.push_back(LoadVocabulary(path).vocabulary);
   fs::create_directories(args.out);
 
   OrbOptions orb;
   orb.max_features = args.features;
   std::cerr << "extracting " << rtabmap.string() << "\n";
-  const LoopGroundTruth truth = ReadLoopGroundTruth((rtabmap / "ground_truth.bmp").string());
-  const std::vector<Frame> sequence =
-      ExtractFrames(ListImages({(rtabmap / "images").string()}), orb, args.threads);
+  const std::vector<Frame> sequence = ExtractFrames(rtabmap_images, orb, args.threads);
   std::cerr << "extracting " << kitti.string() << "\n";
-  std::vector<std::string> kitti_images = ListImages({(kitti / "image_0").string()});
-  const std::vector<std::array<double, 3>> positions =
-      ReadPoseTranslations((kitti / "poses.txt").string());
-  if (kitti_images.size() > positions.size()) kitti_images.resize(positions.size());
   const std::vector<Frame> kitti_frames = ExtractFrames(kitti_images, orb, args.threads);
 
   SequenceEvalOptions sequence_options;
-  sequence_options.detector.geometry.levelsup = args.levelsup;
-  sequence_options.detector.temporal_consistency = args.consistency;
-  sequence_options.detector.geometry.min_inliers = static_cast<std::size_t>(args.min_inliers);
-  sequence_options.detector.min_normalized_score = args.alpha;
+  sequence_options.detector = LoopEvalDetectorOptions(args);
   PlaceRecognitionOptions place_options;
   place_options.radius = args.radius;
 
-  std::vector<std::string> paths = args.vocabularies;
-  std::vector<std::string> names;
-  SplitVocabularyNames(&paths, &names);
   struct Row {
     std::string name;
     std::vector<std::pair<std::string, double>> metrics;  // ("dataset metric", value)
@@ -223,7 +197,7 @@ inline void RunLoopEval(const LoopEvalArgs& args) {
   std::vector<NamedCurve> all_curves;
   for (std::size_t v = 0; v < paths.size(); ++v) {
     std::cerr << "evaluating " << names[v] << " (" << paths[v] << ")\n";
-    const VocabularyPtr vocabulary = LoadVocabulary(paths[v]).vocabulary;
+    const VocabularyPtr& vocabulary = vocabularies[v];
     const SequenceEvalResult loops =
         EvaluateLoopSequence(vocabulary, sequence, truth, sequence_options);
     const PlaceRecognitionResult place =
@@ -289,10 +263,16 @@ inline void RunLoopEval(const LoopEvalArgs& args) {
   std::cerr << "wrote " << csv_path << " and the PR curves in " << args.out << "\n";
 }
 
-// The whole command on argv[first..argc): 0 on success, 1 on an error, 2 (by
-// exit) on a bad command line. `program` names the command in messages.
+// The whole command on argv[first..argc): 0 on success, 1 on an error, 2 on
+// a bad command line. `program` names the command in messages.
 inline int LoopEvalMain(const std::string& program, int argc, char** argv, int first) {
-  const LoopEvalArgs args = ParseLoopEvalArgs(program, argc, argv, first);
+  LoopEvalArgs args;
+  CLI::App app(std::string(), program);
+  AddLoopEvalOptions(app, args);
+  if (const int code = ParseCli(app, argc, argv, first); code >= 0) return code;
+  if (const std::string problem = CheckLoopEvalArgs(&args); !problem.empty()) {
+    return CliUsageError(app, problem);
+  }
   try {
     RunLoopEval(args);
     return 0;

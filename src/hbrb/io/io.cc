@@ -241,9 +241,12 @@ VocabularyFormat FormatFromExtension(const std::string& path) {
     }
     return true;
   };
+  if (ends_with(".hbrb")) return VocabularyFormat::kNative;
   if (ends_with(".txt")) return VocabularyFormat::kOrbSlamText;
   if (ends_with(".bin")) return VocabularyFormat::kOrbSlamBinary;
-  return VocabularyFormat::kNative;
+  throw Error(ErrorCode::kInvalidArgument,
+              "cannot tell the output format from the name '" + path +
+                  "' (expected .hbrb native, .txt orbslam-txt or .bin orbslam-bin)");
 }
 
 VocabularyFormat DetectFormat(const std::uint8_t* head, std::size_t size,

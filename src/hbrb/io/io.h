@@ -26,7 +26,9 @@ const char* FormatName(VocabularyFormat format);
 // Parses a writable format name (native, orbslam-txt, orbslam-bin); throws
 // Error (kInvalidArgument) naming the accepted values otherwise.
 VocabularyFormat ParseWritableFormat(const std::string& name);
-// The writable format implied by a file name: .txt, .bin, anything else native.
+// The writable format implied by a file name (case-insensitive): .hbrb native,
+// .txt orbslam-txt, .bin orbslam-bin; throws Error (kInvalidArgument) listing
+// them for any other name.
 VocabularyFormat FormatFromExtension(const std::string& path);
 
 // Recognises a format from the first bytes of a file (at least 16 where the

@@ -71,6 +71,18 @@ void ValidateFrame(const Frame& frame, bool need_keypoints) {
   }
 }
 
+void ThrowIfStopped(const StopCheck& stop) {
+  if (stop && stop()) {
+    throw Error(ErrorCode::kCancelled,
+                "loop detection stopped: the call was cancelled or its deadline passed");
+  }
+}
+
+// RANSAC work (iterations x points) of one round between stop checks.
+constexpr std::size_t kRansacRoundWork = std::size_t{1} << 21;
+// Matching work (descriptor comparisons) between stop checks.
+constexpr std::size_t kMatchCheckWork = std::size_t{1} << 20;
+
 }  // namespace
 
 void GeometryOptions::Check() const {
@@ -168,8 +180,9 @@ int TemporalConsistency::Update(EntryId query_id, EntryId first, EntryId last) {
 void TemporalConsistency::Reset() { count_ = 0; }
 
 std::vector<FeatureMatch> MatchFeatures(const IndexedFrame& query, const IndexedFrame& match,
-                                        const GeometryOptions& options) {
+                                        const GeometryOptions& options, const StopCheck& stop) {
   std::vector<FeatureMatch> matches;
+  std::size_t work = 0;
   const std::uint8_t* query_descriptors = query.frame.descriptors.data();
   const std::uint8_t* match_descriptors = match.frame.descriptors.data();
   // Per matched-frame feature: index into `matches` of the match holding it.
@@ -186,6 +199,11 @@ std::vector<FeatureMatch> MatchFeatures(const IndexedFrame& query, const Indexed
       continue;
     }
     for (std::uint32_t qi : q->features) {
+      work += m->features.size();
+      if (work >= kMatchCheckWork) {
+        work = 0;
+        ThrowIfStopped(stop);
+      }
       int best = std::numeric_limits<int>::max();
       int second = std::numeric_limits<int>::max();
       std::uint32_t best_index = 0;
@@ -222,9 +240,10 @@ std::vector<FeatureMatch> MatchFeatures(const IndexedFrame& query, const Indexed
 }
 
 GeometryResult VerifyGeometry(const IndexedFrame& query, const IndexedFrame& match,
-                              const GeometryOptions& options) {
+                              const GeometryOptions& options, const StopCheck& stop) {
   GeometryResult result;
-  const std::vector<FeatureMatch> matches = MatchFeatures(query, match, options);
+  const std::vector<FeatureMatch> matches = MatchFeatures(query, match, options, stop);
+  ThrowIfStopped(stop);
   result.matches = matches.size();
   // Eight points is the least RANSAC over fundamental matrices accepts.
   if (matches.size() < std::max<std::size_t>(options.min_inliers, 8)) return result;
@@ -239,9 +258,68 @@ GeometryResult VerifyGeometry(const IndexedFrame& query, const IndexedFrame& mat
     match_points.emplace_back(b.x, b.y);
   }
   std::vector<std::uint8_t> mask;
-  const cv::Mat fundamental =
-      cv::findFundamentalMat(query_points, match_points, cv::FM_RANSAC, options.ransac_threshold,
-                             options.ransac_confidence, options.ransac_max_iterations, mask);
+  cv::Mat fundamental;
+  const std::size_t n = matches.size();
+  const std::size_t max_iterations = static_cast<std::size_t>(options.ransac_max_iterations);
+  const std::size_t round_iterations = std::max<std::size_t>(1, kRansacRoundWork / n);
+  if (round_iterations >= max_iterations) {
+    // Small enough for one uninterrupted run (the common case).
+    fundamental =
+        cv::findFundamentalMat(query_points, match_points, cv::FM_RANSAC, options.ransac_threshold,
+                               options.ransac_confidence, options.ransac_max_iterations, mask);
+  } else {
+    // Rounds of bounded work. OpenCV seeds its sampler alike on every call,
+    // so each round sees the matches in another (deterministic) order.
+    std::vector<std::size_t> order(n);
+    std::vector<cv::Point2f> round_query(n);
+    std::vector<cv::Point2f> round_match(n);
+    std::size_t best_inliers = 0;
+    std::size_t done = 0;
+    std::uint64_t state = 0x9E3779B97F4A7C15ull;
+    for (std::size_t round = 0; done < max_iterations; ++round) {
+      ThrowIfStopped(stop);
+      for (std::size_t i = 0; i < n; ++i) order[i] = i;
+      if (round > 0) {
+        for (std::size_t i = n - 1; i > 0; --i) {  // Fisher-Yates, splitmix64.
+          state += 0x9E3779B97F4A7C15ull;
+          std::uint64_t z = state;
+          z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+          z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+          z ^= z >> 31;
+          std::swap(order[i], order[static_cast<std::size_t>(z % (i + 1))]);
+        }
+      }
+      for (std::size_t i = 0; i < n; ++i) {
+        round_query[i] = query_points[order[i]];
+        round_match[i] = match_points[order[i]];
+      }
+      const std::size_t iterations = std::min(round_iterations, max_iterations - done);
+      std::vector<std::uint8_t> round_mask;
+      const cv::Mat candidate = cv::findFundamentalMat(
+          round_query, round_match, cv::FM_RANSAC, options.ransac_threshold,
+          options.ransac_confidence, static_cast<int>(iterations), round_mask);
+      done += iterations;
+      if (candidate.rows == 3 && candidate.cols == 3 && round_mask.size() == n) {
+        const std::size_t inliers =
+            static_cast<std::size_t>(std::count(round_mask.begin(), round_mask.end(), 1));
+        if (inliers > best_inliers) {
+          best_inliers = inliers;
+          fundamental = candidate.clone();
+          mask.assign(n, 0);
+          for (std::size_t i = 0; i < n; ++i) mask[order[i]] = round_mask[i];
+        }
+      }
+      // Iterations the confidence needs at the best inlier share (7-point samples).
+      const double w = static_cast<double>(best_inliers) / static_cast<double>(n);
+      const double all_inliers = std::pow(w, 7.0);
+      if (all_inliers >= 1.0) break;
+      if (all_inliers > 0) {
+        const double needed =
+            std::log(1.0 - options.ransac_confidence) / std::log(1.0 - all_inliers);
+        if (static_cast<double>(done) >= needed) break;
+      }
+    }
+  }
   if (fundamental.rows != 3 || fundamental.cols != 3) return result;
   result.inliers = static_cast<std::size_t>(std::count(mask.begin(), mask.end(), 1));
   for (int r = 0; r < 3; ++r) {
@@ -362,39 +440,47 @@ const LoopDetector::StoredFrame* LoopDetector::FindGeometryLocked(EntryId id,
   return scratch;
 }
 
-LoopResult LoopDetector::Detect(const Frame& frame, bool add) {
-  return DetectWith(frame, add ? AddFn([this](BowVector bow, EntryMetadata metadata,
-                                              std::string geometry, const LoopResult&) {
+LoopResult LoopDetector::Detect(const Frame& frame, bool add, const StopCheck& stop) {
+  return DetectWith(frame,
+                    add ? AddFn([this](BowVector bow, EntryMetadata metadata, std::string geometry,
+                                       const LoopResult&) {
                       return database_->Add(std::move(bow), std::move(metadata),
                                             std::move(geometry));
                     })
-                               : AddFn());
+                        : AddFn(),
+                    stop);
 }
 
-void LoopDetector::DetectDeferred(const Frame& frame, bool add, DetectCallback done) {
+void LoopDetector::DetectDeferred(const Frame& frame, bool add, DetectCallback done,
+                                  const StopCheck& stop) {
   if (!add) {
-    done(DetectWith(frame, AddFn()), nullptr);
+    done(DetectWith(frame, AddFn(), stop), nullptr);
     return;
   }
-  DetectWith(frame, [this, &done](BowVector bow, EntryMetadata metadata, std::string geometry,
-                                  const LoopResult& so_far) {
-    return database_->AddDeferred(
-        std::move(bow), std::move(metadata), std::move(geometry),
-        [result = so_far, done = std::move(done)](EntryId id, std::exception_ptr failure) mutable {
-          result.query_id = id;
-          result.added = true;
-          done(result, failure);
-        });
-  });
+  DetectWith(
+      frame,
+      [this, &done](BowVector bow, EntryMetadata metadata, std::string geometry,
+                    const LoopResult& so_far) {
+        return database_->AddDeferred(std::move(bow), std::move(metadata), std::move(geometry),
+                                      [result = so_far, done = std::move(done)](
+                                          EntryId id, std::exception_ptr failure) mutable {
+                                        result.query_id = id;
+                                        result.added = true;
+                                        done(result, failure);
+                                      });
+      },
+      stop);
 }
 
-LoopResult LoopDetector::DetectWith(const Frame& frame, const AddFn& add_frame) {
+LoopResult LoopDetector::DetectWith(const Frame& frame, const AddFn& add_frame,
+                                    const StopCheck& stop) {
   const bool add = static_cast<bool>(add_frame);
   ValidateFrame(frame, options_.verify_geometry);
   BowVector bow;
   IndexedFrame indexed = Index(frame, &bow);
 
   std::lock_guard lock(mutex_);
+  ThrowIfStopped(stop);  // It may have waited for the lock past its deadline.
   LoopResult result;
   result.query_id = database_->next_id();
   if (previous_) result.prior_score = Score(bow, *previous_, vocabulary_->scoring());
@@ -462,7 +548,7 @@ LoopResult LoopDetector::DetectWith(const Frame& frame, const AddFn& add_frame) 
                                stored->indexed.frame.descriptors.size()) {
     return finish(LoopStatus::kFailedGeometry);
   }
-  const GeometryResult geometry = VerifyGeometry(indexed, stored->indexed, options_.geometry);
+  const GeometryResult geometry = VerifyGeometry(indexed, stored->indexed, options_.geometry, stop);
   result.matches = geometry.matches;
   result.inliers = geometry.inliers;
   result.fundamental = geometry.fundamental;

@@ -170,6 +170,12 @@ struct IndexedFrame {
   FeatureVector features;  // Feature indices grouped by node at GeometryOptions::levelsup.
 };
 
+// Polled during the long parts of a detection (feature matching, RANSAC):
+// true stops it with Error (kCancelled). Empty: never stops. Lets a caller
+// whose deadline passed or who was cancelled release the detector within a
+// bounded time.
+using StopCheck = std::function<bool()>;
+
 struct FeatureMatch {
   std::uint32_t query = 0;  // Feature index in the query frame.
   std::uint32_t match = 0;  // Feature index in the matched frame.
@@ -180,7 +186,7 @@ struct FeatureMatch {
 // within max_hamming passing the ratio test, one-to-one (the closer query
 // wins a contested feature), then the orientation check if enabled.
 std::vector<FeatureMatch> MatchFeatures(const IndexedFrame& query, const IndexedFrame& match,
-                                        const GeometryOptions& options);
+                                        const GeometryOptions& options, const StopCheck& stop = {});
 
 struct GeometryResult {
   bool verified = false;                // At least min_inliers inliers, and min_inlier_ratio.
@@ -190,8 +196,12 @@ struct GeometryResult {
 };
 
 // MatchFeatures, then a fundamental matrix by RANSAC over the matches' keypoints.
+// With many matches RANSAC runs in rounds of bounded work (each over the
+// matches in a different order, the best model kept, stopping once the
+// confidence is reached or ransac_max_iterations are done), `stop` polled
+// between rounds; throws Error (kCancelled) when it returns true.
 GeometryResult VerifyGeometry(const IndexedFrame& query, const IndexedFrame& match,
-                              const GeometryOptions& options);
+                              const GeometryOptions& options, const StopCheck& stop = {});
 
 // The geometry bytes the detector stores with the entries it adds
 // (Database::Add's `geometry`): keypoints (x, y, angle, octave), descriptors
@@ -222,7 +232,10 @@ class LoopDetector {
   // keeps its geometry) when `add`. Throws Error (kInvalidArgument) when the
   // descriptors are not whole, or keypoints do not match them while the
   // geometric check is on.
-  LoopResult Detect(const Frame& frame, bool add = true);
+  // `stop` is polled once the detector's lock is held and during the
+  // geometric check; when it returns true, Detect throws Error (kCancelled),
+  // the lock is released and nothing is added.
+  LoopResult Detect(const Frame& frame, bool add = true, const StopCheck& stop = {});
   // Gets the answer and, when the frame was added, the failure that kept it
   // from being durable (nullptr once it is).
   using DetectCallback = std::function<void(const LoopResult& result, std::exception_ptr failure)>;
@@ -230,7 +243,8 @@ class LoopDetector {
   // Database::AddDeferred): `done` runs at once without `add`, else once the
   // frame is durable, on this thread or the database listener's. Throws as
   // Detect (then `done` is never called).
-  void DetectDeferred(const Frame& frame, bool add, DetectCallback done);
+  void DetectDeferred(const Frame& frame, bool add, DetectCallback done,
+                      const StopCheck& stop = {});
 
   // Keeps the geometry of an entry already in the database (e.g. one added
   // without it), in memory, in place of any it has. Throws Error (kNotFound)
@@ -256,7 +270,7 @@ class LoopDetector {
   // query only.
   using AddFn = std::function<EntryId(BowVector bow, EntryMetadata metadata, std::string geometry,
                                       const LoopResult& so_far)>;
-  LoopResult DetectWith(const Frame& frame, const AddFn& add_frame);
+  LoopResult DetectWith(const Frame& frame, const AddFn& add_frame, const StopCheck& stop);
   IndexedFrame Index(const Frame& frame, BowVector* bow) const;
   // The geometry of entry `id`: attached, else decoded from the database into
   // `scratch`; nullptr when there is none usable.

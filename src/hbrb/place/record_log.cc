@@ -43,7 +43,7 @@ void WriteAll(int fd, const std::uint8_t* data, std::size_t size, const std::str
 
 std::unique_ptr<RecordLog> RecordLog::Open(const std::string& path, const RecordLogOptions& options,
                                            const ReplayFn& replay, RecoveryReport* report) {
-  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0600);
   if (fd < 0) ThrowSystem("cannot open log", path, errno);
   std::unique_ptr<RecordLog> log;
   try {

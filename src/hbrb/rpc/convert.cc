@@ -495,17 +495,19 @@ void ToProto(const TrainingJobOptions& options, v1::TrainOptions* out) {
 }
 
 TrainingJobOptions FromProto(const v1::TrainOptions& options) {
-  if (options.k() < 2) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "options.k: " + std::to_string(options.k()) + " (must be at least 2)");
+  // The trainer's limits (train.h, from util/limits.h), checked before the
+  // unsigned wire values are narrowed.
+  if (options.k() < static_cast<std::uint32_t>(kTrainMinK) ||
+      options.k() > static_cast<std::uint32_t>(kTrainMaxK)) {
+    throw Error(ErrorCode::kInvalidArgument, "options.k: " + std::to_string(options.k()) +
+                                                 " (must be " + std::to_string(kTrainMinK) +
+                                                 " to " + std::to_string(kTrainMaxK) + ")");
   }
-  if (options.k() > 255) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "options.k: " + std::to_string(options.k()) + " (must be at most 255)");
-  }
-  if (options.l() < 1 || options.l() > 10) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "options.L: " + std::to_string(options.l()) + " (must be 1 to 10)");
+  if (options.l() < static_cast<std::uint32_t>(kTrainMinL) ||
+      options.l() > static_cast<std::uint32_t>(kTrainMaxL)) {
+    throw Error(ErrorCode::kInvalidArgument, "options.L: " + std::to_string(options.l()) +
+                                                 " (must be " + std::to_string(kTrainMinL) +
+                                                 " to " + std::to_string(kTrainMaxL) + ")");
   }
   TrainingJobOptions result;
   result.k = static_cast<int>(options.k());
@@ -589,6 +591,11 @@ TrainingJob FromProto(const v1::JobStatus& job) {
   return result;
 }
 
+std::string Abbreviate(std::string_view text, std::size_t max) {
+  if (text.size() <= max) return std::string(text);
+  return std::string(text.substr(0, max)) + "... (" + std::to_string(text.size()) + " bytes)";
+}
+
 grpc::Status ToStatus(const Error& error) {
   grpc::StatusCode code = grpc::StatusCode::INTERNAL;
   switch (error.code()) {
@@ -626,7 +633,7 @@ grpc::Status ToStatus(const Error& error) {
       code = grpc::StatusCode::INTERNAL;
       break;
   }
-  return grpc::Status(code, error.what());
+  return grpc::Status(code, Abbreviate(error.what(), kMaxStatusMessage));
 }
 
 ErrorCode ErrorCodeFromStatus(grpc::StatusCode code) {

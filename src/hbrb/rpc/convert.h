@@ -8,6 +8,7 @@
 #include <cstddef>
 #include <optional>
 #include <string>
+#include <string_view>
 
 #include "hbrb/core/types.h"
 #include "hbrb/io/io.h"
@@ -97,7 +98,15 @@ JobState FromProto(v1::JobState state);
 void ToProto(const TrainingJob& job, v1::JobStatus* out);
 TrainingJob FromProto(const v1::JobStatus& job);
 
-// The one place library errors become gRPC status codes.
+// Client input as echoed in messages and logs: at most `max` characters,
+// longer text cut with "... (N bytes)", so a huge name does not come back
+// as a huge message.
+std::string Abbreviate(std::string_view text, std::size_t max = 128);
+// Largest status message ToStatus gives; longer ones are abbreviated.
+inline constexpr std::size_t kMaxStatusMessage = 1024;
+
+// The one place library errors become gRPC status codes. The message is cut
+// to kMaxStatusMessage characters.
 grpc::Status ToStatus(const Error& error);
 // The reverse, for clients that report a failed call as a library error.
 ErrorCode ErrorCodeFromStatus(grpc::StatusCode code);

@@ -7,6 +7,16 @@ hbrb_add_library(server
          spdlog::spdlog)
 target_compile_definitions(hbrb_server_lib PUBLIC HBRB_VERSION="${PROJECT_VERSION}")
 
+# The daemon's command line is parsed by CLI11 (header-only).
+find_package(CLI11 CONFIG REQUIRED)
 add_executable(hbrb_server main.cc)
-target_link_libraries(hbrb_server PRIVATE hbrb_server_lib hbrb_warnings)
+target_link_libraries(hbrb_server PRIVATE hbrb_server_lib hbrb_warnings CLI11::CLI11)
 install(TARGETS hbrb_server RUNTIME DESTINATION bin)
+
+# TLS files are parsed with OpenSSL (the library gRPC uses) before the server
+# starts, so a bad certificate or key is reported by name.
+find_package(OpenSSL QUIET)
+if(OpenSSL_FOUND)
+  target_link_libraries(hbrb_server_lib PRIVATE OpenSSL::Crypto)
+  target_compile_definitions(hbrb_server_lib PRIVATE HBRB_HAVE_OPENSSL=1)
+endif()

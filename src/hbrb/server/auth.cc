@@ -1,5 +1,8 @@
 #include "hbrb/server/auth.h"
 
+#include <spdlog/spdlog.h>
+#include <sys/stat.h>
+
 #include <sstream>
 
 #include "hbrb/io/io.h"
@@ -21,7 +24,27 @@ const char* RoleName(Role role) {
   return "?";
 }
 
+namespace {
+
+// Equality in time independent of where the strings differ.
+bool ConstantTimeEquals(std::string_view a, std::string_view b) {
+  unsigned char diff = a.size() == b.size() ? 0 : 1;
+  const std::size_t n = a.size();
+  for (std::size_t i = 0; i < n; ++i) {
+    const unsigned char other = i < b.size() ? static_cast<unsigned char>(b[i]) : 0;
+    diff |= static_cast<unsigned char>(static_cast<unsigned char>(a[i]) ^ other);
+  }
+  return diff == 0;
+}
+
+}  // namespace
+
 TokenTable TokenTable::Load(const std::string& path) {
+  struct stat info {};
+  if (::stat(path.c_str(), &info) == 0 && (info.st_mode & (S_IRWXG | S_IRWXO)) != 0) {
+    spdlog::warn("token file {} is accessible by group or others (mode {:04o}); chmod 600 it", path,
+                 static_cast<unsigned>(info.st_mode & 07777));
+  }
   const std::vector<std::uint8_t> bytes = ReadFileBytes(path);
   return Parse(std::string(bytes.begin(), bytes.end()), path);
 }
@@ -57,9 +80,10 @@ TokenTable TokenTable::Parse(const std::string& text, const std::string& source)
                     where + ": unknown role '" + name + "' (read, write, train, admin)");
       }
     }
-    if (!table.roles_.emplace(token, bits).second) {
-      throw Error(ErrorCode::kInvalidArgument, where + ": token listed twice");
+    for (const auto& [known, known_bits] : table.roles_) {
+      if (known == token) throw Error(ErrorCode::kInvalidArgument, where + ": token listed twice");
     }
+    table.roles_.emplace_back(token, bits);
   }
   if (table.roles_.empty()) {
     throw Error(ErrorCode::kInvalidArgument, source + ": no tokens");
@@ -67,32 +91,43 @@ TokenTable TokenTable::Parse(const std::string& text, const std::string& source)
   return table;
 }
 
-std::optional<unsigned> TokenTable::RolesOf(const std::string& token) const {
-  auto it = roles_.find(token);
-  if (it == roles_.end()) return std::nullopt;
-  return it->second;
+std::optional<unsigned> TokenTable::RolesOf(std::string_view token) const {
+  std::optional<unsigned> found;
+  for (const auto& [known, bits] : roles_) {  // Every token, no early exit.
+    if (ConstantTimeEquals(known, token)) found = bits;
+  }
+  return found;
+}
+
+grpc::Status Authorizer::Authenticate(const grpc::string_ref* authorization) const {
+  if (!tokens_.has_value()) return grpc::Status::OK;
+  if (authorization == nullptr) {
+    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED,
+                        "missing 'authorization: Bearer <token>' metadata");
+  }
+  const std::string_view value(authorization->data(), authorization->size());
+  constexpr std::string_view kPrefix = "Bearer ";
+  if (value.size() <= kPrefix.size() || value.substr(0, kPrefix.size()) != kPrefix) {
+    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED,
+                        "authorization metadata must be 'Bearer <token>'");
+  }
+  if (!tokens_->RolesOf(value.substr(kPrefix.size())).has_value()) {
+    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, "unknown token");
+  }
+  return grpc::Status::OK;
 }
 
 grpc::Status Authorizer::Check(const grpc::ServerContextBase& context, Role role) const {
   if (!tokens_.has_value()) return grpc::Status::OK;
   const auto& metadata = context.client_metadata();
   auto it = metadata.find("authorization");
-  if (it == metadata.end()) {
-    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED,
-                        "missing 'authorization: Bearer <token>' metadata");
-  }
-  const std::string value(it->second.data(), it->second.size());
-  constexpr std::string_view kPrefix = "Bearer ";
-  if (value.size() <= kPrefix.size() || value.compare(0, kPrefix.size(), kPrefix) != 0) {
-    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED,
-                        "authorization metadata must be 'Bearer <token>'");
-  }
-  const std::optional<unsigned> roles = tokens_->RolesOf(value.substr(kPrefix.size()));
-  if (!roles.has_value()) {
-    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, "unknown token");
-  }
+  grpc::Status status = Authenticate(it == metadata.end() ? nullptr : &it->second);
+  if (!status.ok()) return status;
+  const std::string_view value(it->second.data(), it->second.size());
+  const std::optional<unsigned> roles = tokens_->RolesOf(value.substr(7));
   const unsigned needed = static_cast<unsigned>(role);
-  if ((*roles & needed) == 0 && (*roles & static_cast<unsigned>(Role::kAdmin)) == 0) {
+  if (!roles.has_value() ||
+      ((*roles & needed) == 0 && (*roles & static_cast<unsigned>(Role::kAdmin)) == 0)) {
     return grpc::Status(grpc::StatusCode::PERMISSION_DENIED,
                         std::string("token lacks the '") + RoleName(role) + "' role");
   }

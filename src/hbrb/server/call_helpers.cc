@@ -20,7 +20,9 @@ grpc::Status Guarded(const std::function<grpc::Status()>& body) {
   } catch (const std::bad_alloc&) {
     return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, "server out of memory");
   } catch (const std::exception& e) {
-    return grpc::Status(grpc::StatusCode::INTERNAL, std::string("internal error: ") + e.what());
+    return grpc::Status(
+        grpc::StatusCode::INTERNAL,
+        proto::Abbreviate(std::string("internal error: ") + e.what(), proto::kMaxStatusMessage));
   }
 }
 
@@ -37,7 +39,7 @@ void CallRecord::Done(const grpc::Status& status) {
   if (spdlog::should_log(spdlog::level::debug)) {
     spdlog::debug("{} {} -> {} ({} us){}{}", context_->peer(), method_,
                   static_cast<int>(status.error_code()), micros, status.ok() ? "" : ": ",
-                  status.error_message());
+                  proto::Abbreviate(status.error_message(), proto::kMaxStatusMessage));
   }
 }
 

@@ -1,5 +1,7 @@
 #include "hbrb/server/database_registry.h"
 
+#include <spdlog/spdlog.h>
+
 #include <fcntl.h>
 #include <sys/file.h>
 #include <unistd.h>
@@ -7,7 +9,9 @@
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
+#include <regex>
 
+#include "hbrb/rpc/convert.h"
 #include "hbrb/util/error.h"
 
 namespace hbrb::server {
@@ -31,6 +35,13 @@ void DatabaseRegistry::Release() {
   lock_fd_ = -1;
 }
 
+bool DatabaseRegistry::IsInterruptedSnapshot(const std::string& filename) {
+  // Exactly the temporary name WriteFileAtomically gives a snapshot:
+  // NAME.hbrbdb.tmp.<pid>.<counter>, NAME a valid database name.
+  static const std::regex kPattern(R"(^[A-Za-z0-9_-][A-Za-z0-9_.-]*\.hbrbdb\.tmp\.[0-9]+\.[0-9]+$)");
+  return std::regex_match(filename, kPattern);
+}
+
 void DatabaseRegistry::ValidateName(const std::string& name) {
   bool ok = !name.empty() && name.size() <= 128 && name[0] != '.';
   for (char c : name) {
@@ -38,8 +49,16 @@ void DatabaseRegistry::ValidateName(const std::string& name) {
   }
   if (!ok) {
     throw Error(ErrorCode::kInvalidArgument,
-                "database name '" + name +
+                "database name '" + proto::Abbreviate(name) +
                     "': use 1-128 characters of A-Z a-z 0-9 _ . - (not starting with '.')");
+  }
+  // Names whose files could be taken for another database's snapshot, log or
+  // temporary file.
+  for (const char* reserved : {".hbrbdb", ".wal", ".tmp."}) {
+    if (name.find(reserved) != std::string::npos) {
+      throw Error(ErrorCode::kInvalidArgument, "database name '" + proto::Abbreviate(name) +
+                                                   "': may not contain '" + reserved + "'");
+    }
   }
 }
 
@@ -50,7 +69,7 @@ std::shared_ptr<Database> DatabaseRegistry::Create(const std::string& name,
   // Held across the file writes: a create and a drop of one name never interleave.
   std::lock_guard lock(mutex_);
   if (databases_.count(name) != 0) {
-    throw Error(ErrorCode::kAlreadyExists, "database '" + name + "' already exists");
+    throw Error(ErrorCode::kAlreadyExists, "database '" + proto::Abbreviate(name) + "' already exists");
   }
   Slot slot;
   if (data_dir_.empty()) {
@@ -69,7 +88,7 @@ void DatabaseRegistry::Drop(const std::string& name) {
   std::lock_guard lock(mutex_);
   auto it = databases_.find(name);
   if (it == databases_.end()) {
-    throw Error(ErrorCode::kNotFound, "database '" + name + "' does not exist");
+    throw Error(ErrorCode::kNotFound, "database '" + proto::Abbreviate(name) + "' does not exist");
   }
   if (it->second.durable) it->second.durable->MarkDropped();
   if (!data_dir_.empty()) DurableDatabase::Remove(data_dir_, name);
@@ -80,11 +99,11 @@ std::shared_ptr<Database> DatabaseRegistry::Get(const std::string& name) const {
   std::lock_guard lock(mutex_);
   auto it = databases_.find(name);
   if (it == databases_.end()) {
-    throw Error(ErrorCode::kNotFound, "database '" + name + "' does not exist");
+    throw Error(ErrorCode::kNotFound, "database '" + proto::Abbreviate(name) + "' does not exist");
   }
   if (!it->second.database) {
     throw Error(ErrorCode::kDataLoss,
-                "database '" + name + "' is unavailable: it failed recovery: " + it->second.error);
+                "database '" + proto::Abbreviate(name) + "' is unavailable: it failed recovery: " + it->second.error);
   }
   return it->second.database;
 }
@@ -112,11 +131,13 @@ std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
   std::vector<DatabaseRecoveryOutcome> outcomes;
   if (data_dir_.empty()) return outcomes;
   std::error_code ec;
-  fs::create_directories(data_dir_, ec);
+  if (fs::create_directories(data_dir_, ec)) {
+    fs::permissions(data_dir_, fs::perms::owner_all, ec);  // Created here: 0700.
+  }
   if (ec) throw Error(ErrorCode::kIo, data_dir_ + ": cannot create directory: " + ec.message());
   if (lock_fd_ < 0) {
     const std::string lock_path = (fs::path(data_dir_) / "LOCK").string();
-    const int fd = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    const int fd = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0600);
     if (fd < 0) {
       throw Error(ErrorCode::kIo, lock_path + ": cannot open: " + std::strerror(errno));
     }
@@ -134,10 +155,12 @@ std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
   std::vector<std::string> names;
   for (const auto& file : fs::directory_iterator(data_dir_, ec)) {
     const std::string filename = file.path().filename().string();
-    if (filename.find(std::string(kSnapshotExtension) + ".tmp.") != std::string::npos) {
+    if (IsInterruptedSnapshot(filename)) {
       // A snapshot a crash interrupted before its rename: never part of a database.
-      std::error_code ignored;
-      fs::remove(file.path(), ignored);
+      std::error_code removed;
+      fs::remove(file.path(), removed);
+      spdlog::info("{}: removed a snapshot left half-written by a crash{}", file.path().string(),
+                   removed ? ": " + removed.message() : std::string());
       continue;
     }
     if (file.path().extension() != kSnapshotExtension) continue;
@@ -157,6 +180,11 @@ std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
     } catch (const Error& e) {
       outcome.error = e.what();
       slot.error = e.what();
+    } catch (const std::exception& e) {
+      // Out of memory or any other failure while recovering one database makes
+      // that database unavailable, never the server.
+      outcome.error = data_dir_ + "/" + name + ": recovery failed: " + e.what();
+      slot.error = outcome.error;
     }
     std::lock_guard lock(mutex_);
     databases_[name] = std::move(slot);
@@ -178,7 +206,7 @@ std::vector<std::string> DatabaseRegistry::CompactAll() {
     try {
       database->Compact();
     } catch (const Error& e) {
-      errors.push_back("database '" + name + "': " + e.what());
+      errors.push_back("database '" + proto::Abbreviate(name) + "': " + e.what());
     }
   }
   return errors;

@@ -62,9 +62,13 @@ class DatabaseRegistry {
 
   const std::string& data_dir() const { return data_dir_; }
 
-  // Throws Error (kInvalidArgument) unless name is 1-128 of [A-Za-z0-9_.-]
-  // and does not start with '.'.
+  // Throws Error (kInvalidArgument) unless name is 1-128 of [A-Za-z0-9_.-],
+  // does not start with '.' and holds none of ".hbrbdb", ".wal", ".tmp."
+  // (names whose files could be taken for another database's).
   static void ValidateName(const std::string& name);
+  // True for exactly the file names of snapshots whose writing a crash
+  // interrupted (removed at start).
+  static bool IsInterruptedSnapshot(const std::string& filename);
 
  private:
   struct Slot {

@@ -3,8 +3,10 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <system_error>
 
 #include "hbrb/rpc/convert.h"
+#include "hbrb/server/trainer.h"
 #include "hbrb/util/error.h"
 
 namespace hbrb::server {
@@ -51,7 +53,10 @@ void JobManager::CheckQueueSpace() const {
   }
 }
 
-std::string JobManager::Submit(TrainingSet data, const TrainingJobOptions& options) {
+std::string JobManager::Submit(TrainingSet data, const TrainingJobOptions& options,
+                               std::optional<std::size_t> memory) {
+  // The trainer's own check, before anything is queued.
+  ToTrainOptions(options, 1).Check();
   std::string id;
   {
     std::lock_guard lock(mutex_);
@@ -68,7 +73,7 @@ std::string JobManager::Submit(TrainingSet data, const TrainingJobOptions& optio
     job->status.images = data.num_images();
     job->status.descriptors = data.descriptors.size() / 32;
     job->status.options = options;
-    job->memory = data.descriptors.size();
+    job->memory = memory.value_or(data.descriptors.size());
     job->data = std::move(data);
     jobs_.emplace(id, std::move(job));
     order_.push_back(id);
@@ -100,7 +105,8 @@ void JobManager::Discard(const std::string& id) {
 JobManager::Job& JobManager::FindLocked(const std::string& id) const {
   auto it = jobs_.find(id);
   if (it == jobs_.end() || it->second->status.id.empty()) {
-    throw Error(ErrorCode::kNotFound, "training job '" + id + "' does not exist");
+    throw Error(ErrorCode::kNotFound,
+                "training job '" + proto::Abbreviate(id) + "' does not exist");
   }
   return *it->second;
 }
@@ -140,6 +146,12 @@ TrainingJob JobManager::Cancel(const std::string& id) {
 VocabularyPtr JobManager::Result(const std::string& id) const {
   std::lock_guard lock(mutex_);
   const Job& job = FindLocked(id);
+  if (job.status.state == JobState::kSucceeded && job.result == nullptr) {
+    throw Error(ErrorCode::kFailedPrecondition,
+                "training job '" + id + "': its vocabulary was dropped (the server keeps the " +
+                    std::to_string(options_.max_kept_results) +
+                    " newest results and the active one)");
+  }
   if (job.status.state != JobState::kSucceeded) {
     throw Error(ErrorCode::kFailedPrecondition, "training job '" + id +
                                                     "' has no vocabulary (state " +
@@ -180,6 +192,18 @@ void JobManager::NotifyLocked(const Job& job) {
 }
 
 void JobManager::ForgetOldLocked() {
+  // Results (whole vocabularies) are kept for the newest max_kept_results
+  // succeeded jobs and the active one; older ones keep their status only.
+  std::size_t results = 0;
+  for (auto it = order_.rbegin(); it != order_.rend(); ++it) {
+    Job& job = *jobs_.at(*it);
+    if (job.result == nullptr || job.status.active) continue;
+    if (++results > options_.max_kept_results) {
+      job.result.reset();
+      job.status.message = "vocabulary dropped: the server keeps the newest " +
+                           std::to_string(options_.max_kept_results) + " results";
+    }
+  }
   std::size_t finished = 0;
   for (const std::string& id : order_) finished += IsFinal(jobs_.at(id)->status.state);
   for (auto it = order_.begin(); finished > options_.max_kept_jobs && it != order_.end();) {
@@ -231,6 +255,10 @@ void JobManager::WorkerLoop() {
       failure = e.what();
     } catch (const std::bad_alloc&) {
       failure = "out of memory while training";
+    } catch (const std::system_error& e) {
+      // std::thread could not start a thread (EAGAIN: a process or memory limit).
+      failure = std::string("could not start the training threads (") + e.what() +
+                "); ask for fewer threads or retry later";
     } catch (const std::exception& e) {
       failure = std::string("internal error: ") + e.what();
     }

@@ -9,6 +9,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -31,6 +32,10 @@ struct JobManagerOptions {
   std::size_t max_queued_jobs = 4;                        // Jobs waiting beyond the running one.
   std::size_t memory_limit_bytes = std::size_t{2} << 30;  // Training data held, all jobs.
   std::size_t max_kept_jobs = 32;                         // Finished jobs remembered (oldest go).
+  // Succeeded jobs whose vocabulary is kept (newest first; the active one is
+  // always kept): older ones keep their status but can no longer be
+  // downloaded or activated (FAILED_PRECONDITION).
+  std::size_t max_kept_results = 4;
 };
 
 class JobManager {
@@ -54,9 +59,11 @@ class JobManager {
   // Bytes of training data held now (uploads in progress and pending jobs).
   std::size_t reserved_bytes() const;
 
-  // Queues a job; its memory (data.descriptors.size(), already reserved) is
-  // released when the job ends. Throws Error (kResourceExhausted) when full.
-  std::string Submit(TrainingSet data, const TrainingJobOptions& options);
+  // Queues a job; its memory (`memory` bytes, default data.descriptors.size(),
+  // already reserved) is released when the job ends. Throws Error
+  // (kResourceExhausted) when full.
+  std::string Submit(TrainingSet data, const TrainingJobOptions& options,
+                     std::optional<std::size_t> memory = std::nullopt);
   // Forgets a job as if it had never been submitted (cancelling it).
   void Discard(const std::string& id);
 

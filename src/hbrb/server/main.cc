@@ -1,150 +1,140 @@
 // hbrb_server: serves a vocabulary, place databases and training over gRPC.
 #include <signal.h>
 #include <spdlog/spdlog.h>
+#include <unistd.h>
 
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <iostream>
+#include <limits>
+#include <memory>
 #include <string>
+#include <system_error>
+#include <type_traits>
+#include <vector>
 
 #include "hbrb/io/io.h"
 #include "hbrb/server/server.h"
 #include "hbrb/server/trainer.h"
+#include "hbrb/util/cli.h"
 #include "hbrb/util/error.h"
 
 namespace {
 
-constexpr const char* kUsage = R"(Usage: hbrb_server --vocab FILE [options]
+using namespace hbrb::cli;  // NOLINT: the command-line plumbing of every program.
 
-Serves a bag-of-words vocabulary over gRPC (package hbrb.v1): transforms, scores,
-place databases and vocabulary training, with the grpc.health.v1 health service
-and server reflection.
+// The command line: ServerOptions and what main() needs besides.
+struct Args {
+  hbrb::server::ServerOptions options;
+  std::string vocab;
+  std::string tokens;
+  std::string log_level = "info";
+  std::string sync = "group-commit";
+  double compact_mb = 64;
+  std::size_t max_message_mb = 64;
+  std::size_t max_upload_mb = 1024;
+  std::size_t train_memory_mb = 2048;
+  int train_threads = 1;
+  long long summary_seconds = 60;
+};
 
-  --vocab FILE            vocabulary to serve, any format hbrb reads (required)
-  --listen HOST:PORT      address to listen on (default 127.0.0.1:50051)
-  --data-dir DIR          keep place databases here, durably: every acknowledged
-                          add or erase survives a restart or a crash
-  --sync POLICY           when an acknowledged write is on disk: every-write (one
-                          fdatasync per write), group-commit (concurrent writes
-                          share one; default), none (left to the OS: tests only)
-  --compact-mb X          compact a database's log into a new snapshot once it
-                          is longer than X MiB and than the snapshot (default 64)
-  --threads N             cap on gRPC threads (default: gRPC's choice)
-  --max-message-mb N      largest request or response message (default 64)
-  --max-upload-mb N       largest training upload (default 1024)
-  --train-memory-mb N     training data held at once, all jobs (default 2048)
-  --train-queue N         training jobs allowed to wait (default 4)
-  --train-threads N       threads of a training job (default 1)
-  --log-level LEVEL       trace, debug, info, warn, error (default info);
-                          debug logs one line per call
-  --tls-cert FILE         PEM certificate: serve over TLS
-  --tls-key FILE          PEM private key of --tls-cert
-  --tls-client-ca FILE    PEM CA: require client certificates signed by it (mTLS)
-  --tokens FILE           bearer tokens, one '<token> <role>[,<role>...]' per line;
-                          roles: read, write, train, admin
-  --help                  show this help
-  --version               print the version
-
-Exit codes: 0 after a clean shutdown (SIGINT/SIGTERM), 1 on a start-up error,
-2 on a usage error.
-)";
-
-[[noreturn]] void UsageError(const std::string& message) {
-  std::fprintf(stderr, "hbrb_server: %s\nRun 'hbrb_server --help' for usage.\n", message.c_str());
-  std::exit(2);
-}
-
-std::size_t ParsePositive(const std::string& flag, const std::string& value) {
-  try {
-    std::size_t used = 0;
-    const long long parsed = std::stoll(value, &used);
-    if (used == value.size() && parsed > 0) return static_cast<std::size_t>(parsed);
-  } catch (const std::exception&) {
-  }
-  UsageError(flag + " expects a positive integer, got '" + value + "'");
-}
-
-double ParsePositiveReal(const std::string& flag, const std::string& value) {
-  try {
-    std::size_t used = 0;
-    const double parsed = std::stod(value, &used);
-    if (used == value.size() && parsed > 0 && std::isfinite(parsed)) return parsed;
-  } catch (const std::exception&) {
-  }
-  UsageError(flag + " expects a positive number, got '" + value + "'");
+void AddOptions(CLI::App& app, Args& args) {
+  hbrb::server::ServerOptions& options = args.options;
+  app.formatter(std::make_shared<UsageFormatter>("usage: hbrb_server --vocab FILE [options]"));
+  app.description(
+      "Serves a bag-of-words vocabulary over gRPC (package hbrb.v1): transforms, scores,\n"
+      "place databases and vocabulary training, with the grpc.health.v1 health service\n"
+      "and server reflection.");
+  app.set_version_flag("--version", std::string("hbrb_server ") + HBRB_VERSION);
+  app.set_config("--config", "",
+                 "read options from FILE (INI or TOML: `listen = \"host:port\"`,\n"
+                 "one long option name per line; the command line wins)");
+  app.allow_config_extras(CLI::config_extras_mode::error);  // A misspelt key is an error.
+  app.add_option("--vocab", args.vocab, "vocabulary to serve, any format hbrb reads (required)");
+  app.add_option("--listen", options.listen, "address to listen on (HOST:PORT)")
+      ->capture_default_str();
+  app.add_option("--data-dir", options.data_dir,
+                 "keep place databases here, durably: every acknowledged add or erase\n"
+                 "survives a restart or a crash");
+  app.add_option("--sync", args.sync,
+                 "when an acknowledged write is on disk: every-write (one fdatasync per\n"
+                 "write), group-commit (concurrent writes share one), none (left to the\n"
+                 "OS: tests only)")
+      ->check(CLI::IsMember({"every-write", "group-commit", "none"}))
+      ->capture_default_str();
+  AddReal(app, "--compact-mb", args.compact_mb,
+          "compact a database's log into a new snapshot once it is longer than X MiB\n"
+          "and than the snapshot",
+          CLI::PositiveNumber);
+  AddNumber(app, "--threads", options.threads, "cap on gRPC threads (default: gRPC's choice)", 1,
+            4096);
+  AddNumber(app, "--max-message-mb", args.max_message_mb,
+            "largest request or response message, MiB", std::size_t{1}, std::size_t{2047});
+  AddNumber(app, "--max-upload-mb", args.max_upload_mb, "largest training upload, MiB",
+            std::size_t{1}, std::size_t{1} << 24);
+  AddNumber(app, "--train-memory-mb", args.train_memory_mb,
+            "training data held at once, all jobs, MiB", std::size_t{1}, std::size_t{1} << 24);
+  AddNumber(app, "--train-queue", options.jobs.max_queued_jobs, "training jobs allowed to wait",
+            std::size_t{1}, std::size_t{1} << 20);
+  AddNumber(app, "--train-threads", args.train_threads,
+            "threads of a training job unless it asks for a number", 1, 4096);
+  AddNumber(app, "--max-train-threads", options.max_train_threads,
+            "most threads a training job may ask for, 0 = the hardware threads", 0, 4096);
+  AddNumber(app, "--kept-jobs", options.jobs.max_kept_jobs,
+            "finished training jobs remembered (oldest go)", std::size_t{1}, std::size_t{1} << 20);
+  AddNumber(app, "--kept-results", options.jobs.max_kept_results,
+            "succeeded jobs whose vocabulary can still be downloaded or activated", std::size_t{1},
+            std::size_t{1} << 20);
+  AddNumber(app, "--summary-seconds", args.summary_seconds,
+            "period of the info-level request summary", 1LL, 1LL << 31);
+  app.add_option("--log-level", args.log_level,
+                 "trace, debug, info, warn, error, critical or off; debug logs one line per call")
+      ->check(CLI::IsMember(
+          {"trace", "debug", "info", "warn", "warning", "error", "err", "critical", "off"}))
+      ->capture_default_str();
+  CLI::Option* tls_cert =
+      app.add_option("--tls-cert", options.tls_cert, "PEM certificate: serve over TLS");
+  CLI::Option* tls_key =
+      app.add_option("--tls-key", options.tls_key, "PEM private key of --tls-cert")
+          ->envname("HBRB_TLS_KEY_FILE");
+  tls_cert->needs(tls_key);
+  tls_key->needs(tls_cert);
+  app.add_option("--tls-client-ca", options.tls_client_ca,
+                 "PEM CA: require client certificates signed by it (mTLS)")
+      ->needs(tls_cert);
+  app.add_option("--tokens", args.tokens,
+                 "bearer tokens, one '<token> <role>[,<role>...]' per line; roles: read,\n"
+                 "write, train, admin")
+      ->envname("HBRB_TOKENS_FILE");
+  app.footer(
+      "Exit codes: 0 after a clean shutdown (SIGINT/SIGTERM), 1 on a start-up error,\n"
+      "2 on a usage error.");
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  using hbrb::server::ServerOptions;
-  ServerOptions options;
-  std::string vocab_path;
-  std::string tokens_path;
-  std::string log_level = "info";
-  int train_threads = 1;
-  for (int i = 1; i < argc; ++i) {
-    const std::string flag = argv[i];
-    if (flag == "--help" || flag == "-h") {
-      std::cout << kUsage;
-      return 0;
-    }
-    if (flag == "--version") {
-      std::cout << "hbrb_server " << HBRB_VERSION << "\n";
-      return 0;
-    }
-    if (i + 1 >= argc) UsageError("unknown flag or missing value: " + flag);
-    const std::string value = argv[++i];
-    if (flag == "--vocab")
-      vocab_path = value;
-    else if (flag == "--listen")
-      options.listen = value;
-    else if (flag == "--data-dir")
-      options.data_dir = value;
-    else if (flag == "--sync") {
-      if (value == "every-write")
-        options.durability.sync = hbrb::SyncPolicy::kEveryWrite;
-      else if (value == "group-commit")
-        options.durability.sync = hbrb::SyncPolicy::kGroupCommit;
-      else if (value == "none")
-        options.durability.sync = hbrb::SyncPolicy::kNone;
-      else
-        UsageError("--sync expects every-write, group-commit or none, got '" + value + "'");
-    } else if (flag == "--compact-mb")
-      options.durability.compact_log_bytes =
-          static_cast<std::uint64_t>(ParsePositiveReal(flag, value) * (1 << 20));
-    else if (flag == "--threads")
-      options.threads = static_cast<int>(ParsePositive(flag, value));
-    else if (flag == "--max-message-mb")
-      options.max_message_bytes = ParsePositive(flag, value) << 20;
-    else if (flag == "--max-upload-mb")
-      options.max_upload_bytes = ParsePositive(flag, value) << 20;
-    else if (flag == "--train-memory-mb")
-      options.jobs.memory_limit_bytes = ParsePositive(flag, value) << 20;
-    else if (flag == "--train-queue")
-      options.jobs.max_queued_jobs = ParsePositive(flag, value);
-    else if (flag == "--train-threads")
-      train_threads = static_cast<int>(ParsePositive(flag, value));
-    else if (flag == "--log-level")
-      log_level = value;
-    else if (flag == "--tls-cert")
-      options.tls_cert = value;
-    else if (flag == "--tls-key")
-      options.tls_key = value;
-    else if (flag == "--tls-client-ca")
-      options.tls_client_ca = value;
-    else if (flag == "--tokens")
-      tokens_path = value;
-    else
-      UsageError("unknown flag " + flag);
-  }
-  if (vocab_path.empty()) UsageError("--vocab FILE is required");
-  const spdlog::level::level_enum level = spdlog::level::from_str(log_level);
-  if (level == spdlog::level::off && log_level != "off") {
-    UsageError("--log-level must be trace, debug, info, warn, error or off");
-  }
-  spdlog::set_level(level);
+  Args args;
+  CLI::App app(std::string(), "hbrb_server");
+  AddOptions(app, args);
+  if (const int code = ParseCli(app, argc, argv); code >= 0) return code;
+  if (args.vocab.empty()) return CliUsageError(app, "--vocab FILE is required");
+  hbrb::server::ServerOptions& options = args.options;
+  options.durability.sync = args.sync == "every-write" ? hbrb::SyncPolicy::kEveryWrite
+                            : args.sync == "none"      ? hbrb::SyncPolicy::kNone
+                                                       : hbrb::SyncPolicy::kGroupCommit;
+  options.durability.compact_log_bytes = static_cast<std::uint64_t>(args.compact_mb * (1 << 20));
+  options.max_message_bytes = args.max_message_mb << 20;
+  options.max_upload_bytes = args.max_upload_mb << 20;
+  options.jobs.memory_limit_bytes = args.train_memory_mb << 20;
+  options.summary_interval = std::chrono::seconds(args.summary_seconds);
+  spdlog::set_level(spdlog::level::from_str(args.log_level));
 
   // Signals are taken synchronously by the main thread; every other thread
   // inherits the blocked mask.
@@ -155,7 +145,18 @@ int main(int argc, char** argv) {
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
   try {
-    if (!tokens_path.empty()) options.tokens = hbrb::server::TokenTable::Load(tokens_path);
+    // Every input file is checked before the vocabulary, which can take long
+    // to load.
+    for (const std::string* file :
+         {&args.vocab, &args.tokens, &options.tls_cert, &options.tls_key, &options.tls_client_ca}) {
+      if (file->empty()) continue;
+      std::error_code error;
+      if (!std::filesystem::is_regular_file(*file, error) || ::access(file->c_str(), R_OK) != 0) {
+        throw hbrb::Error(hbrb::ErrorCode::kNotFound, *file + ": no such readable file");
+      }
+    }
+    if (!args.tokens.empty()) options.tokens = hbrb::server::TokenTable::Load(args.tokens);
+    const std::string& vocab_path = args.vocab;
     spdlog::info("loading vocabulary {}", vocab_path);
     hbrb::LoadedVocabulary loaded = hbrb::LoadVocabulary(vocab_path);
     const auto& vocabulary = *loaded.vocabulary;
@@ -166,7 +167,7 @@ int main(int argc, char** argv) {
                  hbrb::FormatName(loaded.format));
     hbrb::server::Server server(
         hbrb::server::MakeServedVocabulary(loaded.vocabulary, loaded.format, vocab_path), options,
-        hbrb::server::LibraryTrainer(train_threads));
+        hbrb::server::LibraryTrainer(args.train_threads));
     server.Start();
     spdlog::info("hbrb_server {} listening on {} (port {}){}{}", HBRB_VERSION, options.listen,
                  server.port(), options.tls_cert.empty() ? "" : ", TLS",

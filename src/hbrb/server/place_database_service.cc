@@ -160,24 +160,29 @@ class PlaceDatabaseServiceImpl final : public v1::PlaceDatabaseService::Callback
                                        const v1::DetectLoopRequest* request,
                                        v1::DetectLoopResponse* response) override {
     const Role role = request->query_only() ? Role::kRead : Role::kWrite;
-    return DeferredUnary(env_, context, "DetectLoop", role, [&](Finisher finish) {
+    return DeferredUnary(env_, context, "DetectLoop", role, [&, context](Finisher finish) {
+      // Options and frame are checked before any database or detector lock.
+      const LoopDetectorOptions options = proto::FromProto(request->options());
+      options.Check();
+      const Frame frame = proto::FromProto(request->frame(), "frame");
       UsableDatabase target = OpenUsable(env_, request->database());
       if (target.served->vocabulary->scoring() == ScoringType::kKL) {
         throw Error(ErrorCode::kFailedPrecondition,
                     "the served vocabulary scores by KL, a divergence; loop detection needs a "
                     "similarity scoring");
       }
-      const Frame frame = proto::FromProto(request->frame(), "frame");
-      const std::shared_ptr<LoopDetector> detector =
-          loop_detectors_.Get(request->database(), target.database, target.served->vocabulary,
-                              proto::FromProto(request->options()));
+      const std::shared_ptr<LoopDetector> detector = loop_detectors_.Get(
+          request->database(), target.database, target.served->vocabulary, options);
       // An added frame is answered once durable, without holding this thread.
+      // A call whose deadline passes or that is cancelled stops its geometric
+      // check (and releases the detector) within a bounded time.
       detector->DetectDeferred(
           frame, !request->query_only(),
           [response, finish](const LoopResult& result, std::exception_ptr failure) {
             if (!failure) proto::ToProto(result, response);
             finish(CommitStatus(failure));
-          });
+          },
+          [context] { return DeadlinePassed(context); });
     });
   }
 

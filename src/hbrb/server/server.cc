@@ -1,12 +1,34 @@
 #include "hbrb/server/server.h"
 
+#include <arpa/inet.h>
+#include <grpc/grpc.h>
+#include <grpc/grpc_security.h>
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
 #include <grpcpp/health_check_service_interface.h>
+#include <grpcpp/security/auth_metadata_processor.h>
+#include <netdb.h>
+#include <netinet/in.h>
 #include <spdlog/spdlog.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
+#include <map>
+#include <string_view>
+#include <thread>
+
+#ifdef HBRB_HAVE_OPENSSL
+#include <openssl/bio.h>
+#include <openssl/err.h>
+#include <openssl/evp.h>
+#include <openssl/pem.h>
+#include <openssl/x509.h>
+#endif
 
 #include "hbrb/io/io.h"
 #include "hbrb/server/services.h"
@@ -24,24 +46,228 @@ std::string ReadText(const std::string& path, const char* what) {
   }
 }
 
-std::shared_ptr<grpc::ServerCredentials> MakeCredentials(const ServerOptions& options) {
+// Warns when a secret file (token table, TLS key) can be read by group or
+// others.
+void WarnIfReadableByOthers(const std::string& path, const char* what) {
+  struct stat info {};
+  if (path.empty() || ::stat(path.c_str(), &info) != 0) return;
+  if ((info.st_mode & (S_IRWXG | S_IRWXO)) != 0) {
+    spdlog::warn("{} {} is accessible by group or others (mode {:04o}); chmod 600 it", what, path,
+                 static_cast<unsigned>(info.st_mode & 07777));
+  }
+}
+
+enum class PemKind { kCertificates, kPrivateKey };
+
+// Reads a PEM file and checks that it holds what it should: one or more
+// certificates, or a private key. Throws Error naming the flag and the file.
+std::string ReadPem(const std::string& path, const char* what, PemKind kind) {
+  const std::string text = ReadText(path, what);
+  const std::string where = std::string(what) + " " + path;
+  if (text.empty()) throw Error(ErrorCode::kInvalidArgument, where + ": the file is empty");
+  const char* marker = "-----BEGIN ";
+  if (text.find(marker) == std::string::npos) {
+    throw Error(ErrorCode::kInvalidArgument, where + ": not a PEM file (no '-----BEGIN' line)");
+  }
+#ifdef HBRB_HAVE_OPENSSL
+  BIO* bio = BIO_new_mem_buf(text.data(), static_cast<int>(text.size()));
+  if (bio == nullptr) throw Error(ErrorCode::kInternal, where + ": out of memory");
+  bool ok = false;
+  if (kind == PemKind::kCertificates) {
+    X509* certificate = PEM_read_bio_X509(bio, nullptr, nullptr, nullptr);
+    ok = certificate != nullptr;
+    X509_free(certificate);
+  } else {
+    EVP_PKEY* key = PEM_read_bio_PrivateKey(bio, nullptr, nullptr, nullptr);
+    ok = key != nullptr;
+    EVP_PKEY_free(key);
+  }
+  BIO_free(bio);
+  std::string reason;
+  if (!ok) {
+    char buffer[256] = {};
+    ERR_error_string_n(ERR_get_error(), buffer, sizeof(buffer));
+    reason = buffer;
+  }
+  ERR_clear_error();
+  if (!ok) {
+    throw Error(ErrorCode::kInvalidArgument,
+                where +
+                    (kind == PemKind::kCertificates ? ": no readable PEM certificate ("
+                                                    : ": no readable PEM private key (") +
+                    reason + ")");
+  }
+#else
+  const char* expected =
+      kind == PemKind::kCertificates ? "-----BEGIN CERTIFICATE-----" : "PRIVATE KEY-----";
+  if (text.find(expected) == std::string::npos) {
+    throw Error(
+        ErrorCode::kInvalidArgument,
+        where + (kind == PemKind::kCertificates ? ": no PEM certificate" : ": no PEM private key"));
+  }
+#endif
+  return text;
+}
+
+// The key must be the certificate's (else gRPC fails only when binding).
+void CheckKeyMatches(const std::string& cert, const std::string& key,
+                     const ServerOptions& options) {
+#ifdef HBRB_HAVE_OPENSSL
+  BIO* cert_bio = BIO_new_mem_buf(cert.data(), static_cast<int>(cert.size()));
+  BIO* key_bio = BIO_new_mem_buf(key.data(), static_cast<int>(key.size()));
+  X509* certificate = cert_bio ? PEM_read_bio_X509(cert_bio, nullptr, nullptr, nullptr) : nullptr;
+  EVP_PKEY* private_key =
+      key_bio ? PEM_read_bio_PrivateKey(key_bio, nullptr, nullptr, nullptr) : nullptr;
+  const bool match = certificate != nullptr && private_key != nullptr &&
+                     X509_check_private_key(certificate, private_key) == 1;
+  X509_free(certificate);
+  EVP_PKEY_free(private_key);
+  BIO_free(cert_bio);
+  BIO_free(key_bio);
+  ERR_clear_error();
+  if (!match) {
+    throw Error(
+        ErrorCode::kInvalidArgument,
+        "--tls-key " + options.tls_key + ": not the private key of --tls-cert " + options.tls_cert);
+  }
+#else
+  (void)cert;
+  (void)key;
+  (void)options;
+#endif
+}
+
+// Is some process already listening on host:port (TCP)? Used to name the
+// reason when gRPC cannot bind.
+bool AddressInUse(const std::string& listen) {
+  std::string address = listen;
+  if (address.rfind("ipv4:", 0) == 0 || address.rfind("ipv6:", 0) == 0) address = address.substr(5);
+  if (address.rfind("unix:", 0) == 0) return false;
+  const std::size_t colon = address.rfind(':');
+  if (colon == std::string::npos) return false;
+  std::string host = address.substr(0, colon);
+  const std::string port = address.substr(colon + 1);
+  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') {
+    host = host.substr(1, host.size() - 2);
+  }
+  if (port.empty() || port == "0") return false;
+  addrinfo hints{};
+  hints.ai_socktype = SOCK_STREAM;
+  hints.ai_flags = AI_PASSIVE;
+  addrinfo* found = nullptr;
+  if (getaddrinfo(host.empty() || host == "*" ? nullptr : host.c_str(), port.c_str(), &hints,
+                  &found) != 0) {
+    return false;
+  }
+  bool in_use = false;
+  for (addrinfo* a = found; a != nullptr && !in_use; a = a->ai_next) {
+    const int fd = ::socket(a->ai_family, a->ai_socktype, a->ai_protocol);
+    if (fd < 0) continue;
+    if (::bind(fd, a->ai_addr, a->ai_addrlen) != 0 && errno == EADDRINUSE) in_use = true;
+    ::close(fd);
+  }
+  freeaddrinfo(found);
+  return in_use;
+}
+
+// With a token table, rejects calls without a known bearer token while their
+// metadata arrives, before the request body is read or parsed. Roles are
+// checked by the handlers (Authorizer::Check). The health service stays open
+// to probes without a token.
+grpc::Status CheckCallMetadata(const Authorizer& authorizer,
+                               const std::multimap<grpc::string_ref, grpc::string_ref>& metadata) {
+  auto path = metadata.find(":path");
+  if (path != metadata.end()) {
+    const std::string_view method(path->second.data(), path->second.size());
+    if (method.rfind("/grpc.health.v1.Health/", 0) == 0) return grpc::Status::OK;
+  }
+  auto it = metadata.find("authorization");
+  return authorizer.Authenticate(it == metadata.end() ? nullptr : &it->second);
+}
+
+class TokenMetadataProcessor final : public grpc::AuthMetadataProcessor {
+ public:
+  explicit TokenMetadataProcessor(const Authorizer* authorizer) : authorizer_(authorizer) {}
+  bool IsBlocking() const override { return false; }
+  grpc::Status Process(const InputMetadata& auth_metadata, grpc::AuthContext*, OutputMetadata*,
+                       OutputMetadata*) override {
+    return CheckCallMetadata(*authorizer_, auth_metadata);
+  }
+
+ private:
+  const Authorizer* authorizer_;
+};
+
+// Insecure credentials that reject calls without a known token while their
+// metadata arrives. gRPC 1.51's InsecureServerCredentials() aborts on
+// SetAuthMetadataProcessor, but its core credentials (which run the server
+// auth filter) take a processor: this wraps them with one.
+class InsecureTokenCredentials final : public grpc::ServerCredentials {
+ public:
+  explicit InsecureTokenCredentials(const Authorizer* authorizer)
+      : credentials_(grpc_insecure_server_credentials_create()) {
+    grpc_auth_metadata_processor processor{};
+    processor.process = &InsecureTokenCredentials::Process;
+    processor.destroy = nullptr;
+    // The core credentials outlive this object (the server holds them): the
+    // state is the Authorizer, which lives as long as the Server.
+    processor.state = const_cast<Authorizer*>(authorizer);
+    grpc_server_credentials_set_auth_metadata_processor(credentials_, processor);
+  }
+  ~InsecureTokenCredentials() override { grpc_server_credentials_release(credentials_); }
+  void SetAuthMetadataProcessor(const std::shared_ptr<grpc::AuthMetadataProcessor>&) override {}
+
+ private:
+  int AddPortToServer(const std::string& addr, grpc_server* server) override {
+    return grpc_server_add_http2_port(server, addr.c_str(), credentials_);
+  }
+
+  static void Process(void* state, grpc_auth_context*, const grpc_metadata* md, std::size_t count,
+                      grpc_process_auth_metadata_done_cb done, void* user_data) {
+    const auto* authorizer = static_cast<const Authorizer*>(state);
+    std::multimap<grpc::string_ref, grpc::string_ref> metadata;
+    for (std::size_t i = 0; i < count; ++i) {
+      metadata.emplace(
+          grpc::string_ref(reinterpret_cast<const char*>(GRPC_SLICE_START_PTR(md[i].key)),
+                           GRPC_SLICE_LENGTH(md[i].key)),
+          grpc::string_ref(reinterpret_cast<const char*>(GRPC_SLICE_START_PTR(md[i].value)),
+                           GRPC_SLICE_LENGTH(md[i].value)));
+    }
+    const grpc::Status status = CheckCallMetadata(*authorizer, metadata);
+    done(user_data, nullptr, 0, nullptr, 0, static_cast<grpc_status_code>(status.error_code()),
+         status.ok() ? nullptr : status.error_message().c_str());
+  }
+
+  grpc_server_credentials* credentials_;
+};
+
+std::shared_ptr<grpc::ServerCredentials> MakeCredentials(const ServerOptions& options,
+                                                         const Authorizer& authorizer) {
   if (options.tls_cert.empty() && options.tls_key.empty()) {
     if (!options.tls_client_ca.empty()) {
       throw Error(ErrorCode::kInvalidArgument, "--tls-client-ca needs --tls-cert and --tls-key");
     }
+    if (authorizer.enabled()) return std::make_shared<InsecureTokenCredentials>(&authorizer);
     return grpc::InsecureServerCredentials();
   }
   if (options.tls_cert.empty() || options.tls_key.empty()) {
     throw Error(ErrorCode::kInvalidArgument, "TLS needs both --tls-cert and --tls-key");
   }
   grpc::SslServerCredentialsOptions ssl;
-  ssl.pem_key_cert_pairs.push_back(
-      {ReadText(options.tls_key, "--tls-key"), ReadText(options.tls_cert, "--tls-cert")});
+  WarnIfReadableByOthers(options.tls_key, "TLS key --tls-key");
+  std::string cert = ReadPem(options.tls_cert, "--tls-cert", PemKind::kCertificates);
+  std::string key = ReadPem(options.tls_key, "--tls-key", PemKind::kPrivateKey);
+  CheckKeyMatches(cert, key, options);
+  ssl.pem_key_cert_pairs.push_back({std::move(key), std::move(cert)});
   if (!options.tls_client_ca.empty()) {
-    ssl.pem_root_certs = ReadText(options.tls_client_ca, "--tls-client-ca");
+    ssl.pem_root_certs = ReadPem(options.tls_client_ca, "--tls-client-ca", PemKind::kCertificates);
     ssl.client_certificate_request = GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY;
   }
-  return grpc::SslServerCredentials(ssl);
+  std::shared_ptr<grpc::ServerCredentials> credentials = grpc::SslServerCredentials(ssl);
+  if (authorizer.enabled()) {
+    credentials->SetAuthMetadataProcessor(std::make_shared<TokenMetadataProcessor>(&authorizer));
+  }
+  return credentials;
 }
 
 }  // namespace
@@ -68,6 +294,9 @@ Server::Server(ServedVocabularyPtr vocabulary, ServerOptions options, TrainerFun
   context_.authorizer = &authorizer_;
   context_.stats = &stats_;
   context_.max_upload_bytes = options_.max_upload_bytes;
+  int threads = options_.max_train_threads;
+  if (threads <= 0) threads = static_cast<int>(std::thread::hardware_concurrency());
+  context_.max_train_threads = std::max(threads, 1);
 }
 
 Server::~Server() { Shutdown(std::chrono::milliseconds(0)); }
@@ -75,7 +304,10 @@ Server::~Server() { Shutdown(std::chrono::milliseconds(0)); }
 void Server::Start() {
   if (!options_.data_dir.empty()) {
     std::error_code ec;
-    std::filesystem::create_directories(options_.data_dir, ec);
+    if (std::filesystem::create_directories(options_.data_dir, ec)) {
+      // Created here: owner only (the databases' files are 0600).
+      std::filesystem::permissions(options_.data_dir, std::filesystem::perms::owner_all, ec);
+    }
     if (ec || access(options_.data_dir.c_str(), W_OK) != 0) {
       throw Error(ErrorCode::kIo, "--data-dir " + options_.data_dir + ": not a writable directory" +
                                       (ec ? " (" + ec.message() + ")" : std::string()));
@@ -113,8 +345,13 @@ void Server::Start() {
 
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  // Credentials (TLS files checked) before anything is bound.
+  std::shared_ptr<grpc::ServerCredentials> credentials = MakeCredentials(options_, authorizer_);
   grpc::ServerBuilder builder;
-  builder.AddListeningPort(options_.listen, MakeCredentials(options_), &port_);
+  // gRPC sets SO_REUSEPORT by default: a second server on the port would
+  // share it silently. Without it the bind fails.
+  builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
+  builder.AddListeningPort(options_.listen, credentials, &port_);
   builder.SetMaxReceiveMessageSize(static_cast<int>(options_.max_message_bytes));
   builder.SetMaxSendMessageSize(static_cast<int>(options_.max_message_bytes));
   if (options_.threads > 0) {
@@ -131,6 +368,10 @@ void Server::Start() {
   server_ = builder.BuildAndStart();
   if (server_ == nullptr || port_ == 0) {
     server_.reset();
+    if (AddressInUse(options_.listen)) {
+      throw Error(ErrorCode::kIo, "cannot listen on " + options_.listen +
+                                      ": address in use (is another server running on it?)");
+    }
     throw Error(ErrorCode::kIo, "cannot listen on " + options_.listen +
                                     " (address in use, or not an address of this machine?)");
   }

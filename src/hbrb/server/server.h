@@ -25,7 +25,11 @@ struct ServerOptions {
   std::string listen = "127.0.0.1:50051";     // host:port; port 0 picks a free one.
   int threads = 0;                            // Cap on gRPC threads; 0 = gRPC's default.
   std::size_t max_message_bytes = 64u << 20;  // Largest message received or sent.
-  std::size_t max_upload_bytes = 1u << 30;    // Largest training upload (descriptor bytes).
+  std::size_t max_upload_bytes = 1u << 30;    // Largest training upload: descriptor bytes plus
+                                              // kUploadImageOverheadBytes per image.
+  // Largest TrainOptions.threads a client may ask for (larger: INVALID_ARGUMENT);
+  // 0 = the machine's hardware threads (at least 1).
+  int max_train_threads = 0;
   std::string data_dir;                       // Durable databases; empty = memory only.
   DurabilityOptions durability;               // Sync policy and compaction of the databases.
   std::string tls_cert;                       // PEM server certificate file; empty = no TLS.
@@ -51,7 +55,13 @@ struct ServiceContext {
   const Authorizer* authorizer = nullptr;   // Token checks.
   ServerStats* stats = nullptr;             // Counters.
   std::size_t max_upload_bytes = 1u << 30;  // Training upload limit.
+  int max_train_threads = 1;                // Cap on TrainOptions.threads.
 };
+
+// What one uploaded image costs beyond its descriptor bytes (its offset and
+// name in the training set, the parsed message's string), counted against
+// --max-upload-mb and --train-memory-mb: empty images are not free.
+inline constexpr std::size_t kUploadImageOverheadBytes = 64;
 
 class Server {
  public:
@@ -62,7 +72,9 @@ class Server {
   Server& operator=(const Server&) = delete;
 
   // Recovers the databases of data_dir, binds and starts serving. Throws
-  // Error (kIo when the address cannot be bound, kNotFound/kIo for TLS files).
+  // Error (kIo when the address cannot be bound, "address in use" when
+  // another process listens on it: SO_REUSEPORT is off; kNotFound/kIo/
+  // kInvalidArgument naming the TLS file that is missing, empty or not PEM).
   void Start();
   // The bound port (after Start).
   int port() const { return port_; }

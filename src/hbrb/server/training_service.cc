@@ -3,6 +3,9 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <iterator>
+#include <map>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -79,20 +82,31 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadTrainingRequest> 
                             "the first upload message must carry options");
       }
       options_ = proto::FromProto(request_.options());  // Validates.
+      if (options_.threads > env_.max_train_threads) {
+        return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                            "options.threads: " + std::to_string(options_.threads) +
+                                " is above the server's cap of " +
+                                std::to_string(env_.max_train_threads) +
+                                " training threads (0 = the server's default)");
+      }
     } else if (request_.has_options()) {
       return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
                           "options are allowed in the first upload message only");
     }
+    // Every image costs its descriptor bytes plus its bookkeeping
+    // (kUploadImageOverheadBytes): many empty images are not free.
     std::size_t bytes = 0;
     for (int i = 0; i < request_.images_size(); ++i) {
       proto::DescriptorCount(request_.images(i),
                              "images[" + std::to_string(data_.num_images() + i) + "]");
-      bytes += request_.images(i).size();
+      bytes += request_.images(i).size() + kUploadImageOverheadBytes;
     }
-    if (data_.descriptors.size() + bytes > env_.max_upload_bytes) {
+    if (reserved_ + bytes > env_.max_upload_bytes) {
       return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
                           "upload exceeds the server's limit of " +
-                              std::to_string(env_.max_upload_bytes >> 20) + " MiB");
+                              std::to_string(env_.max_upload_bytes >> 20) +
+                              " MiB (descriptor bytes plus " +
+                              std::to_string(kUploadImageOverheadBytes) + " bytes per image)");
     }
     env_.jobs->Reserve(bytes);
     reserved_ += bytes;
@@ -112,7 +126,7 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadTrainingRequest> 
     }
     const std::size_t images = data_.num_images();
     const std::size_t descriptors = data_.descriptors.size() / kDescriptorBytes;
-    job_id_ = env_.jobs->Submit(std::move(data_), options_);
+    job_id_ = env_.jobs->Submit(std::move(data_), options_, reserved_);
     reserved_ = 0;  // Now owned by the job.
     response_->set_job_id(job_id_);
     response_->set_images(images);
@@ -219,14 +233,66 @@ class WatchReactor : public grpc::ServerWriteReactor<v1::JobStatus> {
   bool finished_ = false;
 };
 
+// Bounds of DownloadRequest.chunk_bytes (0 = kDefaultChunkBytes).
+constexpr std::size_t kMinChunkBytes = 4u << 10;
+constexpr std::size_t kMaxChunkBytes = 4u << 20;
+constexpr std::size_t kDefaultChunkBytes = 1u << 20;
+
+using SharedFile = std::shared_ptr<const std::vector<std::uint8_t>>;
+
+// The serialised files of vocabularies being downloaded: concurrent downloads
+// of one vocabulary in one format share one immutable buffer, freed when the
+// last of them ends.
+class SerializedFiles {
+ public:
+  SharedFile Get(const VocabularyPtr& vocabulary, VocabularyFormat format) {
+    const Key key{vocabulary.get(), static_cast<int>(format)};
+    {
+      std::lock_guard lock(mutex_);
+      auto it = files_.find(key);
+      if (it != files_.end()) {
+        if (SharedFile file = it->second.file.lock();
+            file != nullptr && it->second.vocabulary.lock() == vocabulary) {
+          return file;
+        }
+      }
+    }
+    auto file =
+        std::make_shared<const std::vector<std::uint8_t>>(SerializeVocabulary(*vocabulary, format));
+    std::lock_guard lock(mutex_);
+    for (auto it = files_.begin(); it != files_.end();) {  // Drop expired entries.
+      it = it->second.file.expired() ? files_.erase(it) : std::next(it);
+    }
+    files_[key] = Entry{vocabulary, file};
+    return file;
+  }
+
+ private:
+  using Key = std::pair<const Vocabulary*, int>;
+  struct Entry {
+    std::weak_ptr<const Vocabulary> vocabulary;
+    std::weak_ptr<const std::vector<std::uint8_t>> file;
+  };
+  std::mutex mutex_;
+  std::map<Key, Entry> files_;
+};
+
 class DownloadReactor : public grpc::ServerWriteReactor<v1::VocabularyChunk> {
  public:
   DownloadReactor(const ServiceContext& env, grpc::CallbackServerContext* context,
-                  const v1::DownloadRequest& request)
+                  const v1::DownloadRequest& request, SerializedFiles* files)
       : record_(env.stats, "DownloadVocabulary", context) {
     grpc::Status status = env.authorizer->Check(*context, Role::kTrain);
     if (status.ok()) {
       status = Guarded([&] {
+        if (request.chunk_bytes() != 0 &&
+            (request.chunk_bytes() < kMinChunkBytes || request.chunk_bytes() > kMaxChunkBytes)) {
+          return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                              "chunk_bytes: " + std::to_string(request.chunk_bytes()) +
+                                  " (must be 0 for the default or " +
+                                  std::to_string(kMinChunkBytes) + " to " +
+                                  std::to_string(kMaxChunkBytes) + ")");
+        }
         VocabularyPtr vocabulary = request.job_id().empty() ? env.vocabulary->Get()->vocabulary
                                                             : env.jobs->Result(request.job_id());
         const VocabularyFormat format =
@@ -236,10 +302,9 @@ class DownloadReactor : public grpc::ServerWriteReactor<v1::VocabularyChunk> {
           return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
                               "format: downloads are native, orbslam-txt or orbslam-bin");
         }
-        file_ = SerializeVocabulary(*vocabulary, format);
+        file_ = files->Get(vocabulary, format);
         checksum_ = vocabulary->checksum();
-        chunk_bytes_ = request.chunk_bytes() == 0 ? (1u << 20) : request.chunk_bytes();
-        chunk_bytes_ = std::min<std::size_t>(chunk_bytes_, 4u << 20);
+        chunk_bytes_ = request.chunk_bytes() == 0 ? kDefaultChunkBytes : request.chunk_bytes();
         return grpc::Status::OK;
       });
     }
@@ -255,7 +320,7 @@ class DownloadReactor : public grpc::ServerWriteReactor<v1::VocabularyChunk> {
       End(grpc::Status(grpc::StatusCode::CANCELLED, "download abandoned by the client"));
       return;
     }
-    if (offset_ >= file_.size()) {
+    if (offset_ >= file_->size()) {
       End(grpc::Status::OK);
       return;
     }
@@ -266,13 +331,13 @@ class DownloadReactor : public grpc::ServerWriteReactor<v1::VocabularyChunk> {
 
  private:
   void WriteNext() {
-    const std::size_t size = std::min(chunk_bytes_, file_.size() - offset_);
+    const std::size_t size = std::min(chunk_bytes_, file_->size() - offset_);
     chunk_.set_offset(offset_);
-    chunk_.set_data(file_.data() + offset_, size);
-    chunk_.set_total_bytes(file_.size());
+    chunk_.set_data(file_->data() + offset_, size);
+    chunk_.set_total_bytes(file_->size());
     chunk_.set_vocabulary_checksum(checksum_);
     offset_ += size;
-    if (offset_ >= file_.size() && size == 0) {
+    if (offset_ >= file_->size() && size == 0) {
       End(grpc::Status::OK);
       return;
     }
@@ -285,9 +350,9 @@ class DownloadReactor : public grpc::ServerWriteReactor<v1::VocabularyChunk> {
   }
 
   CallRecord record_;
-  std::vector<std::uint8_t> file_;
+  SharedFile file_;
   std::uint32_t checksum_ = 0;
-  std::size_t chunk_bytes_ = 1u << 20;
+  std::size_t chunk_bytes_ = kDefaultChunkBytes;
   std::size_t offset_ = 0;
   v1::VocabularyChunk chunk_;
 };
@@ -336,7 +401,7 @@ class TrainingServiceImpl final : public v1::TrainingService::CallbackService {
 
   grpc::ServerWriteReactor<v1::VocabularyChunk>* DownloadVocabulary(
       grpc::CallbackServerContext* context, const v1::DownloadRequest* request) override {
-    return new DownloadReactor(env_, context, *request);
+    return new DownloadReactor(env_, context, *request, &files_);
   }
 
   grpc::ServerUnaryReactor* ActivateVocabulary(grpc::CallbackServerContext* context,
@@ -357,6 +422,7 @@ class TrainingServiceImpl final : public v1::TrainingService::CallbackService {
 
  private:
   const ServiceContext& env_;
+  SerializedFiles files_;  // Shared by concurrent downloads.
 };
 
 }  // namespace

@@ -9,6 +9,7 @@
 #include "hbrb/server/call_helpers.h"
 #include "hbrb/server/services.h"
 #include "hbrb/util/error.h"
+#include "hbrb/util/limits.h"
 #include "hbrb/v1/hbrb.grpc.pb.h"
 
 namespace hbrb::server {
@@ -17,6 +18,11 @@ namespace {
 void TransformOne(const Vocabulary& vocabulary, const v1::TransformRequest& request,
                   const std::string& field, v1::TransformResponse* response) {
   const std::size_t n = proto::DescriptorCount(request.descriptors(), field);
+  if (request.levelsup() > static_cast<std::uint32_t>(kMaxDepth)) {
+    throw Error(ErrorCode::kInvalidArgument, "levelsup: " + std::to_string(request.levelsup()) +
+                                                 " (must be 0 to " + std::to_string(kMaxDepth) +
+                                                 "; >= L means the root)");
+  }
   BowVector bow;
   FeatureVector features;
   vocabulary.Transform(proto::DescriptorData(request.descriptors()), n, &bow,

@@ -1,7 +1,13 @@
 # Command-line tools over the libraries: hbrb_convert, hbrb_inspect,
-# hbrb_train, hbrb_eval (and hbrb_loop_eval, its "loops" command).
+# hbrb_train, hbrb_eval (and hbrb_loop_eval, its "loops" command). Their
+# command lines are parsed by CLI11 (header-only); hbrb_eval reads the
+# training statistics with nlohmann-json.
+find_package(CLI11 CONFIG REQUIRED)
+find_package(nlohmann_json CONFIG REQUIRED)
 foreach(_name hbrb_convert hbrb_inspect hbrb_train hbrb_eval hbrb_loop_eval)
   add_executable(${_name} ${_name}.cc)
-  target_link_libraries(${_name} PRIVATE hbrb_eval_lib hbrb_warnings spdlog::spdlog)
+  target_link_libraries(${_name} PRIVATE hbrb_eval_lib hbrb_warnings spdlog::spdlog CLI11::CLI11)
+  target_compile_definitions(${_name} PRIVATE HBRB_VERSION="${PROJECT_VERSION}")
   install(TARGETS ${_name} RUNTIME DESTINATION bin)
 endforeach()
+target_link_libraries(hbrb_eval PRIVATE nlohmann_json::nlohmann_json)

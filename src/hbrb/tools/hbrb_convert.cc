@@ -1,67 +1,47 @@
 // hbrb_convert: converts a vocabulary file of any readable format into one of
 // the writable formats.
+#include <CLI/CLI.hpp>
 #include <cstdio>
-#include <cstring>
 #include <exception>
+#include <iostream>
 #include <string>
-#include <vector>
 
+#include "hbrb/eval/loop_eval_command.h"
 #include "hbrb/io/io.h"
 #include "hbrb/util/error.h"
 
-namespace {
-
-constexpr char kUsage[] =
-    "usage: hbrb_convert IN OUT [--to FORMAT]\n"
-    "\n"
-    "Reads the vocabulary IN (native, ORB-SLAM text or binary, DBoW2/DBoW3 YAML\n"
-    "(.yml, .yml.gz), FBoW, DBoW3; recognised by content) and writes it to OUT.\n"
-    "\n"
-    "  --to FORMAT  native, orbslam-txt or orbslam-bin. Without it the format\n"
-    "               follows OUT's extension: .txt orbslam-txt, .bin orbslam-bin,\n"
-    "               anything else native.\n"
-    "  --help       this text.\n"
-    "\n"
-    "The ORB-SLAM formats number nodes by file position and words by leaf order;\n"
-    "a tree whose ids do not follow that order is renumbered into DBoW2's order\n"
-    "(reported on stdout). ORB-SLAM text keeps 6 significant digits of weights.\n"
-    "Exit status: 0 success, 1 unreadable or unwritable file, 2 bad usage.\n";
-
-}  // namespace
-
 int main(int argc, char** argv) {
-  std::vector<std::string> positional;
+  std::string in;
+  std::string out;
   std::string format_name;
-  for (int i = 1; i < argc; ++i) {
-    std::string arg = argv[i];
-    if (arg == "--help" || arg == "-h") {
-      std::fputs(kUsage, stdout);
-      return 0;
-    }
-    if (arg == "--to") {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "hbrb_convert: --to needs a format\n%s", kUsage);
-        return 2;
-      }
-      format_name = argv[++i];
-    } else if (arg.rfind("--to=", 0) == 0) {
-      format_name = arg.substr(5);
-    } else if (arg.size() > 1 && arg[0] == '-') {
-      std::fprintf(stderr, "hbrb_convert: unknown option %s\n%s", arg.c_str(), kUsage);
-      return 2;
-    } else {
-      positional.push_back(arg);
-    }
-  }
-  if (positional.size() != 2) {
-    std::fprintf(stderr, "hbrb_convert: expected IN and OUT\n%s", kUsage);
-    return 2;
-  }
-  const std::string& in = positional[0];
-  const std::string& out = positional[1];
+  CLI::App app(
+      "Reads the vocabulary IN (native, ORB-SLAM text or binary, DBoW2/DBoW3 YAML\n"
+      "(.yml, .yml.gz), FBoW, DBoW3; recognised by content) and writes it to OUT.",
+      "hbrb_convert");
+  app.formatter(
+      std::make_shared<hbrb::tools::UsageFormatter>("usage: hbrb_convert IN OUT [--to FORMAT]"));
+  app.set_version_flag("--version", std::string("hbrb_convert ") + HBRB_VERSION);
+  app.add_option("IN", in, "vocabulary to read")->required();
+  app.add_option("OUT", out, "file to write")->required()->check(hbrb::tools::WritableFile());
+  app.add_option("--to", format_name,
+                 "native, orbslam-txt or orbslam-bin. Without it the format follows OUT's\n"
+                 "extension: .hbrb native, .txt orbslam-txt, .bin orbslam-bin")
+      ->check(CLI::IsMember({"native", "orbslam-txt", "orbslam-bin"}));
+  app.footer(
+      "The ORB-SLAM formats number nodes by file position and words by leaf order;\n"
+      "a tree whose ids do not follow that order is renumbered into DBoW2's order\n"
+      "(reported on stdout). ORB-SLAM text keeps 6 significant digits of weights.\n"
+      "Exit status: 0 success, 1 unreadable or unwritable file, 2 bad usage.");
+  if (const int code = hbrb::tools::ParseCli(app, argc, argv); code >= 0) return code;
+
+  hbrb::VocabularyFormat format;
   try {
-    hbrb::VocabularyFormat format = format_name.empty() ? hbrb::FormatFromExtension(out)
-                                                        : hbrb::ParseWritableFormat(format_name);
+    format = format_name.empty() ? hbrb::FormatFromExtension(out)
+                                 : hbrb::ParseWritableFormat(format_name);
+  } catch (const hbrb::Error& e) {
+    return hbrb::tools::CliUsageError(app, std::string(e.what()) + " (or give --to)");
+  }
+  try {
     hbrb::LoadedVocabulary loaded = hbrb::LoadVocabulary(in);
     const hbrb::Vocabulary& vocabulary = *loaded.vocabulary;
     bool renumbered = false;

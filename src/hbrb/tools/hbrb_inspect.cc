@@ -1,42 +1,26 @@
 // hbrb_inspect: prints what a vocabulary file holds.
+#include <CLI/CLI.hpp>
 #include <cstdio>
 #include <exception>
 #include <string>
 
 #include "hbrb/core/types.h"
+#include "hbrb/eval/loop_eval_command.h"
 #include "hbrb/io/io.h"
 #include "hbrb/util/error.h"
 
-namespace {
-
-constexpr char kUsage[] =
-    "usage: hbrb_inspect FILE\n"
-    "\n"
-    "Reads the vocabulary FILE (any readable format, recognised by content) and\n"
-    "prints its format, k, L, scoring and weighting types, node and word counts,\n"
-    "dead words (weight 0), the nodes and words per depth and the checksum.\n"
-    "Exit status: 0 success, 1 unreadable or corrupt file, 2 bad usage.\n";
-
-}  // namespace
-
 int main(int argc, char** argv) {
   std::string path;
-  for (int i = 1; i < argc; ++i) {
-    std::string arg = argv[i];
-    if (arg == "--help" || arg == "-h") {
-      std::fputs(kUsage, stdout);
-      return 0;
-    }
-    if ((arg.size() > 1 && arg[0] == '-') || !path.empty()) {
-      std::fprintf(stderr, "hbrb_inspect: unexpected argument %s\n%s", arg.c_str(), kUsage);
-      return 2;
-    }
-    path = arg;
-  }
-  if (path.empty()) {
-    std::fprintf(stderr, "hbrb_inspect: expected FILE\n%s", kUsage);
-    return 2;
-  }
+  CLI::App app(
+      "Reads the vocabulary FILE (any readable format, recognised by content) and\n"
+      "prints its format, k, L, scoring and weighting types, node and word counts,\n"
+      "dead words (weight 0), the nodes and words per depth and the checksum.",
+      "hbrb_inspect");
+  app.formatter(std::make_shared<hbrb::tools::UsageFormatter>("usage: hbrb_inspect FILE"));
+  app.set_version_flag("--version", std::string("hbrb_inspect ") + HBRB_VERSION);
+  app.add_option("FILE", path, "vocabulary to read")->required();
+  app.footer("Exit status: 0 success, 1 unreadable or corrupt file, 2 bad usage.");
+  if (const int code = hbrb::tools::ParseCli(app, argc, argv); code >= 0) return code;
   try {
     hbrb::LoadedVocabulary loaded = hbrb::LoadVocabulary(path);
     const hbrb::Vocabulary& vocabulary = *loaded.vocabulary;

@@ -1,16 +1,18 @@
 // hbrb_train: trains a vocabulary from images and/or descriptor files.
 #include <unistd.h>
 
+#include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <iostream>
-#include <map>
+#include <limits>
 #include <string>
 #include <vector>
 
+#include "hbrb/eval/loop_eval_command.h"
 #include "hbrb/features/features.h"
 #include "hbrb/io/io.h"
 #include "hbrb/train/descriptor_file.h"
@@ -18,94 +20,6 @@
 #include "hbrb/util/error.h"
 
 namespace {
-
-constexpr const char* kUsage =
-    R"(usage: hbrb_train [--images DIR_OR_LIST...] [--descriptors FILE...] -o OUT [options]
-
-inputs (at least one):
-  --images DIR_OR_LIST...    image folders (searched recursively) or list files
-  --descriptors FILE...      descriptor files (see src/hbrb/train/descriptor_file.h)
-  --save-descriptors FILE    also write every training descriptor to FILE
-
-tree:
-  --k N                      branching factor (10)
-  --L N                      depth (6)
-  --clusterer NAME           hbrb | kmajority | local-brb | consistent (hbrb)
-  --max-iterations N         iteration cap per node (100)
-  --tolerance X              real k-means stop: largest squared centre shift (1e-8)
-  --seed N                   random seed (0)
-  --threads N                worker threads, 0 = all (0)
-  --weighting NAME           tf-idf | tf | idf | binary (tf-idf)
-  --scoring NAME             l1 | l2 | chi-square | kl | bhattacharyya | dot-product (l1)
-
-output:
-  -o, --output FILE          vocabulary file
-  --format NAME              native | orbslam-txt | orbslam-bin (from the extension)
-  --stats FILE               training statistics as JSON (OUT.stats.json)
-  --quiet                    no progress output
-
-ORB (defaults: cv::ORB::create(1000, 1.2, 8, 31, 0, 2, HARRIS_SCORE, 31, 20)):
-  --features N  --scale-factor X  --levels N  --edge-threshold N  --first-level N
-  --wta-k N  --score harris|fast  --patch-size N  --fast-threshold N
-  --distribute               ORB-SLAM-style keypoint distribution over the image and levels
-  --min-fast-threshold N     FAST threshold for empty cells when distributing (7)
-)";
-
-[[noreturn]] void Usage(const std::string& message) {
-  std::cerr << "hbrb_train: " << message << "\n\n" << kUsage;
-  std::exit(2);
-}
-
-struct Args {
-  std::map<std::string, std::vector<std::string>> values;
-  bool Has(const std::string& key) const { return values.count(key) != 0; }
-  std::string Get(const std::string& key, const std::string& fallback) const {
-    auto it = values.find(key);
-    return it == values.end() || it->second.empty() ? fallback : it->second.back();
-  }
-};
-
-Args Parse(int argc, char** argv) {
-  static const std::vector<std::string> kFlags = {"--distribute", "--quiet", "--help"};
-  static const std::vector<std::string> kMulti = {"--images", "--descriptors"};
-  Args args;
-  for (int i = 1; i < argc; ++i) {
-    std::string key = argv[i];
-    if (key == "-o") key = "--output";
-    if (key.rfind("--", 0) != 0) Usage("unexpected argument '" + key + "'");
-    if (std::find(kFlags.begin(), kFlags.end(), key) != kFlags.end()) {
-      args.values[key];
-      continue;
-    }
-    const bool multi = std::find(kMulti.begin(), kMulti.end(), key) != kMulti.end();
-    std::vector<std::string>& list = args.values[key];
-    if (i + 1 >= argc) Usage(key + " needs a value");
-    list.push_back(argv[++i]);
-    while (multi && i + 1 < argc && std::string(argv[i + 1]).rfind("--", 0) != 0 &&
-           std::string(argv[i + 1]) != "-o") {
-      list.push_back(argv[++i]);
-    }
-  }
-  return args;
-}
-
-int ToInt(const Args& args, const std::string& key, int fallback) {
-  const std::string v = args.Get(key, "");
-  if (v.empty()) return fallback;
-  char* end = nullptr;
-  const long value = std::strtol(v.c_str(), &end, 10);
-  if (*end != '\0') Usage(key + ": '" + v + "' is not an integer");
-  return static_cast<int>(value);
-}
-
-double ToDouble(const Args& args, const std::string& key, double fallback) {
-  const std::string v = args.Get(key, "");
-  if (v.empty()) return fallback;
-  char* end = nullptr;
-  const double value = std::strtod(v.c_str(), &end);
-  if (*end != '\0') Usage(key + ": '" + v + "' is not a number");
-  return value;
-}
 
 std::string Megabytes(std::size_t bytes) {
   char buffer[32];
@@ -147,57 +61,152 @@ std::string Bar(double fraction) {
   return bar + "]";
 }
 
+// The command line.
+struct Args {
+  std::vector<std::string> images;
+  std::vector<std::string> descriptors;
+  std::string save_descriptors;
+  std::string output;
+  std::string format;
+  std::string stats;
+  std::string clusterer = "hbrb";
+  std::string weighting = "tf-idf";
+  std::string scoring = "l1";
+  std::string score = "harris";
+  bool quiet = false;
+};
+
+void AddOptions(CLI::App& app, Args& args, hbrb::TrainOptions& options, hbrb::OrbOptions& orb) {
+  using hbrb::tools::AddNumber;
+  app.formatter(std::make_shared<hbrb::tools::UsageFormatter>(
+      "usage: hbrb_train [--images DIR_OR_LIST...] [--descriptors FILE...] -o OUT [options]"));
+  app.set_version_flag("--version", std::string("hbrb_train ") + HBRB_VERSION);
+  app.description("Trains a vocabulary from images and/or descriptor files (at least one).");
+
+  const std::string inputs = "inputs (at least one)";
+  app.add_option("--images", args.images, "image folders (searched recursively) or list files")
+      ->group(inputs);
+  app.add_option("--descriptors", args.descriptors,
+                 "descriptor files (see src/hbrb/train/descriptor_file.h)")
+      ->group(inputs);
+  app.add_option("--save-descriptors", args.save_descriptors,
+                 "also write every training descriptor to FILE")
+      ->check(hbrb::tools::WritableFile())
+      ->group(inputs);
+
+  const std::string tree = "tree";
+  AddNumber(app, "--k", options.k, "branching factor", hbrb::kTrainMinK, hbrb::kTrainMaxK)
+      ->group(tree);
+  AddNumber(app, "--L", options.L, "depth", hbrb::kTrainMinL, hbrb::kTrainMaxL)->group(tree);
+  app.add_option("--clusterer", args.clusterer, "clustering algorithm")
+      ->check(CLI::IsMember({"hbrb", "kmajority", "local-brb", "consistent"}))
+      ->capture_default_str()
+      ->group(tree);
+  AddNumber(app, "--max-iterations", options.max_iterations, "iteration cap per node", 1, 1 << 30)
+      ->group(tree);
+  hbrb::tools::AddReal(app, "--tolerance", options.tolerance,
+                       "real k-means stop: largest squared centre shift", CLI::NonNegativeNumber)
+      ->group(tree);
+  AddNumber(app, "--seed", options.seed, "random seed", std::uint64_t{0},
+            std::numeric_limits<std::uint64_t>::max())
+      ->group(tree);
+  AddNumber(app, "--threads", options.threads, "worker threads, 0 = all", 0, 4096)->group(tree);
+  app.add_option("--weighting", args.weighting, "weighting of the vocabulary")
+      ->check(CLI::IsMember({"tf-idf", "tf", "idf", "binary"}))
+      ->capture_default_str()
+      ->group(tree);
+  app.add_option("--scoring", args.scoring, "scoring of the vocabulary")
+      ->check(CLI::IsMember({"l1", "l2", "chi-square", "kl", "bhattacharyya", "dot-product"}))
+      ->capture_default_str()
+      ->group(tree);
+
+  const std::string output = "output";
+  app.add_option("-o,--output", args.output, "vocabulary file (.hbrb, .txt or .bin)")
+      ->required()
+      ->check(hbrb::tools::WritableFile())
+      ->group(output);
+  app.add_option("--format", args.format, "output format (default: from the extension)")
+      ->check(CLI::IsMember({"native", "orbslam-txt", "orbslam-bin"}))
+      ->group(output);
+  app.add_option("--stats", args.stats, "training statistics as JSON (default OUT.stats.json)")
+      ->check(hbrb::tools::WritableFile())
+      ->group(output);
+  app.add_flag("--quiet", args.quiet, "no progress output")->group(output);
+
+  const std::string features =
+      "ORB (defaults: cv::ORB::create(1000, 1.2, 8, 31, 0, 2, HARRIS_SCORE, 31, 20))";
+  AddNumber(app, "--features", orb.max_features, "keypoints kept per image", 1, 1 << 20)
+      ->group(features);
+  AddNumber(app, "--scale-factor", orb.scale_factor, "pyramid decimation ratio", 1.0001f, 16.0f)
+      ->group(features);
+  AddNumber(app, "--levels", orb.levels, "pyramid levels", 1, 32)->group(features);
+  AddNumber(app, "--edge-threshold", orb.edge_threshold, "border without keypoints, pixels", 0,
+            1 << 16)
+      ->group(features);
+  AddNumber(app, "--first-level", orb.first_level, "pyramid level of the source image", 0, 32)
+      ->group(features);
+  AddNumber(app, "--wta-k", orb.wta_k, "points compared per descriptor element", 2, 4)
+      ->group(features);
+  app.add_option("--score", args.score, "keypoint ranking")
+      ->check(CLI::IsMember({"harris", "fast"}))
+      ->capture_default_str()
+      ->group(features);
+  AddNumber(app, "--patch-size", orb.patch_size, "oriented BRIEF patch size", 2, 1 << 16)
+      ->group(features);
+  AddNumber(app, "--fast-threshold", orb.fast_threshold, "FAST threshold", 0, 255)->group(features);
+  app.add_flag("--distribute", orb.distribute,
+               "ORB-SLAM-style keypoint distribution over the image and levels")
+      ->group(features);
+  AddNumber(app, "--min-fast-threshold", orb.min_fast_threshold,
+            "FAST threshold for empty cells when distributing", 0, 255)
+      ->group(features);
+  app.footer(
+      "Exit status: 0 success, 1 an error (unreadable input, failed training), 2 bad usage.");
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  const Args args = Parse(argc, argv);
-  if (args.Has("--help")) {
-    std::cout << kUsage;
-    return 0;
+  Args args;
+  hbrb::TrainOptions options;
+  hbrb::OrbOptions orb;
+  CLI::App app(std::string(), "hbrb_train");
+  AddOptions(app, args, options, orb);
+  if (const int code = hbrb::tools::ParseCli(app, argc, argv); code >= 0) return code;
+  if (args.images.empty() && args.descriptors.empty()) {
+    return hbrb::tools::CliUsageError(app, "give --images and/or --descriptors");
   }
-  const std::string output = args.Get("--output", "");
-  if (output.empty()) Usage("-o OUT is required");
-  if (!args.Has("--images") && !args.Has("--descriptors")) {
-    Usage("give --images and/or --descriptors");
+  const std::string& output = args.output;
+  const bool quiet = args.quiet;
+  const std::string stats_path = args.stats.empty() ? output + ".stats.json" : args.stats;
+  // Everything about the command line is checked before the extraction and
+  // the training, which can take long.
+  hbrb::VocabularyFormat format;
+  try {
+    options.polish_iterations = options.max_iterations;
+    options.clusterer = hbrb::ParseClusterer(args.clusterer);
+    options.weighting = hbrb::ParseWeighting(args.weighting);
+    options.scoring = hbrb::ParseScoring(args.scoring);
+    options.Check();
+    format = args.format.empty() ? hbrb::FormatFromExtension(output)
+                                 : hbrb::ParseWritableFormat(args.format);
+    orb.harris_score = args.score == "harris";
+  } catch (const hbrb::Error& e) {
+    return hbrb::tools::CliUsageError(app, e.what());
   }
-  const bool quiet = args.Has("--quiet");
+  if (const std::string problem = hbrb::tools::OutputPathProblem(stats_path); !problem.empty()) {
+    return hbrb::tools::CliUsageError(app, problem);
+  }
   try {
     const auto start = std::chrono::steady_clock::now();
-    hbrb::TrainOptions options;
-    options.k = ToInt(args, "--k", options.k);
-    options.L = ToInt(args, "--L", options.L);
-    options.clusterer = hbrb::ParseClusterer(args.Get("--clusterer", "hbrb"));
-    options.max_iterations = ToInt(args, "--max-iterations", options.max_iterations);
-    options.polish_iterations = options.max_iterations;
-    options.tolerance = ToDouble(args, "--tolerance", options.tolerance);
-    options.seed = static_cast<std::uint64_t>(ToInt(args, "--seed", 0));
-    options.threads = ToInt(args, "--threads", 0);
-    options.weighting = hbrb::ParseWeighting(args.Get("--weighting", "tf-idf"));
-    options.scoring = hbrb::ParseScoring(args.Get("--scoring", "l1"));
-    options.Check();  // Before the extraction, which can take long.
-    const hbrb::VocabularyFormat format = args.Has("--format")
-                                              ? hbrb::ParseWritableFormat(args.Get("--format", ""))
-                                              : hbrb::FormatFromExtension(output);
-    hbrb::OrbOptions orb;
-    orb.max_features = ToInt(args, "--features", orb.max_features);
-    orb.scale_factor = static_cast<float>(ToDouble(args, "--scale-factor", orb.scale_factor));
-    orb.levels = ToInt(args, "--levels", orb.levels);
-    orb.edge_threshold = ToInt(args, "--edge-threshold", orb.edge_threshold);
-    orb.first_level = ToInt(args, "--first-level", orb.first_level);
-    orb.wta_k = ToInt(args, "--wta-k", orb.wta_k);
-    const std::string score = args.Get("--score", "harris");
-    if (score != "harris" && score != "fast") Usage("--score: expected harris or fast");
-    orb.harris_score = score == "harris";
-    orb.patch_size = ToInt(args, "--patch-size", orb.patch_size);
-    orb.fast_threshold = ToInt(args, "--fast-threshold", orb.fast_threshold);
-    orb.distribute = args.Has("--distribute");
-    orb.min_fast_threshold = ToInt(args, "--min-fast-threshold", orb.min_fast_threshold);
+    for (const std::string& file : args.descriptors) hbrb::tools::CheckInputFile(file);
+    const std::vector<std::string> paths =
+        args.images.empty() ? std::vector<std::string>{} : hbrb::ListImages(args.images);
 
     ProgressLine line(quiet);
     hbrb::TrainingSet data;
     double extraction_seconds = 0;
-    if (args.Has("--images")) {
-      const std::vector<std::string> paths = hbrb::ListImages(args.values.at("--images"));
+    if (!args.images.empty()) {
       hbrb::ExtractionReport report;
       data = hbrb::ExtractTrainingSet(
           paths, orb, options.threads, &report, [&](std::size_t done, std::size_t total) {
@@ -216,8 +225,7 @@ int main(int argc, char** argv) {
                   << " descriptors in " << report.seconds << " s\n";
       }
     }
-    for (const std::string& file :
-         args.Has("--descriptors") ? args.values.at("--descriptors") : std::vector<std::string>{}) {
+    for (const std::string& file : args.descriptors) {
       hbrb::TrainingSet more = hbrb::ReadDescriptorFile(file);
       if (!quiet)
         std::cerr << file << ": " << more.num_images() << " images, " << more.size()
@@ -230,9 +238,7 @@ int main(int argc, char** argv) {
     }
     if (data.size() == 0)
       throw hbrb::Error(hbrb::ErrorCode::kInvalidArgument, "no descriptors to train on");
-    if (args.Has("--save-descriptors")) {
-      hbrb::WriteDescriptorFile(args.Get("--save-descriptors", ""), data);
-    }
+    if (!args.save_descriptors.empty()) hbrb::WriteDescriptorFile(args.save_descriptors, data);
 
     hbrb::TrainCallbacks callbacks;
     callbacks.on_progress = [&](const hbrb::TrainProgress& p) {
@@ -256,7 +262,6 @@ int main(int argc, char** argv) {
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     const hbrb::TrainStats& s = result.stats;
     const std::size_t peak = hbrb::PeakResidentBytes();
-    const std::string stats_path = args.Get("--stats", output + ".stats.json");
     {
       std::ofstream json(stats_path);
       json << "{\n"

@@ -53,7 +53,7 @@ void WriteFileAtomically(const std::string& path, const void* data, std::size_t 
   static std::atomic<unsigned> counter{0};
   std::string temporary =
       path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter.fetch_add(1));
-  int fd = ::open(temporary.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+  int fd = ::open(temporary.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
   if (fd < 0) ThrowSystemError("cannot create", temporary, errno);
   auto fail = [&](const char* what) {
     int error_number = errno;

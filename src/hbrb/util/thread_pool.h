@@ -16,6 +16,8 @@ namespace hbrb {
 class ThreadPool {
  public:
   // threads <= 0: one per hardware thread. The calling thread counts as one.
+  // Throws std::system_error when a thread cannot be made (those already
+  // started are joined first).
   explicit ThreadPool(int threads);
   ~ThreadPool();
   ThreadPool(const ThreadPool&) = delete;
