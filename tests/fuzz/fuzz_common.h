@@ -2,9 +2,14 @@
 // hbrb::Error or yields a tree that works and survives the writers.
 #pragma once
 
+#include <unistd.h>
+
 #include <cstdint>
+#include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <string>
+#include <system_error>
 #include <vector>
 
 #include "hbrb/core/vocabulary.h"
@@ -15,6 +20,28 @@ namespace hbrb::fuzzing {
 
 inline void Check(bool condition) {
   if (!condition) std::abort();
+}
+
+// A scratch directory made once per process (`tag` names it), on tmpfs where
+// there is one: the durable targets fsync, which costs nothing there (on a
+// disk it held them to a few runs a second). Removed at exit; left behind
+// only by a crash.
+inline const std::string& ScratchDirectory(const char* tag) {
+  static const std::string dir = [tag] {
+    std::string pattern = ::access("/dev/shm", W_OK) == 0 ? "/dev/shm" : "/tmp";
+    pattern += std::string("/hbrb-fuzz-") + tag + "-XXXXXX";
+    const char* made = ::mkdtemp(pattern.data());
+    if (made == nullptr) std::abort();
+    // A plain array: `dir` itself is destroyed before the handler runs.
+    static char removed_at_exit[256];
+    std::snprintf(removed_at_exit, sizeof(removed_at_exit), "%s", made);
+    std::atexit([] {
+      std::error_code ignored;
+      std::filesystem::remove_all(removed_at_exit, ignored);
+    });
+    return std::string(made);
+  }();
+  return dir;
 }
 
 // Quantises a few descriptors and checks that writing the tree in every

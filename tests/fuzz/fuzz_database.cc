@@ -72,23 +72,7 @@ void FuzzGeometry(const std::uint8_t* data, std::size_t size) {
 // The input as the log of an empty database: recovery keeps a prefix of
 // valid records or fails with hbrb::Error, and what it kept reopens the same.
 void FuzzLogRecovery(const std::uint8_t* data, std::size_t size) {
-  // On tmpfs where there is one: Create and recovery fsync, which costs
-  // nothing there (on a disk it held the target to a few runs a second).
-  static const std::string dir = [] {
-    std::string pattern = ::access("/dev/shm", W_OK) == 0 ? "/dev/shm" : "/tmp";
-    pattern += "/hbrb-fuzz-XXXXXX";
-    const char* made = ::mkdtemp(pattern.data());
-    if (made == nullptr) std::abort();
-    // Removed at exit (left behind only by a crash); a plain array, as `dir`
-    // itself is destroyed before the handler runs.
-    static char removed_at_exit[256];
-    std::snprintf(removed_at_exit, sizeof(removed_at_exit), "%s", made);
-    std::atexit([] {
-      std::error_code ignored;
-      std::filesystem::remove_all(removed_at_exit, ignored);
-    });
-    return std::string(made);
-  }();
+  const std::string& dir = hbrb::fuzzing::ScratchDirectory("database");
   hbrb::DurableDatabase::Remove(dir, "db");
   { hbrb::DurableDatabase::Create(dir, "db", 1, hbrb::ScoringType::kL1); }
   {

@@ -70,27 +70,6 @@ class Input {
   std::size_t offset_ = 0;
 };
 
-// A fresh directory, on tmpfs where there is one: recovery and compaction
-// fsync, which costs nothing there.
-const std::string& Directory() {
-  static const std::string dir = [] {
-    std::string pattern = ::access("/dev/shm", W_OK) == 0 ? "/dev/shm" : "/tmp";
-    pattern += "/hbrb-fuzz-recovery-XXXXXX";
-    const char* made = ::mkdtemp(pattern.data());
-    if (made == nullptr) std::abort();
-    // Removed at exit (left behind only by a crash); a plain array, as `dir`
-    // itself is destroyed before the handler runs.
-    static char removed_at_exit[256];
-    std::snprintf(removed_at_exit, sizeof(removed_at_exit), "%s", made);
-    std::atexit([] {
-      std::error_code ignored;
-      std::filesystem::remove_all(removed_at_exit, ignored);
-    });
-    return std::string(made);
-  }();
-  return dir;
-}
-
 void WriteFile(const std::string& path, const std::vector<std::uint8_t>& bytes) {
   std::FILE* file = std::fopen(path.c_str(), "wb");
   if (file == nullptr) std::abort();
@@ -146,7 +125,7 @@ std::vector<std::uint8_t> Serialized(const std::shared_ptr<hbrb::DurableDatabase
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-  const std::string& dir = Directory();
+  const std::string& dir = hbrb::fuzzing::ScratchDirectory("recovery");
   Clear(dir);
   Input input(data, size);
   const std::uint8_t flags = input.U8();
@@ -210,8 +189,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   Check(!(torn || bad_crc) || payloads.empty() || recovery.log.dropped_bytes > 0);
   std::vector<std::uint8_t> recovered = Serialized(durable);
   // The recovered state is itself a snapshot that reads back the same.
-  Check(hbrb::Database::Deserialize(recovered.data(), recovered.size(), "recovered")
-            ->Serialize() == recovered);
+  Check(hbrb::Database::Deserialize(recovered.data(), recovered.size(), "recovered")->Serialize() ==
+        recovered);
 
   if (mutate) {
     const auto database = durable->database();
