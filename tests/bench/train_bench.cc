@@ -2,7 +2,11 @@
 //  - k=10, L=4 on ~270k descriptors (the first 300 images of imagenet-sample);
 //  - k=10, L=6 on all of train/ (~1.4M descriptors);
 //  - the whole hbrb_train pipeline on train/ (listing, ORB extraction, training,
-//    writing the vocabulary).
+//    writing the vocabulary);
+//  - BM_TrainK10L6_StopRule: the real k-means stopping rule
+//    (TrainOptions::relative_tolerance) against relative_tolerance 0 in one run.
+// heldout_distortion is the mean Hamming distance of the eval/ images'
+// descriptors (never trained on) to their query-time word.
 // Descriptors are extracted once and cached in descriptor files under the temp
 // folder. Time is the clustering time the trainer reports (manual time);
 // peak_rss is the process peak during the run (the peak is reset before it),
@@ -68,7 +72,35 @@ const TrainingSet* CachedSet(const std::string& relative, std::size_t limit) {
   return &cache.emplace(key, std::move(set)).first->second;
 }
 
-void Train(benchmark::State& state, const TrainingSet* set, int L) {
+// ORB descriptors of every eval/ image, never used for training.
+const TrainingSet* HeldOutSet() {
+  static const TrainingSet* set = []() -> const TrainingSet* {
+    const fs::path folder = testing::DataPath("eval");
+    if (folder.empty()) return nullptr;
+    return new TrainingSet(
+        ExtractTrainingSet(ListImages({folder.string()}), OrbOptions(), 2, nullptr));
+  }();
+  return set;
+}
+
+// Mean Hamming distance of the held-out descriptors to their query-time word.
+double HeldOutDistortion(const Vocabulary& vocabulary, const TrainingSet& held_out) {
+  const TreeSpec spec = vocabulary.ToSpec();
+  std::vector<const std::uint8_t*> word_descriptor(vocabulary.num_words());
+  for (const NodeRecord& node : spec.nodes) {
+    if (node.is_leaf) word_descriptor[node.word] = node.descriptor.data();
+  }
+  std::vector<WordId> words(held_out.size());
+  vocabulary.Quantize(held_out.descriptors.data(), held_out.size(), words.data());
+  std::uint64_t sum = 0;
+  for (std::size_t i = 0; i < words.size(); ++i) {
+    sum += HammingDistance(held_out.descriptors.data() + i * 32, word_descriptor[words[i]]);
+  }
+  return static_cast<double>(sum) / static_cast<double>(words.size());
+}
+
+// relative_tolerance < 0 keeps the TrainOptions default.
+void Train(benchmark::State& state, const TrainingSet* set, int L, double relative_tolerance = -1) {
   if (set == nullptr) {
     state.SkipWithError("shared data missing: train/ (set HBRB_DATA_DIR)");
     return;
@@ -78,6 +110,8 @@ void Train(benchmark::State& state, const TrainingSet* set, int L) {
   options.L = L;
   options.clusterer = static_cast<Clusterer>(state.range(0));
   options.threads = 2;
+  if (relative_tolerance >= 0) options.relative_tolerance = relative_tolerance;
+  const TrainingSet* held_out = HeldOutSet();
   TrainStats stats;
   std::size_t peak = 0;
   for (auto _ : state) {
@@ -95,8 +129,13 @@ void Train(benchmark::State& state, const TrainingSet* set, int L) {
         static_cast<double>(peak - std::min(peak, base)) / 1048576.0;
     state.counters["rss_budget_MB"] =
         (64.0 * set->size() + result.vocabulary->memory_bytes() + 200.0 * 1048576.0) / 1048576.0;
+    if (held_out != nullptr) {
+      state.counters["heldout_distortion"] = HeldOutDistortion(*result.vocabulary, *held_out);
+    }
   }
-  state.SetLabel(ClustererName(options.clusterer));
+  state.SetLabel(std::string(ClustererName(options.clusterer)) +
+                 " relative_tolerance=" + std::to_string(options.relative_tolerance));
+  state.counters["train_distortion"] = stats.mean_distortion;
   state.counters["descriptors"] = static_cast<double>(set->size());
   state.counters["words"] = static_cast<double>(stats.words);
   state.counters["dead_words"] = static_cast<double>(stats.dead_words);
@@ -118,6 +157,25 @@ void BM_TrainK10L6_All(benchmark::State& state) { Train(state, CachedSet("train"
 BENCHMARK(BM_TrainK10L6_All)
     ->ArgName("clusterer")
     ->DenseRange(0, 3)
+    ->UseManualTime()
+    ->Iterations(1)
+    ->Unit(benchmark::kMillisecond);
+
+// The real k-means stopping rule at k=10, L=6 on all of train/, in one run:
+// k-majority (clusterer 1, which the rule does not affect) beside hbrb (0) and
+// consistent (3), each with relative_tolerance 0 (stopping only on the centre
+// shift or the iteration cap, the behaviour before the rule existed; rule 0)
+// and with the default (rule 1).
+void BM_TrainK10L6_StopRule(benchmark::State& state) {
+  Train(state, CachedSet("train", 0), 6, state.range(1) == 0 ? 0.0 : -1.0);
+}
+BENCHMARK(BM_TrainK10L6_StopRule)
+    ->ArgNames({"clusterer", "rule"})
+    ->Args({1, 1})
+    ->Args({0, 0})
+    ->Args({0, 1})
+    ->Args({3, 0})
+    ->Args({3, 1})
     ->UseManualTime()
     ->Iterations(1)
     ->Unit(benchmark::kMillisecond);

@@ -173,6 +173,60 @@ TEST(Train, ByteIdenticalForOneAndTwoThreads) {
   }
 }
 
+// Real k-means iterations of every node: the stopping rule on the objective
+// against the iteration cap, on real descriptors.
+TEST(TrainStopping, RelativeToleranceOneStopsAfterTheFirstDecrease) {
+  HBRB_REQUIRE_DATA(folder, "train/bsds500");
+  const TrainingSet set = RealDescriptors(folder, 12);
+  TrainOptions options;
+  options.k = 8;
+  options.L = 3;
+  options.clusterer = Clusterer::kHbrb;
+  options.tolerance = 0;
+  // Seeds, assignment, update (iteration 2), assignment, update (3): the
+  // second update always lowers the objective by at most all of it.
+  options.relative_tolerance = 1;
+  const std::vector<std::uint8_t> by_rule = TrainVocabulary(set, options).vocabulary->NativeImage();
+  options.relative_tolerance = 0;
+  options.max_iterations = 3;
+  const std::vector<std::uint8_t> by_cap = TrainVocabulary(set, options).vocabulary->NativeImage();
+  EXPECT_TRUE(by_rule == by_cap);
+  options.max_iterations = 4;
+  const std::vector<std::uint8_t> one_more =
+      TrainVocabulary(set, options).vocabulary->NativeImage();
+  EXPECT_FALSE(by_rule == one_more) << "a fourth iteration changes nothing on this data";
+}
+
+TEST(TrainStopping, EarlierStopKeepsConsistencyAndThreadIndependence) {
+  HBRB_REQUIRE_DATA(folder, "train/bsds500");
+  // Large enough for the root to be clustered by both threads together.
+  const TrainingSet set = RealDescriptors(folder, 60);
+  ASSERT_GT(set.size(), 40000u);
+  for (Clusterer clusterer : {Clusterer::kConsistent, Clusterer::kHbrb}) {
+    TrainOptions options;
+    options.k = 10;
+    options.L = 3;
+    options.clusterer = clusterer;
+    options.relative_tolerance = 0;
+    options.threads = 2;
+    const TrainResult converged = TrainVocabulary(set, options);
+    options.relative_tolerance = 1e-2;
+    options.threads = 1;
+    const TrainResult one = TrainVocabulary(set, options);
+    options.threads = 2;
+    const TrainResult two = TrainVocabulary(set, options);
+    const char* name = ClustererName(clusterer);
+    EXPECT_TRUE(one.vocabulary->NativeImage() == two.vocabulary->NativeImage()) << name;
+    EXPECT_EQ(one.training_words, two.training_words) << name;
+    // The rule stops the iterations early on this data, so the trees differ.
+    EXPECT_FALSE(one.vocabulary->NativeImage() == converged.vocabulary->NativeImage()) << name;
+    if (clusterer == Clusterer::kConsistent) {
+      EXPECT_EQ(two.stats.mismatched, 0u);
+      EXPECT_EQ(two.stats.dead_words, 0u);
+    }
+  }
+}
+
 TEST(Train, IdfIsLogOfImagesOverImagesWithTheWord) {
   HBRB_REQUIRE_DATA(folder, "train/bsds500");
   const TrainingSet set = RealDescriptors(folder, 8);
@@ -306,6 +360,12 @@ TEST(TrainOptions, CheckNamesTheFieldAndTheRange) {
       {[](TrainOptions* o) { o->max_iterations = 0; }, "TrainOptions.max_iterations must be >= 1"},
       {[](TrainOptions* o) { o->tolerance = -1; }, "TrainOptions.tolerance must be >= 0"},
       {[](TrainOptions* o) { o->tolerance = std::nan(""); }, "TrainOptions.tolerance must be >= 0"},
+      {[](TrainOptions* o) { o->relative_tolerance = -0.5; },
+       "TrainOptions.relative_tolerance must be in 0..1"},
+      {[](TrainOptions* o) { o->relative_tolerance = 1.5; },
+       "TrainOptions.relative_tolerance must be in 0..1"},
+      {[](TrainOptions* o) { o->relative_tolerance = std::nan(""); },
+       "TrainOptions.relative_tolerance must be in 0..1"},
       {[](TrainOptions* o) { o->seeding_candidates = 0; },
        "TrainOptions.seeding_candidates must be >= 1"},
       {[](TrainOptions* o) { o->polish_iterations = 0; },
@@ -334,6 +394,9 @@ TEST(TrainOptions, CheckNamesTheFieldAndTheRange) {
   edges.L = kTrainMaxL;
   edges.tolerance = 0;
   edges.threads = 0;
+  edges.relative_tolerance = 0;
+  EXPECT_NO_THROW(edges.Check());
+  edges.relative_tolerance = 1;
   EXPECT_NO_THROW(edges.Check());
 }
 
@@ -344,6 +407,9 @@ TEST(TrainOptions, EqualityComparesEveryField) {
   EXPECT_NE(a, b);
   b = a;
   b.seed = 1;
+  EXPECT_NE(a, b);
+  b = a;
+  b.relative_tolerance = a.relative_tolerance / 2;
   EXPECT_NE(a, b);
 }
 

@@ -430,9 +430,16 @@ class NodeClusterer {
     int iteration = 1;
     AssignRealAndCount(node, false);
     std::vector<float> previous;
+    // The objective after the previous iteration's update; negative before.
+    double previous_objective = -1;
     for (;;) {
       monitor_->Tick();
-      FixEmptyClusters(node, false, nullptr);
+      const bool fixed = FixEmptyClusters(node, false, nullptr);
+      const double objective = Objective();
+      const bool settled =
+          options_.relative_tolerance > 0 && !fixed && previous_objective >= 0 &&
+          previous_objective - objective <= options_.relative_tolerance * previous_objective;
+      previous_objective = objective;
       previous.swap(centroids_);
       centroids_.resize(static_cast<std::size_t>(k_) * 256);
       double max_shift = 0;
@@ -452,9 +459,29 @@ class NodeClusterer {
           shifts_[c] = static_cast<float>(std::sqrt(shift) * (1.0 + 1e-6)) + 1e-6f;
         }
       }
-      if (++iteration >= max_iterations || max_shift <= options_.tolerance) break;
+      if (++iteration >= max_iterations || max_shift <= options_.tolerance || settled) break;
       AssignRealAndCount(node, true);
     }
+  }
+
+  // The k-means objective of the current clusters with their means as
+  // centres: for 0/1 members, cluster c contributes sum over dimensions of
+  // n_ci - n_ci^2 / N_c (n_ci the members with bit i set, N_c the members).
+  // The terms are summed in a fixed order from integer counts.
+  double Objective() const {
+    double total = 0;
+    for (int c = 0; c < k_; ++c) {
+      if (sizes_[c] == 0) continue;
+      const double size = static_cast<double>(sizes_[c]);
+      std::uint64_t ones = 0, squares = 0;
+      for (int i = 0; i < 256; ++i) {
+        const std::uint64_t n = counts_[c * 256 + i];
+        ones += n;
+        squares += n * n;
+      }
+      total += static_cast<double>(ones) - static_cast<double>(squares) / size;
+    }
+    return total;
   }
 
   // Children from the current real clusters: binarised means (>= 0.5).
@@ -680,6 +707,11 @@ void TrainOptions::Check() const {
   if (!(tolerance >= 0)) {
     throw Error(ErrorCode::kInvalidArgument,
                 "TrainOptions.tolerance must be >= 0, got " + std::to_string(tolerance));
+  }
+  if (!(relative_tolerance >= 0 && relative_tolerance <= 1)) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "TrainOptions.relative_tolerance must be in 0..1, got " +
+                    std::to_string(relative_tolerance));
   }
   CheckAtLeast("seeding_candidates", seeding_candidates, 1);
   CheckAtLeast("polish_iterations", polish_iterations, 1);

@@ -82,6 +82,13 @@ struct TrainOptions {
   int max_iterations = 100;
   // Real k-means stops when the largest squared centre shift is <= this; >= 0.
   double tolerance = 1e-8;
+  // Real k-means also stops when an iteration lowered its objective (the sum
+  // over members of the squared distance to their cluster's mean) by at most
+  // this fraction of the objective, as k-means' relative `eps` in many
+  // libraries; 0..1, 0 turns the test off (only `tolerance` and
+  // `max_iterations` stop). Computed from integer bit counts, so it never
+  // depends on the thread count.
+  double relative_tolerance = 1e-3;
   // k-means++ candidates per centre (real k-means; OpenCV uses 3), >= 1.
   int seeding_candidates = 3;
   // Cap on the binary polishing iterations of kConsistent, >= 1.
