@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <charconv>
 #include <cstdint>
 #include <string>
@@ -21,27 +22,38 @@ inline std::vector<std::uint8_t> ToBytes(const std::string& text) {
   return std::vector<std::uint8_t>(text.begin(), text.end());
 }
 
-// The weights a text file keeps: 6 significant digits.
-inline double RoundLikeText(double weight) {
-  char buffer[32];
-  auto end = std::to_chars(buffer, buffer + sizeof(buffer), weight, std::chars_format::general, 6);
-  double value = 0;
-  std::from_chars(buffer, end.ptr, value);
-  return value;
-}
-
-// `spec` with internal weights 0 and leaf weights rounded to what `format` keeps.
+// `spec` with internal weights 0 and leaf weights rounded to what `format`
+// keeps: binary32 for ORB-SLAM binary and FBoW, exact for the others.
 inline TreeSpec RoundWeightsFor(TreeSpec spec, VocabularyFormat format) {
   for (NodeRecord& node : spec.nodes) {
     if (!node.is_leaf) {
       node.weight = 0;
-    } else if (format == VocabularyFormat::kOrbSlamText) {
-      node.weight = RoundLikeText(node.weight);
-    } else if (format == VocabularyFormat::kOrbSlamBinary) {
+    } else if (format == VocabularyFormat::kOrbSlamBinary || format == VocabularyFormat::kFbow) {
       node.weight = static_cast<float>(node.weight);
     }
   }
   return spec;
+}
+
+// True when the FBoW writer can hold the tree unchanged: L1, TF-IDF and a
+// leaf at depth L.
+inline bool FbowCanHold(const TreeSpec& spec) {
+  if (spec.scoring != ScoringType::kL1 || spec.weighting != WeightingType::kTfIdf) return false;
+  std::vector<int> depth(spec.nodes.size() + 1, 0);
+  int deepest = 0;
+  // Parents may follow children in spec order: repeat until stable.
+  for (bool changed = true; changed;) {
+    changed = false;
+    for (const NodeRecord& node : spec.nodes) {
+      const int d = depth[node.parent] + 1;
+      if (depth[node.id] != d) {
+        depth[node.id] = d;
+        changed = true;
+      }
+      deepest = std::max(deepest, d);
+    }
+  }
+  return deepest == spec.L;
 }
 
 // Same words, feature vectors and values for random descriptors.

@@ -1,5 +1,6 @@
 // Small files written byte by byte from the format descriptions, for the
 // readers that have no writer, and the text reader's details.
+#include <algorithm>
 #include <cstring>
 #include <string>
 #include <vector>
@@ -378,6 +379,119 @@ TEST(Handmade, DetectsEveryFormat) {
   std::string junk = "hello world, not a vocabulary";
   EXPECT_THROW(DetectFormat(reinterpret_cast<const std::uint8_t*>(junk.data()), 16, "x"), Error);
   EXPECT_THROW(DetectFormat(nullptr, 0, "x"), Error);
+}
+
+// The writers against the byte layouts of docs/formats.md, on the hand-made
+// tree of the files above.
+
+TEST(HandmadeWriters, FbowWriterWritesTheHandmadeFile) {
+  std::vector<std::uint8_t> file = HandmadeFbow();
+  VocabularyPtr tree = ParseVocabulary(file.data(), file.size(), "hand.fbow").vocabulary;
+  std::vector<std::uint8_t> written = WriteFbow(*tree);
+  ASSERT_EQ(written.size(), file.size());
+  // The descriptor name (FBoW fills it; the hand-made file leaves it empty).
+  EXPECT_EQ(std::string(reinterpret_cast<const char*>(written.data() + 8)), "orb");
+  std::fill(written.begin() + 8, written.begin() + 8 + 50, 0);
+  EXPECT_EQ(written, file);
+}
+
+TEST(HandmadeWriters, Dbow3WriterWritesTheHandmadeFile) {
+  std::vector<std::uint8_t> file = HandmadeDbow3();
+  VocabularyPtr tree = ParseVocabulary(file.data(), file.size(), "hand.dbow3").vocabulary;
+  EXPECT_EQ(WriteDbow3(*tree), file);
+}
+
+TEST(HandmadeWriters, YamlWriterWritesOpenCvLayout) {
+  std::vector<std::uint8_t> file = HandmadeDbow3();
+  VocabularyPtr tree = ParseVocabulary(file.data(), file.size(), "hand.dbow3").vocabulary;
+  auto bytes = [](const Descriptor& d) {
+    std::string out;
+    for (std::uint8_t b : d) out += std::to_string(b) + " ";
+    return out;
+  };
+  const std::string expected =
+      "%YAML:1.0\n---\nvocabulary:\n   k: 2\n   L: 2\n   scoringType: 1\n"
+      "   weightingType: 2\n   nodes:\n"
+      "      - { nodeId:1, parentId:0, weight:7.5000000000000000e-01,\n"
+      "          descriptor:\"" +
+      bytes(kA) +
+      "\" }\n"
+      "      - { nodeId:2, parentId:0, weight:0.,\n"
+      "          descriptor:\"" +
+      bytes(kB) +
+      "\" }\n"
+      "      - { nodeId:3, parentId:2, weight:2.5000000000000000e+00,\n"
+      "          descriptor:\"" +
+      bytes(kB1) +
+      "\" }\n"
+      "      - { nodeId:4, parentId:2, weight:1.2500000000000000e-01,\n"
+      "          descriptor:\"" +
+      bytes(kB2) +
+      "\" }\n"
+      "   words:\n"
+      "      - { wordId:0, nodeId:3 }\n"
+      "      - { wordId:1, nodeId:1 }\n"
+      "      - { wordId:2, nodeId:4 }\n";
+  EXPECT_EQ(WriteYaml(*tree), expected);
+}
+
+// FBoW's trainer stores a feature index as the word id of a leaf made from a
+// node of at most k descriptors, so ids are not 0..W-1.
+std::vector<std::uint8_t> FbowWithFeatureIndexWords() {
+  std::vector<std::uint8_t> file = HandmadeFbow();
+  constexpr std::size_t kBlocks = 128, kBlockWp = 8 + 2 * 32 + 2 * 8, kChildOff = 8 + 2 * 32;
+  auto set_word = [&](std::size_t block, std::size_t child, std::uint32_t word) {
+    const std::uint32_t ref = 0x80000000u | word;
+    std::memcpy(file.data() + kBlocks + block * kBlockWp + kChildOff + child * 8, &ref, 4);
+  };
+  set_word(0, 0, 399162);  // A
+  set_word(1, 0, 17);      // B1
+  set_word(1, 1, 398472);  // B2
+  return file;
+}
+
+TEST(Handmade, FbowTrainerWordIdsAreRenumberedInOrder) {
+  std::vector<std::uint8_t> file = FbowWithFeatureIndexWords();
+  TreeSpec spec = ReadFbow(file.data(), file.size(), "trainer.fbow");
+  ASSERT_EQ(spec.nodes.size(), 4u);
+  // Ascending stored ids: B1 (17) -> 0, B2 (398472) -> 1, A (399162) -> 2.
+  EXPECT_EQ(spec.nodes[0].descriptor, kA);
+  EXPECT_EQ(spec.nodes[0].word, 2u);
+  EXPECT_EQ(spec.nodes[2].descriptor, kB1);
+  EXPECT_EQ(spec.nodes[2].word, 0u);
+  EXPECT_EQ(spec.nodes[3].descriptor, kB2);
+  EXPECT_EQ(spec.nodes[3].word, 1u);
+  EXPECT_EQ(spec.nodes[0].weight, 0.5);
+  EXPECT_EQ(spec.nodes[2].weight, 1.25);
+  LoadedVocabulary loaded = ParseVocabulary(file.data(), file.size(), "trainer.fbow");
+  ASSERT_EQ(loaded.vocabulary->num_words(), 3u);
+  std::vector<std::uint8_t> queries;
+  for (const Descriptor* d : {&kA, &kB1, &kB2}) queries.insert(queries.end(), d->begin(), d->end());
+  WordId words[3];
+  loaded.vocabulary->Quantize(queries.data(), 3, words);
+  EXPECT_EQ(words[0], 2u);
+  EXPECT_EQ(words[1], 0u);
+  EXPECT_EQ(words[2], 1u);
+  EXPECT_EQ(loaded.vocabulary->word_weight(2), 0.5);
+  // Written back, the file carries the new ids and reads as the same tree.
+  std::vector<std::uint8_t> again = WriteFbow(*loaded.vocabulary);
+  EXPECT_EQ(ParseVocabulary(again.data(), again.size(), "again.fbow").vocabulary->checksum(),
+            loaded.vocabulary->checksum());
+}
+
+TEST(Handmade, FbowRepeatedWordIdsBecomeDistinctWords) {
+  std::vector<std::uint8_t> file = HandmadeFbow();
+  constexpr std::size_t kBlocks = 128, kBlockWp = 8 + 2 * 32 + 2 * 8, kChildOff = 8 + 2 * 32;
+  const std::uint32_t ref = 0x80000000u | 5;
+  for (std::size_t child : {0u, 1u}) {
+    std::memcpy(file.data() + kBlocks + kBlockWp + kChildOff + child * 8, &ref, 4);
+  }
+  TreeSpec spec = ReadFbow(file.data(), file.size(), "repeated.fbow");
+  // Stored ids 1 (A), 5 (B1), 5 (B2): A 0, then B1 and B2 in reading order.
+  EXPECT_EQ(spec.nodes[0].word, 0u);
+  EXPECT_EQ(spec.nodes[2].word, 1u);
+  EXPECT_EQ(spec.nodes[3].word, 2u);
+  EXPECT_NO_THROW(Vocabulary::FromSpec(spec, "repeated.fbow"));
 }
 
 }  // namespace

@@ -95,13 +95,8 @@ void CheckInterop(const InteropCase& c, const std::filesystem::path& file,
     double sum = 0;
     for (const BowEntry& entry : bow) sum += entry.value;
     EXPECT_NEAR(sum, 1.0, 1e-9);
-    // Same words and feature grouping; values differ only by the text file's
-    // 6-digit weights.
-    ASSERT_EQ(bow.size(), bow_text.size());
-    for (std::size_t i = 0; i < bow.size(); ++i) {
-      EXPECT_EQ(bow[i].word, bow_text[i].word);
-      EXPECT_NEAR(bow[i].value, bow_text[i].value, 1e-5 * bow[i].value);
-    }
+    // Same words, feature grouping and values: the text keeps every weight.
+    EXPECT_EQ(bow, bow_text);
     EXPECT_EQ(fv, fv_text);
   }
   // The binary format (f32 weights) keeps the words too.
@@ -191,6 +186,69 @@ TEST(Interop, PlainYamlEqualsGzipped) {
           .vocabulary;
   VocabularyPtr packed = LoadVocabulary(file.string()).vocabulary;
   EXPECT_EQ(plain->checksum(), packed->checksum());
+}
+
+// Their file read and written back by our YAML writer gives their bytes.
+TEST(Interop, YamlWriterReproducesDbow2File) {
+  HBRB_REQUIRE_DATA(file, "interop/dbow2-k9L3/small_voc.yml.gz");
+  const std::string theirs = GunzipForTest(ReadFileBytes(file.string()));
+  LoadedVocabulary loaded = LoadVocabulary(file.string());
+  EXPECT_TRUE(loaded.gzipped);
+  EXPECT_EQ(WriteYaml(*loaded.vocabulary), theirs);
+}
+
+// DBoW3's variant differs from DBoW2's only by the "0 32 " descriptor prefix
+// and the missing "---" line; our writer writes DBoW2's, which both read.
+TEST(Interop, YamlWriterReproducesDbow3FileUpToItsPrefix) {
+  HBRB_REQUIRE_DATA(file, "interop/dbow3-k10L5/vocabulary.yml.gz");
+  std::string theirs = GunzipForTest(ReadFileBytes(file.string()));
+  std::string expected;
+  expected.reserve(theirs.size());
+  for (std::size_t at = 0; at < theirs.size();) {
+    const std::size_t next = theirs.find("descriptor:\"0 32 ", at);
+    if (next == std::string::npos) {
+      expected.append(theirs, at, std::string::npos);
+      break;
+    }
+    expected.append(theirs, at, next - at).append("descriptor:\"");
+    at = next + std::string("descriptor:\"0 32 ").size();
+  }
+  ASSERT_EQ(expected.rfind("%YAML:1.0\nvocabulary:", 0), 0u);
+  expected.insert(std::string("%YAML:1.0\n").size(), "---\n");
+  VocabularyPtr vocabulary = LoadVocabulary(file.string()).vocabulary;
+  EXPECT_EQ(CountOccurrences(theirs, "descriptor:\"0 32 "), vocabulary->num_nodes() - 1);
+  EXPECT_EQ(WriteYaml(*vocabulary), expected);
+}
+
+// Every format keeps the identity and the transforms of the real vocabularies.
+TEST(Interop, EveryFormatKeepsTheIdentityOfRealVocabularies) {
+  HBRB_REQUIRE_DATA(dbow2, "interop/dbow2-k9L3/small_voc.yml.gz");
+  HBRB_REQUIRE_DATA(dbow3, "interop/dbow3-k10L5/vocabulary.yml.gz");
+  HBRB_REQUIRE_DATA(images, "interop/dbow2-k9L3/images");
+  std::vector<std::vector<std::uint8_t>> descriptors = ImageDescriptors(images);
+  for (const auto& file : {dbow2, dbow3}) {
+    VocabularyPtr original = LoadVocabulary(file.string()).vocabulary;
+    for (VocabularyFormat format : {VocabularyFormat::kNative, VocabularyFormat::kOrbSlamText,
+                                    VocabularyFormat::kOrbSlamBinary, VocabularyFormat::kYaml,
+                                    VocabularyFormat::kFbow, VocabularyFormat::kDbow3}) {
+      SCOPED_TRACE(file.string() + " as " + FormatName(format));
+      std::vector<std::uint8_t> bytes = SerializeVocabulary(*original, format, true);
+      VocabularyPtr loaded = ParseVocabulary(bytes.data(), bytes.size(), "converted").vocabulary;
+      EXPECT_EQ(loaded->checksum(), original->checksum());
+      for (const auto& image : descriptors) {
+        BowVector a, b;
+        FeatureVector fa, fb;
+        original->Transform(image.data(), image.size() / 32, &a, &fa, 1);
+        loaded->Transform(image.data(), image.size() / 32, &b, &fb, 1);
+        ASSERT_EQ(a.size(), b.size());
+        for (std::size_t i = 0; i < a.size(); ++i) {
+          ASSERT_EQ(a[i].word, b[i].word);
+          ASSERT_NEAR(a[i].value, b[i].value, 1e-6 * a[i].value);
+        }
+        EXPECT_EQ(fa, fb);
+      }
+    }
+  }
 }
 
 }  // namespace

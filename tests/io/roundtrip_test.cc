@@ -7,12 +7,14 @@
 #include <vector>
 
 #include "formats_test_util.h"
+#include "hbrb/util/bytes.h"
 
 namespace hbrb::testing {
 namespace {
 
-const VocabularyFormat kWritable[] = {VocabularyFormat::kNative, VocabularyFormat::kOrbSlamText,
-                                      VocabularyFormat::kOrbSlamBinary};
+const VocabularyFormat kWritable[] = {
+    VocabularyFormat::kNative, VocabularyFormat::kOrbSlamText, VocabularyFormat::kOrbSlamBinary,
+    VocabularyFormat::kYaml,   VocabularyFormat::kFbow,        VocabularyFormat::kDbow3};
 
 struct TreeCase {
   int k;
@@ -43,6 +45,11 @@ TEST(RoundTrip, EveryWritableFormatKeepsTheTree) {
                                          0.1, tree.scoring, tree.weighting),
                           format);
       VocabularyPtr original = Build(spec);
+      if (format == VocabularyFormat::kFbow && !FbowCanHold(spec)) {
+        EXPECT_EQ(ErrorCodeOf([&] { SerializeVocabulary(*original, format); }),
+                  ErrorCode::kInvalidArgument);
+        continue;
+      }
       std::vector<std::uint8_t> bytes = SerializeVocabulary(*original, format);
       LoadedVocabulary loaded = ParseVocabulary(bytes.data(), bytes.size(), "roundtrip");
       EXPECT_EQ(loaded.format, format);
@@ -55,21 +62,39 @@ TEST(RoundTrip, EveryWritableFormatKeepsTheTree) {
   }
 }
 
-TEST(RoundTrip, TextWeightsKeepSixDigits) {
+TEST(RoundTrip, TextWeightsRoundTripExactly) {
   TreeSpec spec = RandomTreeSpec(6, 3, 5, true);
+  // Weights no short decimal holds, and extremes of the double range.
+  std::size_t leaf = 0;
+  for (NodeRecord& node : spec.nodes) {
+    if (!node.is_leaf) continue;
+    const double special[] = {1.0 / 3.0, 4.9406564584124654e-324, 2.2250738585072014e-308,
+                              1e30,      123456.789012345678,     0.1};
+    if (leaf < std::size(special)) node.weight = special[leaf];
+    ++leaf;
+  }
   VocabularyPtr original = Build(spec);
   std::vector<std::uint8_t> bytes = SerializeVocabulary(*original, VocabularyFormat::kOrbSlamText);
   VocabularyPtr loaded = ParseVocabulary(bytes.data(), bytes.size(), "text").vocabulary;
   ASSERT_EQ(loaded->num_words(), original->num_words());
   for (WordId w = 0; w < original->num_words(); ++w) {
-    EXPECT_NEAR(loaded->word_weight(w), original->word_weight(w),
-                5e-6 * original->word_weight(w) + 1e-300);
+    EXPECT_EQ(loaded->word_weight(w), original->word_weight(w)) << "word " << w;
   }
-  ExpectSameTransforms(*original, *loaded, 3, 1e-4);
+  EXPECT_EQ(loaded->checksum(), original->checksum());
+  ExpectSameTransforms(*original, *loaded, 3);
+  // DBoW2's own 6-digit weights are written as they were.
+  std::string line = "0 1";
+  for (int i = 0; i < 32; ++i) line += " 7";
+  const std::string file = "2 1  0 0\n" + line + " 0.693147\n" + line + " 1e-05\n";
+  VocabularyPtr six =
+      ParseVocabulary(reinterpret_cast<const std::uint8_t*>(file.data()), file.size(), "six.txt")
+          .vocabulary;
+  EXPECT_EQ(AsStringView(SerializeVocabulary(*six, VocabularyFormat::kOrbSlamText)), file);
 }
 
 TEST(RoundTrip, TextToBinaryToNativeToTextKeepsEveryNode) {
-  TreeSpec spec = RandomTreeSpec(7, 4, 21, true, 1);
+  // Weights binary32 holds, so that no step rounds.
+  TreeSpec spec = RoundWeightsFor(RandomTreeSpec(7, 4, 21, true, 1), VocabularyFormat::kFbow);
   VocabularyPtr start = Build(spec);
   std::vector<std::uint8_t> text = SerializeVocabulary(*start, VocabularyFormat::kOrbSlamText);
   VocabularyPtr from_text = ParseVocabulary(text.data(), text.size(), "a.txt").vocabulary;
@@ -156,26 +181,41 @@ TEST(RoundTrip, OrbSlamWritersRenumberForeignIds) {
 
 TEST(RoundTrip, SaveAndLoadFilesByExtension) {
   TempDir dir;
-  for (const char* name : {"v.txt", "v.bin", "v.hbrb", "V.TXT"}) {
+  const char* names[] = {"v.txt",  "v.bin",   "v.hbrb",   "V.TXT",    "v.yml",    "v.yaml",
+                         "v.fbow", "v.dbow3", "v.yml.gz", "w.txt.gz", "v.FBOW.GZ"};
+  for (const char* name : names) {
     std::string path = (dir.path() / name).string();
     VocabularyFormat format = FormatFromExtension(path);
-    VocabularyPtr original = Build(RoundWeightsFor(RandomTreeSpec(4, 3, 77, true), format));
+    VocabularyPtr original = Build(FullTreeSpec(4, 3, 77));
     SaveVocabulary(*original, path, format);
     LoadedVocabulary loaded = LoadVocabulary(path);
     EXPECT_EQ(loaded.format, format) << name;
+    EXPECT_EQ(loaded.gzipped, IsGzipPath(path)) << name;
     EXPECT_EQ(loaded.vocabulary->checksum(), original->checksum()) << name;
-    EXPECT_EQ(ReadFileBytes(path), SerializeVocabulary(*original, format)) << name;
+    EXPECT_EQ(ReadFileBytes(path), SerializeVocabulary(*original, format, IsGzipPath(path)))
+        << name;
   }
   EXPECT_EQ(FormatFromExtension("a.txt"), VocabularyFormat::kOrbSlamText);
   EXPECT_EQ(FormatFromExtension("a.bin"), VocabularyFormat::kOrbSlamBinary);
   EXPECT_EQ(FormatFromExtension("a.hbrb"), VocabularyFormat::kNative);
+  EXPECT_EQ(FormatFromExtension("a.yml.gz"), VocabularyFormat::kYaml);
+  EXPECT_EQ(FormatFromExtension("a.Yaml"), VocabularyFormat::kYaml);
+  EXPECT_EQ(FormatFromExtension("a.fbow"), VocabularyFormat::kFbow);
+  EXPECT_EQ(FormatFromExtension("a.dbow3"), VocabularyFormat::kDbow3);
+  for (const char* bad : {"a.yml.zip", "a.gz", "a", "a.json", "served.ym"}) {
+    std::string message;
+    EXPECT_EQ(ErrorCodeOf([&] { FormatFromExtension(bad); }, &message), ErrorCode::kInvalidArgument)
+        << bad;
+    EXPECT_NE(message.find(".dbow3 dbow3"), std::string::npos) << message;
+    EXPECT_NE(message.find(bad), std::string::npos) << message;
+  }
   // Only the written file is left: no temporary.
   std::size_t files = 0;
   for (const auto& entry : std::filesystem::directory_iterator(dir.path())) {
     (void)entry;
     ++files;
   }
-  EXPECT_EQ(files, 4u);
+  EXPECT_EQ(files, std::size(names));
   try {
     LoadVocabulary((dir.path() / "missing.txt").string());
     ADD_FAILURE() << "no error for a missing file";
@@ -193,13 +233,9 @@ TEST(RoundTrip, FormatNames) {
   for (VocabularyFormat format : kWritable) {
     EXPECT_EQ(ParseWritableFormat(FormatName(format)), format);
   }
-  try {
-    ParseWritableFormat("yaml");
-    ADD_FAILURE() << "yaml is not writable";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-  }
-  EXPECT_THROW(SerializeVocabulary(*Build(FullTreeSpec(2, 2, 1)), VocabularyFormat::kFbow), Error);
+  std::string message;
+  EXPECT_EQ(ErrorCodeOf([] { ParseWritableFormat("yml"); }, &message), ErrorCode::kInvalidArgument);
+  EXPECT_NE(message.find("dbow3"), std::string::npos) << message;
 }
 
 }  // namespace

@@ -49,7 +49,8 @@ std::string Quote(const std::filesystem::path& path) {
 class ToolsTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    spec_ = RoundWeightsFor(RandomTreeSpec(5, 3, 123, true), VocabularyFormat::kOrbSlamText);
+    // Weights binary32 holds, so that every format keeps them exactly.
+    spec_ = RoundWeightsFor(RandomTreeSpec(5, 3, 123, true), VocabularyFormat::kOrbSlamBinary);
     vocabulary_ = Build(spec_);
     input_ = dir_.path() / "in.txt";
     SaveVocabulary(*vocabulary_, input_.string(), VocabularyFormat::kOrbSlamText);
@@ -80,6 +81,51 @@ TEST_F(ToolsTest, ConvertByExtensionAndByOption) {
                         " --to orbslam-txt");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(ReadFileBytes(text.string()), ReadFileBytes(input_.string()));
+}
+
+// Every format by extension, gzipped or not: the identity printed for the
+// input and for the output is the library's, and equal.
+TEST_F(ToolsTest, ConvertWritesEveryFormatAndPrintsTheIdentity) {
+  // FBoW holds L1 / TF-IDF trees with a leaf at depth L.
+  const VocabularyPtr full =
+      Build(RoundWeightsFor(FullTreeSpec(4, 3, 5), VocabularyFormat::kOrbSlamBinary));
+  const auto input = dir_.path() / "full.hbrb";
+  SaveVocabulary(*full, input.string(), VocabularyFormat::kNative);
+  char identity[16];
+  std::snprintf(identity, sizeof(identity), "%08x", full->checksum());
+  auto previous = input;
+  for (const char* name : {"a.txt", "a.bin", "a.yml", "a.yaml.gz", "a.fbow", "a.dbow3",
+                           "a.dbow3.gz", "a.txt.gz", "b.hbrb"}) {
+    const auto out = dir_.path() / name;
+    RunResult r =
+        RunTool(dir_, std::string(HBRB_CONVERT_PATH) + " " + Quote(previous) + " " + Quote(out));
+    ASSERT_EQ(r.exit_code, 0) << name << ": " << r.err;
+    LoadedVocabulary loaded = LoadVocabulary(out.string());
+    EXPECT_EQ(loaded.format, FormatFromExtension(name)) << name;
+    EXPECT_EQ(loaded.gzipped, IsGzipPath(name)) << name;
+    EXPECT_EQ(loaded.vocabulary->checksum(), full->checksum()) << name;
+    EXPECT_EQ(ReadFileBytes(out.string()),
+              SerializeVocabulary(*full, FormatFromExtension(name), IsGzipPath(name)))
+        << name;
+    // "IN (format, identity X) -> OUT (format, identity X)".
+    const std::string expected_out = std::string("(") + FormatName(loaded.format) +
+                                     (loaded.gzipped ? ", gzip" : "") + ", identity " + identity +
+                                     ")";
+    EXPECT_NE(r.out.find(out.string() + " " + expected_out), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find(std::string("identity ") + identity + ") ->"), std::string::npos) << r.out;
+    EXPECT_EQ(r.out.find("note:"), std::string::npos) << r.out;
+    previous = out;
+  }
+  // FBoW refuses what it cannot hold, naming why, and writes nothing.
+  const auto l2 = dir_.path() / "l2.hbrb";
+  TreeSpec spec = FullTreeSpec(3, 2, 9);
+  spec.scoring = ScoringType::kL2;
+  SaveVocabulary(*Build(spec), l2.string(), VocabularyFormat::kNative);
+  RunResult r = RunTool(dir_, std::string(HBRB_CONVERT_PATH) + " " + Quote(l2) + " " +
+                                  Quote(dir_.path() / "l2.fbow"));
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("FBoW"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir_.path() / "l2.fbow"));
 }
 
 TEST_F(ToolsTest, InspectPrintsTheTree) {
@@ -131,7 +177,7 @@ TEST_F(ToolsTest, UsageAndHelp) {
     EXPECT_NE(bad.err.find("usage:"), std::string::npos);
   }
   RunResult bad_format = RunTool(dir_, std::string(HBRB_CONVERT_PATH) + " " + Quote(input_) + " " +
-                                           Quote(dir_.path() / "x") + " --to yaml");
+                                           Quote(dir_.path() / "x") + " --to yml");
   EXPECT_EQ(bad_format.exit_code, 2);
   EXPECT_NE(bad_format.err.find("orbslam-bin"), std::string::npos) << bad_format.err;
 }
@@ -239,7 +285,7 @@ TEST_F(ToolsTest, NumbersOutOfRangeAreRefused) {
   for (const char* bad :
        {"--threads -3", "--seed 99999999999999999999999", "--seed -1", "--k 300", "--k 1", "--L 11",
         "--threads 99999999999", "--max-iterations 0", "--tolerance -1", "--k 0x10", "--k ten",
-        "--clusterer best", "--format yaml"}) {
+        "--clusterer best", "--format yml", "--format fbow --scoring l2"}) {
     RunResult r = RunTool(dir_, train + " " + bad);
     EXPECT_EQ(r.exit_code, 2) << bad << ": " << r.err;
     EXPECT_FALSE(r.err.empty()) << bad;
@@ -257,7 +303,7 @@ TEST_F(ToolsTest, NumbersOutOfRangeAreRefused) {
 TEST_F(ToolsTest, TrainChecksItsOutputBeforeAnyWork) {
   const auto images = SomeImages();
   for (const std::string& out : {std::string("/nonexistent/dir/x.hbrb"),
-                                 (dir_.path() / "served.yml").string(), dir_.path().string()}) {
+                                 (dir_.path() / "served.ym").string(), dir_.path().string()}) {
     const auto start = std::chrono::steady_clock::now();
     RunResult r = RunTool(dir_, std::string(HBRB_TRAIN_PATH) + " --images " + Quote(images) +
                                     " --k 10 --L 4 -o " + out);
@@ -271,8 +317,9 @@ TEST_F(ToolsTest, TrainChecksItsOutputBeforeAnyWork) {
   }
   // An unknown extension lists the formats.
   RunResult r = RunTool(dir_, std::string(HBRB_TRAIN_PATH) + " --images " + Quote(images) + " -o " +
-                                  Quote(dir_.path() / "served.yml"));
+                                  Quote(dir_.path() / "served.ym"));
   EXPECT_NE(r.err.find(".hbrb native"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(".dbow3 dbow3"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find(".bin orbslam-bin"), std::string::npos) << r.err;
   // The statistics file and a missing descriptor file are checked too.
   r = RunTool(dir_, std::string(HBRB_TRAIN_PATH) + " --images " + Quote(images) + " -o " +
@@ -289,11 +336,12 @@ TEST_F(ToolsTest, TrainChecksItsOutputBeforeAnyWork) {
 }
 
 TEST_F(ToolsTest, ConvertRefusesAnUnknownExtension) {
-  const auto yml = dir_.path() / "served.yml";
+  const auto yml = dir_.path() / "served.ym";
   RunResult r =
       RunTool(dir_, std::string(HBRB_CONVERT_PATH) + " " + Quote(input_) + " " + Quote(yml));
   EXPECT_EQ(r.exit_code, 2) << r.err;
   EXPECT_NE(r.err.find(".txt orbslam-txt"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(".fbow fbow"), std::string::npos) << r.err;
   EXPECT_FALSE(std::filesystem::exists(yml));
   // --to names the format of any file name, given as --to=FORMAT too.
   r = RunTool(dir_, std::string(HBRB_CONVERT_PATH) + " " + Quote(input_) + " " + Quote(yml) +

@@ -96,6 +96,7 @@ class Vocabulary::Impl {
   const NodeId* node_ids = nullptr;
   const std::uint32_t* refs = nullptr;
   const double* weights = nullptr;
+  std::uint32_t identity = 0;  // Vocabulary::checksum(), set by ComputeIdentity.
 
   void BindSections() {
     std::memcpy(&header, image.data(), sizeof(header));
@@ -109,6 +110,25 @@ class Vocabulary::Impl {
 
   // Checks every structural invariant the descent and the writers rely on.
   void Validate(const std::string& source) const;
+
+  // The identity (docs/formats.md, section 2.6): CRC-32C of the blocks, descriptors, node ids
+  // and refs sections as stored, then of every weight rounded to binary32, then of L, scoring
+  // and weighting as three i32.
+  void ComputeIdentity() {
+    const std::uint8_t* base = image.data();
+    std::uint32_t crc =
+        Crc32c(base + header.blocks_offset, header.weights_offset - header.blocks_offset);
+    float rounded[1024];
+    for (std::uint32_t first = 0; first < header.num_words; first += 1024) {
+      const std::uint32_t count = std::min<std::uint32_t>(1024, header.num_words - first);
+      for (std::uint32_t i = 0; i < count; ++i) {
+        rounded[i] = static_cast<float>(weights[first + i]) + 0.0f;  // -0 counts as 0.
+      }
+      crc = Crc32c(rounded, count * sizeof(float), crc);
+    }
+    const std::int32_t shape[3] = {header.L, header.scoring, header.weighting};
+    identity = Crc32c(shape, sizeof(shape), crc);
+  }
 };
 
 void Vocabulary::Impl::Validate(const std::string& source) const {
@@ -200,7 +220,7 @@ double Vocabulary::word_weight(WordId word) const {
   return impl_->weights[word];
 }
 const double* Vocabulary::word_weights() const { return impl_->weights; }
-std::uint32_t Vocabulary::checksum() const { return impl_->header.payload_crc; }
+std::uint32_t Vocabulary::checksum() const { return impl_->identity; }
 std::size_t Vocabulary::memory_bytes() const { return impl_->image.size(); }
 
 std::vector<std::uint8_t> Vocabulary::NativeImage() const {
@@ -420,6 +440,7 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
   layout.header_crc = Crc32c(&layout, offsetof(NativeHeader, header_crc));
   std::memcpy(base, &layout, sizeof(layout));
   impl->BindSections();
+  impl->ComputeIdentity();
   return std::shared_ptr<const Vocabulary>(new Vocabulary(std::move(impl)));
 }
 
@@ -460,6 +481,7 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromNativeImage(AlignedBuffer file
   impl->image = std::move(file);
   impl->BindSections();
   impl->Validate(source);
+  impl->ComputeIdentity();
   return std::shared_ptr<const Vocabulary>(new Vocabulary(std::move(impl)));
 }
 

@@ -80,8 +80,11 @@ class Vocabulary {
   std::size_t num_words() const;
   double word_weight(WordId word) const;  // Throws for an id out of range.
   const double* word_weights() const;     // All num_words() weights, by word id.
-  // CRC-32C of the native payload: equal for equal trees whatever file they
-  // came from.
+  // The vocabulary's identity (docs/formats.md, section 2.6): a CRC-32C over
+  // what decides word ids, feature-vector nodes and BoW values (tree
+  // structure and sibling order, descriptors, node and word ids, weights
+  // rounded to binary32, L, scoring, weighting). Equal for the same tree read
+  // from any format that stores it; place databases record it.
   std::uint32_t checksum() const;
   // Bytes held by the tree itself.
   std::size_t memory_bytes() const;

@@ -14,6 +14,7 @@
 #include <string>
 #include <utility>
 
+#include "hbrb/core/dbow2_order.h"
 #include "hbrb/io/io_internal.h"
 
 namespace hbrb {
@@ -114,6 +115,70 @@ std::vector<std::uint8_t> Gunzip(const std::uint8_t* data, std::size_t size,
   return out;
 }
 
+std::vector<std::uint8_t> Gzip(const std::uint8_t* data, std::size_t size) {
+  z_stream stream{};
+  // Window bits 16 + 15: a gzip wrapper with no name and mtime 0, so equal
+  // input gives equal bytes.
+  if (deflateInit2(&stream, Z_BEST_COMPRESSION, Z_DEFLATED, 16 + MAX_WBITS, 9,
+                   Z_DEFAULT_STRATEGY) != Z_OK) {
+    throw Error(ErrorCode::kInternal, "cannot initialise zlib for compression");
+  }
+  std::vector<std::uint8_t> out(deflateBound(&stream, static_cast<uLong>(size)) + 64);
+  std::size_t consumed = 0;
+  std::size_t produced = 0;
+  int status = Z_OK;
+  constexpr std::size_t kChunk = std::size_t{1} << 30;
+  while (status != Z_STREAM_END) {
+    if (produced == out.size()) out.resize(out.size() * 2);
+    const std::size_t in_now = std::min(size - consumed, kChunk);
+    const std::size_t out_now = std::min(out.size() - produced, kChunk);
+    stream.next_in = const_cast<Bytef*>(data + consumed);
+    stream.avail_in = static_cast<uInt>(in_now);
+    stream.next_out = out.data() + produced;
+    stream.avail_out = static_cast<uInt>(out_now);
+    status = deflate(&stream, consumed + in_now == size ? Z_FINISH : Z_NO_FLUSH);
+    consumed += in_now - stream.avail_in;
+    produced += out_now - stream.avail_out;
+    if (status != Z_OK && status != Z_STREAM_END && status != Z_BUF_ERROR) {
+      deflateEnd(&stream);
+      throw Error(ErrorCode::kInternal, "gzip compression failed");
+    }
+  }
+  deflateEnd(&stream);
+  out.resize(produced);
+  return out;
+}
+
+bool IsInDbow2Order(const TreeSpec& spec) {
+  std::vector<std::uint32_t> position_of(spec.nodes.size() + 1, 0);
+  for (std::size_t i = 0; i < spec.nodes.size(); ++i) {
+    position_of[spec.nodes[i].id] = static_cast<std::uint32_t>(i + 1);
+  }
+  std::vector<std::uint32_t> parent(spec.nodes.size() + 1, 0);
+  for (std::size_t i = 0; i < spec.nodes.size(); ++i) {
+    parent[i + 1] = position_of[spec.nodes[i].parent];
+  }
+  const std::vector<NodeId> ids = Dbow2NodeIds(parent);
+  for (std::size_t i = 0; i < spec.nodes.size(); ++i) {
+    if (ids[i + 1] != spec.nodes[i].id) return false;
+  }
+  return true;
+}
+
+TreeChildren ChildrenOf(const TreeSpec& spec) {
+  TreeChildren tree;
+  const std::size_t n = spec.nodes.size();
+  tree.begin.assign(n + 2, 0);
+  for (const NodeRecord& node : spec.nodes) ++tree.begin[node.parent + 1];
+  for (std::size_t i = 1; i < tree.begin.size(); ++i) tree.begin[i] += tree.begin[i - 1];
+  tree.index.resize(n);
+  std::vector<std::uint32_t> next(tree.begin.begin(), tree.begin.end() - 1);
+  for (std::size_t i = 0; i < n; ++i) {
+    tree.index[next[spec.nodes[i].parent]++] = static_cast<std::uint32_t>(i);
+  }
+  return tree;
+}
+
 }  // namespace io_internal
 
 namespace {
@@ -125,6 +190,19 @@ constexpr std::string_view kNativeMagic("HBRBVOC\0", 8);
 constexpr std::uint64_t kDbow3Magic = 88877711233ull;
 constexpr std::uint64_t kFbowMagic = 55824124ull;
 constexpr std::uint32_t kOrbSlamBinaryRecordSize = 41;
+
+constexpr VocabularyFormat kAllFormats[] = {
+    VocabularyFormat::kNative, VocabularyFormat::kOrbSlamText, VocabularyFormat::kOrbSlamBinary,
+    VocabularyFormat::kYaml,   VocabularyFormat::kFbow,        VocabularyFormat::kDbow3};
+
+bool EndsWithNoCase(const std::string& text, std::string_view suffix) {
+  if (text.size() < suffix.size()) return false;
+  for (std::size_t i = 0; i < suffix.size(); ++i) {
+    const char c = text[text.size() - suffix.size() + i];
+    if (std::tolower(static_cast<unsigned char>(c)) != suffix[i]) return false;
+  }
+  return true;
+}
 
 bool StartsWith(const std::uint8_t* data, std::size_t size, std::string_view prefix) {
   return size >= prefix.size() && std::memcmp(data, prefix.data(), prefix.size()) == 0;
@@ -165,7 +243,9 @@ LoadedVocabulary ParseAny(const std::uint8_t* data, std::size_t size, const std:
   if (format == VocabularyFormat::kYaml && allow_gzip && io_internal::IsGzip(data, size)) {
     // A gzipped file of any format: inflate and look again.
     std::vector<std::uint8_t> inflated = io_internal::Gunzip(data, size, source);
-    return ParseAny(inflated.data(), inflated.size(), source, nullptr, false);
+    LoadedVocabulary loaded = ParseAny(inflated.data(), inflated.size(), source, nullptr, false);
+    loaded.gzipped = true;
+    return loaded;
   }
   LoadedVocabulary loaded;
   loaded.format = format;
@@ -225,28 +305,33 @@ const char* FormatName(VocabularyFormat format) {
 }
 
 VocabularyFormat ParseWritableFormat(const std::string& name) {
-  if (name == "native") return VocabularyFormat::kNative;
-  if (name == "orbslam-txt") return VocabularyFormat::kOrbSlamText;
-  if (name == "orbslam-bin") return VocabularyFormat::kOrbSlamBinary;
-  throw Error(ErrorCode::kInvalidArgument,
-              "unknown output format '" + name + "' (expected native, orbslam-txt or orbslam-bin)");
+  for (VocabularyFormat format : kAllFormats) {
+    if (name == FormatName(format)) return format;
+  }
+  throw Error(ErrorCode::kInvalidArgument, "unknown output format '" + name +
+                                               "' (expected native, orbslam-txt, orbslam-bin, "
+                                               "yaml, fbow or dbow3)");
+}
+
+bool IsGzipPath(const std::string& path) { return EndsWithNoCase(path, ".gz"); }
+
+const char* WritableFormatsHelp() {
+  return ".hbrb native, .txt orbslam-txt, .bin orbslam-bin, .yml or .yaml yaml (DBoW2/DBoW3), "
+         ".fbow fbow, .dbow3 dbow3; any of them + .gz for gzip";
 }
 
 VocabularyFormat FormatFromExtension(const std::string& path) {
-  auto ends_with = [&](std::string_view suffix) {
-    if (path.size() < suffix.size()) return false;
-    for (std::size_t i = 0; i < suffix.size(); ++i) {
-      char c = path[path.size() - suffix.size() + i];
-      if (std::tolower(static_cast<unsigned char>(c)) != suffix[i]) return false;
-    }
-    return true;
-  };
-  if (ends_with(".hbrb")) return VocabularyFormat::kNative;
-  if (ends_with(".txt")) return VocabularyFormat::kOrbSlamText;
-  if (ends_with(".bin")) return VocabularyFormat::kOrbSlamBinary;
-  throw Error(ErrorCode::kInvalidArgument,
-              "cannot tell the output format from the name '" + path +
-                  "' (expected .hbrb native, .txt orbslam-txt or .bin orbslam-bin)");
+  const std::string name = IsGzipPath(path) ? path.substr(0, path.size() - 3) : path;
+  if (EndsWithNoCase(name, ".hbrb")) return VocabularyFormat::kNative;
+  if (EndsWithNoCase(name, ".txt")) return VocabularyFormat::kOrbSlamText;
+  if (EndsWithNoCase(name, ".bin")) return VocabularyFormat::kOrbSlamBinary;
+  if (EndsWithNoCase(name, ".yml") || EndsWithNoCase(name, ".yaml")) {
+    return VocabularyFormat::kYaml;
+  }
+  if (EndsWithNoCase(name, ".fbow")) return VocabularyFormat::kFbow;
+  if (EndsWithNoCase(name, ".dbow3")) return VocabularyFormat::kDbow3;
+  throw Error(ErrorCode::kInvalidArgument, "cannot tell the output format from the name '" + path +
+                                               "' (expected " + WritableFormatsHelp() + ")");
 }
 
 VocabularyFormat DetectFormat(const std::uint8_t* head, std::size_t size,
@@ -281,28 +366,53 @@ LoadedVocabulary LoadVocabulary(const std::string& path) {
   return ParseAny(data, size, path, &file, true);
 }
 
-std::vector<std::uint8_t> SerializeVocabulary(const Vocabulary& vocabulary,
-                                              VocabularyFormat format) {
+namespace {
+
+std::vector<std::uint8_t> SerializePlain(const Vocabulary& vocabulary, VocabularyFormat format) {
+  auto from_text = [](const std::string& text) {
+    return std::vector<std::uint8_t>(text.begin(), text.end());
+  };
   switch (format) {
     case VocabularyFormat::kNative:
       return vocabulary.NativeImage();
-    case VocabularyFormat::kOrbSlamText: {
-      std::string text = WriteOrbSlamText(vocabulary);
-      return std::vector<std::uint8_t>(text.begin(), text.end());
-    }
+    case VocabularyFormat::kOrbSlamText:
+      return from_text(WriteOrbSlamText(vocabulary));
     case VocabularyFormat::kOrbSlamBinary:
       return WriteOrbSlamBinary(vocabulary);
-    default:
-      break;
+    case VocabularyFormat::kYaml:
+      return from_text(WriteYaml(vocabulary));
+    case VocabularyFormat::kFbow:
+      return WriteFbow(vocabulary);
+    case VocabularyFormat::kDbow3:
+      return WriteDbow3(vocabulary);
   }
   throw Error(ErrorCode::kInvalidArgument,
-              std::string("format ") + FormatName(format) +
-                  " cannot be written (expected native, orbslam-txt or orbslam-bin)");
+              "format " + std::to_string(static_cast<int>(format)) + " does not exist");
+}
+
+}  // namespace
+
+std::vector<std::uint8_t> SerializeVocabulary(const Vocabulary& vocabulary, VocabularyFormat format,
+                                              bool gzip) {
+  std::vector<std::uint8_t> bytes = SerializePlain(vocabulary, format);
+  return gzip ? io_internal::Gzip(bytes.data(), bytes.size()) : bytes;
+}
+
+bool WritingRenumbers(const Vocabulary& vocabulary, VocabularyFormat format) {
+  switch (format) {
+    case VocabularyFormat::kOrbSlamText:
+    case VocabularyFormat::kOrbSlamBinary:
+      return !IsOrbSlamOrdered(vocabulary.ToSpec());
+    case VocabularyFormat::kFbow:
+      return !io_internal::IsInDbow2Order(vocabulary.ToSpec());
+    default:
+      return false;
+  }
 }
 
 void SaveVocabulary(const Vocabulary& vocabulary, const std::string& path,
                     VocabularyFormat format) {
-  std::vector<std::uint8_t> bytes = SerializeVocabulary(vocabulary, format);
+  std::vector<std::uint8_t> bytes = SerializeVocabulary(vocabulary, format, IsGzipPath(path));
   WriteFileAtomically(path, bytes.data(), bytes.size());
 }
 

@@ -117,3 +117,48 @@ TreeSpec ReadDbow3(const std::uint8_t* data, std::size_t size, const std::string
 }
 
 }  // namespace hbrb
+
+namespace hbrb {
+
+std::vector<std::uint8_t> WriteDbow3(const Vocabulary& vocabulary) {
+  const TreeSpec spec = vocabulary.ToSpec();
+  const io_internal::TreeChildren tree = io_internal::ChildrenOf(spec);
+  ByteWriter out(29 + spec.nodes.size() * (28 + kDescriptorBytes) + vocabulary.num_words() * 8);
+  out.U64(kDbow3Magic);
+  out.U8(0);  // Not compressed.
+  out.U32(static_cast<std::uint32_t>(spec.nodes.size() + 1));
+  out.I32(spec.k);
+  out.I32(spec.L);
+  out.I32(static_cast<std::int32_t>(spec.scoring));
+  out.I32(static_cast<std::int32_t>(spec.weighting));
+  // DBoW3's order: a stack of parents, each writing all its children.
+  std::vector<NodeId> parents = {0};
+  std::vector<NodeId> node_of_word(vocabulary.num_words(), 0);
+  while (!parents.empty()) {
+    const NodeId parent = parents.back();
+    parents.pop_back();
+    for (std::uint32_t c = tree.begin[parent]; c < tree.begin[parent + 1]; ++c) {
+      const NodeRecord& node = spec.nodes[tree.index[c]];
+      out.U32(node.id);
+      out.U32(parent);
+      out.F64(node.is_leaf ? node.weight : 0.0);
+      out.I32(static_cast<std::int32_t>(kDescriptorBytes));  // cols
+      out.I32(1);                                            // rows
+      out.I32(kCv8U);                                        // type
+      out.Bytes(node.descriptor.data(), kDescriptorBytes);
+      if (node.is_leaf) {
+        node_of_word[node.word] = node.id;
+      } else {
+        parents.push_back(node.id);
+      }
+    }
+  }
+  out.U32(static_cast<std::uint32_t>(node_of_word.size()));
+  for (std::size_t word = 0; word < node_of_word.size(); ++word) {
+    out.U32(static_cast<std::uint32_t>(word));
+    out.U32(node_of_word[word]);
+  }
+  return out.Take();
+}
+
+}  // namespace hbrb

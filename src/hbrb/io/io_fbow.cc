@@ -20,6 +20,40 @@ constexpr std::uint32_t kLeafBit = 0x80000000u;
 // Bytes of a block before its descriptors: u16 N, u16 unused, u32 parent.
 constexpr std::uint64_t kBlockHeaderSize = 8;
 
+// Stores a value little-endian at `p` (the host is little-endian; bytes.h).
+template <typename T>
+void Store(T value, std::uint8_t* p) {
+  std::memcpy(p, &value, sizeof(T));
+}
+
+// FBoW's trainer gives a leaf made from a node of at most k descriptors the
+// index of its feature as word id, so stored ids need not be 0..W-1. Such
+// files are read with the leaves renumbered in ascending order of their
+// stored ids (ties in reading order); files whose ids are 0..W-1 keep them.
+void RenumberWordsIfNeeded(TreeSpec* spec) {
+  std::vector<std::size_t> leaves;
+  for (std::size_t i = 0; i < spec->nodes.size(); ++i) {
+    if (spec->nodes[i].is_leaf) leaves.push_back(i);
+  }
+  std::vector<std::uint8_t> seen(leaves.size(), 0);
+  bool permutation = true;
+  for (std::size_t i : leaves) {
+    const WordId word = spec->nodes[i].word;
+    if (word >= leaves.size() || seen[word]) {
+      permutation = false;
+      break;
+    }
+    seen[word] = 1;
+  }
+  if (permutation) return;
+  std::stable_sort(leaves.begin(), leaves.end(), [&](std::size_t a, std::size_t b) {
+    return spec->nodes[a].word < spec->nodes[b].word;
+  });
+  for (std::size_t rank = 0; rank < leaves.size(); ++rank) {
+    spec->nodes[leaves[rank]].word = static_cast<WordId>(rank);
+  }
+}
+
 }  // namespace
 
 TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string& source) {
@@ -154,8 +188,89 @@ TreeSpec ReadFbow(const std::uint8_t* data, std::size_t size, const std::string&
     }
   }
   spec.L = max_depth;
+  RenumberWordsIfNeeded(&spec);
   NumberNodesInDbow2Order(&spec);
   return spec;
+}
+
+std::vector<std::uint8_t> WriteFbow(const Vocabulary& vocabulary) {
+  TreeSpec spec = vocabulary.ToSpec();
+  if (spec.scoring != ScoringType::kL1 || spec.weighting != WeightingType::kTfIdf) {
+    throw Error(ErrorCode::kInvalidArgument,
+                std::string("FBoW format: the tree scores ") + ScoringName(spec.scoring) +
+                    " with " + WeightingName(spec.weighting) +
+                    " weighting; FBoW files keep neither and FBoW scores L1 with TF-IDF "
+                    "(write yaml or dbow3 instead)");
+  }
+  if (!io_internal::IsInDbow2Order(spec)) NumberNodesInDbow2Order(&spec);
+  const io_internal::TreeChildren tree = io_internal::ChildrenOf(spec);
+  // Blocks breadth first: block_node[b] is the node id of block b.
+  std::vector<NodeId> block_node = {0};
+  std::vector<std::uint32_t> depth(spec.nodes.size() + 1, 0);
+  std::uint64_t k = static_cast<std::uint64_t>(std::max(spec.k, 1));
+  int deepest = 0;
+  for (std::size_t b = 0; b < block_node.size(); ++b) {
+    const NodeId owner = block_node[b];
+    k = std::max<std::uint64_t>(k, tree.begin[owner + 1] - tree.begin[owner]);
+    for (std::uint32_t c = tree.begin[owner]; c < tree.begin[owner + 1]; ++c) {
+      const NodeRecord& node = spec.nodes[tree.index[c]];
+      depth[node.id] = depth[owner] + 1;
+      deepest = std::max(deepest, static_cast<int>(depth[node.id]));
+      if (!node.is_leaf) block_node.push_back(node.id);
+    }
+  }
+  if (k > static_cast<std::uint64_t>(kMaxBranching)) {
+    throw Error(ErrorCode::kInvalidArgument, "FBoW format: a node has " + std::to_string(k) +
+                                                 " children, more than " +
+                                                 std::to_string(kMaxBranching));
+  }
+  if (deepest != spec.L) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "FBoW format: L is " + std::to_string(spec.L) + " but the deepest leaf is at " +
+                    std::to_string(deepest) +
+                    "; FBoW files keep no L (a reader takes the deepest leaf), so the tree "
+                    "would change (write yaml or dbow3 instead)");
+  }
+  const std::uint64_t desc_wp = kDescriptorBytes;
+  const std::uint64_t feature_off = kBlockHeaderSize;
+  const std::uint64_t child_off = feature_off + k * desc_wp;
+  const std::uint64_t block_wp = child_off + k * 8;
+  const std::uint64_t total_size = block_node.size() * block_wp;
+  std::vector<std::uint8_t> out(kBlocksOffset + total_size, 0);
+  Store<std::uint64_t>(kFbowMagic, out.data());
+  std::uint8_t* params = out.data() + kParamsOffset;
+  std::memcpy(params, "orb", 3);         // Descriptor name, NUL-padded to 50 bytes.
+  Store<std::uint32_t>(8, params + 52);  // Alignment.
+  Store<std::uint32_t>(static_cast<std::uint32_t>(block_node.size()), params + 56);
+  Store<std::uint64_t>(desc_wp, params + 64);
+  Store<std::uint64_t>(block_wp, params + 72);
+  Store<std::uint64_t>(feature_off, params + 80);
+  Store<std::uint64_t>(child_off, params + 88);
+  Store<std::uint64_t>(total_size, params + 96);
+  Store<std::uint32_t>(0, params + 104);  // CV_8UC1.
+  Store<std::uint32_t>(static_cast<std::uint32_t>(kDescriptorBytes), params + 108);
+  Store<std::uint32_t>(static_cast<std::uint32_t>(k), params + 112);
+  std::uint32_t next_block = 1;
+  for (std::size_t b = 0; b < block_node.size(); ++b) {
+    const NodeId owner = block_node[b];
+    std::uint8_t* block = out.data() + kBlocksOffset + b * block_wp;
+    const std::uint32_t n = tree.begin[owner + 1] - tree.begin[owner];
+    Store<std::uint16_t>(static_cast<std::uint16_t>(n), block);
+    Store<std::uint32_t>(owner, block + 4);  // Parent: the block's own node id.
+    for (std::uint32_t i = 0; i < n; ++i) {
+      const NodeRecord& node = spec.nodes[tree.index[tree.begin[owner] + i]];
+      std::memcpy(block + feature_off + i * desc_wp, node.descriptor.data(), kDescriptorBytes);
+      std::uint8_t* child = block + child_off + i * 8;
+      if (node.is_leaf) {
+        Store<std::uint32_t>(kLeafBit | node.word, child);
+        const float weight = static_cast<float>(node.weight);
+        std::memcpy(child + 4, &weight, sizeof(weight));
+      } else {
+        Store<std::uint32_t>(next_block++, child);
+      }
+    }
+  }
+  return out;
 }
 
 }  // namespace hbrb

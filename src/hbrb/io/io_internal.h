@@ -35,6 +35,22 @@ bool IsGzip(const std::uint8_t* data, std::size_t size);
 std::vector<std::uint8_t> Gunzip(const std::uint8_t* data, std::size_t size,
                                  const std::string& source);
 
+// A whole gzip stream of `size` bytes (deterministic: no name, mtime 0).
+std::vector<std::uint8_t> Gzip(const std::uint8_t* data, std::size_t size);
+
+// True when the node ids of `spec` (a valid tree, ids 1..N) are the ones
+// Dbow2NodeIds gives it, siblings in spec order.
+bool IsInDbow2Order(const TreeSpec& spec);
+
+// The children of every node of a valid tree (ids 1..N, the root 0): the
+// children of node id p, in sibling order, are spec.nodes[index[i]] for i in
+// [begin[p], begin[p + 1]).
+struct TreeChildren {
+  std::vector<std::uint32_t> begin;  // N + 2 entries.
+  std::vector<std::uint32_t> index;  // N entries, positions in spec.nodes.
+};
+TreeChildren ChildrenOf(const TreeSpec& spec);
+
 using hbrb::ByteReader;
 using hbrb::ThrowCorruptAt;
 

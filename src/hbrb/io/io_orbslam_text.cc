@@ -229,11 +229,12 @@ std::string WriteOrbSlamText(const Vocabulary& vocabulary) {
       AppendUnsigned(byte, &out);
       out += ' ';
     }
-    // Printed as std::ostream prints a double by default (%g, 6 digits).
+    // The shortest decimal that reads back as the same double: a weight DBoW2
+    // printed with 6 digits is printed the same way again, and no other
+    // weight loses a bit.
     double weight = node.is_leaf ? node.weight : 0.0;
     char buffer[32];
-    auto result =
-        std::to_chars(buffer, buffer + sizeof(buffer), weight, std::chars_format::general, 6);
+    auto result = std::to_chars(buffer, buffer + sizeof(buffer), weight);
     out.append(buffer, result.ptr);
     out += '\n';
   }

@@ -445,3 +445,123 @@ TreeSpec ReadYaml(const std::uint8_t* data, std::size_t size, const std::string&
 }
 
 }  // namespace hbrb
+
+// ---------------------------------------------------------------------------
+// Writer.
+
+namespace hbrb {
+namespace {
+
+// OpenCV's FileStorage breaks a flow mapping before a "key:value" whose end
+// would pass this column, and indents the continuation to the mapping's level.
+constexpr std::size_t kYamlWrapMargin = 71;
+constexpr std::size_t kYamlFlowIndent = 10;
+
+// A double as cv::FileStorage prints it: "<integer>." when integral,
+// otherwise %.16e.
+void AppendOpenCvDouble(double value, std::string* out) {
+  char buffer[40];
+  if (std::abs(value) < 2147483647.0 && value == std::nearbyint(value)) {
+    auto end = std::to_chars(buffer, buffer + sizeof(buffer), static_cast<long long>(value));
+    out->append(buffer, end.ptr);
+    *out += '.';
+    return;
+  }
+  auto end =
+      std::to_chars(buffer, buffer + sizeof(buffer), value, std::chars_format::scientific, 16);
+  out->append(buffer, end.ptr);
+}
+
+// Builds the "- { key:value, ... }" lines of one sequence item.
+class FlowItem {
+ public:
+  explicit FlowItem(std::string* out) : out_(out), line_start_(out->size()) {
+    out_->append("      - {");
+  }
+  void Field(std::string_view key, std::string_view value) {
+    if (!first_) *out_ += ',';
+    first_ = false;
+    const std::size_t end_column = out_->size() - line_start_ + key.size() + value.size();
+    if (end_column > kYamlWrapMargin && end_column - kYamlFlowIndent > 10) {
+      *out_ += '\n';
+      line_start_ = out_->size();
+      out_->append(kYamlFlowIndent, ' ');
+    } else {
+      *out_ += ' ';
+    }
+    out_->append(key);
+    *out_ += ':';
+    out_->append(value);
+  }
+  void Unsigned(std::string_view key, std::uint64_t value) {
+    char buffer[24];
+    auto end = std::to_chars(buffer, buffer + sizeof(buffer), value);
+    Field(key, std::string_view(buffer, static_cast<std::size_t>(end.ptr - buffer)));
+  }
+  void End() { out_->append(" }\n"); }
+
+ private:
+  std::string* out_;
+  std::size_t line_start_;
+  bool first_ = true;
+};
+
+}  // namespace
+
+std::string WriteYaml(const Vocabulary& vocabulary) {
+  const TreeSpec spec = vocabulary.ToSpec();
+  const io_internal::TreeChildren tree = io_internal::ChildrenOf(spec);
+  std::string out;
+  out.reserve(256 + spec.nodes.size() * 190);
+  out += "%YAML:1.0\n---\nvocabulary:\n";
+  auto header_line = [&](std::string_view key, int value) {
+    out.append("   ").append(key).append(": ").append(std::to_string(value)).append("\n");
+  };
+  header_line("k", spec.k);
+  header_line("L", spec.L);
+  header_line("scoringType", static_cast<int>(spec.scoring));
+  header_line("weightingType", static_cast<int>(spec.weighting));
+  out.append("   nodes:\n");
+  // DBoW2's order: a stack of parents, each writing all its children, the
+  // internal ones pushed in order (so the last one is descended into first).
+  std::vector<NodeId> parents = {0};
+  std::vector<NodeId> node_of_word(vocabulary.num_words(), 0);
+  std::string value;
+  while (!parents.empty()) {
+    const NodeId parent = parents.back();
+    parents.pop_back();
+    for (std::uint32_t c = tree.begin[parent]; c < tree.begin[parent + 1]; ++c) {
+      const NodeRecord& node = spec.nodes[tree.index[c]];
+      FlowItem item(&out);
+      item.Unsigned("nodeId", node.id);
+      item.Unsigned("parentId", parent);
+      value.clear();
+      AppendOpenCvDouble(node.is_leaf ? node.weight : 0.0, &value);
+      item.Field("weight", value);
+      value.assign(1, '"');
+      for (std::uint8_t byte : node.descriptor) {
+        char digits[4];
+        auto end = std::to_chars(digits, digits + sizeof(digits), unsigned{byte});
+        value.append(digits, end.ptr).push_back(' ');
+      }
+      value.push_back('"');
+      item.Field("descriptor", value);
+      item.End();
+      if (node.is_leaf) {
+        node_of_word[node.word] = node.id;
+      } else {
+        parents.push_back(node.id);
+      }
+    }
+  }
+  out += "   words:\n";
+  for (std::size_t word = 0; word < node_of_word.size(); ++word) {
+    FlowItem item(&out);
+    item.Unsigned("wordId", word);
+    item.Unsigned("nodeId", node_of_word[word]);
+    item.End();
+  }
+  return out;
+}
+
+}  // namespace hbrb

@@ -125,12 +125,14 @@ void AddOptions(CLI::App& app, Args& args, hbrb::TrainOptions& options, hbrb::Or
       ->group(tree);
 
   const std::string output = "output";
-  app.add_option("-o,--output", args.output, "vocabulary file (.hbrb, .txt or .bin)")
+  app.add_option("-o,--output", args.output,
+                 "vocabulary file: .hbrb, .txt, .bin, .yml/.yaml, .fbow or .dbow3, + .gz to "
+                 "compress")
       ->required()
       ->check(hbrb::tools::WritableFile())
       ->group(output);
   app.add_option("--format", args.format, "output format (default: from the extension)")
-      ->check(CLI::IsMember({"native", "orbslam-txt", "orbslam-bin"}))
+      ->check(CLI::IsMember({"native", "orbslam-txt", "orbslam-bin", "yaml", "fbow", "dbow3"}))
       ->group(output);
   app.add_option("--stats", args.stats, "training statistics as JSON (default OUT.stats.json)")
       ->check(hbrb::tools::WritableFile())
@@ -194,6 +196,13 @@ int main(int argc, char** argv) {
     options.Check();
     format = args.format.empty() ? hbrb::FormatFromExtension(output)
                                  : hbrb::ParseWritableFormat(args.format);
+    if (format == hbrb::VocabularyFormat::kFbow &&
+        (options.scoring != hbrb::ScoringType::kL1 ||
+         options.weighting != hbrb::WeightingType::kTfIdf)) {
+      throw hbrb::Error(hbrb::ErrorCode::kInvalidArgument,
+                        "FBoW files hold only l1 scoring with tf-idf weighting (FBoW scores no "
+                        "other way); choose another format or --scoring l1 --weighting tf-idf");
+    }
     orb.harris_score = args.score == "harris";
   } catch (const hbrb::Error& e) {
     return hbrb::tools::CliUsageError(app, e.what());
@@ -290,11 +299,11 @@ int main(int argc, char** argv) {
     std::printf(
         "%s: %s k=%d L=%d, %zu images, %zu descriptors, %zu nodes, %zu words, %zu dead words "
         "(%.2f%%), %.2f%% train/query mismatch, mean training distortion %.2f; clustering %.2f s, "
-        "weighting %.2f s, total %.2f s, peak memory %s\n",
+        "weighting %.2f s, total %.2f s, peak memory %s; identity %08x\n",
         output.c_str(), hbrb::ClustererName(options.clusterer), options.k, options.L, images,
         s.descriptors, s.nodes, s.words, s.dead_words, 100.0 * s.dead_words / s.words,
         100.0 * s.mismatched / s.descriptors, s.mean_distortion, s.clustering_seconds,
-        s.weighting_seconds, total_seconds, Megabytes(peak).c_str());
+        s.weighting_seconds, total_seconds, Megabytes(peak).c_str(), result.vocabulary->checksum());
     return 0;
   } catch (const hbrb::Error& e) {
     std::cerr << "hbrb_train: " << hbrb::ErrorCodeName(e.code()) << ": " << e.what() << "\n";
