@@ -29,3 +29,10 @@ hbrb_add_gtest(hbrb_hostile_test
   SOURCES hostile_test.cc
   LIBS hbrb_server_lib hbrb_client_lib)
 add_dependencies(hbrb_hostile_test hbrb_server)
+
+# A server restarted on the same vocabulary in every other format keeps its
+# databases (real hbrb_server, hbrb_convert and hbrb_client processes).
+hbrb_add_gtest(hbrb_identity_restart_test
+  SOURCES identity_restart_test.cc
+  LIBS hbrb_io_lib hbrb_features_lib)
+add_dependencies(hbrb_identity_restart_test hbrb_server hbrb_client hbrb_convert)

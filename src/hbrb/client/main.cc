@@ -205,10 +205,27 @@ int RunDb(Client& client, const std::string& action, const Args& args, bool has_
 
 void SaveDownload(Client& client, const std::string& job_id, const std::string& out,
                   hbrb::VocabularyFormat format) {
-  const std::vector<std::uint8_t> file = client.DownloadVocabulary(job_id, format);
+  // The server sends the formats it writes itself; the others (and gzip) are
+  // converted here from the native file.
+  const bool server_writes = format == hbrb::VocabularyFormat::kNative ||
+                             format == hbrb::VocabularyFormat::kOrbSlamText ||
+                             format == hbrb::VocabularyFormat::kOrbSlamBinary;
+  std::vector<std::uint8_t> file;
+  if (server_writes && !hbrb::IsGzipPath(out)) {
+    file = client.DownloadVocabulary(job_id, format);
+  } else {
+    const std::vector<std::uint8_t> native =
+        client.DownloadVocabulary(job_id, hbrb::VocabularyFormat::kNative);
+    const hbrb::VocabularyPtr vocabulary =
+        hbrb::ParseVocabulary(native.data(), native.size(), "job " + job_id).vocabulary;
+    file = hbrb::SerializeVocabulary(*vocabulary, format, hbrb::IsGzipPath(out));
+  }
   hbrb::WriteFileAtomically(out, file.data(), file.size());
+  const hbrb::LoadedVocabulary written = hbrb::ParseVocabulary(file.data(), file.size(), out);
+  char identity[16];
+  std::snprintf(identity, sizeof(identity), "%08x", written.vocabulary->checksum());
   std::cout << "wrote " << out << " (" << file.size() << " bytes, " << hbrb::FormatName(format)
-            << ")\n";
+            << (hbrb::IsGzipPath(out) ? ", gzip" : "") << ", identity " << identity << ")\n";
 }
 
 int RunTrain(Client& client, const Args& args) {
