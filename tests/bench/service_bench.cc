@@ -31,6 +31,7 @@
 #include "hbrb/core/scoring.h"
 #include "hbrb/features/features.h"
 #include "hbrb/io/io.h"
+#include "hbrb/rpc/convert.h"
 #include "hbrb/server/server.h"
 #include "hbrb/train/descriptor_file.h"
 #include "hbrb/train/train.h"
@@ -125,6 +126,98 @@ void BM_Transform1000(benchmark::State& state) {
 BENCHMARK(BM_Transform1000)->UseRealTime()->Threads(1);
 BENCHMARK(BM_Transform1000)->UseRealTime()->Threads(4);
 BENCHMARK(BM_Transform1000)->UseRealTime()->Threads(8);
+
+// The same transforms in process, no RPC: the baseline of BM_Transform1000's
+// one-client latency (ratios p50 / p50, p99 / p99 of one run).
+void BM_Transform1000InProcess(benchmark::State& state) {
+  Fixture& fixture = Shared();
+  std::vector<double> micros;
+  std::size_t next = 0;
+  BowVector bow;
+  for (auto _ : state) {
+    const auto start = Clock::now();
+    fixture.vocabulary->Transform(fixture.inputs[next++ % fixture.inputs.size()].data(), 1000,
+                                  &bow);
+    micros.push_back(std::chrono::duration<double, std::micro>(Clock::now() - start).count());
+    benchmark::DoNotOptimize(bow.data());
+  }
+  Latencies latencies;
+  latencies.Add(micros);
+  latencies.Report(state);
+  state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations()));
+}
+BENCHMARK(BM_Transform1000InProcess)->UseRealTime();
+
+// Where a one-client Transform's time goes: every step of the call that runs
+// in this process, timed on its own (medians, microseconds), in the order of
+// a call: the client builds and serialises the request, the server parses
+// it, transforms straight from the request's bytes, fills and serialises the
+// response, the client parses and converts it. rpc_p50_us is the whole call
+// over loopback in the same run; transport_and_handoffs_us is what the steps
+// leave of it (gRPC's framing, the loopback socket, thread hand-offs and
+// queueing).
+void BM_Transform1000Breakdown(benchmark::State& state) {
+  Fixture& fixture = Shared();
+  client::Client client(fixture.Options());
+  client.Transform(fixture.inputs[0]);
+  constexpr int kSteps = 9;
+  const char* names[kSteps] = {"build_request_us",  "serialize_request_us", "parse_request_us",
+                               "transform_us",      "fill_response_us",     "serialize_response_us",
+                               "parse_response_us", "convert_response_us",  "rpc_us"};
+  std::vector<std::vector<double>> micros(kSteps);
+  std::size_t next = 0;
+  for (auto _ : state) {
+    const std::vector<std::uint8_t>& input = fixture.inputs[next++ % fixture.inputs.size()];
+    double step_us[kSteps];
+    auto t = Clock::now();
+    auto lap = [&](int step) {
+      const auto now = Clock::now();
+      step_us[step] = std::chrono::duration<double, std::micro>(now - t).count();
+      t = now;
+    };
+    v1::TransformRequest request;
+    request.set_descriptors(input.data(), input.size());
+    request.set_levelsup(0);
+    lap(0);
+    std::string request_bytes = request.SerializeAsString();
+    lap(1);
+    v1::TransformRequest received;
+    received.ParseFromString(request_bytes);
+    lap(2);
+    BowVector bow;
+    fixture.vocabulary->Transform(proto::DescriptorData(received.descriptors()),
+                                  proto::DescriptorCount(received.descriptors(), "descriptors"),
+                                  &bow);
+    lap(3);
+    v1::TransformResponse response;
+    proto::ToProto(bow, response.mutable_bow());
+    response.set_vocabulary_checksum(fixture.vocabulary->checksum());
+    response.set_num_descriptors(1000);
+    lap(4);
+    std::string response_bytes = response.SerializeAsString();
+    lap(5);
+    v1::TransformResponse answer;
+    answer.ParseFromString(response_bytes);
+    lap(6);
+    TransformResult result = proto::FromProto(answer);
+    lap(7);
+    benchmark::DoNotOptimize(result);
+    auto remote = client.Transform(input);
+    lap(8);
+    benchmark::DoNotOptimize(remote);
+    for (int step = 0; step < kSteps; ++step) micros[step].push_back(step_us[step]);
+  }
+  double in_process = 0;
+  for (int step = 0; step < kSteps; ++step) {
+    std::sort(micros[step].begin(), micros[step].end());
+    const double median = micros[step][micros[step].size() / 2];
+    state.counters[names[step]] = median;
+    if (step < kSteps - 1) in_process += median;
+  }
+  state.counters["steps_sum_us"] = in_process;
+  state.counters["transport_and_handoffs_us"] = state.counters["rpc_us"] - in_process;
+}
+BENCHMARK(BM_Transform1000Breakdown)->UseRealTime();
 
 // Times one Query RPC per iteration, cycling through `queries`, and reports
 // the latency percentiles.
