@@ -3,6 +3,7 @@
 // and an hbrb_server on a free loopback port.
 #pragma once
 
+#include <fcntl.h>
 #include <signal.h>
 #include <spawn.h>
 #include <sys/wait.h>
@@ -26,13 +27,19 @@ inline std::string ProgramPath(const std::string& name) {
 
 class ChildProcess {
  public:
-  explicit ChildProcess(std::vector<std::string> args) {
+  // With `with_stderr` false, stderr goes to /dev/null and the pipe carries
+  // stdout alone.
+  explicit ChildProcess(std::vector<std::string> args, bool with_stderr = true) {
     int fds[2];
     if (pipe(fds) != 0) throw std::runtime_error("pipe failed");
     posix_spawn_file_actions_t actions;
     posix_spawn_file_actions_init(&actions);
     posix_spawn_file_actions_adddup2(&actions, fds[1], 1);
-    posix_spawn_file_actions_adddup2(&actions, fds[1], 2);
+    if (with_stderr) {
+      posix_spawn_file_actions_adddup2(&actions, fds[1], 2);
+    } else {
+      posix_spawn_file_actions_addopen(&actions, 2, "/dev/null", O_WRONLY, 0);
+    }
     posix_spawn_file_actions_addclose(&actions, fds[0]);
     std::vector<char*> argv;
     for (auto& arg : args) argv.push_back(arg.data());
@@ -101,9 +108,9 @@ struct CommandResult {
   std::string output;  // stdout and stderr, interleaved.
 };
 
-// Runs a command to completion.
-inline CommandResult RunCommand(std::vector<std::string> args) {
-  ChildProcess process(std::move(args));
+// Runs a command to completion; `with_stderr` as for ChildProcess.
+inline CommandResult RunCommand(std::vector<std::string> args, bool with_stderr = true) {
+  ChildProcess process(std::move(args), with_stderr);
   std::string output = process.RestOfOutput();
   return {process.Wait(), output};
 }

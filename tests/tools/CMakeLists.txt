@@ -9,3 +9,9 @@ target_compile_definitions(hbrb_tools_test PRIVATE
   HBRB_LOOP_EVAL_PATH="$<TARGET_FILE:hbrb_loop_eval>"
   HBRB_TEST_VERSION="${PROJECT_VERSION}")
 add_dependencies(hbrb_tools_test hbrb_convert hbrb_inspect hbrb_train hbrb_eval hbrb_loop_eval)
+
+# hbrb_client --json against a real hbrb_server process, hbrb_inspect --json.
+find_package(nlohmann_json CONFIG REQUIRED)
+hbrb_add_gtest(hbrb_client_json_test SOURCES client_json_test.cc
+  LIBS hbrb_io_lib hbrb_client_lib nlohmann_json::nlohmann_json)
+add_dependencies(hbrb_client_json_test hbrb_server hbrb_client hbrb_inspect)

@@ -13,6 +13,7 @@
 #include <limits>
 #include <map>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <system_error>
 #include <type_traits>
@@ -76,7 +77,13 @@ struct Args {
   bool keep = false;                       // loops --keep.
   bool no_geometry = false;                // loops --no-geometry.
   hbrb::LoopDetectorOptions loops;         // loops.
+  bool json = false;                       // --json: one JSON document on stdout.
 };
+
+using nlohmann::json;
+
+// Prints a command's JSON document.
+void PrintJson(const json& document) { std::cout << document.dump(2) << "\n"; }
 
 std::string Hex(std::uint32_t value) {
   char text[16];
@@ -98,6 +105,18 @@ const char* Name(hbrb::JobState state) {
       return "cancelled";
   }
   return "unknown";
+}
+
+json JobJson(const hbrb::TrainingJob& job) {
+  json out = {{"id", job.id},          {"state", Name(job.state)}, {"progress", job.progress},
+              {"stage", job.stage},    {"images", job.images},     {"descriptors", job.descriptors},
+              {"k", job.options.k},    {"L", job.options.L},       {"active", job.active},
+              {"message", job.message}};
+  if (job.state == hbrb::JobState::kSucceeded) {
+    out["words"] = job.num_words;
+    out["checksum"] = Hex(job.vocabulary_checksum);
+  }
+  return out;
 }
 
 void PrintJob(const hbrb::TrainingJob& job) {
@@ -125,14 +144,30 @@ void EndProgress() {
   if (isatty(STDERR_FILENO)) std::fprintf(stderr, "\n");
 }
 
-int RunInfo(Client& client) {
+int RunInfo(Client& client, const Args& args) {
   const hbrb::VocabularyInfo info = client.Info();
+  if (args.json) {
+    PrintJson({{"source", info.source},
+               {"format", hbrb::FormatName(info.source_format)},
+               {"k", info.k},
+               {"L", info.L},
+               {"words", info.num_words},
+               {"dead_words", info.dead_words},
+               {"nodes", info.num_nodes},
+               {"nodes_at_depth", info.nodes_at_depth},
+               {"scoring", hbrb::ScoringName(info.scoring)},
+               {"weighting", hbrb::WeightingName(info.weighting)},
+               {"checksum", Hex(info.checksum)},
+               {"memory_bytes", info.memory_bytes},
+               {"server_version", info.server_version}});
+    return 0;
+  }
   std::cout << "source      " << info.source << "\n"
             << "k, L        " << info.k << ", " << info.L << "\n"
             << "words       " << info.num_words << " (" << info.dead_words << " of weight 0)\n"
             << "nodes       " << info.num_nodes << "\n"
-            << "scoring     " << hbrb::proto::ScoringName(info.scoring) << "\n"
-            << "weighting   " << hbrb::proto::WeightingName(info.weighting) << "\n"
+            << "scoring     " << hbrb::ScoringName(info.scoring) << "\n"
+            << "weighting   " << hbrb::WeightingName(info.weighting) << "\n"
             << "checksum    " << Hex(info.checksum) << "\n"
             << "memory      " << info.memory_bytes << " bytes\n"
             << "server      hbrb_server " << info.server_version << "\n";
@@ -140,9 +175,22 @@ int RunInfo(Client& client) {
 }
 
 int RunTransform(Client& client, const Args& args) {
+  json images = json::array();
   for (const std::string& path : args.images) {
     const std::vector<std::uint8_t> descriptors = hbrb::client::ImageDescriptors(path);
     const hbrb::client::TransformResult result = client.Transform(descriptors);
+    if (args.json) {
+      json bow = json::array();
+      for (const hbrb::BowEntry& entry : result.bow) {
+        bow.push_back({{"word", entry.word}, {"value", entry.value}});
+      }
+      images.push_back({{"image", path},
+                        {"descriptors", descriptors.size() / 32},
+                        {"words", result.bow.size()},
+                        {"vocabulary", Hex(result.vocabulary_checksum)},
+                        {"bow", bow}});
+      continue;
+    }
     std::cout << path << ": " << descriptors.size() / 32 << " descriptors, " << result.bow.size()
               << " words (vocabulary " << Hex(result.vocabulary_checksum) << ")\n";
     if (args.words) {
@@ -151,21 +199,44 @@ int RunTransform(Client& client, const Args& args) {
       }
     }
   }
+  if (args.json) PrintJson({{"images", images}});
   return 0;
 }
 
 int RunScore(Client& client, const Args& args) {
   const double score = client.ScoreDescriptors(hbrb::client::ImageDescriptors(args.image_a),
                                                hbrb::client::ImageDescriptors(args.image_b));
+  if (args.json) {
+    PrintJson({{"a", args.image_a}, {"b", args.image_b}, {"score", score}});
+    return 0;
+  }
   std::cout << score << "\n";
   return 0;
 }
 
+json DatabaseJson(const hbrb::DatabaseInfo& db) {
+  return {{"name", db.name},
+          {"entries", db.entries},
+          {"next_entry_id", db.next_entry_id},
+          {"vocabulary", Hex(db.vocabulary_checksum)},
+          {"usable", db.usable}};
+}
+
 int RunDb(Client& client, const std::string& action, const Args& args, bool has_max_id) {
   const std::string& name = args.name;
+  const bool as_json = args.json;
   if (action == "list") {
     std::vector<hbrb::UnavailableDatabase> unavailable;
-    for (const auto& db : client.ListDatabases(&unavailable)) {
+    const auto databases = client.ListDatabases(&unavailable);
+    if (as_json) {
+      json usable = json::array();
+      json broken = json::array();
+      for (const auto& db : databases) usable.push_back(DatabaseJson(db));
+      for (const auto& db : unavailable) broken.push_back({{"name", db.name}, {"error", db.error}});
+      PrintJson({{"databases", usable}, {"unavailable", broken}});
+      return 0;
+    }
+    for (const auto& db : databases) {
       std::cout << db.name << "  " << db.entries << " entries  vocabulary "
                 << Hex(db.vocabulary_checksum) << (db.usable ? "" : "  (other vocabulary)") << "\n";
     }
@@ -174,37 +245,71 @@ int RunDb(Client& client, const std::string& action, const Args& args, bool has_
     }
   } else if (action == "create") {
     const auto db = client.CreateDatabase(name);
-    std::cout << "created " << db.name << " (vocabulary " << Hex(db.vocabulary_checksum) << ")\n";
+    if (as_json) {
+      PrintJson({{"created", DatabaseJson(db)}});
+    } else {
+      std::cout << "created " << db.name << " (vocabulary " << Hex(db.vocabulary_checksum) << ")\n";
+    }
   } else if (action == "drop") {
     client.DropDatabase(name);
-    std::cout << "dropped " << name << "\n";
+    if (as_json) {
+      PrintJson({{"dropped", name}});
+    } else {
+      std::cout << "dropped " << name << "\n";
+    }
   } else if (action == "info") {
     const auto db = client.GetDatabase(name);
-    std::cout << db.entries << "\n";
+    if (as_json) {
+      PrintJson(DatabaseJson(db));
+    } else {
+      std::cout << db.entries << "\n";
+    }
   } else if (action == "add") {
+    json added = json::array();
     for (std::size_t i = 0; i < args.images.size(); ++i) {
       const std::string& path = args.images[i];
       hbrb::EntryMetadata metadata{static_cast<double>(i), path};
-      std::cout << client.AddEntry(name, hbrb::client::ImageDescriptors(path), metadata) << "\n";
+      const hbrb::EntryId id =
+          client.AddEntry(name, hbrb::client::ImageDescriptors(path), metadata);
+      if (as_json) {
+        added.push_back({{"image", path}, {"entry", id}});
+      } else {
+        std::cout << id << "\n";
+      }
     }
+    if (as_json) PrintJson({{"database", name}, {"added", added}});
   } else if (action == "erase") {
     client.EraseEntry(name, args.id);
-    std::cout << "erased " << args.id << "\n";
+    if (as_json) {
+      PrintJson({{"database", name}, {"erased", args.id}});
+    } else {
+      std::cout << "erased " << args.id << "\n";
+    }
   } else if (action == "query") {
     hbrb::DatabaseQueryOptions options;
     options.max_results = args.top;
     if (has_max_id) options.max_id = args.max_id;
     options.min_score = args.min_score;
+    json results = json::array();
     for (const auto& hit : client.Query(name, hbrb::client::ImageDescriptors(args.image), options,
                                         /*with_metadata=*/true)) {
-      std::cout << hit.entry << "  " << hit.score << "  " << hit.metadata << "\n";
+      if (as_json) {
+        results.push_back({{"entry", hit.entry},
+                           {"score", hit.score},
+                           {"timestamp", hit.timestamp},
+                           {"metadata", hit.metadata}});
+      } else {
+        std::cout << hit.entry << "  " << hit.score << "  " << hit.metadata << "\n";
+      }
     }
+    if (as_json) PrintJson({{"database", name}, {"image", args.image}, {"results", results}});
   }
   return 0;
 }
 
-void SaveDownload(Client& client, const std::string& job_id, const std::string& out,
-                  hbrb::VocabularyFormat format) {
+// Downloads and writes the vocabulary; describes the file written.
+json SaveDownload(Client& client, const std::string& job_id, const std::string& out,
+                  hbrb::VocabularyFormat format, bool quiet) {
   // The server sends the formats it writes itself; the others (and gzip) are
   // converted here from the native file.
   const bool server_writes = format == hbrb::VocabularyFormat::kNative ||
@@ -224,8 +329,15 @@ void SaveDownload(Client& client, const std::string& job_id, const std::string& 
   const hbrb::LoadedVocabulary written = hbrb::ParseVocabulary(file.data(), file.size(), out);
   char identity[16];
   std::snprintf(identity, sizeof(identity), "%08x", written.vocabulary->checksum());
-  std::cout << "wrote " << out << " (" << file.size() << " bytes, " << hbrb::FormatName(format)
-            << (hbrb::IsGzipPath(out) ? ", gzip" : "") << ", identity " << identity << ")\n";
+  if (!quiet) {
+    std::cout << "wrote " << out << " (" << file.size() << " bytes, " << hbrb::FormatName(format)
+              << (hbrb::IsGzipPath(out) ? ", gzip" : "") << ", identity " << identity << ")\n";
+  }
+  return {{"out", out},
+          {"bytes", file.size()},
+          {"format", hbrb::FormatName(format)},
+          {"gzip", hbrb::IsGzipPath(out)},
+          {"identity", identity}};
 }
 
 int RunTrain(Client& client, const Args& args) {
@@ -269,19 +381,29 @@ int RunTrain(Client& client, const Args& args) {
                 std::to_string(sent) + "/" + std::to_string(images.size()) + " images");
   });
   EndProgress();
-  std::cout << "job " << job_id << "\n";
+  if (args.json && args.no_wait) {
+    PrintJson({{"job", job_id}});
+    return 0;
+  }
+  if (!args.json) std::cout << "job " << job_id << "\n";
   if (args.no_wait) return 0;
 
   const hbrb::TrainingJob final_status = client.WatchJob(
       job_id, [](const hbrb::TrainingJob& s) { ProgressBar("train", s.progress, s.stage); });
   EndProgress();
-  PrintJob(final_status);
-  if (final_status.state != hbrb::JobState::kSucceeded) return 1;
-  SaveDownload(client, job_id, args.out, format);
+  json document = {{"job", JobJson(final_status)}};
+  if (!args.json) PrintJob(final_status);
+  if (final_status.state != hbrb::JobState::kSucceeded) {
+    if (args.json) PrintJson(document);
+    return 1;
+  }
+  document["file"] = SaveDownload(client, job_id, args.out, format, args.json);
   if (args.activate) {
     const auto info = client.ActivateVocabulary(job_id);
-    std::cout << "now serving " << Hex(info.checksum) << "\n";
+    document["serving"] = Hex(info.checksum);
+    if (!args.json) std::cout << "now serving " << Hex(info.checksum) << "\n";
   }
+  if (args.json) PrintJson(document);
   return 0;
 }
 
@@ -312,6 +434,7 @@ int RunLoops(Client& client, const Args& args) {
   };
   std::map<hbrb::EntryId, std::string> image_of_entry;
   std::map<hbrb::LoopStatus, std::size_t> statuses;
+  json loops = json::array();
   try {
     for (std::size_t i = 0; i < paths.size(); ++i) {
       hbrb::Frame frame = hbrb::client::ImageFrame(paths[i], max_features);
@@ -324,6 +447,17 @@ int RunLoops(Client& client, const Args& args) {
       const std::string match_name = matched != image_of_entry.end()
                                          ? matched->second
                                          : "entry " + std::to_string(result.match);
+      if (args.json) {
+        loops.push_back({{"frame", name_of(paths[i])},
+                         {"entry", result.query_id},
+                         {"match", match_name},
+                         {"match_entry", result.match},
+                         {"score", result.score},
+                         {"normalized_score", result.normalized_score},
+                         {"inliers", result.inliers},
+                         {"matches", result.matches}});
+        continue;
+      }
       char text[160];
       std::snprintf(text, sizeof(text), "  score %.4f  normalised %.3f  inliers %zu/%zu",
                     result.score, result.normalized_score, result.inliers, result.matches);
@@ -333,13 +467,22 @@ int RunLoops(Client& client, const Args& args) {
     if (created && !args.keep) client.DropDatabase(db);
     throw;
   }
-  std::cout << statuses[hbrb::LoopStatus::kLoop] << " loops in " << paths.size() << " frames:";
-  for (hbrb::LoopStatus status :
-       {hbrb::LoopStatus::kLoop, hbrb::LoopStatus::kTooEarly, hbrb::LoopStatus::kNoCandidate,
-        hbrb::LoopStatus::kNotConsistent, hbrb::LoopStatus::kFailedGeometry}) {
-    std::cout << " " << hbrb::LoopStatusName(status) << " " << statuses[status];
+  constexpr hbrb::LoopStatus kStatuses[] = {
+      hbrb::LoopStatus::kLoop, hbrb::LoopStatus::kTooEarly, hbrb::LoopStatus::kNoCandidate,
+      hbrb::LoopStatus::kNotConsistent, hbrb::LoopStatus::kFailedGeometry};
+  if (args.json) {
+    json counts = json::object();
+    for (hbrb::LoopStatus status : kStatuses) {
+      counts[hbrb::LoopStatusName(status)] = statuses[status];
+    }
+    PrintJson({{"database", db}, {"frames", paths.size()}, {"loops", loops}, {"statuses", counts}});
+  } else {
+    std::cout << statuses[hbrb::LoopStatus::kLoop] << " loops in " << paths.size() << " frames:";
+    for (hbrb::LoopStatus status : kStatuses) {
+      std::cout << " " << hbrb::LoopStatusName(status) << " " << statuses[status];
+    }
+    std::cout << "\n";
   }
-  std::cout << "\n";
   if (created && !args.keep) {
     client.DropDatabase(db);
   } else {
@@ -381,6 +524,8 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
                  "name to verify in the server certificate")
       ->group(global);
   AddNumber(app, "--deadline-ms", deadline_ms, "per-call deadline", 1LL, 1LL << 40)->group(global);
+  app.add_flag("--json", args.json, "print one JSON document (enum names as in the text output)")
+      ->group(global);
 
   app.add_subcommand("info", "describe the served vocabulary");
   app.add_subcommand("health", "exit 0 when the server reports SERVING");
@@ -430,7 +575,9 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
   AddNumber(*train, "--seed", args.seed, "random seed", std::uint64_t{0},
             std::numeric_limits<std::uint64_t>::max());
   AddNumber(*train, "--max-features", args.max_features, "ORB features per image", 1, 1 << 20);
-  train->add_option("--out", args.out, "vocabulary file (.hbrb native, .txt or .bin ORB-SLAM)")
+  train
+      ->add_option("--out", args.out,
+                   std::string("vocabulary file: ") + hbrb::WritableFormatsHelp())
       ->capture_default_str();
   train->add_flag("--activate", args.activate, "serve the new vocabulary");
   train->add_flag("--no-wait", args.no_wait, "print the job id and return");
@@ -443,7 +590,7 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
   }
   CLI::App* download = app.add_subcommand("download", "download a vocabulary");
   download->add_option("--job", args.job, "job (default: the served vocabulary)");
-  download->add_option("--out", args.out, "file: .hbrb native, .txt ORB-SLAM text, .bin binary")
+  download->add_option("--out", args.out, std::string("file: ") + hbrb::WritableFormatsHelp())
       ->required();
 
   CLI::App* loops = app.add_subcommand(
@@ -472,10 +619,15 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
 int Dispatch(Client& client, const CLI::App& app, const Args& args) {
   const CLI::App* command = app.get_subcommands().at(0);
   const std::string& name = command->get_name();
-  if (name == "info") return RunInfo(client);
+  if (name == "info") return RunInfo(client, args);
   if (name == "health") {
     const bool healthy = client.Healthy();
-    std::cout << (healthy ? "SERVING" : "NOT_SERVING") << "\n";
+    const char* status = healthy ? "SERVING" : "NOT_SERVING";
+    if (args.json) {
+      PrintJson({{"status", status}});
+    } else {
+      std::cout << status << "\n";
+    }
     return healthy ? 0 : 1;
   }
   if (name == "transform") return RunTransform(client, args);
@@ -487,16 +639,38 @@ int Dispatch(Client& client, const CLI::App& app, const Args& args) {
   }
   if (name == "train") return RunTrain(client, args);
   if (name == "loops") return RunLoops(client, args);
+  auto print_job = [&](const hbrb::TrainingJob& job) {
+    if (args.json) {
+      PrintJson(JobJson(job));
+    } else {
+      PrintJob(job);
+    }
+  };
   if (name == "jobs") {
-    for (const auto& job : client.ListJobs()) PrintJob(job);
+    const auto jobs = client.ListJobs();
+    if (args.json) {
+      json list = json::array();
+      for (const auto& job : jobs) list.push_back(JobJson(job));
+      PrintJson({{"jobs", list}});
+    } else {
+      for (const auto& job : jobs) PrintJob(job);
+    }
     return 0;
   }
-  if (name == "job") PrintJob(client.GetJob(args.job));
-  if (name == "cancel") PrintJob(client.CancelJob(args.job));
+  if (name == "job") print_job(client.GetJob(args.job));
+  if (name == "cancel") print_job(client.CancelJob(args.job));
   if (name == "activate") {
-    std::cout << "now serving " << Hex(client.ActivateVocabulary(args.job).checksum) << "\n";
+    const std::string serving = Hex(client.ActivateVocabulary(args.job).checksum);
+    if (args.json) {
+      PrintJson({{"job", args.job}, {"serving", serving}});
+    } else {
+      std::cout << "now serving " << serving << "\n";
+    }
   }
-  if (name == "download") SaveDownload(client, args.job, args.out, CheckedOutput(args.out));
+  if (name == "download") {
+    const json file = SaveDownload(client, args.job, args.out, CheckedOutput(args.out), args.json);
+    if (args.json) PrintJson(file);
+  }
   return 0;
 }
 

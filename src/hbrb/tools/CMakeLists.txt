@@ -11,3 +11,7 @@ foreach(_name hbrb_convert hbrb_inspect hbrb_train hbrb_eval hbrb_loop_eval)
   install(TARGETS ${_name} RUNTIME DESTINATION bin)
 endforeach()
 target_link_libraries(hbrb_eval PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(hbrb_inspect PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(hbrb_loop_eval PRIVATE nlohmann_json::nlohmann_json)
+# hbrb_client (defined in ../client) prints --json with nlohmann-json too.
+target_link_libraries(hbrb_client PRIVATE nlohmann_json::nlohmann_json)
