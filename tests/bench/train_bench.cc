@@ -19,7 +19,9 @@
 #include <benchmark/benchmark.h>
 #include <sys/resource.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -176,6 +178,82 @@ BENCHMARK(BM_TrainK10L6_StopRule)
     ->Args({0, 1})
     ->Args({3, 0})
     ->Args({3, 1})
+    ->UseManualTime()
+    ->Iterations(1)
+    ->Unit(benchmark::kMillisecond);
+
+// ORB settings giving ~7,000 descriptors per training image (about 10 M over
+// train/): more keypoints, a finer pyramid of 12 levels whose first two are
+// the image upscaled, a lower FAST threshold.
+OrbOptions DenseOrbOptions() {
+  OrbOptions orb;
+  orb.max_features = 8000;
+  orb.fast_threshold = 5;
+  orb.levels = 12;
+  orb.scale_factor = 1.15f;
+  orb.first_level = 2;
+  return orb;
+}
+
+// The paper's data scale: k=10, L=6 consistent training of ~10 M real
+// descriptors (DenseOrbOptions over train/, extracted once into a descriptor
+// file in the temp folder, ~330 MB). The set is read from that file before
+// each run and moved into the trainer, so the peak is the trainer's own plus
+// the process's baseline. Time is the whole TrainVocabulary call (wall);
+// a progress line goes to stderr every 5 s.
+void BM_TrainK10L6_10M(benchmark::State& state) {
+  const fs::path folder = testing::DataPath("train");
+  if (folder.empty()) {
+    state.SkipWithError("shared data missing: train/ (set HBRB_DATA_DIR)");
+    return;
+  }
+  const fs::path file = fs::temp_directory_path() / "hbrb-bench-train-dense-10M.desc";
+  if (!fs::exists(file)) {
+    ExtractionReport report;
+    WriteDescriptorFile(file.string(), ExtractTrainingSet(ListImages({folder.string()}),
+                                                          DenseOrbOptions(), 2, &report));
+  }
+  TrainOptions options;
+  options.clusterer = static_cast<Clusterer>(state.range(0));
+  options.threads = 2;
+  options.record_training_words = false;
+  TrainCallbacks callbacks;
+  callbacks.progress_interval_seconds = 5;
+  callbacks.on_progress = [](const TrainProgress& p) {
+    std::fprintf(stderr,
+                 "%s: level %d, %zu nodes, %.1f%% of descriptor-levels, %.0f s elapsed, %.0f s "
+                 "left\n",
+                 p.stage.c_str(), p.level, p.nodes_done,
+                 100.0 * static_cast<double>(p.descriptors_processed) /
+                     static_cast<double>(std::max<std::size_t>(p.descriptors_total, 1)),
+                 p.elapsed_seconds, p.remaining_seconds);
+  };
+  TrainStats stats;
+  for (auto _ : state) {
+    TrainingSet set = ReadDescriptorFile(file.string());
+    ResetPeakRss();
+    const std::size_t base = bench::CurrentRssBytes();
+    const double cpu_start = ProcessCpuSeconds();
+    TrainResult result = TrainVocabulary(std::move(set), options, callbacks);
+    stats = result.stats;
+    state.SetIterationTime(stats.total_seconds);
+    state.counters["process_cpu_s"] = ProcessCpuSeconds() - cpu_start;
+    const std::size_t peak = bench::PeakRssBytes();
+    state.counters["peak_rss_MB"] = static_cast<double>(peak) / 1048576.0;
+    state.counters["rss_at_start_MB"] = static_cast<double>(base) / 1048576.0;
+  }
+  state.SetLabel(ClustererName(options.clusterer));
+  state.counters["descriptors"] = static_cast<double>(stats.descriptors);
+  state.counters["images"] = static_cast<double>(stats.images);
+  state.counters["words"] = static_cast<double>(stats.words);
+  state.counters["dead_words"] = static_cast<double>(stats.dead_words);
+  state.counters["mismatch"] = static_cast<double>(stats.mismatched) / stats.descriptors;
+  state.counters["clustering_s"] = stats.clustering_seconds;
+}
+BENCHMARK(BM_TrainK10L6_10M)
+    ->ArgName("clusterer")
+    ->Arg(3)
+    ->Arg(1)
     ->UseManualTime()
     ->Iterations(1)
     ->Unit(benchmark::kMillisecond);
