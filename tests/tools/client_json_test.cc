@@ -196,5 +196,54 @@ TEST_F(ClientJsonTest, InspectPrintsTheLibrarysValues) {
   EXPECT_EQ(inspect["memory_bytes"], vocabulary_->memory_bytes());
 }
 
+// Folders: transform and db add take them as every command does, loops uses
+// a dataset folder's images/ and refuses fewer than two frames.
+TEST_F(ClientJsonTest, FoldersGiveTheirFrames) {
+  ServerChild server(vocab_path_, (dir_.path() / "data").string());
+  ASSERT_TRUE(server.started()) << server.process().RestOfOutput();
+  const std::string frames = (dir_.path() / "frames").string();
+  json transform = Client(server, {"transform", frames});
+  ASSERT_EQ(transform["images"].size(), images_.size());
+  for (std::size_t i = 0; i < images_.size(); ++i) {
+    EXPECT_EQ(transform["images"][i]["image"], images_[i]);
+  }
+  Client(server, {"db", "create", "folder"});
+  json added = Client(server, {"db", "add", "folder", frames});
+  ASSERT_EQ(added["added"].size(), images_.size());
+  EXPECT_EQ(added["added"][2]["image"], images_[2]);
+
+  // A dataset folder: the ground truth beside images/ is not a frame.
+  const std::filesystem::path dataset = dir_.path() / "dataset";
+  std::filesystem::create_directories(dataset / "images");
+  cv::imwrite((dataset / "ground_truth.bmp").string(), cv::Mat::zeros(3, 3, CV_8UC1));
+  for (std::size_t i = 0; i < images_.size(); ++i) {
+    std::filesystem::copy_file(images_[i], dataset / "images" / (std::to_string(i + 1) + ".png"));
+  }
+  json loops = Client(server, {"loops", "--images", dataset.string()});
+  EXPECT_EQ(loops["frames"], images_.size());
+
+  // One image (the ground truth alone): an error saying what was found where.
+  const std::filesystem::path lonely = dir_.path() / "lonely";
+  std::filesystem::create_directories(lonely);
+  cv::imwrite((lonely / "ground_truth.bmp").string(), cv::Mat::zeros(3, 3, CV_8UC1));
+  CommandResult refused = RunCommand(
+      {ProgramPath("hbrb_client"), "--server", server.address(), "loops", "--images", lonely});
+  EXPECT_EQ(refused.exit_code, 5) << refused.output;
+  EXPECT_NE(refused.output.find("found 1 image (ground_truth.bmp) in " + lonely.string()),
+            std::string::npos)
+      << refused.output;
+  EXPECT_NE(refused.output.find("at least two frames"), std::string::npos) << refused.output;
+  EXPECT_EQ(refused.output.find(" loops in "), std::string::npos) << refused.output;
+
+  // The real dataset folder gives its 84 frames.
+  const std::filesystem::path rtabmap = DataPath("eval/rtabmap-loops");
+  if (!rtabmap.empty()) {
+    json real = Client(
+        server, {"loops", "--images", rtabmap.string(), "--max-features", "150", "--no-geometry"});
+    EXPECT_EQ(real["frames"], 84);
+  }
+  EXPECT_EQ(server.Stop(), 0);
+}
+
 }  // namespace
 }  // namespace hbrb::testing

@@ -176,7 +176,7 @@ int RunInfo(Client& client, const Args& args) {
 
 int RunTransform(Client& client, const Args& args) {
   json images = json::array();
-  for (const std::string& path : args.images) {
+  for (const std::string& path : hbrb::ListImages(args.images)) {
     const std::vector<std::uint8_t> descriptors = hbrb::client::ImageDescriptors(path);
     const hbrb::client::TransformResult result = client.Transform(descriptors);
     if (args.json) {
@@ -266,8 +266,9 @@ int RunDb(Client& client, const std::string& action, const Args& args, bool has_
     }
   } else if (action == "add") {
     json added = json::array();
-    for (std::size_t i = 0; i < args.images.size(); ++i) {
-      const std::string& path = args.images[i];
+    const std::vector<std::string> paths = hbrb::ListImages(args.images);
+    for (std::size_t i = 0; i < paths.size(); ++i) {
+      const std::string& path = paths[i];
       hbrb::EntryMetadata metadata{static_cast<double>(i), path};
       const hbrb::EntryId id =
           client.AddEntry(name, hbrb::client::ImageDescriptors(path), metadata);
@@ -407,6 +408,30 @@ int RunTrain(Client& client, const Args& args) {
   return 0;
 }
 
+// The frames of `folder` for loop detection: a dataset folder's images/
+// subfolder when it has one (its other files, such as ground_truth.bmp, are
+// not frames), otherwise the folder's images. Fewer than two frames is an
+// error (exit 5, a local file problem) naming what was found where.
+std::vector<std::string> LoopFrames(const std::string& folder) {
+  const std::filesystem::path frames = std::filesystem::path(folder) / "images";
+  std::error_code error;
+  const std::string source =
+      std::filesystem::is_directory(frames, error) ? frames.string() : folder;
+  const std::vector<std::string> paths = hbrb::ListImages({source});
+  if (paths.size() < 2) {
+    std::string found;
+    for (const std::string& path : paths) {
+      found += (found.empty() ? "" : ", ") + std::filesystem::path(path).filename().string();
+    }
+    throw hbrb::Error(hbrb::ErrorCode::kInvalidArgument,
+                      "loops --images: found " + std::to_string(paths.size()) + " image (" + found +
+                          ") in " + source +
+                          "; loop detection needs at least two frames (a folder of frames, or "
+                          "a dataset folder with its frames in images/)");
+  }
+  return paths;
+}
+
 int RunLoops(Client& client, const Args& args) {
   hbrb::LoopDetectorOptions options = args.loops;
   if (args.no_geometry) options.verify_geometry = false;
@@ -418,7 +443,7 @@ int RunLoops(Client& client, const Args& args) {
     return 1;
   }
   const int max_features = args.max_features;
-  const std::vector<std::string> paths = hbrb::ListImages({args.folder});
+  const std::vector<std::string> paths = LoopFrames(args.folder);
   const std::string db =
       args.database.empty() ? "loops-" + std::to_string(::getpid()) : args.database;
   bool created = false;
@@ -530,7 +555,7 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
   app.add_subcommand("info", "describe the served vocabulary");
   app.add_subcommand("health", "exit 0 when the server reports SERVING");
   CLI::App* transform = app.add_subcommand("transform", "bag-of-words vector of each image");
-  transform->add_option("IMAGE", args.images, "images")->required();
+  transform->add_option("IMAGE", args.images, "images, folders or list files")->required();
   transform->add_flag("--words", args.words, "print every word and its value");
   CLI::App* score = app.add_subcommand("score", "similarity of two images");
   score->add_option("A", args.image_a, "first image")->required();
@@ -550,7 +575,7 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
       ->required();
   CLI::App* add = db->add_subcommand("add", "add images; prints one entry id per image");
   add->add_option("NAME", args.name, "database")->required();
-  add->add_option("IMAGE", args.images, "images")->required();
+  add->add_option("IMAGE", args.images, "images, folders or list files")->required();
   CLI::App* erase = db->add_subcommand("erase", "erase an entry");
   erase->add_option("NAME", args.name, "database")->required();
   erase->add_option("ID", args.id, "entry id")
@@ -598,7 +623,10 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
       "loop detection on the server (DetectLoop), one call per image in order, each\n"
       "frame added to the database; prints every verified loop and a count of each status");
   hbrb::LoopDetectorOptions& detector = args.loops;
-  loops->add_option("--images", args.folder, "image folder")->required();
+  loops
+      ->add_option("--images", args.folder,
+                   "frame folder, or a dataset folder with its frames in images/")
+      ->required();
   loops->add_option("--database", args.database,
                     "database (default loops-PID, created when absent), dropped at the end\n"
                     "unless --keep or it existed before");
