@@ -24,7 +24,7 @@ endfunction()
 set(HBRB_SOURCE_ROOT ${CMAKE_CURRENT_SOURCE_DIR})
 # The programs (server, client, tools) land in build/bin.
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
-foreach(_module util core io train features place loops eval rpc server client tools)
+foreach(_module util core io train features place keyframes loops eval rpc server client tools)
   add_subdirectory(hbrb/${_module})
 endforeach()
 
@@ -32,3 +32,6 @@ endforeach()
 # OpenCV, gRPC or any later module.
 add_executable(hbrb_core_io_link_check link_check/core_io_only.cc)
 target_link_libraries(hbrb_core_io_link_check PRIVATE hbrb::io hbrb_warnings)
+
+# cmake --install and the exported package hbrb (find_package(hbrb CONFIG)).
+include(${CMAKE_SOURCE_DIR}/cmake/install.cmake)

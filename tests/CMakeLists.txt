@@ -28,7 +28,7 @@ function(hbrb_add_gtest name)
                        PROPERTIES ENVIRONMENT "HBRB_DATA_DIR=${HBRB_DATA_DIR}")
 endfunction()
 
-foreach(_dir util core io train features place loops eval tools server)
+foreach(_dir util core io train features place keyframes loops eval tools server client)
   if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${_dir}/CMakeLists.txt")
     add_subdirectory(${_dir})
   endif()

@@ -107,6 +107,30 @@ Client::~Client() = default;
 
 std::shared_ptr<grpc::Channel> Client::channel() const { return stubs_->channel; }
 
+void Client::Call(const char* method, bool idempotent,
+                  const std::function<grpc::Status(grpc::ClientContext&)>& call) {
+  stubs_->Run(options_, method, idempotent, call);
+}
+
+void ClientOptions::Check() const {
+  const auto fail = [](const std::string& message) {
+    throw Error(ErrorCode::kInvalidArgument, "client options: " + message);
+  };
+  if (server.empty()) fail("server: empty (give host:port)");
+  if (deadline.count() < 1) fail("deadline: below 1 ms");
+  if (max_attempts < 1) fail("max_attempts: below 1");
+  if (retry_backoff.count() < 0) fail("retry_backoff: negative");
+  if (!tls &&
+      (!tls_ca.empty() || !tls_cert.empty() || !tls_key.empty() || !tls_server_name.empty())) {
+    fail("tls_ca, tls_cert, tls_key and tls_server_name need tls");
+  }
+  if (tls_cert.empty() != tls_key.empty()) fail("tls_cert and tls_key go together");
+  if (max_message_bytes < 4096 || max_message_bytes > 0x7fffffffu) {
+    fail("max_message_bytes: " + std::to_string(max_message_bytes) +
+         " (must be 4096 to 2147483647)");
+  }
+}
+
 bool Client::Healthy() {
   grpc::health::v1::HealthCheckRequest request;
   grpc::health::v1::HealthCheckResponse response;

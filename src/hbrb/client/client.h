@@ -13,10 +13,10 @@
 #include <string>
 #include <vector>
 
+#include "hbrb/client/client_options.h"
 #include "hbrb/core/types.h"
 #include "hbrb/io/io.h"
 #include "hbrb/loops/loop_detector.h"
-#include "hbrb/place/database.h"
 #include "hbrb/rpc/service_types.h"
 #include "hbrb/util/error.h"
 
@@ -26,23 +26,10 @@ class Mat;
 
 namespace grpc {
 class Channel;
+class ClientContext;
 }  // namespace grpc
 
 namespace hbrb::client {
-
-struct ClientOptions {
-  std::string server = "127.0.0.1:50051";        // host:port of hbrb_server.
-  std::chrono::milliseconds deadline{30000};     // Per-call deadline (streams: whole stream).
-  int max_attempts = 3;                          // Tries of an idempotent call on UNAVAILABLE.
-  std::chrono::milliseconds retry_backoff{200};  // First retry delay, doubled each time.
-  std::string token;                             // Bearer token; empty = none sent.
-  bool tls = false;                              // Connect over TLS.
-  std::string tls_ca;                         // PEM CA file for the server; empty = system roots.
-  std::string tls_cert;                       // PEM client certificate (mTLS).
-  std::string tls_key;                        // PEM key of tls_cert.
-  std::string tls_server_name;                // Name to verify instead of the host.
-  std::size_t max_message_bytes = 64u << 20;  // Largest message sent or received.
-};
 
 // A failed call: the library error code, plus the gRPC status for callers that
 // need it (exit codes, retries).
@@ -140,6 +127,12 @@ class Client {
   VocabularyInfo ActivateVocabulary(const std::string& job_id);
 
   std::shared_ptr<grpc::Channel> channel() const;
+
+  // Runs one call of a stub made on channel() with this client's deadline,
+  // token and retries (an idempotent call is retried on UNAVAILABLE); throws
+  // RpcError naming `method` when it fails.
+  void Call(const char* method, bool idempotent,
+            const std::function<grpc::Status(grpc::ClientContext&)>& call);
 
  private:
   struct Stubs;

@@ -3,11 +3,11 @@
 # hbrb_proto: C++ messages and gRPC stubs generated from hbrb/v1/hbrb.proto (and
 # the standard health protocol, for clients that probe it), into the build tree.
 find_program(HBRB_GRPC_CPP_PLUGIN grpc_cpp_plugin REQUIRED)
-set(HBRB_PROTO_OUT ${CMAKE_CURRENT_BINARY_DIR}/gen)
+set(HBRB_PROTO_OUT ${CMAKE_CURRENT_BINARY_DIR}/gen CACHE INTERNAL "generated proto code")
 file(MAKE_DIRECTORY ${HBRB_PROTO_OUT})
 
 set(HBRB_PROTO_ROOT ${CMAKE_SOURCE_DIR}/proto)
-set(HBRB_PROTO_FILES hbrb/v1/hbrb.proto grpc/health/v1/health.proto)
+set(HBRB_PROTO_FILES hbrb/v1/hbrb.proto hbrb/v1/keyframes.proto grpc/health/v1/health.proto)
 set(HBRB_PROTO_SOURCES)
 foreach(_proto ${HBRB_PROTO_FILES})
   string(REGEX REPLACE "\\.proto$" "" _stem ${_proto})
@@ -28,7 +28,8 @@ foreach(_proto ${HBRB_PROTO_FILES})
 endforeach()
 
 add_library(hbrb_proto STATIC ${HBRB_PROTO_SOURCES})
-target_include_directories(hbrb_proto SYSTEM PUBLIC ${HBRB_PROTO_OUT})
+target_include_directories(hbrb_proto SYSTEM PUBLIC $<BUILD_INTERFACE:${HBRB_PROTO_OUT}>
+                           $<INSTALL_INTERFACE:include>)
 target_link_libraries(hbrb_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 
 # Directory holding the .proto files, for tools that generate other stubs.
@@ -37,5 +38,5 @@ set(HBRB_PROTO_DIR ${HBRB_PROTO_ROOT} CACHE INTERNAL "hbrb .proto root")
 # hbrb_rpc_lib: proto <-> library conversions, shared by the server and client; the
 # one place where v1:: messages meet library types.
 hbrb_add_library(rpc
-  SOURCES convert.cc
-  PUBLIC hbrb_proto hbrb_loops_lib hbrb_train_lib)
+  SOURCES convert.cc keyframe_convert.cc
+  PUBLIC hbrb_proto hbrb_loops_lib hbrb_train_lib hbrb_keyframes_lib)

@@ -362,9 +362,11 @@ void Server::Start() {
   vocabulary_service_ = MakeVocabularyService(context_);
   database_service_ = MakePlaceDatabaseService(context_);
   training_service_ = MakeTrainingService(context_);
+  keyframe_service_ = MakeKeyFrameDatabaseService(context_);
   builder.RegisterService(vocabulary_service_.get());
   builder.RegisterService(database_service_.get());
   builder.RegisterService(training_service_.get());
+  builder.RegisterService(keyframe_service_.get());
   server_ = builder.BuildAndStart();
   if (server_ == nullptr || port_ == 0) {
     server_.reset();

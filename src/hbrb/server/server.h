@@ -102,6 +102,7 @@ class Server {
   std::unique_ptr<grpc::Service> vocabulary_service_;
   std::unique_ptr<grpc::Service> database_service_;
   std::unique_ptr<grpc::Service> training_service_;
+  std::unique_ptr<grpc::Service> keyframe_service_;
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;
   std::mutex mutex_;

@@ -15,5 +15,6 @@ namespace hbrb::server {
 std::unique_ptr<grpc::Service> MakeVocabularyService(const ServiceContext& context);
 std::unique_ptr<grpc::Service> MakePlaceDatabaseService(const ServiceContext& context);
 std::unique_ptr<grpc::Service> MakeTrainingService(const ServiceContext& context);
+std::unique_ptr<grpc::Service> MakeKeyFrameDatabaseService(const ServiceContext& context);
 
 }  // namespace hbrb::server
