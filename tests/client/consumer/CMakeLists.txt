@@ -15,3 +15,8 @@ find_package(OpenCV REQUIRED COMPONENTS core)
 add_executable(hbrb_consumer consumer.cc)
 target_compile_options(hbrb_consumer PRIVATE -Wall -Wextra -Wpedantic -Werror)
 target_link_libraries(hbrb_consumer PRIVATE hbrb::client opencv_core)
+
+# The vocabulary alone: hbrb::io (on hbrb::core), C++20 like its headers.
+add_executable(hbrb_core_consumer core_consumer.cc)
+set_target_properties(hbrb_core_consumer PROPERTIES CXX_STANDARD 20)
+target_link_libraries(hbrb_core_consumer PRIVATE hbrb::io)

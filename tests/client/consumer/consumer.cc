@@ -85,7 +85,7 @@ int main(int argc, char** argv) {
   try {
     hbrb::client::ClientOptions options;
     options.server = listen.str();
-    options.max_attempts = 50;  // The server is starting: UNAVAILABLE is retried.
+    options.max_attempts = 12;  // The server is starting: UNAVAILABLE is retried (~80 s).
     options.retry_backoff = std::chrono::milliseconds(20);
     hbrb::client::Connection connection = hbrb::client::Connection::Open(options);
 
