@@ -9,7 +9,10 @@
 //   - SeparateCallsAdapter: the same through the DBoW2 adapter in three round
 //     trips (remote transform, DetectLoopCandidates, add), as a client
 //     without the combined call would do it;
-//   - Transform1000: a plain Transform round trip, the floor of any of them.
+//   - Transform1000: a plain Transform round trip, the floor of any of them;
+//   - QueryThenAddInProcess: the library's share of ProcessKeyFrame alone (a
+//     copy of the database in this process: transform, steps 1-2, scores of
+//     the connected keyframes, add), no RPC.
 // The database is kept at 10,000 keyframes (each iteration's keyframe is
 // erased again, outside the timing).
 //
@@ -24,6 +27,7 @@
 #include "hbrb/client/client.h"
 #include "hbrb/client/dbow2_compat.h"
 #include "hbrb/client/keyframe_database_client.h"
+#include "hbrb/keyframes/keyframe_registry.h"
 #include "hbrb/rpc/convert.h"
 #include "hbrb/server/server.h"
 #include "hbrb/v1/keyframes.grpc.pb.h"
@@ -42,6 +46,8 @@ struct Fixture {
   std::unique_ptr<server::Server> server;
   client::ClientOptions options;
   std::vector<std::vector<std::uint8_t>> inputs;  // 1000 descriptors each, not in the database.
+  keyframes::KeyFrameRegistry registry;           // The same keyframes, in this process.
+  std::shared_ptr<keyframes::HeldKeyFrameDatabase> local;
 
   Fixture() {
     vocabulary = Vocabulary::FromSpec(testing::FullTreeSpec(10, 5, 2024), "full k10 L5");
@@ -60,6 +66,7 @@ struct Fixture {
     client.Call("CreateKeyFrameDatabase", false, [&](grpc::ClientContext& context) {
       return stub->CreateKeyFrameDatabase(&context, create, &info);
     });
+    local = registry.Create("bench", vocabulary->checksum(), vocabulary->scoring());
     for (KeyFrameId id = 0; id < kHeldKeyFrames; ++id) {
       const std::vector<std::uint8_t> packed =
           testing::RandomDescriptors(1000, static_cast<std::uint32_t>(id) + 1);
@@ -73,6 +80,7 @@ struct Fixture {
       client.Call("AddKeyFrame", false, [&](grpc::ClientContext& context) {
         return stub->AddKeyFrame(&context, add, &added);
       });
+      local->Add(id, std::move(bow));
     }
     for (std::uint32_t i = 0; i < 64; ++i) {
       inputs.push_back(testing::RandomDescriptors(1000, 900000 + i));
@@ -211,6 +219,30 @@ void BM_Transform1000(benchmark::State& state) {
   Report(state, micros);
 }
 BENCHMARK(BM_Transform1000)->UseManualTime()->Unit(benchmark::kMicrosecond);
+
+void BM_QueryThenAddInProcess(benchmark::State& state) {
+  Fixture& fixture = Shared();
+  std::vector<double> micros;
+  std::size_t next = 0;
+  const std::vector<keyframes::KeyFrameId> connected(kConnected.begin(), kConnected.end());
+  std::vector<std::pair<keyframes::KeyFrameId, float>> connected_scores;
+  for (auto _ : state) {
+    const std::vector<std::uint8_t>& input = fixture.inputs[next++ % fixture.inputs.size()];
+    const auto start = Clock::now();
+    BowVector bow;
+    FeatureVector features;
+    fixture.vocabulary->Transform(input.data(), 1000, &bow, &features, 4);
+    keyframes::SharingKeyFrames sharing =
+        fixture.local->QueryThenAdd(kNewId, std::move(bow), connected, false, &connected_scores);
+    const double elapsed = std::chrono::duration<double, std::micro>(Clock::now() - start).count();
+    micros.push_back(elapsed);
+    state.SetIterationTime(elapsed * 1e-6);
+    benchmark::DoNotOptimize(sharing);
+    fixture.local->Erase(kNewId);
+  }
+  Report(state, micros);
+}
+BENCHMARK(BM_QueryThenAddInProcess)->UseManualTime()->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 }  // namespace hbrb
