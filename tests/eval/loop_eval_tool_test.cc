@@ -7,6 +7,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <sstream>
 #include <string>
@@ -89,8 +90,9 @@ TEST(LoopEvalTool, EvalLoopsSubcommandGivesTheSameResults) {
   testing::TempDir dir;
   const std::string arguments = "--vocab small=" + vocabulary.string() + " --data " +
                                 testing::DataDir().string() + " --features 500 -o ";
-  ASSERT_EQ(RunLoopEval(arguments + (dir.path() / "alias").string(), dir.path() / "alias.txt",
-                        dir.path() / "alias_err.txt"),
+  // The first run prints the table as JSON.
+  ASSERT_EQ(RunLoopEval(arguments + (dir.path() / "alias").string() + " --json",
+                        dir.path() / "alias.txt", dir.path() / "alias_err.txt"),
             0)
       << Slurp(dir.path() / "alias_err.txt");
   ASSERT_EQ(RunCommand(eval_tool.string() + " loops " + arguments + (dir.path() / "loops").string(),
@@ -100,7 +102,30 @@ TEST(LoopEvalTool, EvalLoopsSubcommandGivesTheSameResults) {
 
   const std::string table = Slurp(dir.path() / "loops.txt");
   EXPECT_NE(table.find("| small |"), std::string::npos) << table;
-  EXPECT_EQ(table, Slurp(dir.path() / "alias.txt"));
+  // Every figure of the CSV is in the JSON document, under its dataset and metric.
+  const nlohmann::json document = nlohmann::json::parse(Slurp(dir.path() / "alias.txt"));
+  ASSERT_EQ(document["vocabularies"].size(), 1u);
+  EXPECT_EQ(document["vocabularies"][0]["vocabulary"], "small");
+  const nlohmann::json& datasets = document["vocabularies"][0]["datasets"];
+  std::istringstream rows(Slurp(dir.path() / "loops" / "loop_eval.csv"));
+  std::string line;
+  std::getline(rows, line);  // Header.
+  std::size_t figure_count = 0;
+  while (std::getline(rows, line)) {
+    std::istringstream fields(line);
+    std::string name, dataset, metric, value;
+    std::getline(fields, name, ',');
+    std::getline(fields, dataset, ',');
+    std::getline(fields, metric, ',');
+    std::getline(fields, value);
+    ASSERT_TRUE(datasets.contains(dataset) && datasets[dataset].contains(metric)) << line;
+    const double expected = std::stod(value);
+    EXPECT_NEAR(datasets[dataset][metric].get<double>(), expected, 1e-5 * std::abs(expected))
+        << line;
+    ++figure_count;
+  }
+  EXPECT_EQ(figure_count, 7u);
+  EXPECT_EQ(datasets["rtabmap"].size() + datasets["kitti07"].size(), figure_count);
   for (const char* csv : {"loop_eval.csv", "small_rtabmap_pr.csv"}) {
     const std::string figures = Slurp(dir.path() / "loops" / csv);
     EXPECT_FALSE(figures.empty()) << csv;

@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cstdio>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <random>
 #include <sstream>
 #include <string>
@@ -396,6 +397,34 @@ TEST_F(ToolsTest, EvalReadsTheTrainingStatistics) {
   EXPECT_NE(r.out.find("| small.hbrb | consistent | 2 | "), std::string::npos) << r.out;
   const std::string table = Slurp(csv);
   EXPECT_NE(table.find("\nsmall.hbrb,consistent,2,"), std::string::npos) << table;
+
+  // --json: the same figures as one document, checked against the library
+  // and the training statistics.
+  r = RunTool(dir_, std::string(HBRB_EVAL_PATH) + " --vocab " + Quote(vocabulary) + " --images " +
+                        Quote(images) + " --limit=2 --features 200 --random-pairs 1000" +
+                        " --threads 1 --json --csv=" + Quote(csv));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const nlohmann::json document = nlohmann::json::parse(r.out);
+  ASSERT_EQ(document["vocabularies"].size(), 1u);
+  const nlohmann::json& row = document["vocabularies"][0];
+  const VocabularyPtr trained = LoadVocabulary(vocabulary.string()).vocabulary;
+  const nlohmann::json stats = nlohmann::json::parse(Slurp(vocabulary.string() + ".stats.json"));
+  EXPECT_EQ(row["vocabulary"], "small.hbrb");
+  EXPECT_EQ(row["clusterer"], "consistent");
+  EXPECT_EQ(row["L"], trained->L());
+  EXPECT_EQ(row["words"], trained->num_words());
+  EXPECT_EQ(row["dead_words"], trained->Stats().dead_words);
+  EXPECT_EQ(row["peak_rss_bytes"], stats["peak_rss_bytes"]);
+  EXPECT_EQ(row["depths"].size(), static_cast<std::size_t>(trained->L()));
+  EXPECT_EQ(document["queries"], 2);
+  for (const char* rate : {"recall_at_1", "word_repeatability", "word_collision", "mrr"}) {
+    EXPECT_GE(row[rate].get<double>(), 0.0) << rate;
+    EXPECT_LE(row[rate].get<double>(), 1.0) << rate;
+  }
+  // The CSV of the same run holds the same recall.
+  const std::string again = Slurp(csv);
+  EXPECT_EQ(again, table);
+  EXPECT_EQ(r.out.find("| small.hbrb"), std::string::npos) << r.out;
 }
 
 }  // namespace

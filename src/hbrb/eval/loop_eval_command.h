@@ -17,6 +17,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <system_error>
 #include <type_traits>
@@ -51,6 +52,7 @@ struct LoopEvalArgs {
   int min_inliers = 12;                   // RANSAC inliers needed.
   double alpha = 0.3;                     // Minimum normalised score of the operating point.
   double radius = 5;                      // Place recognition radius in metres.
+  bool json = false;                      // The table as one JSON document.
 };
 
 // The loop detector's options of the command line.
@@ -88,6 +90,9 @@ inline void AddLoopEvalOptions(CLI::App& app, LoopEvalArgs& args) {
   AddReal(app, "--alpha", args.alpha, "minimum normalised score of the operating point");
   AddReal(app, "--radius", args.radius, "place recognition radius in metres",
           CLI::NonNegativeNumber);
+  app.add_flag("--json", args.json,
+               "print the table as one JSON document: per vocabulary, per dataset, the\n"
+               "metrics named as in the table and the CSV");
   app.footer(
       "Exit status: 0 success, 1 an error (missing data, unreadable vocabulary), 2 bad usage.");
 }
@@ -244,6 +249,23 @@ inline void RunLoopEval(const LoopEvalArgs& args) {
   std::ofstream csv(csv_path);
   if (!csv) throw Error(ErrorCode::kIo, csv_path + ": cannot write");
   csv << "vocabulary,dataset,metric,value\n";
+  if (args.json) {
+    nlohmann::json table = nlohmann::json::array();
+    for (const Row& row : rows) {
+      nlohmann::json datasets = nlohmann::json::object();
+      for (const auto& [metric, value] : row.metrics) {
+        const std::size_t space = metric.find(' ');
+        datasets[metric.substr(0, space)][metric.substr(space + 1)] = value;
+        csv << row.name << ',' << metric.substr(0, space) << ',' << metric.substr(space + 1) << ','
+            << value << '\n';
+      }
+      table.push_back({{"vocabulary", row.name}, {"datasets", datasets}});
+    }
+    std::cout << nlohmann::json{{"vocabularies", table}}.dump(2) << '\n';
+    if (!csv) throw Error(ErrorCode::kIo, csv_path + ": write failed");
+    std::cerr << "wrote " << csv_path << " and the PR curves in " << args.out << "\n";
+    return;
+  }
   std::cout << "| vocabulary |";
   for (const auto& [metric, value] : rows.front().metrics) std::cout << ' ' << metric << " |";
   std::cout << "\n|---|";

@@ -27,6 +27,7 @@ struct Args {
   std::vector<std::string> distractors;
   std::size_t limit = 0;
   std::string csv = "hbrb_eval.csv";
+  bool json = false;  // The tables as one JSON document instead of markdown.
   hbrb::EvalOptions options;
 };
 
@@ -84,6 +85,8 @@ void AddOptions(CLI::App& app, Args& args) {
             std::size_t{1}, std::size_t{1} << 32);
   app.add_flag("--distribute", options.orb.distribute, "ORB-SLAM-style keypoint distribution");
   AddNumber(app, "--features", options.orb.max_features, "ORB features per image", 1, 1 << 20);
+  app.add_flag("--json", args.json,
+               "print the tables as one JSON document (the CSV's column names)");
   app.add_option("--csv", args.csv, "write the results as CSV")
       ->capture_default_str()
       ->check(hbrb::tools::WritableFile());
@@ -214,6 +217,60 @@ void PrintTables(const std::vector<Row>& rows) {
   }
 }
 
+// The tables as one JSON document, keys named as the CSV's columns; the
+// training statistics null where FILE.stats.json lacks them.
+void PrintJson(const std::vector<Row>& rows) {
+  nlohmann::json vocabularies = nlohmann::json::array();
+  for (const Row& row : rows) {
+    const hbrb::EvalResult& r = row.result;
+    const bool has_fv = r.fv_depth >= 1;
+    auto stat = [&](const std::string& key) {
+      const auto it = row.stats.find(key);
+      return it == row.stats.end() ? nlohmann::json() : it->second;
+    };
+    nlohmann::json depths = nlohmann::json::array();
+    for (std::size_t d = 0; d < r.level_repeatability.size(); ++d) {
+      depths.push_back({{"depth", d + 1},
+                        {"repeatability", r.level_repeatability[d]},
+                        {"collision", r.level_collision[d]}});
+    }
+    vocabularies.push_back(
+        {{"vocabulary", row.name},
+         {"file", row.path},
+         {"clusterer", row.clusterer},
+         {"L", row.L},
+         {"clustering_seconds", stat("clustering_seconds")},
+         {"clustering_cpu_seconds", stat("clustering_cpu_seconds")},
+         {"total_train_seconds", stat("total_seconds")},
+         {"peak_rss_bytes", stat("peak_rss_bytes")},
+         {"mismatch_share", stat("mismatch_share")},
+         {"words", r.words},
+         {"dead_words", r.dead_words},
+         {"dead_share", double(r.dead_words) / r.words},
+         {"mean_distortion", r.mean_distortion},
+         {"occupancy_entropy_bits", r.occupancy_entropy_bits},
+         {"unused_word_share", r.unused_word_share},
+         {"word_repeatability", r.word_repeatability},
+         {"word_collision", r.word_collision},
+         {"fv_depth", r.fv_depth},
+         {"fv_repeatability", has_fv ? r.level_repeatability[r.fv_depth - 1] : 1.0},
+         {"fv_collision", has_fv ? r.level_collision[r.fv_depth - 1] : 1.0},
+         {"recall_at_1", r.recall_at_1},
+         {"recall_at_5", r.recall_at_5},
+         {"recall_at_10", r.recall_at_10},
+         {"mrr", r.mrr},
+         {"depths", depths}});
+  }
+  const hbrb::EvalResult empty;
+  const hbrb::EvalResult& first = rows.empty() ? empty : rows[0].result;
+  const nlohmann::json document = {{"vocabularies", vocabularies},
+                                   {"true_pairs", first.true_pairs},
+                                   {"random_pairs", first.random_pairs},
+                                   {"queries", first.queries},
+                                   {"database", first.database}};
+  std::cout << document.dump(2) << "\n";
+}
+
 // The CSV file. Throws Error.
 void WriteCsv(const std::vector<Row>& rows, const std::string& csv_path) {
   const int max_l = MaxDepth(rows);
@@ -268,7 +325,11 @@ int main(int argc, char** argv) {
     std::vector<std::string> distractors;
     std::vector<Row> rows = LoadInputs(args, &images, &distractors);
     Evaluate(images, distractors, args.options, &rows);
-    PrintTables(rows);
+    if (args.json) {
+      PrintJson(rows);
+    } else {
+      PrintTables(rows);
+    }
     WriteCsv(rows, args.csv);
     return 0;
   } catch (const hbrb::Error& e) {
