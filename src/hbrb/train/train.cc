@@ -444,16 +444,26 @@ class NodeClusterer {
       centroids_.resize(static_cast<std::size_t>(k_) * 256);
       double max_shift = 0;
       for (int c = 0; c < k_; ++c) {
-        double shift = 0;
-        for (int i = 0; i < 256; ++i) {
-          const float mean = sizes_[c] == 0
-                                 ? previous[c * 256 + i]
-                                 : static_cast<float>(static_cast<double>(counts_[c * 256 + i]) /
-                                                      static_cast<double>(sizes_[c]));
-          const double delta = static_cast<double>(mean) - previous[c * 256 + i];
-          shift += delta * delta;
-          centroids_[c * 256 + i] = mean;
+        const float* before = previous.data() + c * 256;
+        float* after = centroids_.data() + c * 256;
+        if (sizes_[c] == 0) {
+          std::memcpy(after, before, 256 * sizeof(float));
+        } else {
+          const std::uint32_t* count = counts_.data() + c * 256;
+          const double size = static_cast<double>(sizes_[c]);
+          for (int i = 0; i < 256; ++i) {
+            after[i] = static_cast<float>(static_cast<double>(count[i]) / size);
+          }
         }
+        // Four running sums (a fixed order, so any build gives the same bits).
+        double sums[4] = {0, 0, 0, 0};
+        for (int i = 0; i < 256; i += 4) {
+          for (int j = 0; j < 4; ++j) {
+            const double delta = static_cast<double>(after[i + j]) - before[i + j];
+            sums[j] += delta * delta;
+          }
+        }
+        const double shift = (sums[0] + sums[1]) + (sums[2] + sums[3]);
         max_shift = std::max(max_shift, shift);
         if (!shifts_.empty()) {
           shifts_[c] = static_cast<float>(std::sqrt(shift) * (1.0 + 1e-6)) + 1e-6f;
@@ -496,10 +506,15 @@ class NodeClusterer {
   Descriptor MajorityFromCounts(int c) const {
     Descriptor d{};
     const std::uint64_t n = sizes_[c];
-    for (int i = 0; i < 256; ++i) {
-      if (n > 0 && 2 * static_cast<std::uint64_t>(counts_[c * 256 + i]) >= n) {
-        d[i / 8] |= static_cast<std::uint8_t>(1u << (7 - i % 8));
+    if (n == 0) return d;
+    const std::uint32_t* count = counts_.data() + c * 256;
+    for (int b = 0; b < 32; ++b) {
+      unsigned byte = 0;
+      for (int j = 0; j < 8; ++j) {
+        byte |= static_cast<unsigned>(2 * static_cast<std::uint64_t>(count[8 * b + j]) >= n)
+                << (7 - j);
       }
+      d[b] = static_cast<std::uint8_t>(byte);
     }
     return d;
   }
