@@ -155,15 +155,17 @@ BENCHMARK(BM_Transform1000InProcess)->UseRealTime();
 // response, the client parses and converts it. rpc_p50_us is the whole call
 // over loopback in the same run; transport_and_handoffs_us is what the steps
 // leave of it (gRPC's framing, the loopback socket, thread hand-offs and
-// queueing).
+// queueing). rpc_one_descriptor_us, a Transform of one descriptor, is the
+// part of a call that does not grow with the payload.
 void BM_Transform1000Breakdown(benchmark::State& state) {
   Fixture& fixture = Shared();
   client::Client client(fixture.Options());
   client.Transform(fixture.inputs[0]);
-  constexpr int kSteps = 9;
-  const char* names[kSteps] = {"build_request_us",  "serialize_request_us", "parse_request_us",
-                               "transform_us",      "fill_response_us",     "serialize_response_us",
-                               "parse_response_us", "convert_response_us",  "rpc_us"};
+  constexpr int kSteps = 10;
+  const char* names[kSteps] = {
+      "build_request_us", "serialize_request_us",  "parse_request_us",  "transform_us",
+      "fill_response_us", "serialize_response_us", "parse_response_us", "convert_response_us",
+      "rpc_us",           "rpc_one_descriptor_us"};
   std::vector<std::vector<double>> micros(kSteps);
   std::size_t next = 0;
   for (auto _ : state) {
@@ -205,6 +207,9 @@ void BM_Transform1000Breakdown(benchmark::State& state) {
     auto remote = client.Transform(input);
     lap(8);
     benchmark::DoNotOptimize(remote);
+    auto one = client.Transform(input.data(), 1);
+    lap(9);
+    benchmark::DoNotOptimize(one);
     for (int step = 0; step < kSteps; ++step) micros[step].push_back(step_us[step]);
   }
   double in_process = 0;
@@ -212,7 +217,7 @@ void BM_Transform1000Breakdown(benchmark::State& state) {
     std::sort(micros[step].begin(), micros[step].end());
     const double median = micros[step][micros[step].size() / 2];
     state.counters[names[step]] = median;
-    if (step < kSteps - 1) in_process += median;
+    if (step < 8) in_process += median;
   }
   state.counters["steps_sum_us"] = in_process;
   state.counters["transport_and_handoffs_us"] = state.counters["rpc_us"] - in_process;
