@@ -51,10 +51,36 @@ TEST(NativeFormatTest, RoundTripKeepsEveryNode) {
   }
 }
 
-TEST(NativeFormatTest, ChecksumMatchesAnIndependentCrc32c) {
+// The header's payload_crc and the identity (docs/formats.md, sections 2.1
+// and 2.6), each recomputed from the image with the bitwise CRC.
+TEST(NativeFormatTest, ChecksumsMatchAnIndependentCrc32c) {
   const VocabularyPtr vocabulary = Vocabulary::FromSpec(RandomTreeSpec(4, 3, 1), "spec");
   const std::vector<std::uint8_t> image = vocabulary->NativeImage();
-  EXPECT_EQ(vocabulary->checksum(), ReferenceCrc32c(image.data() + 128, image.size() - 128));
+  std::uint32_t payload_crc = 0;
+  std::memcpy(&payload_crc, image.data() + 96, 4);
+  EXPECT_EQ(payload_crc, ReferenceCrc32c(image.data() + 128, image.size() - 128));
+
+  std::uint64_t blocks_offset = 0, weights_offset = 0;
+  std::memcpy(&blocks_offset, image.data() + 48, 8);
+  std::memcpy(&weights_offset, image.data() + 80, 8);
+  ASSERT_LT(blocks_offset, weights_offset);
+  ASSERT_LE(weights_offset, image.size());
+  std::vector<std::uint8_t> identity_bytes(
+      image.begin() + static_cast<std::ptrdiff_t>(blocks_offset),
+      image.begin() + static_cast<std::ptrdiff_t>(weights_offset));
+  for (std::size_t w = 0; w < vocabulary->num_words(); ++w) {
+    const float rounded =
+        static_cast<float>(vocabulary->word_weight(static_cast<WordId>(w))) + 0.0f;
+    std::uint8_t bytes[4];
+    std::memcpy(bytes, &rounded, 4);
+    identity_bytes.insert(identity_bytes.end(), bytes, bytes + 4);
+  }
+  const std::int32_t shape[3] = {vocabulary->L(), static_cast<std::int32_t>(vocabulary->scoring()),
+                                 static_cast<std::int32_t>(vocabulary->weighting())};
+  const auto* shape_bytes = reinterpret_cast<const std::uint8_t*>(shape);
+  identity_bytes.insert(identity_bytes.end(), shape_bytes, shape_bytes + sizeof(shape));
+  EXPECT_EQ(vocabulary->checksum(), ReferenceCrc32c(identity_bytes.data(), identity_bytes.size()));
+  EXPECT_NE(vocabulary->checksum(), payload_crc);
 }
 
 void ExpectCorrupt(const std::vector<std::uint8_t>& image, const std::string& what) {
