@@ -389,6 +389,13 @@ TEST_F(ToolsTest, EvalReadsTheTrainingStatistics) {
       RunTool(dir_, std::string(HBRB_TRAIN_PATH) + " --descriptors " + Quote(descriptors) +
                         " --k 3 --L 2 --clusterer consistent" + " --quiet -o " + Quote(vocabulary));
   ASSERT_EQ(r.exit_code, 0) << r.err;
+  {
+    // The summary ends with the identity of the vocabulary written.
+    char identity[32];
+    std::snprintf(identity, sizeof(identity), "identity %08x\n",
+                  LoadVocabulary(vocabulary.string()).vocabulary->checksum());
+    EXPECT_NE(r.out.find(identity), std::string::npos) << r.out;
+  }
   const auto csv = dir_.path() / "eval.csv";
   r = RunTool(dir_, std::string(HBRB_EVAL_PATH) + " --vocab " + Quote(vocabulary) + " --images " +
                         Quote(images) + " --limit=2 --features 200 --random-pairs 1000" +
