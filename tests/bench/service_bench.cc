@@ -7,7 +7,7 @@
 // trained on nine tenths of them in the setup): Query of held-out images on place
 // databases of 10,000 and 100,000 entries made from the real vectors, and
 // AddEntry to durable databases under a fresh data directory, per sync policy
-// and number of concurrent clients, against the in-memory Database::Add alone.
+// and number of concurrent clients, against the in-memory PlaceStore::Add alone.
 // The real data takes ~10-30 s to set up (plus ~40 s to fill the 100,000-entry
 // database); run the durable adds in a process of their own, as the filled
 // database slows the allocator down.
@@ -399,7 +399,7 @@ struct FilledDatabase {
   double postings_per_query = 0;   // Postings a held-out query walks, on average.
   double words_per_entry = 0;      // Mean entry vector size.
   double fill_seconds = 0;         // Making and adding the entries.
-  double in_process_p50_us = 0;    // Median Database::Query of the held-out vectors, no RPC.
+  double in_process_p50_us = 0;    // Median PlaceStore::Query of the held-out vectors, no RPC.
 };
 
 // Each entry is a random source image whose features keep their word with
@@ -418,7 +418,7 @@ const FilledDatabase& FilledRealDatabase(std::size_t entries) {
   const auto start = Clock::now();
   const std::uint32_t checksum = real.vocabulary->checksum();
   served.server->databases().Create(result.name, checksum, real.vocabulary->scoring());
-  std::shared_ptr<Database> database = served.server->databases().Get(result.name);
+  std::shared_ptr<PlaceStore> database = served.server->databases().Get(result.name);
   std::mt19937_64 random(entries);
   std::uniform_int_distribution<std::size_t> pick_source(0, real.source_words.size() - 1);
   std::uniform_int_distribution<std::size_t> pick_pooled(0, real.pooled_words.size() - 1);
@@ -518,7 +518,7 @@ void StartDurableServer(const benchmark::State& state) {
   server::ServerOptions options;
   options.listen = "127.0.0.1:0";
   options.data_dir = durable_run->data_dir.string();
-  options.durability.sync = static_cast<SyncPolicy>(state.range(0));
+  options.store.sync = static_cast<SyncPolicy>(state.range(0));
   durable_run->server = std::make_unique<server::Server>(
       server::MakeServedVocabulary(real.vocabulary, VocabularyFormat::kNative, "trained"), options,
       server::TrainerFunction{});
@@ -633,7 +633,7 @@ BENCHMARK(BM_AddDurable)
     ->Unit(benchmark::kMillisecond);
 
 // The in-memory part of an add, without RPC or log: kAddsPerIteration
-// Database::Add calls of real image vectors from one thread, into a fresh
+// PlaceStore::Add calls of real image vectors from one thread, into a fresh
 // database or one already holding range(0) entries. Its rate caps BM_AddDurable
 // whatever the sync policy, as adds serialise on the database's write lock.
 void BM_AddInProcess(benchmark::State& state) {
@@ -647,7 +647,7 @@ void BM_AddInProcess(benchmark::State& state) {
   for (auto _ : state) {
     state.PauseTiming();
     auto database =
-        std::make_unique<Database>(real.vocabulary->checksum(), real.vocabulary->scoring());
+        std::make_unique<PlaceStore>(real.vocabulary->checksum(), real.vocabulary->scoring());
     for (std::size_t e = 0; e < prefill; ++e) {
       database->Add(real.source_vectors[e % real.source_vectors.size()]);
     }

@@ -13,8 +13,7 @@
 
 #include "fuzz_common.h"
 #include "hbrb/loops/loop_detector.h"
-#include "hbrb/place/database.h"
-#include "hbrb/place/durable_database.h"
+#include "hbrb/place/place_store.h"
 
 namespace {
 
@@ -31,9 +30,9 @@ void Refused(const char* part, const hbrb::Error& e) {
 }
 
 void FuzzSnapshot(const std::uint8_t* data, std::size_t size) {
-  std::unique_ptr<hbrb::Database> database;
+  std::shared_ptr<hbrb::PlaceStore> database;
   try {
-    database = hbrb::Database::Deserialize(data, size, "fuzz");
+    database = hbrb::PlaceStore::Deserialize(data, size, "fuzz");
   } catch (const hbrb::Error& e) {
     Refused("snapshot", e);
     return;
@@ -43,7 +42,7 @@ void FuzzSnapshot(const std::uint8_t* data, std::size_t size) {
   }
   // Written again (as the current version) and read back: the same bytes.
   const std::vector<std::uint8_t> first = database->Serialize();
-  const auto again = hbrb::Database::Deserialize(first.data(), first.size(), "fuzz again");
+  const auto again = hbrb::PlaceStore::Deserialize(first.data(), first.size(), "fuzz again");
   Check(again->Serialize() == first);
   Check(again->size() == database->size() && again->next_id() == database->next_id());
 }
@@ -73,19 +72,19 @@ void FuzzGeometry(const std::uint8_t* data, std::size_t size) {
 // valid records or fails with hbrb::Error, and what it kept reopens the same.
 void FuzzLogRecovery(const std::uint8_t* data, std::size_t size) {
   const std::string& dir = hbrb::fuzzing::ScratchDirectory("database");
-  hbrb::DurableDatabase::Remove(dir, "db");
-  { hbrb::DurableDatabase::Create(dir, "db", 1, hbrb::ScoringType::kL1); }
+  hbrb::PlaceStore::Remove(dir, "db");
+  { hbrb::PlaceStore::Create(dir, "db", 1, hbrb::ScoringType::kL1); }
   {
-    std::ofstream log(hbrb::DurableDatabase::LogPath(dir, "db"), std::ios::binary);
+    std::ofstream log(hbrb::PlaceStore::LogPath(dir, "db"), std::ios::binary);
     log.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
   }
-  hbrb::DurabilityOptions options;
+  hbrb::PlaceStoreOptions options;
   options.sync = hbrb::SyncPolicy::kNone;
   std::vector<std::uint8_t> recovered;
-  hbrb::DatabaseRecovery recovery;
+  hbrb::StoreRecovery recovery;
   try {
-    auto durable = hbrb::DurableDatabase::Open(dir, "db", options, &recovery);
-    recovered = durable->database()->Serialize();
+    auto durable = hbrb::PlaceStore::Open(dir, "db", options, nullptr, &recovery);
+    recovered = durable->Serialize();
   } catch (const hbrb::Error& e) {
     Refused("log", e);
     return;
@@ -96,9 +95,9 @@ void FuzzLogRecovery(const std::uint8_t* data, std::size_t size) {
   }
   Check(recovery.log.valid_bytes + recovery.log.dropped_bytes == size);
   if (!recovery.log.saved_tail_path.empty()) std::remove(recovery.log.saved_tail_path.c_str());
-  hbrb::DatabaseRecovery second;
-  auto reopened = hbrb::DurableDatabase::Open(dir, "db", options, &second);
-  Check(reopened->database()->Serialize() == recovered);
+  hbrb::StoreRecovery second;
+  auto reopened = hbrb::PlaceStore::Open(dir, "db", options, nullptr, &second);
+  Check(reopened->Serialize() == recovered);
   Check(second.log.dropped_bytes == 0);
 }
 

@@ -1,4 +1,4 @@
-// libFuzzer target: DurableDatabase::Open over a snapshot and a write-ahead
+// libFuzzer target: PlaceStore::Open over a snapshot and a write-ahead
 // log built from the input, the checksums computed here so that the fuzzer
 // reaches the decoders behind them (docs/formats.md sections 3 and 4).
 //
@@ -34,8 +34,7 @@
 #include <vector>
 
 #include "fuzz_common.h"
-#include "hbrb/place/database.h"
-#include "hbrb/place/durable_database.h"
+#include "hbrb/place/place_store.h"
 #include "hbrb/util/bytes.h"
 #include "hbrb/util/crc32c.h"
 
@@ -118,8 +117,8 @@ bool Verbose() {
   return verbose;
 }
 
-std::vector<std::uint8_t> Serialized(const std::shared_ptr<hbrb::DurableDatabase>& durable) {
-  return durable->database()->Serialize();
+std::vector<std::uint8_t> Serialized(const std::shared_ptr<hbrb::PlaceStore>& durable) {
+  return durable->Serialize();
 }
 
 }  // namespace
@@ -139,12 +138,12 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   const std::string_view body = input.Take(input.U16());
   std::vector<std::uint8_t> snapshot;
   if (version == 0) {
-    snapshot = hbrb::Database(1, hbrb::ScoringType::kL1).Serialize();
+    snapshot = hbrb::PlaceStore(1, hbrb::ScoringType::kL1).Serialize();
   } else {
     snapshot = MakeSnapshot(version, body);
   }
   if (with_snapshot) {
-    WriteFile(hbrb::DurableDatabase::SnapshotPath(dir, "db"), snapshot);
+    WriteFile(hbrb::PlaceStore::SnapshotPath(dir, "db"), snapshot);
   }
 
   std::vector<std::string_view> payloads;
@@ -154,17 +153,17 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const bool last = i + 1 == payloads.size();
     AppendRecord(&log, payloads[i], last && torn, last && bad_crc);
   }
-  WriteFile(hbrb::DurableDatabase::LogPath(dir, "db"), log.bytes());
+  WriteFile(hbrb::PlaceStore::LogPath(dir, "db"), log.bytes());
 
-  hbrb::DurabilityOptions options;
+  hbrb::PlaceStoreOptions options;
   options.sync = hbrb::SyncPolicy::kNone;
   options.compact_log_bytes = std::uint64_t{1} << 40;  // Only when asked for.
   if ((flags & 128u) != 0) options.max_record_bytes = 64;
 
-  std::shared_ptr<hbrb::DurableDatabase> durable;
-  hbrb::DatabaseRecovery recovery;
+  std::shared_ptr<hbrb::PlaceStore> durable;
+  hbrb::StoreRecovery recovery;
   try {
-    durable = hbrb::DurableDatabase::Open(dir, "db", options, &recovery);
+    durable = hbrb::PlaceStore::Open(dir, "db", options, nullptr, &recovery);
   } catch (const hbrb::Error& e) {
     if (Verbose()) std::fprintf(stderr, "fuzz_recovery: refused: %s\n", e.what());
     return 0;
@@ -180,7 +179,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   }
   // The snapshot was read as it is, and the log kept a prefix of its bytes.
   Check(with_snapshot);
-  const auto read = hbrb::Database::Deserialize(snapshot.data(), snapshot.size(), "snapshot");
+  const auto read = hbrb::PlaceStore::Deserialize(snapshot.data(), snapshot.size(), "snapshot");
   Check(recovery.snapshot_entries == read->size());
   Check(recovery.log.valid_bytes + recovery.log.dropped_bytes == log.size());
   Check(recovery.log.dropped_bytes == 0 || !recovery.log.reason.empty());
@@ -189,11 +188,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   Check(!(torn || bad_crc) || payloads.empty() || recovery.log.dropped_bytes > 0);
   std::vector<std::uint8_t> recovered = Serialized(durable);
   // The recovered state is itself a snapshot that reads back the same.
-  Check(hbrb::Database::Deserialize(recovered.data(), recovered.size(), "recovered")->Serialize() ==
+  Check(hbrb::PlaceStore::Deserialize(recovered.data(), recovered.size(), "recovered")->Serialize() ==
         recovered);
 
   if (mutate) {
-    const auto database = durable->database();
+    const auto database = durable;
     const hbrb::EntryId id = [&]() -> hbrb::EntryId {
       try {
         return database->Add({{3, 0.5}, {7, 0.5}}, {1.5, "fuzz"}, "");
@@ -212,8 +211,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   durable.reset();
 
   // Reopened: the same database, nothing more dropped.
-  hbrb::DatabaseRecovery second;
-  const auto reopened = hbrb::DurableDatabase::Open(dir, "db", options, &second);
+  hbrb::StoreRecovery second;
+  const auto reopened = hbrb::PlaceStore::Open(dir, "db", options, nullptr, &second);
   Check(Serialized(reopened) == recovered);
   Check(second.log.dropped_bytes == 0);
   return 0;

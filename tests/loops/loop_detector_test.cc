@@ -16,7 +16,6 @@
 #include <vector>
 
 #include "hbrb/eval/loop_eval.h"
-#include "hbrb/place/durable_database.h"
 #include "hbrb/util/error.h"
 #include "loops_test_util.h"
 #include "test_support.h"
@@ -129,7 +128,7 @@ TEST(LoopDetector, RejectsInvalidOptionsFramesAndDatabases) {
             ErrorCode::kInvalidArgument);
   EXPECT_NE(message.find("min_normalized_score"), std::string::npos) << message;
 
-  auto other = std::make_shared<Database>(vocabulary->checksum() + 1, vocabulary->scoring());
+  auto other = std::make_shared<PlaceStore>(vocabulary->checksum() + 1, vocabulary->scoring());
   EXPECT_EQ(ErrorCodeOf([&] { LoopDetector detector(vocabulary, {}, other); }, &message),
             ErrorCode::kInvalidArgument);
 
@@ -361,9 +360,9 @@ TEST_F(RealData, DeferredDetectionAnswersAsDetectOnceTheFrameIsDurable) {
   const std::vector<Frame>& frames = testing::RtabmapFrames();
   ASSERT_GE(frames.size(), 60u);
   testing::TempDir dir;
-  auto durable = DurableDatabase::Create(dir.path().string(), "walk", vocabulary_->checksum(),
+  auto durable = PlaceStore::Create(dir.path().string(), "walk", vocabulary_->checksum(),
                                          vocabulary_->scoring());
-  LoopDetector deferred(vocabulary_, {}, durable->database());
+  LoopDetector deferred(vocabulary_, {}, durable);
   LoopDetector plain(vocabulary_);
   std::size_t loops = 0;
   for (std::size_t i = 0; i < 60; ++i) {
@@ -392,9 +391,9 @@ TEST_F(RealData, DeferredDetectionAnswersAsDetectOnceTheFrameIsDurable) {
   EXPECT_TRUE(answered_at_once);
   durable.reset();
   const std::vector<std::uint8_t> state = deferred.database()->Serialize();
-  auto reopened = DurableDatabase::Open(dir.path().string(), "walk");
-  EXPECT_EQ(reopened->database()->next_id(), 60u);
-  EXPECT_EQ(reopened->database()->Serialize(), state);
+  auto reopened = PlaceStore::Open(dir.path().string(), "walk");
+  EXPECT_EQ(reopened->next_id(), 60u);
+  EXPECT_EQ(reopened->Serialize(), state);
 }
 
 TEST_F(RealData, QueryWithoutAddLeavesTheDatabaseAlone) {

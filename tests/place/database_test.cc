@@ -1,6 +1,6 @@
 // The place database on its own: inverted index queries against a brute-force
 // scan with hbrb::Score, erasure, max_id, min_score, snapshots, concurrency.
-#include "hbrb/place/database.h"
+#include "hbrb/place/place_store.h"
 
 #include <gtest/gtest.h>
 
@@ -57,7 +57,7 @@ std::vector<std::pair<EntryId, double>> BruteForce(const std::vector<BowVector>&
 }
 
 TEST_F(DatabaseTest, QueryMatchesBruteForceScoring) {
-  Database database(vocabulary_->checksum(), vocabulary_->scoring());
+  PlaceStore database(vocabulary_->checksum(), vocabulary_->scoring());
   std::vector<BowVector> entries;
   std::vector<bool> erased;
   for (std::uint32_t i = 0; i < 60; ++i) {
@@ -118,7 +118,7 @@ TEST_F(DatabaseTest, QueryOverManyBlocksMatchesBruteForce) {
   // erased stretches (whole empty blocks among them) and limits inside blocks.
   std::mt19937 random(5);
   for (ScoringType type : {ScoringType::kL1, ScoringType::kKL, ScoringType::kChiSquare}) {
-    Database database(1, type);
+    PlaceStore database(1, type);
     std::vector<BowVector> entries;
     std::vector<bool> erased;
     for (std::uint32_t i = 0; i < 30000; ++i) {
@@ -172,7 +172,7 @@ TEST_F(DatabaseTest, EveryScoringTypeEqualsScore) {
   for (ScoringType type :
        {ScoringType::kL1, ScoringType::kL2, ScoringType::kChiSquare, ScoringType::kKL,
         ScoringType::kBhattacharyya, ScoringType::kDotProduct}) {
-    Database database(1, type);
+    PlaceStore database(1, type);
     std::vector<BowVector> entries;
     for (std::uint32_t i = 0; i < 25; ++i) {
       BowVector bow = Image(900 + i, 60);
@@ -205,7 +205,7 @@ TEST_F(DatabaseTest, EveryScoringTypeEqualsScore) {
 }
 
 TEST_F(DatabaseTest, IdenticalImageRanksFirst) {
-  Database database(vocabulary_->checksum(), vocabulary_->scoring());
+  PlaceStore database(vocabulary_->checksum(), vocabulary_->scoring());
   for (std::uint32_t i = 0; i < 20; ++i) database.Add(Image(500 + i));
   const auto results = database.Query(Image(507));
   ASSERT_FALSE(results.empty());
@@ -214,19 +214,19 @@ TEST_F(DatabaseTest, IdenticalImageRanksFirst) {
 }
 
 TEST_F(DatabaseTest, RejectsUnsortedVectors) {
-  Database database(1, ScoringType::kL1);
+  PlaceStore database(1, ScoringType::kL1);
   EXPECT_THROW(database.Add(BowVector{{5, 0.5}, {2, 0.5}}), Error);
   EXPECT_THROW(database.Query(BowVector{{5, 0.5}, {5, 0.5}}), Error);
 }
 
 TEST_F(DatabaseTest, SnapshotRoundTripsAndRejectsCorruption) {
-  Database database(vocabulary_->checksum(), vocabulary_->scoring());
+  PlaceStore database(vocabulary_->checksum(), vocabulary_->scoring());
   for (std::uint32_t i = 0; i < 10; ++i) {
     database.Add(Image(i), {i * 0.5, "meta" + std::to_string(i)});
   }
   database.Erase(4);
   const std::vector<std::uint8_t> bytes = database.Serialize();
-  auto copy = Database::Deserialize(bytes.data(), bytes.size(), "snapshot");
+  auto copy = PlaceStore::Deserialize(bytes.data(), bytes.size(), "snapshot");
   EXPECT_EQ(copy->vocabulary_checksum(), database.vocabulary_checksum());
   EXPECT_EQ(copy->size(), 9u);
   EXPECT_EQ(copy->next_id(), 10u);
@@ -244,13 +244,13 @@ TEST_F(DatabaseTest, SnapshotRoundTripsAndRejectsCorruption) {
 
   std::vector<std::uint8_t> flipped = bytes;
   flipped[bytes.size() / 2] ^= 0x40;
-  EXPECT_THROW(Database::Deserialize(flipped.data(), flipped.size(), "flipped"), Error);
-  EXPECT_THROW(Database::Deserialize(bytes.data(), bytes.size() - 9, "short"), Error);
-  EXPECT_THROW(Database::Deserialize(bytes.data(), 6, "tiny"), Error);
+  EXPECT_THROW(PlaceStore::Deserialize(flipped.data(), flipped.size(), "flipped"), Error);
+  EXPECT_THROW(PlaceStore::Deserialize(bytes.data(), bytes.size() - 9, "short"), Error);
+  EXPECT_THROW(PlaceStore::Deserialize(bytes.data(), 6, "tiny"), Error);
 }
 
 TEST_F(DatabaseTest, ConcurrentAddsAndQueries) {
-  Database database(vocabulary_->checksum(), vocabulary_->scoring());
+  PlaceStore database(vocabulary_->checksum(), vocabulary_->scoring());
   std::vector<std::thread> threads;
   for (int t = 0; t < 4; ++t) {
     threads.emplace_back([&, t] {
@@ -265,87 +265,18 @@ TEST_F(DatabaseTest, ConcurrentAddsAndQueries) {
   EXPECT_EQ(database.next_id(), 200u);
 }
 
-class CountingListener : public Database::MutationListener {
- public:
-  std::uint64_t OnAdd(EntryId, const BowVector&, const EntryMetadata&,
-                      const std::string&) override {
-    if (refuse) throw Error(ErrorCode::kIo, "refused");
-    return ++adds;
-  }
-  std::uint64_t OnErase(EntryId) override {
-    if (refuse) throw Error(ErrorCode::kIo, "refused");
-    return 1000 + ++erases;
-  }
-  void Commit(std::uint64_t ticket) override { committed.push_back(ticket); }
-  bool refuse = false;
-  int adds = 0;
-  int erases = 0;
-  std::vector<std::uint64_t> committed;
-};
-
-TEST_F(DatabaseTest, ListenerSeesEveryMutation) {
-  Database database(1, ScoringType::kL1);
-  CountingListener listener;
-  database.SetMutationListener(&listener);
-  database.Add(Image(1));
-  database.Add(Image(2));
-  database.Erase(0);
-  EXPECT_THROW(database.Erase(0), Error);
-  EXPECT_EQ(listener.adds, 2);
-  EXPECT_EQ(listener.erases, 1);
-  EXPECT_EQ(listener.committed, (std::vector<std::uint64_t>{1, 2, 1001}));
-}
-
-TEST_F(DatabaseTest, RefusedMutationChangesNothing) {
-  Database database(1, ScoringType::kL1);
-  CountingListener listener;
-  database.SetMutationListener(&listener);
-  database.Add(Image(1));
-  listener.refuse = true;
-  EXPECT_THROW(database.Add(Image(2)), Error);
-  EXPECT_THROW(database.Erase(0), Error);
-  EXPECT_EQ(database.size(), 1u);
-  EXPECT_EQ(database.next_id(), 1u);
-  EXPECT_TRUE(database.Contains(0));
-  EXPECT_EQ(listener.committed.size(), 1u);
-}
-
 TEST_F(DatabaseTest, GeometryIsKeptButNotReturnedByQueries) {
-  Database database(1, ScoringType::kL1);
+  PlaceStore database(1, ScoringType::kL1);
   database.Add(Image(1), {}, "first");
   database.Add(Image(2));
   EXPECT_EQ(database.Geometry(0), std::optional<std::string>("first"));
   EXPECT_EQ(database.Geometry(1), std::optional<std::string>(""));
   EXPECT_FALSE(database.Geometry(2).has_value());
   const std::vector<std::uint8_t> bytes = database.Serialize();
-  auto copy = Database::Deserialize(bytes.data(), bytes.size(), "snapshot");
+  auto copy = PlaceStore::Deserialize(bytes.data(), bytes.size(), "snapshot");
   EXPECT_EQ(copy->Geometry(0), std::optional<std::string>("first"));
   database.Erase(0);
   EXPECT_FALSE(database.Geometry(0).has_value());
-}
-
-TEST_F(DatabaseTest, RestoreIsIdempotentOverASnapshot) {
-  Database database(7, ScoringType::kL1);
-  for (std::uint32_t i = 0; i < 5; ++i) database.Add(Image(i));
-  database.Erase(1);
-  // Replaying the whole history over the final state changes nothing...
-  for (EntryId id = 0; id < 5; ++id) {
-    EXPECT_FALSE(database.RestoreAdd(id, Image(static_cast<std::uint32_t>(id)), {}, ""));
-  }
-  EXPECT_FALSE(database.RestoreErase(1));
-  EXPECT_EQ(database.size(), 4u);
-  // ...and replaying onto an earlier state brings it forward, ids kept.
-  Database earlier(7, ScoringType::kL1);
-  EXPECT_TRUE(earlier.RestoreAdd(0, Image(0), {}, ""));
-  EXPECT_TRUE(earlier.RestoreAdd(3, Image(3), {}, ""));
-  EXPECT_FALSE(earlier.RestoreAdd(2, Image(2), {}, ""));
-  EXPECT_TRUE(earlier.RestoreErase(0));
-  EXPECT_EQ(earlier.next_id(), 4u);
-  EXPECT_EQ(earlier.size(), 1u);
-  EXPECT_TRUE(earlier.Contains(3));
-  const auto hits = earlier.Query(Image(3));
-  ASSERT_FALSE(hits.empty());
-  EXPECT_EQ(hits[0].entry, 3u);
 }
 
 }  // namespace
@@ -356,12 +287,12 @@ namespace {
 
 // A snapshot whose checksum is right but whose one entry holds `word`.
 std::vector<std::uint8_t> SnapshotWithWord(WordId word) {
-  Database small(7, ScoringType::kL1);
+  PlaceStore small(7, ScoringType::kL1);
   small.Add({{3, 1.0}});
   std::vector<std::uint8_t> bytes = small.Serialize();
-  // Layout: 8 magic, 4 version, 4 checksum, 4 scoring, 8 next id, 8 count,
-  // then 8 id, 8 time stamp, 4 + 0 metadata, 4 word count, 4 word id.
-  const std::size_t word_at = 8 + 4 + 4 + 4 + 8 + 8 + 8 + 8 + 4 + 4;
+  // Layout: 8 magic, 4 version, 4 checksum, 4 scoring, 8 next id, then the
+  // entry: 1 tag, 8 id, 8 time stamp, 4 + 0 metadata, 4 word count, 4 word id.
+  const std::size_t word_at = 8 + 4 + 4 + 4 + 8 + 1 + 8 + 8 + 4 + 4;
   std::memcpy(bytes.data() + word_at, &word, 4);
   const std::uint32_t crc = Crc32c(bytes.data(), bytes.size() - 4);
   std::memcpy(bytes.data() + bytes.size() - 4, &crc, 4);
@@ -370,24 +301,24 @@ std::vector<std::uint8_t> SnapshotWithWord(WordId word) {
 
 TEST(DatabaseWordIds, CraftedHugeWordIdIsCorruptNotAnAllocation) {
   const std::vector<std::uint8_t> good = SnapshotWithWord(3);
-  EXPECT_EQ(Database::Deserialize(good.data(), good.size(), "good")->size(), 1u);
+  EXPECT_EQ(PlaceStore::Deserialize(good.data(), good.size(), "good")->size(), 1u);
   for (WordId word : {WordId{0xFFFFFFF0u}, WordId{kMaxWords}}) {
     const std::vector<std::uint8_t> bad = SnapshotWithWord(word);
     std::string message;
-    EXPECT_EQ(testing::ErrorCodeOf([&] { Database::Deserialize(bad.data(), bad.size(), "bad"); },
+    EXPECT_EQ(testing::ErrorCodeOf([&] { PlaceStore::Deserialize(bad.data(), bad.size(), "bad"); },
                                    &message),
               ErrorCode::kCorrupt)
         << word;
     EXPECT_NE(message.find("beyond"), std::string::npos) << message;
   }
-  Database database(7, ScoringType::kL1);
+  PlaceStore database(7, ScoringType::kL1);
   EXPECT_EQ(testing::ErrorCodeOf([&] { database.Add({{0xFFFFFFF0u, 1.0}}); }),
             ErrorCode::kInvalidArgument);
   EXPECT_EQ(database.size(), 0u);
 }
 
 TEST(DatabaseWordIds, LargestWordIdIsIndexedAndFound) {
-  Database database(7, ScoringType::kL1);
+  PlaceStore database(7, ScoringType::kL1);
   const EntryId far = database.Add({{kMaxWords - 1, 1.0}});
   const EntryId near = database.Add({{5, 0.5}, {kMaxWords - 1, 0.5}});
   const std::vector<DatabaseQueryResult> results = database.Query({{kMaxWords - 1, 1.0}}, {});

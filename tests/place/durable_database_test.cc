@@ -1,6 +1,6 @@
-// DurableDatabase: recovery from its snapshot and write-ahead log, damaged
+// PlaceStore on disk: recovery from its snapshot and write-ahead log, damaged
 // files, compaction, a full disk.
-#include "hbrb/place/durable_database.h"
+#include "hbrb/place/place_store.h"
 
 #include <gtest/gtest.h>
 #include <sys/stat.h>
@@ -9,6 +9,9 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <thread>
+#include <atomic>
+#include <iostream>
 
 #include "hbrb/io/io.h"
 #include "hbrb/util/error.h"
@@ -41,7 +44,7 @@ void WriteAll(const std::string& path, const std::vector<std::uint8_t>& bytes) {
 
 // Every observable part of a database: ids, vectors (through queries),
 // metadata and geometry.
-void ExpectSameDatabase(const Database& a, const Database& b) {
+void ExpectSameDatabase(const PlaceStore& a, const PlaceStore& b) {
   ASSERT_EQ(a.size(), b.size());
   ASSERT_EQ(a.next_id(), b.next_id());
   EXPECT_EQ(a.Serialize(), b.Serialize());
@@ -54,15 +57,15 @@ void ExpectSameDatabase(const Database& a, const Database& b) {
 class DurableDatabaseTest : public ::testing::Test {
  protected:
   std::string dir() const { return dir_.path().string(); }
-  std::string snapshot() const { return DurableDatabase::SnapshotPath(dir(), "map"); }
-  std::string log() const { return DurableDatabase::LogPath(dir(), "map"); }
+  std::string snapshot() const { return PlaceStore::SnapshotPath(dir(), "map"); }
+  std::string log() const { return PlaceStore::LogPath(dir(), "map"); }
 
   // A database with adds and erases, closed without compaction (as after a
   // crash): the log holds every mutation.
-  std::unique_ptr<Database> Populate(std::size_t adds, const DurabilityOptions& options = {}) {
-    auto expected = std::make_unique<Database>(99, ScoringType::kL1);
-    auto durable = DurableDatabase::Create(dir(), "map", 99, ScoringType::kL1, options);
-    auto database = durable->database();
+  std::unique_ptr<PlaceStore> Populate(std::size_t adds, const PlaceStoreOptions& options = {}) {
+    auto expected = std::make_unique<PlaceStore>(99, ScoringType::kL1);
+    auto durable = PlaceStore::Create(dir(), "map", 99, ScoringType::kL1, options);
+    auto database = durable;
     for (std::uint32_t i = 0; i < adds; ++i) {
       EntryMetadata metadata{static_cast<double>(i), "image-" + std::to_string(i)};
       const std::string geometry = i % 2 ? "geometry-" + std::to_string(i) : "";
@@ -73,6 +76,7 @@ class DurableDatabaseTest : public ::testing::Test {
         expected->Erase(i - 2);
       }
     }
+    StoreResources::Default()->WaitIdle();  // Background compactions done.
     return expected;
   }
 
@@ -82,58 +86,127 @@ class DurableDatabaseTest : public ::testing::Test {
 TEST_F(DurableDatabaseTest, ReplaysTheLogAfterACrash) {
   const auto expected = Populate(30);
   EXPECT_GT(fs::file_size(log()), 0u);
-  DatabaseRecovery recovery;
-  auto reopened = DurableDatabase::Open(dir(), "map", {}, &recovery);
+  StoreRecovery recovery;
+  auto reopened = PlaceStore::Open(dir(), "map", {}, nullptr, &recovery);
   EXPECT_EQ(recovery.snapshot_entries, 0u);
   EXPECT_EQ(recovery.replayed_adds, 30u);
   EXPECT_EQ(recovery.replayed_erases, 6u);
   EXPECT_EQ(recovery.skipped_records, 0u);
   EXPECT_EQ(recovery.log.dropped_bytes, 0u);
-  ExpectSameDatabase(*reopened->database(), *expected);
+  ExpectSameDatabase(*reopened, *expected);
   // It goes on where it stopped: ids are not reused.
-  EXPECT_EQ(reopened->database()->Add(Vector(1000)), 30u);
+  EXPECT_EQ(reopened->Add(Vector(1000)), 30u);
 }
 
 TEST_F(DurableDatabaseTest, CompactionEmptiesTheLogAndKeepsEverything) {
   const auto expected = Populate(20);
   {
-    auto durable = DurableDatabase::Open(dir(), "map");
+    auto durable = PlaceStore::Open(dir(), "map");
     durable->Compact();
     EXPECT_EQ(durable->log_bytes(), 0u);
     EXPECT_EQ(fs::file_size(log()), 0u);
   }
-  DatabaseRecovery recovery;
-  auto reopened = DurableDatabase::Open(dir(), "map", {}, &recovery);
+  StoreRecovery recovery;
+  auto reopened = PlaceStore::Open(dir(), "map", {}, nullptr, &recovery);
   EXPECT_EQ(recovery.snapshot_entries, expected->size());
   EXPECT_EQ(recovery.log.records, 0u);
-  ExpectSameDatabase(*reopened->database(), *expected);
+  ExpectSameDatabase(*reopened, *expected);
 }
 
 TEST_F(DurableDatabaseTest, ACrashBetweenSnapshotAndLogResetDuplicatesNothing) {
   const auto expected = Populate(25);
   const std::vector<std::uint8_t> full_log = ReadAll(log());
   {
-    auto durable = DurableDatabase::Open(dir(), "map");
+    auto durable = PlaceStore::Open(dir(), "map");
     durable->Compact();
   }
   // The snapshot is new but the log still holds everything it covers.
   WriteAll(log(), full_log);
-  DatabaseRecovery recovery;
-  auto reopened = DurableDatabase::Open(dir(), "map", {}, &recovery);
+  StoreRecovery recovery;
+  auto reopened = PlaceStore::Open(dir(), "map", {}, nullptr, &recovery);
   EXPECT_EQ(recovery.replayed_adds + recovery.replayed_erases, 0u);
   EXPECT_EQ(recovery.skipped_records, recovery.log.records);
-  ExpectSameDatabase(*reopened->database(), *expected);
+  ExpectSameDatabase(*reopened, *expected);
 }
 
 TEST_F(DurableDatabaseTest, AutomaticCompactionBoundsTheLog) {
-  DurabilityOptions options;
+  PlaceStoreOptions options;
   options.compact_log_bytes = 4096;
   const auto expected = Populate(200, options);
   EXPECT_LT(fs::file_size(log()), 2 * std::max<std::uintmax_t>(4096, fs::file_size(snapshot())));
-  DatabaseRecovery recovery;
-  auto reopened = DurableDatabase::Open(dir(), "map", options, &recovery);
+  StoreRecovery recovery;
+  auto reopened = PlaceStore::Open(dir(), "map", options, nullptr, &recovery);
   EXPECT_GT(recovery.snapshot_entries, 0u);
-  ExpectSameDatabase(*reopened->database(), *expected);
+  ExpectSameDatabase(*reopened, *expected);
+}
+
+// Writers are held only for the pointer swap that starts a compaction: adds
+// are acknowledged while the snapshot is being written, land in the new log
+// segment, and survive with the snapshot.
+TEST_F(DurableDatabaseTest, WritesGoOnWhileASnapshotIsWritten) {
+  PlaceStoreOptions options;
+  options.compact_log_bytes = std::uint64_t{1} << 40;  // Only the compaction below.
+  auto store = PlaceStore::Create(dir(), "map", 99, ScoringType::kL1, options);
+  const std::string geometry(48 << 10, 'g');  // About 70 MB of snapshot in all.
+  for (std::uint32_t i = 0; i < 1500; ++i) {
+    store->AddDeferred(Vector(i), {}, geometry, [](EntryId, std::exception_ptr) {});
+  }
+  store->Add(Vector(1500));
+  std::atomic<bool> compacted{false};
+  std::thread compaction([&] {
+    store->Compact();
+    compacted = true;
+  });
+  const std::string next = PlaceStore::NextLogPath(dir(), "map");
+  while (!fs::exists(next) && !compacted) std::this_thread::yield();
+  std::size_t during = 0;
+  for (std::uint32_t i = 0; i < 50; ++i) {
+    EXPECT_EQ(store->Add(Vector(2000 + i)), 1501 + i);
+    if (!compacted) ++during;
+  }
+  compaction.join();
+  EXPECT_GT(during, 0u) << "no add was acknowledged while the snapshot was written";
+  EXPECT_EQ(store->compactions(), 1u);
+  EXPECT_FALSE(fs::exists(next));
+  const std::vector<std::uint8_t> before = store->Serialize();
+  store.reset();
+  StoreRecovery recovery;
+  auto reopened = PlaceStore::Open(dir(), "map", options, nullptr, &recovery);
+  EXPECT_EQ(recovery.snapshot_entries + recovery.replayed_adds, 1551u);
+  EXPECT_EQ(reopened->Serialize(), before);
+  std::cout << during << " of 50 adds acknowledged during the snapshot write\n";
+}
+
+// A crash after the segment swap, before the snapshot is in place: both
+// segments are replayed and folded into one snapshot at the next start.
+TEST_F(DurableDatabaseTest, AnInterruptedCompactionIsCompletedAtStart) {
+  const auto expected = Populate(30);
+  // The state a crash leaves between the swap and the snapshot's rename: the
+  // old snapshot and log, and a newer segment holding later mutations.
+  {
+    auto store = PlaceStore::Open(dir(), "map");
+    const std::vector<std::uint8_t> old_log = ReadAll(log());
+    store->Add(Vector(500), {7, "late"});
+    expected->Add(Vector(500), {7, "late"});
+    store->Erase(3);
+    expected->Erase(3);
+    const std::vector<std::uint8_t> full_log = ReadAll(log());
+    store.reset();
+    WriteAll(log(), old_log);
+    WriteAll(PlaceStore::NextLogPath(dir(), "map"),
+             std::vector<std::uint8_t>(full_log.begin() + static_cast<long>(old_log.size()),
+                                       full_log.end()));
+  }
+  StoreRecovery recovery;
+  auto reopened = PlaceStore::Open(dir(), "map", {}, nullptr, &recovery);
+  ASSERT_TRUE(recovery.next_log.has_value());
+  EXPECT_EQ(recovery.next_log->records, 2u);
+  ExpectSameDatabase(*reopened, *expected);
+  EXPECT_FALSE(fs::exists(PlaceStore::NextLogPath(dir(), "map")));
+  EXPECT_EQ(fs::file_size(log()), 0u);
+  reopened.reset();
+  auto again = PlaceStore::Open(dir(), "map");
+  ExpectSameDatabase(*again, *expected);
 }
 
 TEST_F(DurableDatabaseTest, EveryTruncationOfTheLogRecoversAPrefix) {
@@ -144,10 +217,10 @@ TEST_F(DurableDatabaseTest, EveryTruncationOfTheLogRecoversAPrefix) {
   for (std::size_t cut = 0; cut <= full.size(); cut += 7) {
     WriteAll(log(), std::vector<std::uint8_t>(full.begin(), full.begin() + cut));
     WriteAll(snapshot(), base_snapshot);
-    DatabaseRecovery recovery;
-    auto reopened = DurableDatabase::Open(dir(), "map", {}, &recovery);
+    StoreRecovery recovery;
+    auto reopened = PlaceStore::Open(dir(), "map", {}, nullptr, &recovery);
     // A prefix of the history: entries only ever appear in id order.
-    const std::size_t adds = reopened->database()->next_id();
+    const std::size_t adds = reopened->next_id();
     EXPECT_GE(adds, previous_adds) << "cut at " << cut;
     previous_adds = adds;
     EXPECT_EQ(recovery.log.valid_bytes + recovery.log.dropped_bytes, cut);
@@ -165,22 +238,22 @@ TEST_F(DurableDatabaseTest, ABitFlipInTheLogDropsTheTailFromThere) {
   const std::size_t flip = bytes.size() * 2 / 3;
   bytes[flip] ^= 0x10;
   WriteAll(log(), bytes);
-  DatabaseRecovery recovery;
-  auto reopened = DurableDatabase::Open(dir(), "map", {}, &recovery);
+  StoreRecovery recovery;
+  auto reopened = PlaceStore::Open(dir(), "map", {}, nullptr, &recovery);
   EXPECT_GT(recovery.log.dropped_bytes, 0u);
   EXPECT_LE(recovery.log.valid_bytes, flip);
   EXPECT_NE(recovery.log.reason.find("checksum"), std::string::npos) << recovery.log.reason;
   // What survives is exactly the mutations before the damaged record.
-  EXPECT_LT(reopened->database()->next_id(), expected->next_id());
-  for (EntryId id = 0; id < reopened->database()->next_id(); ++id) {
-    EXPECT_EQ(reopened->database()->Geometry(id), expected->Geometry(id)) << id;
+  EXPECT_LT(reopened->next_id(), expected->next_id());
+  for (EntryId id = 0; id < reopened->next_id(); ++id) {
+    EXPECT_EQ(reopened->Geometry(id), expected->Geometry(id)) << id;
   }
 }
 
 TEST_F(DurableDatabaseTest, ADamagedSnapshotIsAnErrorNamingTheFile) {
   Populate(5);
   {
-    auto durable = DurableDatabase::Open(dir(), "map");
+    auto durable = PlaceStore::Open(dir(), "map");
     durable->Compact();
   }
   const std::vector<std::uint8_t> good = ReadAll(snapshot());
@@ -191,7 +264,7 @@ TEST_F(DurableDatabaseTest, ADamagedSnapshotIsAnErrorNamingTheFile) {
         std::vector<std::uint8_t>{}}) {
     WriteAll(snapshot(), damaged);
     try {
-      DurableDatabase::Open(dir(), "map");
+      PlaceStore::Open(dir(), "map");
       FAIL() << "a damaged snapshot was accepted";
     } catch (const Error& e) {
       EXPECT_EQ(e.code(), ErrorCode::kCorrupt) << e.what();
@@ -200,30 +273,30 @@ TEST_F(DurableDatabaseTest, ADamagedSnapshotIsAnErrorNamingTheFile) {
     // The damaged file is left for the operator.
     EXPECT_EQ(ReadAll(snapshot()), damaged);
   }
-  EXPECT_EQ(testing::ErrorCodeOf([&] { DurableDatabase::Open(dir(), "missing"); }),
+  EXPECT_EQ(testing::ErrorCodeOf([&] { PlaceStore::Open(dir(), "missing"); }),
             ErrorCode::kNotFound);
 }
 
 TEST_F(DurableDatabaseTest, CreateRefusesAnExistingDatabaseAndReplacesAnOrphanLog) {
   Populate(4);
   EXPECT_EQ(
-      testing::ErrorCodeOf([&] { DurableDatabase::Create(dir(), "map", 99, ScoringType::kL1); }),
+      testing::ErrorCodeOf([&] { PlaceStore::Create(dir(), "map", 99, ScoringType::kL1); }),
       ErrorCode::kAlreadyExists);
   // A drop interrupted after the snapshot went leaves the log alone.
   fs::remove(snapshot());
-  auto fresh = DurableDatabase::Create(dir(), "map", 99, ScoringType::kL1);
-  EXPECT_EQ(fresh->database()->size(), 0u);
+  auto fresh = PlaceStore::Create(dir(), "map", 99, ScoringType::kL1);
+  EXPECT_EQ(fresh->size(), 0u);
   fresh.reset();
-  auto reopened = DurableDatabase::Open(dir(), "map");
-  EXPECT_EQ(reopened->database()->size(), 0u);
-  DurableDatabase::Remove(dir(), "map");
+  auto reopened = PlaceStore::Open(dir(), "map");
+  EXPECT_EQ(reopened->size(), 0u);
+  PlaceStore::Remove(dir(), "map");
   EXPECT_FALSE(fs::exists(snapshot()));
   EXPECT_FALSE(fs::exists(log()));
 }
 
 TEST_F(DurableDatabaseTest, AFullDiskRefusesTheWriteAndKeepsTheDatabase) {
-  auto durable = DurableDatabase::Create(dir(), "map", 99, ScoringType::kL1);
-  auto database = durable->database();
+  auto durable = PlaceStore::Create(dir(), "map", 99, ScoringType::kL1);
+  auto database = durable;
   database->Add(Vector(1));
   durable->Compact();
   durable.reset();
@@ -231,8 +304,8 @@ TEST_F(DurableDatabaseTest, AFullDiskRefusesTheWriteAndKeepsTheDatabase) {
   // Writes to /dev/full fail with ENOSPC, as on a full disk.
   fs::remove(log());
   fs::create_symlink("/dev/full", log());
-  auto full = DurableDatabase::Open(dir(), "map");
-  auto on_full_disk = full->database();
+  auto full = PlaceStore::Open(dir(), "map");
+  auto on_full_disk = full;
   EXPECT_EQ(on_full_disk->size(), 1u);
   try {
     on_full_disk->Add(Vector(2));
@@ -251,7 +324,7 @@ TEST_F(DurableDatabaseTest, AnUnwritableDirectoryIsAClearError) {
   const std::string file = (dir_.path() / "not-a-directory").string();
   WriteAll(file, {1, 2, 3});
   try {
-    DurableDatabase::Create(file, "map", 99, ScoringType::kL1);
+    PlaceStore::Create(file, "map", 99, ScoringType::kL1);
     FAIL() << "created a database inside a file";
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find(file), std::string::npos) << e.what();
@@ -259,16 +332,16 @@ TEST_F(DurableDatabaseTest, AnUnwritableDirectoryIsAClearError) {
 }
 
 TEST_F(DurableDatabaseTest, ADroppedDatabaseRefusesWrites) {
-  auto durable = DurableDatabase::Create(dir(), "map", 99, ScoringType::kL1);
-  auto database = durable->database();
-  durable->MarkDropped();
+  auto durable = PlaceStore::Create(dir(), "map", 99, ScoringType::kL1);
+  auto database = durable;
+  durable->Close();
   EXPECT_EQ(testing::ErrorCodeOf([&] { database->Add(Vector(1)); }), ErrorCode::kNotFound);
   EXPECT_EQ(database->size(), 0u);
 }
 
 TEST_F(DurableDatabaseTest, ConcurrentWritersUnderGroupCommitAreAllDurable) {
-  auto durable = DurableDatabase::Create(dir(), "map", 99, ScoringType::kL1);
-  auto database = durable->database();
+  auto durable = PlaceStore::Create(dir(), "map", 99, ScoringType::kL1);
+  auto database = durable;
   std::vector<std::thread> writers;
   for (std::uint32_t t = 0; t < 4; ++t) {
     writers.emplace_back([&, t] {
@@ -279,9 +352,9 @@ TEST_F(DurableDatabaseTest, ConcurrentWritersUnderGroupCommitAreAllDurable) {
   const std::vector<std::uint8_t> before = database->Serialize();
   durable.reset();
   database.reset();
-  auto reopened = DurableDatabase::Open(dir(), "map");
-  EXPECT_EQ(reopened->database()->size(), 200u);
-  EXPECT_EQ(reopened->database()->Serialize(), before);
+  auto reopened = PlaceStore::Open(dir(), "map");
+  EXPECT_EQ(reopened->size(), 200u);
+  EXPECT_EQ(reopened->Serialize(), before);
 }
 
 }  // namespace
@@ -296,8 +369,8 @@ TEST(DurableDatabaseDeferred, CommitCallbacksComeOnceDurableAndTheWritesStay) {
   std::atomic<int> failed{0};
   std::vector<std::uint8_t> before;
   {
-    auto durable = DurableDatabase::Create(dir.path().string(), "map", 99, ScoringType::kL1);
-    auto database = durable->database();
+    auto durable = PlaceStore::Create(dir.path().string(), "map", 99, ScoringType::kL1);
+    auto database = durable;
     std::vector<std::thread> writers;
     for (std::uint32_t t = 0; t < 4; ++t) {
       writers.emplace_back([&, t] {
@@ -321,11 +394,16 @@ TEST(DurableDatabaseDeferred, CommitCallbacksComeOnceDurableAndTheWritesStay) {
                  Error);
     before = database->Serialize();
   }
+  // Acknowledgements come from the sync thread, the last ones maybe after the
+  // store is gone.
+  for (int wait = 0; wait < 500 && committed.load() + failed.load() < 201; ++wait) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
   EXPECT_EQ(committed.load(), 201);
   EXPECT_EQ(failed.load(), 0);
-  auto reopened = DurableDatabase::Open(dir.path().string(), "map");
-  EXPECT_EQ(reopened->database()->Serialize(), before);
-  EXPECT_EQ(reopened->database()->size(), 199u);
+  auto reopened = PlaceStore::Open(dir.path().string(), "map");
+  EXPECT_EQ(reopened->Serialize(), before);
+  EXPECT_EQ(reopened->size(), 199u);
 }
 
 }  // namespace

@@ -203,19 +203,66 @@ TEST(RecordLogTest, OversizedRecordAndUnwritablePathAreClearErrors) {
   }
 }
 
-TEST(RecordLogTest, ResetEmptiesTheLog) {
+TEST(RecordLogTest, ManyLogsShareACappedSetOfOpenFiles) {
   testing::TempDir dir;
-  const std::string path = (dir.path() / "log").string();
+  LogResourcesOptions options;
+  options.max_open_files = 4;
+  auto resources = std::make_shared<LogResources>(options);
+  std::vector<std::shared_ptr<RecordLog>> logs;
+  for (int i = 0; i < 40; ++i) {
+    logs.push_back(RecordLog::Open((dir.path() / ("log" + std::to_string(i))).string(), {},
+                                   [](std::string_view) {}, nullptr, resources));
+    EXPECT_LE(resources->open_files(), 4u);
+  }
+  // Written round after round, each log reopened as it is needed again; the
+  // deferred acknowledgements all come.
+  std::atomic<int> acknowledged{0};
+  for (int round = 0; round < 3; ++round) {
+    for (int i = 0; i < 40; ++i) {
+      const std::string record = std::to_string(round) + ":" + std::to_string(i);
+      if (i % 2 == 0) {
+        logs[i]->AppendDurable(record);
+      } else {
+        logs[i]->WhenDurable(logs[i]->Append(record),
+                             [&](std::exception_ptr failure) {
+                               if (!failure) acknowledged.fetch_add(1);
+                             });
+      }
+    }
+  }
+  for (int wait = 0; wait < 500 && acknowledged.load() < 60; ++wait) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(acknowledged.load(), 60);
+  for (int wait = 0; wait < 500 && resources->open_files() > 4; ++wait) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_LE(resources->open_files(), 4u);
+  logs.clear();
+  EXPECT_EQ(resources->open_files(), 0u);
+  for (int i = 0; i < 40; ++i) {
+    RecoveryReport report;
+    const std::vector<std::string> records =
+        Replay((dir.path() / ("log" + std::to_string(i))).string(), &report);
+    ASSERT_EQ(records.size(), 3u) << i;
+    EXPECT_EQ(records[2], "2:" + std::to_string(i));
+  }
+}
+
+TEST(RecordLogTest, RenameKeepsAppendingToTheRenamedFile) {
+  testing::TempDir dir;
+  const std::string first = (dir.path() / "first").string();
+  const std::string second = (dir.path() / "second").string();
   {
-    auto log = RecordLog::Open(
-        path, {}, [](std::string_view) {}, nullptr);
+    auto log = RecordLog::Open(first, {}, [](std::string_view) {}, nullptr);
     log->AppendDurable("a");
-    log->Reset();
-    EXPECT_EQ(log->size_bytes(), 0u);
+    log->RenameTo(second);
+    EXPECT_EQ(log->path(), second);
     log->AppendDurable("b");
   }
+  EXPECT_FALSE(std::filesystem::exists(first));
   RecoveryReport report;
-  EXPECT_EQ(Replay(path, &report), std::vector<std::string>{"b"});
+  EXPECT_EQ(Replay(second, &report), (std::vector<std::string>{"a", "b"}));
 }
 
 }  // namespace
@@ -246,7 +293,10 @@ TEST(RecordLogTest, WhenDurableCallsBackForEveryRecordWithoutBlocking) {
       });
     }
     for (auto& writer : writers) writer.join();
-    // Destroying the log delivers what is still waiting.
+    // A sync thread holds the log until what is waiting is delivered.
+  }
+  for (int wait = 0; wait < 500 && durable.load() + failed.load() < 400; ++wait) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   EXPECT_EQ(durable.load(), 400);
   EXPECT_EQ(failed.load(), 0);

@@ -8,7 +8,6 @@
 
 #include "hbrb/client/client.h"
 #include "hbrb/io/io.h"
-#include "hbrb/place/durable_database.h"
 #include "hbrb/server/server.h"
 #include "hbrb/v1/hbrb.grpc.pb.h"
 #include "service_test_util.h"
@@ -73,7 +72,7 @@ TEST_F(DurabilityServiceTest, ADamagedSnapshotMakesOnlyThatDatabaseUnavailable) 
     }
     server->Shutdown();
   }
-  const std::string bad_snapshot = DurableDatabase::SnapshotPath(data_dir_, "bad");
+  const std::string bad_snapshot = PlaceStore::SnapshotPath(data_dir_, "bad");
   std::vector<std::uint8_t> bytes = ReadFileBytes(bad_snapshot);
   bytes[bytes.size() / 2] ^= 0x40;
   WriteFileAtomically(bad_snapshot, bytes.data(), bytes.size());
@@ -134,12 +133,12 @@ TEST_F(DurabilityServiceTest, ATornLogTailIsDroppedAndTheRestServed) {
     client.CreateDatabase("map");
     for (std::uint32_t i = 0; i < 6; ++i) client.AddEntry("map", Vector(i));
     // A crash: no compaction at shutdown. Copy the files as they are now.
-    log_size = fs::file_size(DurableDatabase::LogPath(data_dir_, "map"));
+    log_size = fs::file_size(PlaceStore::LogPath(data_dir_, "map"));
     fs::copy(data_dir_, data_dir_ + ".crashed", fs::copy_options::recursive);
     server->Shutdown();
   }
   const std::string crashed = data_dir_ + ".crashed";
-  fs::resize_file(DurableDatabase::LogPath(crashed, "map"), log_size - 5);
+  fs::resize_file(PlaceStore::LogPath(crashed, "map"), log_size - 5);
   auto server = StartServer(crashed);
   Client client(Options(*server));
   // The last add was torn: the five before it are there.
@@ -158,7 +157,7 @@ TEST_F(DurabilityServiceTest, AFullDiskIsAnErrorAndNothingIsAcknowledged) {
   server->Shutdown();
   server.reset();
   // Every write to the log now fails as on a full disk.
-  const std::string log = DurableDatabase::LogPath(data_dir_, "map");
+  const std::string log = PlaceStore::LogPath(data_dir_, "map");
   fs::remove(log);
   fs::create_symlink("/dev/full", log);
   server = StartServer(data_dir_);

@@ -585,7 +585,7 @@ TEST_F(HostileTest, DataDirectoryFilesArePrivate) {
   const std::filesystem::path data = dir.path() / "data";
   ServerOptions options;
   options.data_dir = data.string();
-  options.durability.sync = SyncPolicy::kNone;
+  options.store.sync = SyncPolicy::kNone;
   {
     auto server = StartServer(options);
     client::ClientOptions client_options;

@@ -15,7 +15,6 @@
 #include "hbrb/io/io.h"
 #include "hbrb/loops/loop_detector.h"
 #include "hbrb/rpc/convert.h"
-#include "hbrb/server/loop_detectors.h"
 #include "hbrb/server/server.h"
 #include "loops_test_util.h"
 #include "service_test_util.h"
@@ -236,7 +235,7 @@ TEST_F(LoopServiceTest, FrameGeometryIsAsDurableAsItsEntry) {
     Client client(restarted.Options());
     const std::vector<std::uint8_t> state = oracle.database()->Serialize();
     LoopDetector fresh(vocabulary_, {},
-                       Database::Deserialize(state.data(), state.size(), "oracle"));
+                       PlaceStore::Deserialize(state.data(), state.size(), "oracle"));
     std::size_t loops = 0;
     for (std::size_t repeat = 5; repeat < 12; ++repeat) {
       const Frame frame = StampedFrame(repeat);
@@ -265,6 +264,36 @@ TEST_F(LoopServiceTest, QueryOnlyAddsNothing) {
   EXPECT_EQ(client_->GetDatabase("walk").entries, 25u);
   // The next added frame gets the id the query would have had.
   EXPECT_EQ(client_->DetectLoop("walk", StampedFrame(25)).query_id, 25u);
+}
+
+// Read-only calls between a writer's frames, with the writer's options and
+// with others, change nothing the writer sees: its answers are those of a
+// detector that never saw them, and the reader's are what that detector
+// answers read-only.
+TEST_F(LoopServiceTest, ReadOnlyCallsLeaveTheWritersSequenceAlone) {
+  client_->CreateDatabase("walk");
+  Client reader(server_->Options());
+  LoopDetectorOptions other;
+  other.temporal_consistency = 1;
+  other.min_normalized_score = 0.1;
+  LoopDetector oracle(vocabulary_);
+  LoopDetector other_oracle(vocabulary_, other, oracle.database());
+  const std::size_t frames = std::min<std::size_t>(testing::RtabmapFrames().size(), 70);
+  std::size_t loops = 0;
+  for (std::size_t i = 0; i < frames; ++i) {
+    const Frame frame = StampedFrame(i);
+    const LoopResult written = client_->DetectLoop("walk", frame);
+    ExpectSameResult(written, oracle.Detect(frame, true), "writer frame " + std::to_string(i));
+    if (written.detected()) ++loops;
+    // The reader asks about a frame further along, both ways.
+    const Frame ahead = StampedFrame((i * 7 + 3) % frames);
+    ExpectSameResult(reader.DetectLoop("walk", ahead, /*add=*/false), oracle.Detect(ahead, false),
+                     "reader, same options, after " + std::to_string(i));
+    ExpectSameResult(reader.DetectLoop("walk", ahead, /*add=*/false, other),
+                     other_oracle.Detect(ahead, false),
+                     "reader, other options, after " + std::to_string(i));
+  }
+  EXPECT_GE(loops, 1u) << "the walk closed no loop: the sequence state was not exercised";
 }
 
 TEST_F(LoopServiceTest, QueryOnlyNeedsReadAndAddingNeedsWrite) {

@@ -8,6 +8,7 @@
 
 #include <atomic>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -24,6 +25,10 @@
 #include "hbrb/eval/loop_eval.h"
 #include "hbrb/io/io.h"
 #include "hbrb/loops/loop_detector.h"
+#include "hbrb/place/place_store.h"
+#include "hbrb/util/bytes.h"
+#include "hbrb/util/crc32c.h"
+#include "hbrb/util/files.h"
 #include "test_support.h"
 
 extern char** environ;
@@ -518,7 +523,7 @@ TEST_F(ProcessTest, CommandLinesAreChecked) {
   refused({ClientBinary(), "db", "erase", "map", "1x"}, "ID");
   // Output files are checked before any connection (the server address is
   // unreachable: connecting would give 3) and any extraction.
-  refused({ClientBinary(), "--server", "127.0.0.1:1", "download", "--out", "served.yml"},
+  refused({ClientBinary(), "--server", "127.0.0.1:1", "download", "--out", "served.vocab"},
           ".hbrb native");
   refused({ClientBinary(), "--server", "127.0.0.1:1", "train", "--images", dir_.path().string(),
            "--out", "/nonexistent/dir/v.hbrb"},
@@ -576,6 +581,297 @@ TEST_F(ProcessTest, ConfigFileGlobalOptionsAnywhereAndTokenFromTheEnvironment) {
   auto [missing_code, missing] =
       RunCommand({ServerBinary(), "--config", (dir_.path() / "absent.toml").string()});
   EXPECT_EQ(missing_code, 2) << missing;
+}
+
+}  // namespace
+}  // namespace hbrb
+
+namespace hbrb {
+namespace {
+
+// Many databases written at once by concurrent writers while compactions
+// run (a compaction every few kilobytes of log), the server killed at random
+// moments, often inside a compaction: every acknowledged add of every
+// database is back after each restart, exactly once, under its id.
+TEST_F(ProcessTest, ManyDatabasesCompactingUnderWritersSurviveSigkill) {
+  const std::string data_dir = (dir_.path() / "data").string();
+  const auto num_words = static_cast<std::uint32_t>(vocabulary_->num_words());
+  constexpr int kDatabases = 6;
+  constexpr int kWriters = 4;
+  constexpr int kRounds = 4;
+  auto name = [](int d) { return "robot-" + std::to_string(d); };
+  std::mutex mutex;  // Guards acknowledged.
+  // (database, entry id) -> tag of each acknowledged add.
+  std::map<std::pair<int, EntryId>, std::uint32_t> acknowledged;
+  std::atomic<std::uint32_t> next_tag{0};
+  std::mt19937 rng(11);
+  const std::vector<std::string> compaction = {"--compact-mb", "0.01"};
+  std::size_t compactions_seen = 0;
+  for (int round = 0; round < kRounds; ++round) {
+    ServerProcess server(vocab_path_, data_dir, "info", compaction);
+    ASSERT_TRUE(server.started()) << server.process().RestOfOutput();
+    const std::string& startup = server.process().log();
+    for (std::size_t at = startup.find("crash interrupted was completed");
+         at != std::string::npos; at = startup.find("crash interrupted was completed", at + 1)) {
+      ++compactions_seen;
+    }
+    client::ClientOptions options;
+    options.server = server.address();
+    options.deadline = std::chrono::milliseconds(5000);
+    client::Client client(options);
+    if (round == 0) {
+      for (int d = 0; d < kDatabases; ++d) client.CreateDatabase(name(d));
+    } else {
+      for (int d = 0; d < kDatabases; ++d) {
+        const DatabaseInfo info = client.GetDatabase(name(d));
+        std::size_t expected = 0;
+        for (const auto& [key, tag] : acknowledged) expected += key.first == d ? 1 : 0;
+        // Adds that reached the log just before a kill may be there too.
+        EXPECT_GE(info.entries, expected) << name(d);
+        EXPECT_LE(info.entries, expected + static_cast<std::size_t>(kWriters * round)) << name(d);
+      }
+      for (const auto& [key, tag] : acknowledged) {
+        DatabaseQueryOptions query;
+        query.max_results = 2;
+        const std::vector<client::QueryHit> hits =
+            client.Query(name(key.first), TaggedVector(tag, num_words), query, true);
+        ASSERT_FALSE(hits.empty()) << name(key.first) << " entry " << key.second << " lost";
+        EXPECT_EQ(hits[0].entry, key.second) << name(key.first) << " entry lost";
+        EXPECT_EQ(hits[0].metadata, "tag-" + std::to_string(tag));
+        if (hits.size() > 1) {
+          EXPECT_LT(hits[1].score, hits[0].score) << "an entry twice";
+        }
+      }
+    }
+    std::atomic<bool> stop{false};
+    std::vector<std::thread> writers;
+    for (int w = 0; w < kWriters; ++w) {
+      writers.emplace_back([&, w] {
+        client::Client writer(options);
+        for (int i = 0; !stop; ++i) {
+          const int d = (w + i) % kDatabases;
+          try {
+            const std::uint32_t tag = next_tag++;
+            const EntryId id = writer.AddEntry(
+                name(d), TaggedVector(tag, num_words),
+                EntryMetadata{1.0 * tag, "tag-" + std::to_string(tag)});
+            std::lock_guard lock(mutex);
+            EXPECT_TRUE(acknowledged.emplace(std::make_pair(d, id), tag).second)
+                << "id " << id << " given twice";
+          } catch (const Error&) {
+            return;  // The server went away mid-call: not acknowledged.
+          }
+        }
+      });
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(300 + rng() % 400));
+    server.process().Signal(SIGKILL);
+    EXPECT_EQ(server.process().Wait(), 128 + SIGKILL);
+    stop = true;
+    for (auto& writer : writers) writer.join();
+  }
+  ServerProcess last(vocab_path_, data_dir, "info", compaction);
+  ASSERT_TRUE(last.started());
+  EXPECT_EQ(last.Stop(), 0);
+  EXPECT_GT(acknowledged.size(), 100u) << "too few writes got through to test anything";
+  std::cout << acknowledged.size() << " adds acknowledged over " << kDatabases
+            << " databases and " << kRounds << " kills; " << compactions_seen
+            << " interrupted compactions completed at start-up\n";
+}
+
+// A database made of crafted files whose checksums are right (so only the
+// decoder can catch them) is unavailable with DATA_LOSS naming its file; the
+// other databases are served.
+TEST_F(ProcessTest, CraftedChecksumValidFilesAreIsolatedToTheirDatabase) {
+  const std::string data_dir = (dir_.path() / "data").string();
+  {
+    ServerProcess server(vocab_path_, data_dir, "info");
+    ASSERT_TRUE(server.started());
+    client::ClientOptions options;
+    options.server = server.address();
+    client::Client client(options);
+    for (const char* name : {"good", "huge-word", "huge-count", "past-end", "log-huge-word"}) {
+      client.CreateDatabase(name);
+      client.AddEntry(name, BowVector{{3, 0.5}, {7, 0.5}}, EntryMetadata{1, "kept"});
+    }
+    EXPECT_EQ(server.Stop(), 0);  // Compacts: every snapshot holds its entry.
+  }
+  // Snapshot v4 layout: 8 magic, 4 version, 4 checksum, 4 scoring, 8 next id,
+  // then 1 tag, 8 id, 8 time stamp, 4 + n metadata, 4 word count, words.
+  const std::size_t metadata_at = 8 + 4 + 4 + 4 + 8 + 1 + 8 + 8;
+  const std::size_t count_at = metadata_at + 4 + 4;  // "kept"
+  auto rewrite = [&](const std::string& name, auto edit) {
+    const std::string path = PlaceStore::SnapshotPath(data_dir, name);
+    std::vector<std::uint8_t> bytes = ReadFileBytes(path);
+    edit(bytes);
+    const std::uint32_t crc = Crc32c(bytes.data(), bytes.size() - 4);
+    std::memcpy(bytes.data() + bytes.size() - 4, &crc, 4);
+    WriteFileAtomically(path, bytes.data(), bytes.size());
+  };
+  rewrite("huge-word", [&](std::vector<std::uint8_t>& b) {
+    const std::uint32_t word = 0xFFFFFFF0u;
+    std::memcpy(b.data() + count_at + 4, &word, 4);
+  });
+  rewrite("huge-count", [&](std::vector<std::uint8_t>& b) {
+    const std::uint32_t count = 0xFFFFFFFFu;
+    std::memcpy(b.data() + count_at, &count, 4);
+  });
+  rewrite("past-end", [&](std::vector<std::uint8_t>& b) {
+    const std::uint32_t length = 1u << 30;  // Metadata running past the end.
+    std::memcpy(b.data() + metadata_at, &length, 4);
+  });
+  {
+    // A checksummed log record adding an entry with a huge word id.
+    ByteWriter payload;
+    payload.U8(1);
+    payload.U64(1);
+    payload.F64(0);
+    payload.SizedString("");
+    payload.SizedString("");
+    payload.U32(1);
+    payload.U32(0xFFFFFFF0u);
+    payload.F64(1.0);
+    ByteWriter frame;
+    frame.U32(static_cast<std::uint32_t>(payload.size()));
+    const auto length = static_cast<std::uint32_t>(payload.size());
+    frame.U32(Crc32c(payload.bytes().data(), payload.size(), Crc32c(&length, 4)));
+    frame.Bytes(payload.bytes().data(), payload.size());
+    const std::string path = PlaceStore::LogPath(data_dir, "log-huge-word");
+    WriteFileAtomically(path, frame.bytes().data(), frame.size());
+  }
+  ServerProcess server(vocab_path_, data_dir, "info");
+  ASSERT_TRUE(server.started()) << server.process().RestOfOutput();
+  client::ClientOptions options;
+  options.server = server.address();
+  client::Client client(options);
+  EXPECT_EQ(client.GetDatabase("good").entries, 1u);
+  EXPECT_EQ(client.Query("good", BowVector{{3, 0.5}, {7, 0.5}}).size(), 1u);
+  std::vector<UnavailableDatabase> unavailable;
+  client.ListDatabases(&unavailable);
+  EXPECT_EQ(unavailable.size(), 4u);
+  for (const char* name : {"huge-word", "huge-count", "past-end", "log-huge-word"}) {
+    try {
+      client.GetDatabase(name);
+      ADD_FAILURE() << name << " was served";
+    } catch (const client::RpcError& e) {
+      EXPECT_EQ(e.status_code(), grpc::StatusCode::DATA_LOSS) << name;
+      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
+    }
+  }
+  // The files of the unavailable databases are left as they were.
+  EXPECT_TRUE(std::filesystem::exists(PlaceStore::SnapshotPath(data_dir, "huge-word")));
+  EXPECT_EQ(server.Stop(), 0);
+}
+
+// Thousands of durable databases, all written to, under a descriptor limit
+// far below their number: the server keeps a bounded set of log files open,
+// and new clients can still connect.
+TEST_F(ProcessTest, ThousandsOfDatabasesUnderALowDescriptorLimit) {
+  const std::string data_dir = (dir_.path() / "data").string();
+  constexpr int kDatabases = 2000;
+  Process process({"/bin/sh", "-c", "ulimit -n 256 && exec \"$0\" \"$@\"", ServerBinary(),
+                   "--vocab", vocab_path_, "--listen", "127.0.0.1:0", "--data-dir", data_dir,
+                   "--log-level", "info", "--sync", "none", "--max-databases", "5000"});
+  const std::string port = process.ReadUntil("(port ", ")");
+  ASSERT_FALSE(port.empty()) << process.RestOfOutput();
+  // The server logs a line per database: its output is drained, or it would
+  // block on a full pipe.
+  std::thread drain([&process] { process.RestOfOutput(); });
+  client::ClientOptions options;
+  options.server = "127.0.0.1:" + port;
+  options.deadline = std::chrono::milliseconds(20000);
+  std::vector<std::thread> writers;
+  std::atomic<int> failures{0};
+  for (int w = 0; w < 2; ++w) {
+    writers.emplace_back([&, w] {
+      client::Client writer(options);
+      for (int d = w; d < kDatabases; d += 2) {
+        try {
+          const std::string name = "db" + std::to_string(d);
+          writer.CreateDatabase(name);
+          writer.AddEntry(name, BowVector{{static_cast<WordId>(d % 40), 1.0}});
+        } catch (const Error& e) {
+          if (failures++ < 3) ADD_FAILURE() << e.what();
+        }
+      }
+    });
+  }
+  // New clients connect and are answered while the writers go on.
+  for (int i = 0; i < 10; ++i) {
+    client::Client fresh(options);
+    EXPECT_NO_THROW(fresh.Info()) << "connection " << i;
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  for (auto& writer : writers) writer.join();
+  EXPECT_EQ(failures.load(), 0);
+  client::Client last(options);
+  std::vector<UnavailableDatabase> unavailable;
+  EXPECT_EQ(last.ListDatabases(&unavailable).size(), static_cast<std::size_t>(kDatabases));
+  EXPECT_EQ(last.GetDatabase("db1999").entries, 1u);
+  process.Signal(SIGTERM);
+  drain.join();
+  EXPECT_EQ(process.Wait(), 0) << process.log();
+  // Every one of them is back after a restart under the same limit.
+  Process again({"/bin/sh", "-c", "ulimit -n 256 && exec \"$0\" \"$@\"", ServerBinary(),
+                 "--vocab", vocab_path_, "--listen", "127.0.0.1:0", "--data-dir", data_dir,
+                 "--log-level", "info"});
+  const std::string again_port = again.ReadUntil("(port ", ")");
+  ASSERT_FALSE(again_port.empty()) << again.RestOfOutput();
+  options.server = "127.0.0.1:" + again_port;
+  client::Client reopened(options);
+  EXPECT_EQ(reopened.ListDatabases(&unavailable).size(), static_cast<std::size_t>(kDatabases));
+  EXPECT_TRUE(unavailable.empty());
+  EXPECT_EQ(reopened.GetDatabase("db7").entries, 1u);
+  again.Signal(SIGTERM);
+  EXPECT_EQ(again.Wait(), 0);
+}
+
+// ActivateVocabulary is recorded in the data directory: after a restart
+// with the same --vocab the activated vocabulary is served again, and a
+// database created after the swap is usable.
+TEST_F(ProcessTest, ActivationSurvivesARestart) {
+  const std::string data_dir = (dir_.path() / "data").string();
+  std::uint32_t trained = 0;
+  {
+    ServerProcess server(vocab_path_, data_dir, "info");
+    ASSERT_TRUE(server.started());
+    client::ClientOptions options;
+    options.server = server.address();
+    client::Client client(options);
+    client.CreateDatabase("before");
+    std::vector<std::vector<std::uint8_t>> images;
+    for (std::uint32_t i = 0; i < 6; ++i) images.push_back(testing::RandomDescriptors(200, i));
+    TrainingJobOptions train;
+    train.k = 4;
+    train.L = 2;
+    train.weighting = WeightingType::kTf;  // Every word is in every image: IDF would be 0.
+    const std::string job = client.UploadTraining(train, images);
+    ASSERT_EQ(client.WatchJob(job).state, JobState::kSucceeded);
+    trained = client.ActivateVocabulary(job).checksum;
+    ASSERT_NE(trained, vocabulary_->checksum());
+    client.CreateDatabase("after");
+    client.AddEntry("after", testing::RandomDescriptors(50, 99), EntryMetadata{5, "late"});
+    EXPECT_EQ(server.Stop(), 0);
+  }
+  ServerProcess restarted(vocab_path_, data_dir, "info");
+  ASSERT_TRUE(restarted.started()) << restarted.process().RestOfOutput();
+  EXPECT_NE(restarted.process().log().find("serving the activated vocabulary"), std::string::npos)
+      << restarted.process().log();
+  client::ClientOptions options;
+  options.server = restarted.address();
+  client::Client client(options);
+  EXPECT_EQ(client.Info().checksum, trained);
+  const DatabaseInfo after = client.GetDatabase("after");
+  EXPECT_TRUE(after.usable);
+  EXPECT_EQ(after.entries, 1u);
+  const std::vector<client::QueryHit> hits =
+      client.Query("after", testing::RandomDescriptors(50, 99), {}, true);
+  ASSERT_FALSE(hits.empty());
+  EXPECT_EQ(hits[0].entry, 0u);
+  EXPECT_EQ(hits[0].metadata, "late");
+  // The database made before the swap belongs to the first vocabulary.
+  EXPECT_FALSE(client.GetDatabase("before").usable);
+  EXPECT_EQ(restarted.Stop(), 0);
 }
 
 }  // namespace

@@ -6,7 +6,8 @@
 #include <filesystem>
 #include <fstream>
 
-#include "hbrb/place/database.h"
+#include "hbrb/core/vocabulary.h"
+#include "hbrb/place/place_store.h"
 #include "hbrb/server/database_registry.h"
 #include "hbrb/util/error.h"
 #include "test_support.h"
@@ -15,6 +16,12 @@ namespace hbrb::server {
 namespace {
 
 namespace fs = std::filesystem;
+
+DatabaseRegistryOptions InDirectory(const std::string& data_dir) {
+  DatabaseRegistryOptions options;
+  options.data_dir = data_dir;
+  return options;
+}
 
 TEST(DatabaseRegistry, InterruptedSnapshotPatternIsExact) {
   EXPECT_TRUE(DatabaseRegistry::IsInterruptedSnapshot("map.hbrbdb.tmp.1234.0"));
@@ -42,7 +49,7 @@ TEST(DatabaseRegistry, StartupRemovesOnlyTheWritersTemporaries) {
   testing::TempDir dir;
   const fs::path data = dir.path() / "data";
   {
-    DatabaseRegistry registry(data.string(), DurabilityOptions{});
+    DatabaseRegistry registry(InDirectory(data.string()));
     registry.Recover();
     registry.Create("map", 7, ScoringType::kL1);
     registry.Release();
@@ -51,7 +58,7 @@ TEST(DatabaseRegistry, StartupRemovesOnlyTheWritersTemporaries) {
   // for a database whose name now is reserved: only the first goes.
   std::ofstream(data / "map.hbrbdb.tmp.99.0") << "half a snapshot";
   std::ofstream(data / "keep.hbrbdb.tmp.1.hbrbdb") << "not ours to delete";
-  DatabaseRegistry registry(data.string(), DurabilityOptions{});
+  DatabaseRegistry registry(InDirectory(data.string()));
   const std::vector<DatabaseRecoveryOutcome> outcomes = registry.Recover();
   EXPECT_FALSE(fs::exists(data / "map.hbrbdb.tmp.99.0"));
   EXPECT_TRUE(fs::exists(data / "keep.hbrbdb.tmp.1.hbrbdb"));
@@ -63,6 +70,63 @@ TEST(DatabaseRegistry, StartupRemovesOnlyTheWritersTemporaries) {
   // The other is listed as unavailable with an error, its file untouched.
   ASSERT_EQ(registry.Unavailable().size(), 1u);
   EXPECT_EQ(registry.Unavailable()[0].first, "keep.hbrbdb.tmp.1");
+}
+
+TEST(DatabaseRegistry, LimitsAreResourceExhaustedNamingTheLimit) {
+  testing::TempDir dir;
+  DatabaseRegistryOptions options = InDirectory((dir.path() / "data").string());
+  options.max_databases = 3;
+  options.store.max_entries = 2;
+  options.store.max_metadata_bytes = 16;
+  DatabaseRegistry registry(options);
+  registry.Recover();
+  for (const char* name : {"a", "b", "c"}) registry.Create(name, 7, ScoringType::kL1);
+  std::string message;
+  EXPECT_EQ(testing::ErrorCodeOf([&] { registry.Create("d", 7, ScoringType::kL1); }, &message),
+            ErrorCode::kResourceExhausted);
+  EXPECT_NE(message.find("--max-databases 3"), std::string::npos) << message;
+  // A drop makes room again.
+  registry.Drop("c");
+  EXPECT_NO_THROW(registry.Create("d", 7, ScoringType::kL1));
+
+  const std::shared_ptr<PlaceStore> store = registry.Get("a");
+  EXPECT_EQ(testing::ErrorCodeOf([&] { store->Add({{1, 1.0}}, {0, std::string(17, 'm')}); },
+                                 &message),
+            ErrorCode::kResourceExhausted);
+  EXPECT_NE(message.find("max_metadata_bytes"), std::string::npos) << message;
+  EXPECT_EQ(store->size(), 0u);
+  store->Add({{1, 1.0}}, {0, std::string(16, 'm')});
+  store->Add({{2, 1.0}});
+  EXPECT_EQ(testing::ErrorCodeOf([&] { store->Add({{3, 1.0}}); }, &message),
+            ErrorCode::kResourceExhausted);
+  EXPECT_NE(message.find("max_entries 2"), std::string::npos) << message;
+  EXPECT_EQ(store->next_id(), 2u);  // The refused add took no id.
+  store->Erase(0);
+  EXPECT_EQ(store->Add({{3, 1.0}}), 2u);
+}
+
+TEST(DatabaseRegistry, ReadOnlyDetectorsNeverReplaceTheWritersOne) {
+  const VocabularyPtr vocabulary = Vocabulary::FromSpec(testing::RandomTreeSpec(6, 2, 3), "v");
+  DatabaseRegistry registry;
+  const auto store = registry.Create("walk", vocabulary->checksum(), vocabulary->scoring());
+  LoopDetectorOptions writer_options;
+  const auto writer = registry.Detector("walk", store, vocabulary, writer_options, false);
+  EXPECT_EQ(registry.Detector("walk", store, vocabulary, writer_options, false), writer);
+  // A reader with the writer's options shares its detector; with others it
+  // gets one of its own, and the writer keeps its own.
+  EXPECT_EQ(registry.Detector("walk", store, vocabulary, writer_options, true), writer);
+  LoopDetectorOptions other;
+  other.temporal_consistency = 1;
+  const auto reader = registry.Detector("walk", store, vocabulary, other, true);
+  EXPECT_NE(reader, writer);
+  EXPECT_EQ(registry.Detector("walk", store, vocabulary, writer_options, false), writer);
+  // Dropped and recreated: the detector goes with the database.
+  registry.Drop("walk");
+  EXPECT_EQ(testing::ErrorCodeOf(
+                [&] { registry.Detector("walk", store, vocabulary, writer_options, false); }),
+            ErrorCode::kNotFound);
+  const auto recreated = registry.Create("walk", vocabulary->checksum(), vocabulary->scoring());
+  EXPECT_NE(registry.Detector("walk", recreated, vocabulary, writer_options, false), writer);
 }
 
 }  // namespace

@@ -13,7 +13,7 @@
 #include "hbrb/client/client.h"
 #include "hbrb/core/scoring.h"
 #include "hbrb/io/io.h"
-#include "hbrb/place/database.h"
+#include "hbrb/place/place_store.h"
 #include "hbrb/rpc/convert.h"
 #include "hbrb/server/server.h"
 #include "hbrb/server/trainer.h"
@@ -250,7 +250,7 @@ TEST_F(ServiceTest, DatabaseLifecycleAndQueriesEqualTheLibrary) {
   EXPECT_EQ(CodeOf([&] { client_->CreateDatabase("map"); }), grpc::StatusCode::ALREADY_EXISTS);
   client_->CreateDatabase("other");
 
-  Database reference(vocabulary_->checksum(), vocabulary_->scoring());
+  PlaceStore reference(vocabulary_->checksum(), vocabulary_->scoring());
   const auto images = RandomImages(30, 150, 70);
   for (std::size_t i = 0; i < images.size(); ++i) {
     const EntryMetadata metadata{static_cast<double>(i) * 0.1, "frame" + std::to_string(i)};

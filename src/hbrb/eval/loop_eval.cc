@@ -16,7 +16,7 @@
 #include <thread>
 
 #include "hbrb/io/io.h"
-#include "hbrb/place/database.h"
+#include "hbrb/place/place_store.h"
 #include "hbrb/util/bytes.h"
 #include "hbrb/util/error.h"
 #include "hbrb/util/thread_pool.h"
@@ -287,7 +287,7 @@ PlaceRecognitionResult EvaluatePlaceRecognition(const Vocabulary& vocabulary,
                 "EvaluatePlaceRecognition: " + std::to_string(positions.size()) + " poses for " +
                     std::to_string(frames.size()) + " frames");
   }
-  Database database(vocabulary.checksum(), vocabulary.scoring());
+  PlaceStore database(vocabulary.checksum(), vocabulary.scoring());
   std::vector<std::size_t> map_frame;  // Entry id -> frame index.
   for (std::size_t i = 0; i < frames.size(); i += options.stride) {
     BowVector bow;

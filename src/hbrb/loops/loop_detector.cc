@@ -392,11 +392,11 @@ Frame DecodeFrameGeometry(std::string_view bytes, const std::string& source) {
 }
 
 LoopDetector::LoopDetector(VocabularyPtr vocabulary, const LoopDetectorOptions& options,
-                           std::shared_ptr<Database> database)
+                           std::shared_ptr<PlaceStore> database)
     : vocabulary_(std::move(vocabulary)),
       options_(options),
       database_(database ? std::move(database)
-                         : std::make_shared<Database>(
+                         : std::make_shared<PlaceStore>(
                                vocabulary_ ? vocabulary_->checksum() : 0,
                                vocabulary_ ? vocabulary_->scoring() : ScoringType::kL1)),
       consistency_(options.max_query_gap, options.max_island_distance) {
@@ -485,9 +485,12 @@ LoopResult LoopDetector::DetectWith(const Frame& frame, const AddFn& add_frame,
   result.query_id = database_->next_id();
   if (previous_) result.prior_score = Score(bow, *previous_, vocabulary_->scoring());
 
+  // A read-only call works on a copy of the sequence's state.
+  TemporalConsistency scratch_consistency = add ? TemporalConsistency(0, 0) : consistency_;
+  TemporalConsistency& consistency = add ? consistency_ : scratch_consistency;
   auto finish = [&](LoopStatus status) {
     result.status = status;
-    previous_ = bow;
+    if (add) previous_ = bow;
     if (add) {
       EntryMetadata metadata;
       metadata.timestamp = frame.timestamp.value_or(0);
@@ -539,7 +542,7 @@ LoopResult LoopDetector::DetectWith(const Frame& frame, const AddFn& add_frame,
   result.island_first = best.first;
   result.island_last = best.last;
   result.island_score = best.score;
-  result.consistent_queries = consistency_.Update(result.query_id, best.first, best.last);
+  result.consistent_queries = consistency.Update(result.query_id, best.first, best.last);
   if (result.consistent_queries < options_.temporal_consistency) {
     return finish(LoopStatus::kNotConsistent);
   }

@@ -21,7 +21,7 @@
 #include "hbrb/core/types.h"
 #include "hbrb/core/vocabulary.h"
 #include "hbrb/features/features.h"
-#include "hbrb/place/database.h"
+#include "hbrb/place/place_store.h"
 
 namespace hbrb {
 
@@ -204,7 +204,7 @@ GeometryResult VerifyGeometry(const IndexedFrame& query, const IndexedFrame& mat
                               const GeometryOptions& options, const StopCheck& stop = {});
 
 // The geometry bytes the detector stores with the entries it adds
-// (Database::Add's `geometry`): keypoints (x, y, angle, octave), descriptors
+// (PlaceStore::Add's `geometry`): keypoints (x, y, angle, octave), descriptors
 // and whether the frame had a time stamp. Decode throws Error (kCorrupt)
 // naming `source`.
 std::string EncodeFrameGeometry(const Frame& frame);
@@ -212,7 +212,7 @@ Frame DecodeFrameGeometry(std::string_view bytes, const std::string& source);
 
 // The detector. Detect serialises on an internal mutex (one writer; other
 // readers of the database may run concurrently). Candidates come from
-// Database::Query. The geometry of a frame added through Detect is stored in
+// PlaceStore::Query. The geometry of a frame added through Detect is stored in
 // the database with its entry (so it is as durable as the entry); geometry
 // given through AttachGeometry is kept by the detector and takes precedence.
 // An entry without either (added to the database by others) fails the
@@ -224,12 +224,14 @@ class LoopDetector {
   // Error (kInvalidArgument) naming the field for invalid options, and for a
   // vocabulary scored by KL (a divergence, not a similarity).
   LoopDetector(VocabularyPtr vocabulary, const LoopDetectorOptions& options = {},
-               std::shared_ptr<Database> database = nullptr);
+               std::shared_ptr<PlaceStore> database = nullptr);
   LoopDetector(const LoopDetector&) = delete;
   LoopDetector& operator=(const LoopDetector&) = delete;
 
   // Looks for a loop closing at `frame`, then adds it to the database (and
-  // keeps its geometry) when `add`. Throws Error (kInvalidArgument) when the
+  // keeps its geometry) when `add`. Without `add` the call reads only: the
+  // sequence (previous frame, temporal consistency) is used as it stands and
+  // left unchanged, as if the call had not been made. Throws Error (kInvalidArgument) when the
   // descriptors are not whole, or keypoints do not match them while the
   // geometric check is on.
   // `stop` is polled once the detector's lock is held and during the
@@ -240,7 +242,7 @@ class LoopDetector {
   // from being durable (nullptr once it is).
   using DetectCallback = std::function<void(const LoopResult& result, std::exception_ptr failure)>;
   // Detect that does not wait for the added frame to be durable (see
-  // Database::AddDeferred): `done` runs at once without `add`, else once the
+  // PlaceStore::AddDeferred): `done` runs at once without `add`, else once the
   // frame is durable, on this thread or the database listener's. Throws as
   // Detect (then `done` is never called).
   void DetectDeferred(const Frame& frame, bool add, DetectCallback done,
@@ -256,7 +258,7 @@ class LoopDetector {
 
   const LoopDetectorOptions& options() const { return options_; }
   const Vocabulary& vocabulary() const { return *vocabulary_; }
-  const std::shared_ptr<Database>& database() const { return database_; }
+  const std::shared_ptr<PlaceStore>& database() const { return database_; }
   // Frames given through AttachGeometry.
   std::size_t attached_frames() const;
 
@@ -278,7 +280,7 @@ class LoopDetector {
 
   const VocabularyPtr vocabulary_;
   const LoopDetectorOptions options_;
-  const std::shared_ptr<Database> database_;
+  const std::shared_ptr<PlaceStore> database_;
   mutable std::mutex mutex_;
   std::unordered_map<EntryId, StoredFrame> frames_;
   std::optional<BowVector> previous_;

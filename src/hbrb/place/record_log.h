@@ -1,13 +1,14 @@
 // An append-only log of checksummed records: the write-ahead log under the
-// durable place databases.
+// durable place stores. The log knows nothing of what its records mean.
 #pragma once
 
-#include <chrono>
 #include <condition_variable>
 #include <cstddef>
 #include <cstdint>
+#include <deque>
 #include <exception>
 #include <functional>
+#include <list>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -42,6 +43,67 @@ struct RecoveryReport {
   std::string saved_tail_path;      // Where the dropped bytes were copied before truncation.
 };
 
+struct LogResourcesOptions {
+  // Threads running the group commits (fdatasync and acknowledgements) of
+  // every log that shares these resources.
+  int sync_threads = 1;
+  // Log files kept open at once; a log whose every record is durable is closed
+  // when more are open, and reopened by its next append. Logs with records
+  // waiting for a sync stay open, so the cap can be passed for a moment.
+  // 0: a quarter of the process's descriptor limit (RLIMIT_NOFILE), 16 to
+  // 1024, leaving the rest to sockets and other files.
+  std::size_t max_open_files = 0;
+  // Throws Error (kInvalidArgument) naming the field out of range.
+  void Check() const;
+};
+
+class RecordLog;
+
+// The threads and file descriptors shared by many logs (all the databases of
+// a server): a bounded number of each, however many logs there are.
+// Thread-safe; must outlive its logs (they hold it by shared_ptr).
+class LogResources {
+ public:
+  explicit LogResources(const LogResourcesOptions& options = {});
+  ~LogResources();
+  LogResources(const LogResources&) = delete;
+  LogResources& operator=(const LogResources&) = delete;
+
+  // The resources of logs opened without any (tests and tools).
+  static std::shared_ptr<LogResources> Default();
+
+  const LogResourcesOptions& options() const { return options_; }
+  std::size_t open_files() const;
+  // Group-commit rounds run and fdatasyncs issued, over every log.
+  std::uint64_t sync_rounds() const;
+
+ private:
+  friend class RecordLog;
+  using LruList = std::list<RecordLog*>;
+
+  // A log needs a group commit; runs on a sync thread soon.
+  void ScheduleSync(std::shared_ptr<RecordLog> log);
+  // A log opened its file (made most recent; never closed by this call) /
+  // appended (made most recent) / is going away (its file is closed).
+  void NoteOpened(RecordLog* log);
+  void NoteUsed(RecordLog* log);
+  void Forget(RecordLog* log);
+  // Closes idle logs, least recently used first, while over the cap.
+  void TrimLocked(RecordLog* keep);
+  void Trim();
+  void SyncLoop();
+
+  const LogResourcesOptions options_;
+  mutable std::mutex sync_mutex_;
+  std::condition_variable sync_work_;
+  std::deque<std::shared_ptr<RecordLog>> sync_queue_;
+  std::vector<std::thread> sync_threads_;
+  bool stopping_ = false;
+  std::uint64_t sync_rounds_ = 0;
+  mutable std::mutex files_mutex_;
+  LruList open_;  // Logs with an open file, most recently used first.
+};
+
 // Record framing, little-endian: u32 payload length, u32 CRC-32C over the
 // length field and the payload, then the payload. A record is valid only
 // whole; the first invalid one ends the log.
@@ -49,18 +111,21 @@ struct RecoveryReport {
 // Thread-safe. Append returns once the record is written to the file (in
 // order); WaitDurable(sequence) returns once it is on disk under the policy;
 // WhenDurable(sequence, done) calls `done` then, without blocking its caller.
-class RecordLog {
+class RecordLog : public std::enable_shared_from_this<RecordLog> {
  public:
   using ReplayFn = std::function<void(std::string_view payload)>;
   // Gets the sync failure, or nullptr once the record is durable.
   using DurableCallback = std::function<void(std::exception_ptr failure)>;
 
-  // Opens or creates the log at `path`, replays every intact record through
-  // `replay` in order, truncates a torn or corrupt tail (after copying it to
-  // <path>.dropped-at-<offset>) and describes it in `report`. Throws Error
-  // (kIo) naming the file when it cannot be opened, read or truncated.
-  static std::unique_ptr<RecordLog> Open(const std::string& path, const RecordLogOptions& options,
-                                         const ReplayFn& replay, RecoveryReport* report);
+  // Opens or creates the log at `path` (0600; a created file's directory
+  // entry is made durable), replays every intact record through `replay` in
+  // order, reading the file through a mapping, truncates a torn or corrupt
+  // tail (after copying it to <path>.dropped-at-<offset>) and describes it in
+  // `report`. Throws Error (kIo) naming the file when it cannot be opened,
+  // read or truncated; what `replay` throws passes through.
+  static std::shared_ptr<RecordLog> Open(const std::string& path, const RecordLogOptions& options,
+                                         const ReplayFn& replay, RecoveryReport* report,
+                                         std::shared_ptr<LogResources> resources = nullptr);
   ~RecordLog();
   RecordLog(const RecordLog&) = delete;
   RecordLog& operator=(const RecordLog&) = delete;
@@ -77,41 +142,53 @@ class RecordLog {
   void WaitDurable(std::uint64_t sequence);
   // Calls `done` once record `sequence` is durable under the policy, or with
   // the failure when the sync failed: at once on the caller's thread when it
-  // already is (always, under kEveryWrite and kNone), else from the log's
-  // sync thread, which shares one fdatasync among every record waiting. `done`
-  // must not block for long (it holds up the callbacks after it) nor destroy
-  // the log.
+  // already is (always, under kEveryWrite and kNone), else from a sync thread
+  // of the log's resources, which shares one fdatasync among every record
+  // waiting. `done` must not block for long (it holds up the callbacks after
+  // it).
   void WhenDurable(std::uint64_t sequence, DurableCallback done);
   // Append and WaitDurable.
   std::uint64_t AppendDurable(std::string_view payload);
-  // Empties the log, durably (after a snapshot has made it redundant).
-  void Reset();
+  // Every record appended so far is durable (or the log has failed).
+  void Flush();
+  // Renames the file (e.g. a new segment taking the place of the old one),
+  // durably. Throws Error (kIo).
+  void RenameTo(const std::string& path);
 
   std::uint64_t size_bytes() const;
-  const std::string& path() const { return path_; }
+  std::uint64_t last_sequence() const;
+  std::string path() const;
+  bool is_open() const;
 
  private:
-  RecordLog(std::string path, int fd, const RecordLogOptions& options, std::uint64_t size);
+  friend class LogResources;
+  RecordLog(std::string path, const RecordLogOptions& options, std::uint64_t size,
+            std::shared_ptr<LogResources> resources);
+  // Opens the file if it is closed. Throws Error (kIo).
+  void EnsureOpenLocked();
   void SyncLocked(std::unique_lock<std::mutex>& lock);
-  void SyncThreadLoop();
+  // One group commit: syncs what the waiters need and calls them back. True
+  // when waiters remain (another round is needed).
+  bool RunSyncRound();
+  // Closes the file when every record is durable and nobody waits; false when
+  // the log is busy (or its lock is held).
+  bool TryCloseIdle();
 
-  const std::string path_;
-  const int fd_;
+  std::string path_;
   const RecordLogOptions options_;
+  const std::shared_ptr<LogResources> resources_;
   mutable std::mutex mutex_;
   std::condition_variable synced_;
+  int fd_ = -1;                          // -1 while closed.
+  LogResources::LruList::iterator lru_;  // Its place in resources_->open_ while open.
   std::uint64_t size_ = 0;
   std::uint64_t appended_ = 0;  // Last sequence written.
   std::uint64_t durable_ = 0;   // Last sequence on disk.
   bool syncing_ = false;        // A leader is in fdatasync.
+  bool sync_scheduled_ = false;  // Queued on (or running in) a sync thread.
   std::string failure_;         // Set once a write or sync failed.
   ErrorCode failure_code_ = ErrorCode::kIo;
-  // WhenDurable callbacks waiting for a sync, and the thread that runs them
-  // (started with the first).
   std::vector<std::pair<std::uint64_t, DurableCallback>> waiting_;
-  std::condition_variable work_;
-  std::thread sync_thread_;
-  bool stopping_ = false;
 };
 
 }  // namespace hbrb

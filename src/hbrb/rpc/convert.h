@@ -13,7 +13,7 @@
 #include "hbrb/core/types.h"
 #include "hbrb/io/io.h"
 #include "hbrb/loops/loop_detector.h"
-#include "hbrb/place/database.h"
+#include "hbrb/place/place_index.h"
 #include "hbrb/rpc/service_types.h"
 #include "hbrb/util/error.h"
 #include "hbrb/v1/hbrb.pb.h"

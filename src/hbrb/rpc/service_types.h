@@ -10,7 +10,7 @@
 
 #include "hbrb/core/types.h"
 #include "hbrb/io/io.h"
-#include "hbrb/place/database.h"
+#include "hbrb/place/place_index.h"
 #include "hbrb/train/train.h"
 
 namespace hbrb {

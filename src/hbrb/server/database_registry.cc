@@ -19,8 +19,25 @@ namespace {
 constexpr const char* kSnapshotExtension = ".hbrbdb";
 }  // namespace
 
-DatabaseRegistry::DatabaseRegistry(std::string data_dir, DurabilityOptions durability)
-    : data_dir_(std::move(data_dir)), durability_(durability) {}
+void DatabaseRegistryOptions::Check() const {
+  store.Check();
+  logs.Check();
+  if (max_databases < 1 || max_databases > (1u << 20)) {
+    throw Error(ErrorCode::kInvalidArgument, "max_databases " + std::to_string(max_databases) +
+                                                 " out of range 1..1048576");
+  }
+}
+
+namespace {
+DatabaseRegistryOptions Checked(DatabaseRegistryOptions options) {
+  options.Check();
+  return options;
+}
+}  // namespace
+
+DatabaseRegistry::DatabaseRegistry(DatabaseRegistryOptions options)
+    : options_(Checked(std::move(options))),
+      resources_(std::make_shared<StoreResources>(options_.logs)) {}
 
 DatabaseRegistry::~DatabaseRegistry() { Release(); }
 
@@ -28,7 +45,7 @@ void DatabaseRegistry::Release() {
   std::lock_guard lock(mutex_);
   // Marked so that a call still holding one cannot write after the unlock.
   for (auto& [name, slot] : databases_) {
-    if (slot.durable) slot.durable->MarkDropped();
+    if (slot.store) slot.store->Close();
   }
   databases_.clear();
   if (lock_fd_ >= 0) ::close(lock_fd_);
@@ -62,26 +79,61 @@ void DatabaseRegistry::ValidateName(const std::string& name) {
   }
 }
 
-std::shared_ptr<Database> DatabaseRegistry::Create(const std::string& name,
-                                                   std::uint32_t vocabulary_checksum,
-                                                   ScoringType scoring) {
+std::shared_ptr<PlaceStore> DatabaseRegistry::Create(const std::string& name,
+                                                     std::uint32_t vocabulary_checksum,
+                                                     ScoringType scoring) {
   ValidateName(name);
   // Held across the file writes: a create and a drop of one name never interleave.
   std::lock_guard lock(mutex_);
   if (databases_.count(name) != 0) {
-    throw Error(ErrorCode::kAlreadyExists, "database '" + proto::Abbreviate(name) + "' already exists");
+    throw Error(ErrorCode::kAlreadyExists,
+                "database '" + proto::Abbreviate(name) + "' already exists");
+  }
+  if (databases_.size() >= options_.max_databases) {
+    throw Error(ErrorCode::kResourceExhausted,
+                "the server holds " + std::to_string(databases_.size()) +
+                    " databases, the limit (--max-databases " +
+                    std::to_string(options_.max_databases) + ")");
   }
   Slot slot;
-  if (data_dir_.empty()) {
-    slot.database = std::make_shared<Database>(vocabulary_checksum, scoring);
+  if (data_dir().empty()) {
+    slot.store = std::make_shared<PlaceStore>(vocabulary_checksum, scoring, options_.store);
   } else {
-    slot.durable =
-        DurableDatabase::Create(data_dir_, name, vocabulary_checksum, scoring, durability_);
-    slot.database = slot.durable->database();
+    slot.store = PlaceStore::Create(data_dir(), name, vocabulary_checksum, scoring,
+                                    options_.store, resources_);
   }
-  auto database = slot.database;
+  auto store = slot.store;
   databases_.emplace(name, std::move(slot));
-  return database;
+  return store;
+}
+
+std::shared_ptr<LoopDetector> DatabaseRegistry::Detector(const std::string& name,
+                                                         const std::shared_ptr<PlaceStore>& store,
+                                                         const VocabularyPtr& vocabulary,
+                                                         const LoopDetectorOptions& options,
+                                                         bool read_only) {
+  std::unique_lock lock(mutex_);
+  auto found = databases_.find(name);
+  if (found == databases_.end() || found->second.store != store) {
+    throw Error(ErrorCode::kNotFound,
+                "database '" + proto::Abbreviate(name) + "' was dropped meanwhile");
+  }
+  Slot& slot = found->second;
+  if (slot.detector && slot.detector->database() == store &&
+      slot.detector_vocabulary == vocabulary && slot.detector->options() == options) {
+    return slot.detector;
+  }
+  if (read_only) {
+    // Never replaces the writer's sequence; a detector of its own, made
+    // outside the registry's lock.
+    lock.unlock();
+    return std::make_shared<LoopDetector>(vocabulary, options, store);
+  }
+  // Constructed before the old one is replaced: invalid options leave it be.
+  auto detector = std::make_shared<LoopDetector>(vocabulary, options, store);
+  slot.detector = detector;
+  slot.detector_vocabulary = vocabulary;
+  return detector;
 }
 
 void DatabaseRegistry::Drop(const std::string& name) {
@@ -90,29 +142,30 @@ void DatabaseRegistry::Drop(const std::string& name) {
   if (it == databases_.end()) {
     throw Error(ErrorCode::kNotFound, "database '" + proto::Abbreviate(name) + "' does not exist");
   }
-  if (it->second.durable) it->second.durable->MarkDropped();
-  if (!data_dir_.empty()) DurableDatabase::Remove(data_dir_, name);
+  if (it->second.store) it->second.store->Close();
+  if (!data_dir().empty()) PlaceStore::Remove(data_dir(), name);
   databases_.erase(it);
 }
 
-std::shared_ptr<Database> DatabaseRegistry::Get(const std::string& name) const {
+std::shared_ptr<PlaceStore> DatabaseRegistry::Get(const std::string& name) const {
   std::lock_guard lock(mutex_);
   auto it = databases_.find(name);
   if (it == databases_.end()) {
     throw Error(ErrorCode::kNotFound, "database '" + proto::Abbreviate(name) + "' does not exist");
   }
-  if (!it->second.database) {
-    throw Error(ErrorCode::kDataLoss,
-                "database '" + proto::Abbreviate(name) + "' is unavailable: it failed recovery: " + it->second.error);
+  if (!it->second.store) {
+    throw Error(ErrorCode::kDataLoss, "database '" + proto::Abbreviate(name) +
+                                          "' is unavailable: it failed recovery: " +
+                                          it->second.error);
   }
-  return it->second.database;
+  return it->second.store;
 }
 
-std::vector<std::pair<std::string, std::shared_ptr<Database>>> DatabaseRegistry::List() const {
+std::vector<std::pair<std::string, std::shared_ptr<PlaceStore>>> DatabaseRegistry::List() const {
   std::lock_guard lock(mutex_);
-  std::vector<std::pair<std::string, std::shared_ptr<Database>>> available;
+  std::vector<std::pair<std::string, std::shared_ptr<PlaceStore>>> available;
   for (const auto& [name, slot] : databases_) {
-    if (slot.database) available.emplace_back(name, slot.database);
+    if (slot.store) available.emplace_back(name, slot.store);
   }
   return available;
 }
@@ -121,7 +174,7 @@ std::vector<std::pair<std::string, std::string>> DatabaseRegistry::Unavailable()
   std::lock_guard lock(mutex_);
   std::vector<std::pair<std::string, std::string>> unavailable;
   for (const auto& [name, slot] : databases_) {
-    if (!slot.database) unavailable.emplace_back(name, slot.error);
+    if (!slot.store) unavailable.emplace_back(name, slot.error);
   }
   return unavailable;
 }
@@ -129,14 +182,14 @@ std::vector<std::pair<std::string, std::string>> DatabaseRegistry::Unavailable()
 std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
   namespace fs = std::filesystem;
   std::vector<DatabaseRecoveryOutcome> outcomes;
-  if (data_dir_.empty()) return outcomes;
+  if (data_dir().empty()) return outcomes;
   std::error_code ec;
-  if (fs::create_directories(data_dir_, ec)) {
-    fs::permissions(data_dir_, fs::perms::owner_all, ec);  // Created here: 0700.
+  if (fs::create_directories(data_dir(), ec)) {
+    fs::permissions(data_dir(), fs::perms::owner_all, ec);  // Created here: 0700.
   }
-  if (ec) throw Error(ErrorCode::kIo, data_dir_ + ": cannot create directory: " + ec.message());
+  if (ec) throw Error(ErrorCode::kIo, data_dir() + ": cannot create directory: " + ec.message());
   if (lock_fd_ < 0) {
-    const std::string lock_path = (fs::path(data_dir_) / "LOCK").string();
+    const std::string lock_path = (fs::path(data_dir()) / "LOCK").string();
     const int fd = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0600);
     if (fd < 0) {
       throw Error(ErrorCode::kIo, lock_path + ": cannot open: " + std::strerror(errno));
@@ -146,14 +199,14 @@ std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
       ::close(fd);
       if (error_number == EWOULDBLOCK) {
         throw Error(ErrorCode::kFailedPrecondition,
-                    data_dir_ + ": in use by another server (" + lock_path + " is locked)");
+                    data_dir() + ": in use by another server (" + lock_path + " is locked)");
       }
       throw Error(ErrorCode::kIo, lock_path + ": cannot lock: " + std::strerror(error_number));
     }
     lock_fd_ = fd;
   }
   std::vector<std::string> names;
-  for (const auto& file : fs::directory_iterator(data_dir_, ec)) {
+  for (const auto& file : fs::directory_iterator(data_dir(), ec)) {
     const std::string filename = file.path().filename().string();
     if (IsInterruptedSnapshot(filename)) {
       // A snapshot a crash interrupted before its rename: never part of a database.
@@ -166,7 +219,7 @@ std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
     if (file.path().extension() != kSnapshotExtension) continue;
     names.push_back(file.path().stem().string());
   }
-  if (ec) throw Error(ErrorCode::kIo, data_dir_ + ": cannot list directory: " + ec.message());
+  if (ec) throw Error(ErrorCode::kIo, data_dir() + ": cannot list directory: " + ec.message());
   std::sort(names.begin(), names.end());
   for (const std::string& name : names) {
     DatabaseRecoveryOutcome outcome;
@@ -174,8 +227,8 @@ std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
     Slot slot;
     try {
       ValidateName(name);
-      slot.durable = DurableDatabase::Open(data_dir_, name, durability_, &outcome.recovery);
-      slot.database = slot.durable->database();
+      slot.store =
+          PlaceStore::Open(data_dir(), name, options_.store, resources_, &outcome.recovery);
       outcome.recovered = true;
     } catch (const Error& e) {
       outcome.error = e.what();
@@ -183,7 +236,7 @@ std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
     } catch (const std::exception& e) {
       // Out of memory or any other failure while recovering one database makes
       // that database unavailable, never the server.
-      outcome.error = data_dir_ + "/" + name + ": recovery failed: " + e.what();
+      outcome.error = data_dir() + "/" + name + ": recovery failed: " + e.what();
       slot.error = outcome.error;
     }
     std::lock_guard lock(mutex_);
@@ -194,11 +247,12 @@ std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
 }
 
 std::vector<std::string> DatabaseRegistry::CompactAll() {
-  std::vector<std::pair<std::string, std::shared_ptr<DurableDatabase>>> durable;
+  std::vector<std::pair<std::string, std::shared_ptr<PlaceStore>>> durable;
+  if (data_dir().empty()) return {};
   {
     std::lock_guard lock(mutex_);
     for (const auto& [name, slot] : databases_) {
-      if (slot.durable) durable.emplace_back(name, slot.durable);
+      if (slot.store) durable.emplace_back(name, slot.store);
     }
   }
   std::vector<std::string> errors;

@@ -14,12 +14,14 @@
 #include <iostream>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 #include <system_error>
 #include <type_traits>
 #include <vector>
 
 #include "hbrb/io/io.h"
+#include "hbrb/server/active_vocabulary.h"
 #include "hbrb/server/server.h"
 #include "hbrb/server/trainer.h"
 #include "hbrb/util/cli.h"
@@ -72,6 +74,21 @@ void AddOptions(CLI::App& app, Args& args) {
           "compact a database's log into a new snapshot once it is longer than X MiB\n"
           "and than the snapshot",
           CLI::PositiveNumber);
+  AddNumber(app, "--max-databases", options.max_databases,
+            "place databases at most (CreateDatabase beyond: RESOURCE_EXHAUSTED)",
+            std::size_t{1}, std::size_t{1} << 20);
+  AddNumber(app, "--max-entries", options.store.max_entries,
+            "entries per place database at most (adds beyond: RESOURCE_EXHAUSTED)",
+            std::size_t{1}, std::size_t{hbrb::kMaxEntryId});
+  AddNumber(app, "--max-metadata-bytes", options.store.max_metadata_bytes,
+            "metadata bytes of one database entry at most", std::size_t{0},
+            std::size_t{32} << 20);
+  AddNumber(app, "--max-open-logs", options.logs.max_open_files,
+            "database log files kept open at once, idle ones closed beyond (default:\n"
+            "a quarter of the descriptor limit, 16..1024)",
+            std::size_t{1}, std::size_t{1} << 20);
+  AddNumber(app, "--sync-threads", options.logs.sync_threads,
+            "threads running the group commits of every database", 1, 64);
   AddNumber(app, "--threads", options.threads, "cap on gRPC threads (default: gRPC's choice)", 1,
             4096);
   AddNumber(app, "--max-message-mb", args.max_message_mb,
@@ -126,10 +143,10 @@ int main(int argc, char** argv) {
   if (const int code = ParseCli(app, argc, argv); code >= 0) return code;
   if (args.vocab.empty()) return CliUsageError(app, "--vocab FILE is required");
   hbrb::server::ServerOptions& options = args.options;
-  options.durability.sync = args.sync == "every-write" ? hbrb::SyncPolicy::kEveryWrite
+  options.store.sync = args.sync == "every-write" ? hbrb::SyncPolicy::kEveryWrite
                             : args.sync == "none"      ? hbrb::SyncPolicy::kNone
                                                        : hbrb::SyncPolicy::kGroupCommit;
-  options.durability.compact_log_bytes = static_cast<std::uint64_t>(args.compact_mb * (1 << 20));
+  options.store.compact_log_bytes = static_cast<std::uint64_t>(args.compact_mb * (1 << 20));
   options.max_message_bytes = args.max_message_mb << 20;
   options.max_upload_bytes = args.max_upload_mb << 20;
   options.jobs.memory_limit_bytes = args.train_memory_mb << 20;
@@ -156,9 +173,25 @@ int main(int argc, char** argv) {
       }
     }
     if (!args.tokens.empty()) options.tokens = hbrb::server::TokenTable::Load(args.tokens);
-    const std::string& vocab_path = args.vocab;
-    spdlog::info("loading vocabulary {}", vocab_path);
-    hbrb::LoadedVocabulary loaded = hbrb::LoadVocabulary(vocab_path);
+    // A vocabulary activated earlier (recorded in the data directory) is
+    // served again; --vocab is the first one and the fallback.
+    std::string vocab_path = args.vocab;
+    std::optional<hbrb::LoadedVocabulary> activated;
+    try {
+      if (const auto active = hbrb::server::ActiveVocabularyFile(options.data_dir)) {
+        spdlog::info("loading the vocabulary activated earlier: {}", *active);
+        activated = hbrb::LoadVocabulary(*active);
+        vocab_path = *active;
+        spdlog::info("serving the activated vocabulary {} in place of --vocab {}", *active,
+                     args.vocab);
+      }
+    } catch (const hbrb::Error& e) {
+      spdlog::error("the activated vocabulary cannot be served ({}); falling back to --vocab {}",
+                    e.what(), args.vocab);
+    }
+    if (!activated) spdlog::info("loading vocabulary {}", vocab_path);
+    hbrb::LoadedVocabulary loaded =
+        activated ? std::move(*activated) : hbrb::LoadVocabulary(vocab_path);
     const auto& vocabulary = *loaded.vocabulary;
     spdlog::info("vocabulary: k={} L={} {} words, {} / {}, checksum {:08x}, {} format",
                  vocabulary.k(), vocabulary.L(), vocabulary.num_words(),

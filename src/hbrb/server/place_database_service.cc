@@ -7,10 +7,9 @@
 #include <string>
 
 #include "hbrb/loops/loop_detector.h"
-#include "hbrb/place/database.h"
+#include "hbrb/place/place_store.h"
 #include "hbrb/rpc/convert.h"
 #include "hbrb/server/call_helpers.h"
-#include "hbrb/server/loop_detectors.h"
 #include "hbrb/server/services.h"
 #include "hbrb/util/error.h"
 #include "hbrb/v1/hbrb.grpc.pb.h"
@@ -18,7 +17,7 @@
 namespace hbrb::server {
 namespace {
 
-DatabaseInfo DescribeDatabase(const std::string& name, const Database& database,
+DatabaseInfo DescribeDatabase(const std::string& name, const PlaceStore& database,
                               std::uint32_t served_checksum) {
   return DatabaseInfo{name, database.size(), database.vocabulary_checksum(), database.next_id(),
                       database.vocabulary_checksum() == served_checksum};
@@ -26,7 +25,7 @@ DatabaseInfo DescribeDatabase(const std::string& name, const Database& database,
 
 // A database and the served vocabulary, checked to belong together.
 struct UsableDatabase {
-  std::shared_ptr<Database> database;
+  std::shared_ptr<PlaceStore> database;
   ServedVocabularyPtr served;
 };
 
@@ -82,7 +81,6 @@ class PlaceDatabaseServiceImpl final : public v1::PlaceDatabaseService::Callback
                                          v1::DropDatabaseResponse*) override {
     return Unary(env_, context, "DropDatabase", Role::kAdmin, [&] {
       env_.databases->Drop(request->name());
-      loop_detectors_.Forget(request->name());
       spdlog::info("database '{}' dropped", request->name());
       return grpc::Status::OK;
     });
@@ -171,8 +169,11 @@ class PlaceDatabaseServiceImpl final : public v1::PlaceDatabaseService::Callback
                     "the served vocabulary scores by KL, a divergence; loop detection needs a "
                     "similarity scoring");
       }
-      const std::shared_ptr<LoopDetector> detector = loop_detectors_.Get(
-          request->database(), target.database, target.served->vocabulary, options);
+      // A read-only call runs against the writer's sequence without advancing
+      // or replacing it.
+      const std::shared_ptr<LoopDetector> detector =
+          env_.databases->Detector(request->database(), target.database,
+                                   target.served->vocabulary, options, request->query_only());
       // An added frame is answered once durable, without holding this thread.
       // A call whose deadline passes or that is cancelled stops its geometric
       // check (and releases the detector) within a bounded time.
@@ -188,7 +189,6 @@ class PlaceDatabaseServiceImpl final : public v1::PlaceDatabaseService::Callback
 
  private:
   const ServiceContext& env_;
-  LoopDetectors loop_detectors_;  // One per database, for DetectLoop.
 };
 
 }  // namespace

@@ -285,7 +285,8 @@ bool IsLoopbackAddress(const std::string& listen) {
 Server::Server(ServedVocabularyPtr vocabulary, ServerOptions options, TrainerFunction trainer)
     : options_(std::move(options)),
       vocabulary_(std::move(vocabulary)),
-      databases_(options_.data_dir, options_.durability),
+      databases_(DatabaseRegistryOptions{options_.data_dir, options_.store, options_.logs,
+                                         options_.max_databases}),
       jobs_(std::make_unique<JobManager>(std::move(trainer), options_.jobs)),
       authorizer_(options_.tokens) {
   context_.vocabulary = &vocabulary_;
@@ -318,7 +319,7 @@ void Server::Start() {
                       outcome.name, outcome.error);
         continue;
       }
-      const DatabaseRecovery& r = outcome.recovery;
+      const StoreRecovery& r = outcome.recovery;
       spdlog::info(
           "database '{}' recovered: {} entries from {}, {} adds and {} erases replayed "
           "from its log ({} records already in the snapshot)",
@@ -331,7 +332,20 @@ void Server::Start() {
             "writes in those bytes are lost",
             outcome.name, r.log.dropped_bytes, r.log.reason, r.log.saved_tail_path);
       }
+      if (r.next_log) {
+        spdlog::info("database '{}': a compaction a crash interrupted was completed ({} records "
+                     "of its newer log segment replayed)",
+                     outcome.name, r.next_log->records);
+      }
     }
+  }
+  if (!options_.data_dir.empty()) {
+    const LogResourcesOptions& logs = databases_.resources()->logs()->options();
+    spdlog::info(
+        "place databases in {}: at most {} databases, {} entries each, {} log files open at "
+        "once, {} sync thread(s), one compaction thread",
+        options_.data_dir, options_.max_databases, options_.store.max_entries,
+        logs.max_open_files, logs.sync_threads);
   }
   const bool tls = !options_.tls_cert.empty();
   if (!IsLoopbackAddress(options_.listen) && (!tls || !authorizer_.enabled())) {

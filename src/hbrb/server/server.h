@@ -31,7 +31,10 @@ struct ServerOptions {
   // 0 = the machine's hardware threads (at least 1).
   int max_train_threads = 0;
   std::string data_dir;                       // Durable databases; empty = memory only.
-  DurabilityOptions durability;               // Sync policy and compaction of the databases.
+  PlaceStoreOptions store;                    // Every database's limits, sync and compaction.
+  LogResourcesOptions logs;                   // Log threads and open log files, all databases.
+  std::size_t max_databases = 1000;           // Databases at most (CreateDatabase beyond:
+                                              // RESOURCE_EXHAUSTED).
   std::string tls_cert;                       // PEM server certificate file; empty = no TLS.
   std::string tls_key;                        // PEM private key file of tls_cert.
   std::string tls_client_ca;                  // PEM CA file; set = clients need a certificate.

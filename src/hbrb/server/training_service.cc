@@ -13,6 +13,7 @@
 
 #include "hbrb/io/io.h"
 #include "hbrb/rpc/convert.h"
+#include "hbrb/server/active_vocabulary.h"
 #include "hbrb/server/call_helpers.h"
 #include "hbrb/server/services.h"
 #include "hbrb/util/error.h"
@@ -409,8 +410,13 @@ class TrainingServiceImpl final : public v1::TrainingService::CallbackService {
                                                v1::InfoResponse* response) override {
     return Unary(env_, context, "ActivateVocabulary", Role::kAdmin, [&] {
       VocabularyPtr vocabulary = env_.jobs->Result(request->job_id());
+      std::string source = "job:" + request->job_id();
+      if (!env_.databases->data_dir().empty()) {
+        // Recorded before it is served: a restart serves it again.
+        source = PersistActiveVocabulary(env_.databases->data_dir(), *vocabulary);
+      }
       ServedVocabularyPtr next =
-          MakeServedVocabulary(vocabulary, VocabularyFormat::kNative, "job:" + request->job_id());
+          MakeServedVocabulary(vocabulary, VocabularyFormat::kNative, source);
       ServedVocabularyPtr previous = env_.vocabulary->Swap(next);
       env_.jobs->SetActive(request->job_id());
       spdlog::info("now serving vocabulary {:08x} from {} (was {:08x})", vocabulary->checksum(),

@@ -136,6 +136,8 @@ class ByteWriter {
   std::size_t size() const { return out_.size(); }
   const std::vector<std::uint8_t>& bytes() const { return out_; }
   std::vector<std::uint8_t> Take() { return std::move(out_); }
+  // Empties the buffer, keeping its capacity (a writer reused per record).
+  void Clear() { out_.clear(); }
 
  private:
   std::vector<std::uint8_t> out_;

@@ -1,10 +1,12 @@
 #include "hbrb/util/files.h"
 
 #include <fcntl.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <atomic>
+#include <algorithm>
 #include <cerrno>
 #include <string>
 
@@ -49,38 +51,7 @@ std::vector<std::uint8_t> ReadFileBytes(const std::string& path) {
   return std::vector<std::uint8_t>(file.data(), file.data() + file.size());
 }
 
-void WriteFileAtomically(const std::string& path, const void* data, std::size_t size) {
-  static std::atomic<unsigned> counter{0};
-  std::string temporary =
-      path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter.fetch_add(1));
-  int fd = ::open(temporary.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
-  if (fd < 0) ThrowSystemError("cannot create", temporary, errno);
-  auto fail = [&](const char* what) {
-    int error_number = errno;
-    ::close(fd);
-    ::unlink(temporary.c_str());
-    ThrowSystemError(what, temporary, error_number);
-  };
-  const auto* bytes = static_cast<const std::uint8_t*>(data);
-  std::size_t done = 0;
-  while (done < size) {
-    ssize_t n = ::write(fd, bytes + done, size - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) fail("write failed");
-    done += static_cast<std::size_t>(n);
-  }
-  if (::fsync(fd) != 0) fail("fsync failed");
-  if (::close(fd) != 0) {
-    int error_number = errno;
-    ::unlink(temporary.c_str());
-    ThrowSystemError("close failed", temporary, error_number);
-  }
-  if (::rename(temporary.c_str(), path.c_str()) != 0) {
-    int error_number = errno;
-    ::unlink(temporary.c_str());
-    ThrowSystemError("cannot rename " + temporary + " to", path, error_number);
-  }
-  // The rename is durable only once the directory entry is on disk.
+void SyncDirectoryOf(const std::string& path) {
   const std::size_t slash = path.find_last_of('/');
   const std::string directory = slash == std::string::npos ? "." : path.substr(0, slash + 1);
   const int directory_fd = ::open(directory.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
@@ -89,6 +60,107 @@ void WriteFileAtomically(const std::string& path, const void* data, std::size_t 
   const int error_number = errno;
   ::close(directory_fd);
   if (synced != 0) ThrowSystemError("directory fsync failed for", path, error_number);
+}
+
+AtomicFileWriter::AtomicFileWriter(std::string path) : path_(std::move(path)) {
+  static std::atomic<unsigned> counter{0};
+  temporary_ =
+      path_ + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter.fetch_add(1));
+  fd_ = ::open(temporary_.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+  if (fd_ < 0) ThrowSystemError("cannot create", temporary_, errno);
+}
+
+AtomicFileWriter::~AtomicFileWriter() {
+  if (fd_ >= 0) {
+    ::close(fd_);
+    ::unlink(temporary_.c_str());
+  }
+}
+
+void AtomicFileWriter::Fail(const char* what) {
+  const int error_number = errno;
+  if (fd_ >= 0) ::close(fd_);
+  fd_ = -1;
+  ::unlink(temporary_.c_str());
+  ThrowSystemError(what, temporary_, error_number);
+}
+
+void AtomicFileWriter::Append(const void* data, std::size_t size) {
+  if (fd_ < 0) throw Error(ErrorCode::kIo, temporary_ + ": write after a failure or commit");
+  const auto* bytes = static_cast<const std::uint8_t*>(data);
+  std::size_t done = 0;
+  while (done < size) {
+    const ssize_t n = ::write(fd_, bytes + done, size - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) Fail("write failed");
+    done += static_cast<std::size_t>(n);
+  }
+  written_ += size;
+}
+
+void AtomicFileWriter::Commit() {
+  if (fd_ < 0) throw Error(ErrorCode::kIo, temporary_ + ": commit after a failure or commit");
+  if (::fsync(fd_) != 0) Fail("fsync failed");
+  const int fd = fd_;
+  fd_ = -1;
+  if (::close(fd) != 0) {
+    const int error_number = errno;
+    ::unlink(temporary_.c_str());
+    ThrowSystemError("close failed", temporary_, error_number);
+  }
+  if (::rename(temporary_.c_str(), path_.c_str()) != 0) {
+    const int error_number = errno;
+    ::unlink(temporary_.c_str());
+    ThrowSystemError("cannot rename " + temporary_ + " to", path_, error_number);
+  }
+  // The rename is durable only once the directory entry is on disk.
+  SyncDirectoryOf(path_);
+}
+
+void WriteFileAtomically(const std::string& path, const void* data, std::size_t size) {
+  AtomicFileWriter writer(path);
+  writer.Append(data, size);
+  writer.Commit();
+}
+
+MappedFile::MappedFile(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) ThrowSystemError("cannot open", path, errno);
+  struct stat info {};
+  if (::fstat(fd, &info) != 0) {
+    const int error_number = errno;
+    ::close(fd);
+    ThrowSystemError("cannot stat", path, error_number);
+  }
+  if (!S_ISREG(info.st_mode)) {
+    ::close(fd);
+    throw Error(ErrorCode::kIo, path + ": not a regular file");
+  }
+  size_ = static_cast<std::size_t>(info.st_size);
+  if (size_ > 0) {
+    void* mapped = ::mmap(nullptr, size_, PROT_READ, MAP_PRIVATE, fd, 0);
+    if (mapped == MAP_FAILED) {
+      const int error_number = errno;
+      ::close(fd);
+      ThrowSystemError("cannot map", path, error_number);
+    }
+    ::madvise(mapped, size_, MADV_SEQUENTIAL);
+    data_ = static_cast<const std::uint8_t*>(mapped);
+  }
+  ::close(fd);  // The mapping stays valid.
+}
+
+MappedFile::~MappedFile() {
+  if (data_ != nullptr) ::munmap(const_cast<std::uint8_t*>(data_), size_);
+}
+
+void MappedFile::DoneWith(std::size_t offset) {
+  // Whole pages only, and only forward.
+  const std::size_t page = static_cast<std::size_t>(::sysconf(_SC_PAGESIZE));
+  const std::size_t end = std::min(offset, size_) / page * page;
+  if (data_ == nullptr || end <= released_) return;
+  ::madvise(const_cast<std::uint8_t*>(data_) + released_, end - released_, MADV_DONTNEED);
+  released_ = end;
 }
 
 }  // namespace hbrb

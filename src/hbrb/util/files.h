@@ -1,4 +1,4 @@
-// Whole-file reads and atomic, durable whole-file writes.
+// Whole-file reads, read-only mappings, and atomic, durable file writes.
 #pragma once
 
 #include <cstddef>
@@ -19,5 +19,57 @@ std::vector<std::uint8_t> ReadFileBytes(const std::string& path);
 // "<path>.tmp.<pid>.<n>", fsync, rename, fsync of the directory). Throws Error
 // naming the file: kResourceExhausted when the disk is full, kIo otherwise.
 void WriteFileAtomically(const std::string& path, const void* data, std::size_t size);
+
+// A file written in pieces and made visible whole: bytes go to the temporary
+// "<path>.tmp.<pid>.<n>" (0600), Commit fsyncs it, renames it over `path` and
+// fsyncs the directory. Destroyed without Commit (or after a failure), it
+// removes the temporary: `path` is never half-written. Errors as
+// WriteFileAtomically.
+class AtomicFileWriter {
+ public:
+  explicit AtomicFileWriter(std::string path);
+  ~AtomicFileWriter();
+  AtomicFileWriter(const AtomicFileWriter&) = delete;
+  AtomicFileWriter& operator=(const AtomicFileWriter&) = delete;
+
+  void Append(const void* data, std::size_t size);
+  void Commit();
+  std::uint64_t bytes_written() const { return written_; }
+  const std::string& temporary_path() const { return temporary_; }
+
+ private:
+  void Fail(const char* what);
+
+  const std::string path_;
+  std::string temporary_;
+  int fd_ = -1;
+  std::uint64_t written_ = 0;
+};
+
+// A whole regular file mapped read-only, for reading large files without
+// copying them into memory (the pages are the page cache's, read as touched).
+// Throws Error (kNotFound / kIo) naming the file. An empty file maps to
+// data() == nullptr, size() == 0.
+class MappedFile {
+ public:
+  explicit MappedFile(const std::string& path);
+  ~MappedFile();
+  MappedFile(const MappedFile&) = delete;
+  MappedFile& operator=(const MappedFile&) = delete;
+
+  const std::uint8_t* data() const { return data_; }
+  std::size_t size() const { return size_; }
+  // Tells the kernel that the bytes before `offset` will not be read again.
+  void DoneWith(std::size_t offset);
+
+ private:
+  const std::uint8_t* data_ = nullptr;
+  std::size_t size_ = 0;
+  std::size_t released_ = 0;
+};
+
+// fsyncs the directory holding `path` (to make a created, renamed or removed
+// entry durable). Throws Error (kIo) naming it.
+void SyncDirectoryOf(const std::string& path);
 
 }  // namespace hbrb

@@ -1,4 +1,4 @@
-#include "hbrb/place/database.h"
+#include "hbrb/place/place_index.h"
 
 #include <zlib.h>
 
@@ -14,13 +14,6 @@
 #include "hbrb/util/limits.h"
 
 namespace hbrb {
-namespace {
-
-constexpr char kSnapshotMagic[8] = {'H', 'B', 'R', 'B', 'P', 'D', 'B', '\0'};
-// Version 2 added the per-entry geometry bytes; version 1 is still read.
-// Version 3 checksums with CRC-32C; versions 1 (no geometry) and 2 carried
-// zlib's CRC-32, still verified when they are read.
-constexpr std::uint32_t kSnapshotVersion = 3;
 
 void ValidateBow(const BowVector& bow) {
   for (std::size_t i = 0; i < bow.size(); ++i) {
@@ -41,14 +34,31 @@ void ValidateBow(const BowVector& bow) {
   }
 }
 
-}  // namespace
-
-Database::Database(std::uint32_t vocabulary_checksum, ScoringType scoring)
+PlaceIndex::PlaceIndex(std::uint32_t vocabulary_checksum, ScoringType scoring)
     : vocabulary_checksum_(vocabulary_checksum), scoring_(scoring) {}
 
-void Database::InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata,
-                            std::string geometry) {
-  const auto entry = static_cast<std::uint32_t>(id);
+std::vector<PlaceIndex::Posting>& PlaceIndex::Postings(WordId word) {
+  const std::size_t chunk = word >> kChunkBits;
+  if (chunk >= inverted_.size()) inverted_.resize(chunk + 1);
+  if (!inverted_[chunk]) inverted_[chunk] = std::make_unique<PostingChunk>();
+  return (*inverted_[chunk])[word & (kWordsPerChunk - 1)];
+}
+
+const std::vector<PlaceIndex::Posting>* PlaceIndex::FindPostings(WordId word) const {
+  const std::size_t chunk = word >> kChunkBits;
+  if (chunk >= inverted_.size() || !inverted_[chunk]) return nullptr;
+  return &(*inverted_[chunk])[word & (kWordsPerChunk - 1)];
+}
+
+void PlaceIndex::Insert(EntryId id, PlaceEntryPtr entry) {
+  std::unique_lock lock(mutex_);
+  if (id < next_id_ || id > kMaxEntryId) {
+    throw Error(ErrorCode::kInvalidArgument, "place index: entry id " + std::to_string(id) +
+                                                 " out of order (next id " +
+                                                 std::to_string(next_id_) + ")");
+  }
+  const auto posting_id = static_cast<std::uint32_t>(id);
+  const BowVector& bow = entry->bow;
   // Each word touches two cold places, its list's header and its list's end:
   // both are fetched a few words ahead.
   constexpr std::size_t kHeaderAhead = 16;
@@ -63,16 +73,17 @@ void Database::InsertLocked(EntryId id, BowVector bow, EntryMetadata metadata,
       const std::vector<Posting>& ahead = Postings(bow[i + kTailAhead].word);
       __builtin_prefetch(ahead.data() + ahead.size(), 1);
     }
-    Postings(bow[i].word).push_back(Posting{entry, bow[i].value});
+    Postings(bow[i].word).push_back(Posting{posting_id, bow[i].value});
   }
-  entries_.emplace_hint(entries_.end(), id,
-                        Entry{std::move(bow), std::move(metadata), std::move(geometry)});
+  entries_.emplace_hint(entries_.end(), id, std::move(entry));
   next_id_ = id + 1;
 }
 
-void Database::EraseLocked(std::map<EntryId, Entry>::iterator entry) {
-  const EntryId id = entry->first;
-  for (const BowEntry& word : entry->second.bow) {
+bool PlaceIndex::Erase(EntryId id) {
+  std::unique_lock lock(mutex_);
+  const auto entry = entries_.find(id);
+  if (entry == entries_.end()) return false;
+  for (const BowEntry& word : entry->second->bow) {
     std::vector<Posting>& postings = Postings(word.word);
     auto it = std::lower_bound(postings.begin(), postings.end(), id,
                                [](const Posting& p, EntryId value) { return p.entry < value; });
@@ -80,119 +91,56 @@ void Database::EraseLocked(std::map<EntryId, Entry>::iterator entry) {
     if (postings.empty()) postings.shrink_to_fit();
   }
   entries_.erase(entry);
-}
-
-void Database::MutationListener::CommitDeferred(std::uint64_t ticket,
-                                                std::function<void(std::exception_ptr)> done) {
-  std::exception_ptr failure;
-  try {
-    Commit(ticket);
-  } catch (...) {
-    failure = std::current_exception();
-  }
-  done(failure);
-}
-
-std::uint64_t Database::ApplyAdd(BowVector bow, EntryMetadata metadata, std::string geometry,
-                                 EntryId* id, MutationListener** listener) {
-  ValidateBow(bow);
-  std::unique_lock write(write_mutex_);
-  // Only mutations change next_id_, and they are held off: reading it without
-  // the shared lock is safe here.
-  *id = next_id_;
-  if (*id > kMaxEntryId) {
-    throw Error(ErrorCode::kResourceExhausted,
-                "database: entry ids are exhausted (" + std::to_string(kMaxEntryId) + ")");
-  }
-  std::uint64_t ticket = 0;
-  *listener = listener_;
-  if (*listener != nullptr) ticket = (*listener)->OnAdd(*id, bow, metadata, geometry);
-  std::unique_lock lock(mutex_);
-  InsertLocked(*id, std::move(bow), std::move(metadata), std::move(geometry));
-  return ticket;
-}
-
-std::uint64_t Database::ApplyErase(EntryId id, MutationListener** listener) {
-  std::unique_lock write(write_mutex_);
-  const auto entry = entries_.find(id);
-  if (entry == entries_.end()) {
-    throw Error(ErrorCode::kNotFound, "entry " + std::to_string(id) + " does not exist");
-  }
-  std::uint64_t ticket = 0;
-  *listener = listener_;
-  if (*listener != nullptr) ticket = (*listener)->OnErase(id);
-  std::unique_lock lock(mutex_);
-  EraseLocked(entry);
-  return ticket;
-}
-
-EntryId Database::Add(BowVector bow, EntryMetadata metadata, std::string geometry) {
-  EntryId id = 0;
-  MutationListener* listener = nullptr;
-  const std::uint64_t ticket =
-      ApplyAdd(std::move(bow), std::move(metadata), std::move(geometry), &id, &listener);
-  if (listener != nullptr) listener->Commit(ticket);
-  return id;
-}
-
-void Database::Erase(EntryId id) {
-  MutationListener* listener = nullptr;
-  const std::uint64_t ticket = ApplyErase(id, &listener);
-  if (listener != nullptr) listener->Commit(ticket);
-}
-
-void Database::CommitLater(MutationListener* listener, std::uint64_t ticket, EntryId id,
-                           CommitCallback committed) {
-  if (listener == nullptr) {
-    committed(id, nullptr);
-    return;
-  }
-  listener->CommitDeferred(ticket, [id, committed = std::move(committed)](
-                                       std::exception_ptr failure) { committed(id, failure); });
-}
-
-EntryId Database::AddDeferred(BowVector bow, EntryMetadata metadata, std::string geometry,
-                              CommitCallback committed) {
-  EntryId id = 0;
-  MutationListener* listener = nullptr;
-  const std::uint64_t ticket =
-      ApplyAdd(std::move(bow), std::move(metadata), std::move(geometry), &id, &listener);
-  CommitLater(listener, ticket, id, std::move(committed));
-  return id;
-}
-
-void Database::EraseDeferred(EntryId id, CommitCallback committed) {
-  MutationListener* listener = nullptr;
-  const std::uint64_t ticket = ApplyErase(id, &listener);
-  CommitLater(listener, ticket, id, std::move(committed));
-}
-
-bool Database::RestoreAdd(EntryId id, BowVector bow, EntryMetadata metadata, std::string geometry) {
-  ValidateBow(bow);
-  if (id > kMaxEntryId) {
-    throw Error(ErrorCode::kInvalidArgument, "entry id " + std::to_string(id) + " out of range");
-  }
-  std::unique_lock write(write_mutex_);
-  std::unique_lock lock(mutex_);
-  if (id < next_id_) return false;
-  InsertLocked(id, std::move(bow), std::move(metadata), std::move(geometry));
   return true;
 }
 
-bool Database::RestoreErase(EntryId id) {
-  std::unique_lock write(write_mutex_);
+void PlaceIndex::AdvanceNextId(EntryId next_id) {
   std::unique_lock lock(mutex_);
-  const auto entry = entries_.find(id);
-  if (entry == entries_.end()) return false;
-  EraseLocked(entry);
-  return true;
+  next_id_ = std::max(next_id_, next_id);
 }
 
-std::optional<std::string> Database::Geometry(EntryId id) const {
+PlaceEntryPtr PlaceIndex::Find(EntryId id) const {
   std::shared_lock lock(mutex_);
   const auto entry = entries_.find(id);
-  if (entry == entries_.end()) return std::nullopt;
-  return entry->second.geometry;
+  return entry == entries_.end() ? nullptr : entry->second;
+}
+
+std::vector<std::pair<EntryId, PlaceEntryPtr>> PlaceIndex::Range(EntryId from, EntryId end,
+                                                                 std::size_t max_count) const {
+  std::vector<std::pair<EntryId, PlaceEntryPtr>> found;
+  found.reserve(max_count);
+  std::shared_lock lock(mutex_);
+  for (auto it = entries_.lower_bound(from);
+       it != entries_.end() && it->first < end && found.size() < max_count; ++it) {
+    found.emplace_back(it->first, it->second);
+  }
+  return found;
+}
+
+std::size_t PlaceIndex::size() const {
+  std::shared_lock lock(mutex_);
+  return entries_.size();
+}
+
+EntryId PlaceIndex::next_id() const {
+  std::shared_lock lock(mutex_);
+  return next_id_;
+}
+
+bool PlaceIndex::Contains(EntryId id) const {
+  std::shared_lock lock(mutex_);
+  return entries_.count(id) != 0;
+}
+
+std::size_t PlaceIndex::posting_bytes() const {
+  std::shared_lock lock(mutex_);
+  std::size_t bytes = inverted_.capacity() * sizeof(inverted_[0]);
+  for (const auto& chunk : inverted_) {
+    if (!chunk) continue;
+    bytes += sizeof(PostingChunk);
+    for (const std::vector<Posting>& list : *chunk) bytes += list.capacity() * sizeof(Posting);
+  }
+  return bytes;
 }
 
 namespace {
@@ -271,7 +219,7 @@ void AccumulateBlock(std::vector<ListCursor<Posting>>& lists, EntryId base, Entr
 
 }  // namespace
 
-std::vector<DatabaseQueryResult> Database::Query(const BowVector& query,
+std::vector<DatabaseQueryResult> PlaceIndex::Query(const BowVector& query,
                                                  const DatabaseQueryOptions& options) const {
   ValidateBow(query);
   std::shared_lock lock(mutex_);
@@ -339,7 +287,7 @@ std::vector<DatabaseQueryResult> Database::Query(const BowVector& query,
       if (a.common == 0) continue;
       double score;
       if (lower_is_better) {
-        score = Score(query, entries_.find(id)->second.bow, scoring_);
+        score = Score(query, entries_.find(id)->second->bow, scoring_);
       } else {
         score = Finish(scoring_, a.sum);
       }
@@ -351,71 +299,112 @@ std::vector<DatabaseQueryResult> Database::Query(const BowVector& query,
   }
   std::sort_heap(best.begin(), best.end(), better);
   for (DatabaseQueryResult& result : best)
-    result.metadata = entries_.find(result.entry)->second.metadata;
+    result.metadata = entries_.find(result.entry)->second->metadata;
   return best;
 }
 
-std::size_t Database::size() const {
-  std::shared_lock lock(mutex_);
-  return entries_.size();
+namespace {
+
+constexpr char kSnapshotMagic[8] = {'H', 'B', 'R', 'B', 'P', 'D', 'B', '\0'};
+// Version 4 streams: each entry tagged, the count after the entries. Version
+// 3 put the count first; versions 1 (no geometry) and 2 carried zlib's CRC-32,
+// still verified when they are read.
+constexpr std::uint32_t kSnapshotVersion = 4;
+constexpr std::uint8_t kEntryTag = 1;
+constexpr std::uint8_t kEndTag = 0;
+constexpr std::size_t kEncoderFlushBytes = 1u << 20;
+// Entries taken from the index per lock hold while a snapshot is written.
+constexpr std::size_t kSnapshotBatch = 256;
+
+}  // namespace
+
+SnapshotEncoder::SnapshotEncoder(Sink sink, std::uint32_t vocabulary_checksum,
+                                 ScoringType scoring, EntryId next_id)
+    : sink_(std::move(sink)) {
+  ByteWriter header;
+  header.Bytes(kSnapshotMagic, sizeof(kSnapshotMagic));
+  header.U32(kSnapshotVersion);
+  header.U32(vocabulary_checksum);
+  header.I32(static_cast<std::int32_t>(scoring));
+  header.U64(next_id);
+  buffer_ = header.Take();
 }
 
-EntryId Database::next_id() const {
-  std::shared_lock lock(mutex_);
-  return next_id_;
-}
-
-bool Database::Contains(EntryId id) const {
-  std::shared_lock lock(mutex_);
-  return entries_.count(id) != 0;
-}
-
-void Database::SetMutationListener(MutationListener* listener) {
-  std::unique_lock write(write_mutex_);
-  listener_ = listener;
-}
-
-std::vector<std::uint8_t> Database::Serialize() const {
-  std::shared_lock lock(mutex_);
-  return SerializeLocked();
-}
-
-void Database::Checkpoint(
-    const std::function<void(const std::vector<std::uint8_t>&)>& persist) const {
-  std::unique_lock write(write_mutex_);
-  std::vector<std::uint8_t> snapshot;
-  {
-    std::shared_lock lock(mutex_);
-    snapshot = SerializeLocked();
+void SnapshotEncoder::Add(EntryId id, const PlaceEntry& entry) {
+  ByteWriter w(64 + entry.metadata.data.size() + entry.geometry.size() + 12 * entry.bow.size());
+  w.U8(kEntryTag);
+  w.U64(id);
+  w.F64(entry.metadata.timestamp);
+  w.SizedString(entry.metadata.data);
+  w.U32(static_cast<std::uint32_t>(entry.bow.size()));
+  for (const BowEntry& word : entry.bow) {
+    w.U32(word.word);
+    w.F64(word.value);
   }
-  persist(snapshot);
+  w.SizedString(entry.geometry);
+  buffer_.insert(buffer_.end(), w.bytes().begin(), w.bytes().end());
+  ++count_;
+  if (buffer_.size() >= kEncoderFlushBytes) Flush();
 }
 
-std::vector<std::uint8_t> Database::SerializeLocked() const {
-  ByteWriter w;
-  w.Bytes(kSnapshotMagic, sizeof(kSnapshotMagic));
-  w.U32(kSnapshotVersion);
-  w.U32(vocabulary_checksum_);
-  w.I32(static_cast<std::int32_t>(scoring_));
-  w.U64(next_id_);
-  w.U64(entries_.size());
-  for (const auto& [id, entry] : entries_) {
-    w.U64(id);
-    w.F64(entry.metadata.timestamp);
-    w.SizedString(entry.metadata.data);
-    w.U32(static_cast<std::uint32_t>(entry.bow.size()));
-    for (const BowEntry& word : entry.bow) {
-      w.U32(word.word);
-      w.F64(word.value);
-    }
-    w.SizedString(entry.geometry);
+void SnapshotEncoder::Flush() {
+  crc_ = Crc32c(buffer_.data(), buffer_.size(), crc_);
+  sink_(buffer_.data(), buffer_.size());
+  bytes_ += buffer_.size();
+  buffer_.clear();
+}
+
+void SnapshotEncoder::Finish() {
+  ByteWriter end;
+  end.U8(kEndTag);
+  end.U64(count_);
+  buffer_.insert(buffer_.end(), end.bytes().begin(), end.bytes().end());
+  Flush();
+  ByteWriter crc;
+  crc.U32(crc_);
+  sink_(crc.bytes().data(), crc.size());
+  bytes_ += crc.size();
+}
+
+void EncodeSnapshot(const PlaceIndex& index, EntryId end, SnapshotEncoder& encoder) {
+  EntryId from = 0;
+  while (true) {
+    const auto batch = index.Range(from, end, kSnapshotBatch);
+    for (const auto& [id, entry] : batch) encoder.Add(id, *entry);
+    if (batch.size() < kSnapshotBatch) break;
+    from = batch.back().first + 1;
   }
-  w.U32(Crc32c(w.bytes().data(), w.size()));
-  return w.Take();
 }
 
-std::unique_ptr<Database> Database::Deserialize(const std::uint8_t* data, std::size_t size,
-                                                const std::string& source) {
+namespace {
+
+// One entry of a snapshot, its vector validated.
+PlaceEntryPtr DecodeEntry(ByteReader& body, std::uint32_t version, std::size_t file_size) {
+  auto entry = std::make_shared<PlaceEntry>();
+  entry->metadata.timestamp = body.F64("timestamp");
+  entry->metadata.data = body.SizedString("metadata");
+  const auto words = body.U32("word count");
+  if (std::uint64_t{words} * 12 > body.remaining() || std::uint64_t{words} * 12 > file_size) {
+    body.Fail("word count " + std::to_string(words) + " runs past the end of the file");
+  }
+  entry->bow.resize(words);
+  for (BowEntry& word : entry->bow) {
+    word.word = body.U32("word id");
+    word.value = body.F64("word value");
+  }
+  try {
+    ValidateBow(entry->bow);
+  } catch (const Error& e) {
+    body.Fail(e.what());
+  }
+  if (version >= 2) entry->geometry = body.SizedString("geometry");
+  return entry;
+}
+
+}  // namespace
+
+std::unique_ptr<PlaceIndex> DecodeSnapshot(const std::uint8_t* data, std::size_t size,
+                                           const std::string& source) {
   ByteReader r(data, size, source);
   if (std::memcmp(r.Bytes(sizeof(kSnapshotMagic), "magic"), kSnapshotMagic,
                   sizeof(kSnapshotMagic)) != 0) {
@@ -437,40 +426,36 @@ std::unique_ptr<Database> Database::Deserialize(const std::uint8_t* data, std::s
   if (scoring < 0 || scoring > static_cast<int>(ScoringType::kDotProduct)) {
     body.Fail("invalid scoring type " + std::to_string(scoring));
   }
-  auto db = std::make_unique<Database>(checksum, static_cast<ScoringType>(scoring));
+  auto index = std::make_unique<PlaceIndex>(checksum, static_cast<ScoringType>(scoring));
   const auto next_id = body.U64("next id");
   if (next_id > kMaxEntryId + 1) body.Fail("next id " + std::to_string(next_id) + " out of range");
-  const auto count = body.U64("entry count");
-  if (count > next_id) body.Fail("more entries than ids");
+  std::uint64_t count = 0;
+  bool first = true;
   EntryId previous = 0;
-  for (std::uint64_t i = 0; i < count; ++i) {
+  auto read_entry = [&] {
     const auto id = body.U64("entry id");
-    if (id >= next_id || (i > 0 && id <= previous)) body.Fail("entry ids out of order");
+    if (id >= next_id || (!first && id <= previous)) body.Fail("entry ids out of order");
+    first = false;
     previous = id;
-    EntryMetadata metadata;
-    metadata.timestamp = body.F64("timestamp");
-    metadata.data = body.SizedString("metadata");
-    const auto words = body.U32("word count");
-    if (static_cast<std::uint64_t>(words) * 12 > size) body.Fail("word count too large");
-    BowVector bow(words);
-    for (auto& word : bow) {
-      word.word = body.U32("word id");
-      word.value = body.F64("word value");
+    index->Insert(id, DecodeEntry(body, version, size));
+  };
+  if (version >= 4) {
+    while (true) {
+      const auto tag = body.U8("entry tag");
+      if (tag == kEndTag) break;
+      if (tag != kEntryTag) body.Fail("unknown entry tag " + std::to_string(tag));
+      read_entry();
+      ++count;
     }
-    try {
-      ValidateBow(bow);
-    } catch (const Error& e) {
-      body.Fail(e.what());
-    }
-    std::string geometry;
-    if (version >= 2) {
-      geometry = body.SizedString("geometry");
-    }
-    db->InsertLocked(id, std::move(bow), std::move(metadata), std::move(geometry));
+    if (body.U64("entry count") != count) body.Fail("entry count does not match the entries");
+  } else {
+    count = body.U64("entry count");
+    if (count > next_id) body.Fail("more entries than ids");
+    for (std::uint64_t i = 0; i < count; ++i) read_entry();
   }
-  db->next_id_ = next_id;
+  index->AdvanceNextId(next_id);
   if (body.offset() != size - 4) body.Fail("trailing bytes");
-  return db;
+  return index;
 }
 
 }  // namespace hbrb

@@ -1,0 +1,162 @@
+// The in-memory index of a place database: bag-of-words vectors of images
+// indexed by word, answering "which earlier images look like this one"
+// (DBoW2's Database semantics), and the snapshot format that stores it. The
+// index knows nothing of ids being assigned, logs or durability: PlaceStore
+// (place_store.h) owns the write path.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <optional>
+#include <shared_mutex>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "hbrb/core/types.h"
+
+namespace hbrb {
+
+using EntryId = std::uint64_t;
+
+// Ids are 0 .. kMaxEntryId (the index keeps them in 32 bits).
+inline constexpr EntryId kMaxEntryId = 0xFFFFFFFEu;
+
+// Data kept with an entry for the caller, returned with query results.
+struct EntryMetadata {
+  double timestamp = 0;  // Caller's time stamp (e.g. seconds).
+  std::string data;      // Opaque caller bytes.
+};
+
+struct DatabaseQueryOptions {
+  std::size_t max_results = 10;   // Best results returned (0 returns none).
+  std::optional<EntryId> max_id;  // Only entries with id < max_id (exclusive, as DBoW2).
+  double min_score = 0;           // Results scoring below this are dropped.
+};
+
+struct DatabaseQueryResult {
+  EntryId entry = 0;             // Entry id.
+  double score = 0;              // hbrb::Score(query, entry vector, scoring).
+  std::size_t common_words = 0;  // Words shared by the query and the entry.
+  EntryMetadata metadata;        // The entry's metadata.
+};
+
+// One entry: immutable once indexed, shared by the index and a snapshot being
+// written from it.
+struct PlaceEntry {
+  BowVector bow;          // Sorted by word, as Transform makes it.
+  EntryMetadata metadata;
+  std::string geometry;   // Opaque bytes (e.g. keypoints and descriptors), not in query results.
+};
+using PlaceEntryPtr = std::shared_ptr<const PlaceEntry>;
+
+// Throws Error (kInvalidArgument) naming the entry at fault unless word ids
+// are strictly increasing and below kMaxWords and every value is finite.
+void ValidateBow(const BowVector& bow);
+
+// Thread-safe: any number of concurrent queries; inserts and erases take the
+// lock exclusively. Every index belongs to one vocabulary (its checksum);
+// callers must only pass vectors made by it.
+class PlaceIndex {
+ public:
+  // `scoring` is the vocabulary's scoring type, used for every query.
+  PlaceIndex(std::uint32_t vocabulary_checksum, ScoringType scoring);
+  PlaceIndex(const PlaceIndex&) = delete;
+  PlaceIndex& operator=(const PlaceIndex&) = delete;
+
+  std::uint32_t vocabulary_checksum() const { return vocabulary_checksum_; }
+  ScoringType scoring() const { return scoring_; }
+
+  // Indexes `entry` (its vector validated by the caller) under `id`, which
+  // must be at least next_id() (throws Error kInvalidArgument otherwise);
+  // next_id() becomes id + 1.
+  void Insert(EntryId id, PlaceEntryPtr entry);
+  // Removes an entry; false when there is none.
+  bool Erase(EntryId id);
+  // Raises next_id() to `next_id` (a snapshot's ids end past its last entry).
+  void AdvanceNextId(EntryId next_id);
+
+  // Entries sharing at least one word with `query`, best first, ties by
+  // increasing id. Best is the highest score, except for KL (a divergence)
+  // where it is the lowest; min_score does not apply to KL.
+  std::vector<DatabaseQueryResult> Query(const BowVector& query,
+                                         const DatabaseQueryOptions& options = {}) const;
+  // The entry `id`, or null.
+  PlaceEntryPtr Find(EntryId id) const;
+  // Up to `max_count` entries with from <= id < end, by increasing id.
+  std::vector<std::pair<EntryId, PlaceEntryPtr>> Range(EntryId from, EntryId end,
+                                                       std::size_t max_count) const;
+
+  std::size_t size() const;
+  EntryId next_id() const;
+  bool Contains(EntryId id) const;
+  // Bytes held by the posting lists (capacity, not size).
+  std::size_t posting_bytes() const;
+
+ private:
+  // 12 bytes: the index is most of a database's memory and of a query's reads.
+  struct __attribute__((packed)) Posting {
+    std::uint32_t entry;
+    double value;
+  };
+  static constexpr unsigned kChunkBits = 12;
+  static constexpr std::size_t kWordsPerChunk = std::size_t{1} << kChunkBits;
+  using PostingChunk = std::array<std::vector<Posting>, kWordsPerChunk>;
+
+  // The list of `word`, made (with its chunk) if needed.
+  std::vector<Posting>& Postings(WordId word);
+  // The list of `word`, or null when it has none.
+  const std::vector<Posting>* FindPostings(WordId word) const;
+
+  const std::uint32_t vocabulary_checksum_;
+  const ScoringType scoring_;
+  mutable std::shared_mutex mutex_;           // Guards the state below.
+  std::map<EntryId, PlaceEntryPtr> entries_;  // Live entries by id.
+  EntryId next_id_ = 0;                       // One past the largest id ever indexed.
+  // Posting lists by word id, each by increasing entry id: chunks of
+  // kWordsPerChunk lists made on first use, so a large word id costs one
+  // chunk, not a list per smaller id.
+  std::vector<std::unique_ptr<PostingChunk>> inverted_;
+};
+
+// The snapshot file of a place database (docs/formats.md, "Place database
+// snapshot"), written as a stream: header, entries, count, CRC-32C.
+class SnapshotEncoder {
+ public:
+  using Sink = std::function<void(const std::uint8_t* data, std::size_t size)>;
+  // Writes the header: ids of the snapshot end at `next_id`.
+  SnapshotEncoder(Sink sink, std::uint32_t vocabulary_checksum, ScoringType scoring,
+                  EntryId next_id);
+  // Entries must come by increasing id, below next_id.
+  void Add(EntryId id, const PlaceEntry& entry);
+  // Writes the entry count and the checksum.
+  void Finish();
+  std::uint64_t bytes() const { return bytes_; }
+
+ private:
+  void Flush();
+
+  Sink sink_;
+  std::vector<std::uint8_t> buffer_;
+  std::uint32_t crc_ = 0;
+  std::uint64_t count_ = 0;
+  std::uint64_t bytes_ = 0;
+};
+
+// Streams every entry of `index` with id < end into `encoder`, a few at a
+// time: the index's lock is held only while a batch of pointers is taken, so
+// inserts, erases and queries go on meanwhile. An entry erased during the walk
+// may be left out (the log after the snapshot point holds its erase).
+void EncodeSnapshot(const PlaceIndex& index, EntryId end, SnapshotEncoder& encoder);
+
+// Decodes a snapshot (versions 1-4), verifying its checksum before anything
+// is allocated from it. Throws Error (kCorrupt) naming `source` and the offset
+// or field at fault.
+std::unique_ptr<PlaceIndex> DecodeSnapshot(const std::uint8_t* data, std::size_t size,
+                                           const std::string& source);
+
+}  // namespace hbrb
