@@ -54,7 +54,7 @@ void ExpectSameDatabase(const PlaceStore& a, const PlaceStore& b) {
   }
 }
 
-class DurableDatabaseTest : public ::testing::Test {
+class PlaceStoreTest : public ::testing::Test {
  protected:
   std::string dir() const { return dir_.path().string(); }
   std::string snapshot() const { return PlaceStore::SnapshotPath(dir(), "map"); }
@@ -83,7 +83,7 @@ class DurableDatabaseTest : public ::testing::Test {
   testing::TempDir dir_;
 };
 
-TEST_F(DurableDatabaseTest, ReplaysTheLogAfterACrash) {
+TEST_F(PlaceStoreTest, ReplaysTheLogAfterACrash) {
   const auto expected = Populate(30);
   EXPECT_GT(fs::file_size(log()), 0u);
   StoreRecovery recovery;
@@ -98,7 +98,7 @@ TEST_F(DurableDatabaseTest, ReplaysTheLogAfterACrash) {
   EXPECT_EQ(reopened->Add(Vector(1000)), 30u);
 }
 
-TEST_F(DurableDatabaseTest, CompactionEmptiesTheLogAndKeepsEverything) {
+TEST_F(PlaceStoreTest, CompactionEmptiesTheLogAndKeepsEverything) {
   const auto expected = Populate(20);
   {
     auto durable = PlaceStore::Open(dir(), "map");
@@ -113,7 +113,7 @@ TEST_F(DurableDatabaseTest, CompactionEmptiesTheLogAndKeepsEverything) {
   ExpectSameDatabase(*reopened, *expected);
 }
 
-TEST_F(DurableDatabaseTest, ACrashBetweenSnapshotAndLogResetDuplicatesNothing) {
+TEST_F(PlaceStoreTest, ACrashBetweenSnapshotAndLogResetDuplicatesNothing) {
   const auto expected = Populate(25);
   const std::vector<std::uint8_t> full_log = ReadAll(log());
   {
@@ -129,7 +129,7 @@ TEST_F(DurableDatabaseTest, ACrashBetweenSnapshotAndLogResetDuplicatesNothing) {
   ExpectSameDatabase(*reopened, *expected);
 }
 
-TEST_F(DurableDatabaseTest, AutomaticCompactionBoundsTheLog) {
+TEST_F(PlaceStoreTest, AutomaticCompactionBoundsTheLog) {
   PlaceStoreOptions options;
   options.compact_log_bytes = 4096;
   const auto expected = Populate(200, options);
@@ -143,7 +143,7 @@ TEST_F(DurableDatabaseTest, AutomaticCompactionBoundsTheLog) {
 // Writers are held only for the pointer swap that starts a compaction: adds
 // are acknowledged while the snapshot is being written, land in the new log
 // segment, and survive with the snapshot.
-TEST_F(DurableDatabaseTest, WritesGoOnWhileASnapshotIsWritten) {
+TEST_F(PlaceStoreTest, WritesGoOnWhileASnapshotIsWritten) {
   PlaceStoreOptions options;
   options.compact_log_bytes = std::uint64_t{1} << 40;  // Only the compaction below.
   auto store = PlaceStore::Create(dir(), "map", 99, ScoringType::kL1, options);
@@ -179,7 +179,7 @@ TEST_F(DurableDatabaseTest, WritesGoOnWhileASnapshotIsWritten) {
 
 // A crash after the segment swap, before the snapshot is in place: both
 // segments are replayed and folded into one snapshot at the next start.
-TEST_F(DurableDatabaseTest, AnInterruptedCompactionIsCompletedAtStart) {
+TEST_F(PlaceStoreTest, AnInterruptedCompactionIsCompletedAtStart) {
   const auto expected = Populate(30);
   // The state a crash leaves between the swap and the snapshot's rename: the
   // old snapshot and log, and a newer segment holding later mutations.
@@ -209,7 +209,7 @@ TEST_F(DurableDatabaseTest, AnInterruptedCompactionIsCompletedAtStart) {
   ExpectSameDatabase(*again, *expected);
 }
 
-TEST_F(DurableDatabaseTest, EveryTruncationOfTheLogRecoversAPrefix) {
+TEST_F(PlaceStoreTest, EveryTruncationOfTheLogRecoversAPrefix) {
   Populate(12);
   const std::vector<std::uint8_t> full = ReadAll(log());
   const std::vector<std::uint8_t> base_snapshot = ReadAll(snapshot());
@@ -232,7 +232,7 @@ TEST_F(DurableDatabaseTest, EveryTruncationOfTheLogRecoversAPrefix) {
   EXPECT_EQ(previous_adds, 12u);
 }
 
-TEST_F(DurableDatabaseTest, ABitFlipInTheLogDropsTheTailFromThere) {
+TEST_F(PlaceStoreTest, ABitFlipInTheLogDropsTheTailFromThere) {
   const auto expected = Populate(10);
   std::vector<std::uint8_t> bytes = ReadAll(log());
   const std::size_t flip = bytes.size() * 2 / 3;
@@ -250,7 +250,7 @@ TEST_F(DurableDatabaseTest, ABitFlipInTheLogDropsTheTailFromThere) {
   }
 }
 
-TEST_F(DurableDatabaseTest, ADamagedSnapshotIsAnErrorNamingTheFile) {
+TEST_F(PlaceStoreTest, ADamagedSnapshotIsAnErrorNamingTheFile) {
   Populate(5);
   {
     auto durable = PlaceStore::Open(dir(), "map");
@@ -277,7 +277,7 @@ TEST_F(DurableDatabaseTest, ADamagedSnapshotIsAnErrorNamingTheFile) {
             ErrorCode::kNotFound);
 }
 
-TEST_F(DurableDatabaseTest, CreateRefusesAnExistingDatabaseAndReplacesAnOrphanLog) {
+TEST_F(PlaceStoreTest, CreateRefusesAnExistingDatabaseAndReplacesAnOrphanLog) {
   Populate(4);
   EXPECT_EQ(
       testing::ErrorCodeOf([&] { PlaceStore::Create(dir(), "map", 99, ScoringType::kL1); }),
@@ -294,7 +294,7 @@ TEST_F(DurableDatabaseTest, CreateRefusesAnExistingDatabaseAndReplacesAnOrphanLo
   EXPECT_FALSE(fs::exists(log()));
 }
 
-TEST_F(DurableDatabaseTest, AFullDiskRefusesTheWriteAndKeepsTheDatabase) {
+TEST_F(PlaceStoreTest, AFullDiskRefusesTheWriteAndKeepsTheDatabase) {
   auto durable = PlaceStore::Create(dir(), "map", 99, ScoringType::kL1);
   auto database = durable;
   database->Add(Vector(1));
@@ -320,7 +320,7 @@ TEST_F(DurableDatabaseTest, AFullDiskRefusesTheWriteAndKeepsTheDatabase) {
   EXPECT_TRUE(on_full_disk->Contains(0));
 }
 
-TEST_F(DurableDatabaseTest, AnUnwritableDirectoryIsAClearError) {
+TEST_F(PlaceStoreTest, AnUnwritableDirectoryIsAClearError) {
   const std::string file = (dir_.path() / "not-a-directory").string();
   WriteAll(file, {1, 2, 3});
   try {
@@ -331,7 +331,7 @@ TEST_F(DurableDatabaseTest, AnUnwritableDirectoryIsAClearError) {
   }
 }
 
-TEST_F(DurableDatabaseTest, ADroppedDatabaseRefusesWrites) {
+TEST_F(PlaceStoreTest, ADroppedDatabaseRefusesWrites) {
   auto durable = PlaceStore::Create(dir(), "map", 99, ScoringType::kL1);
   auto database = durable;
   durable->Close();
@@ -339,7 +339,7 @@ TEST_F(DurableDatabaseTest, ADroppedDatabaseRefusesWrites) {
   EXPECT_EQ(database->size(), 0u);
 }
 
-TEST_F(DurableDatabaseTest, ConcurrentWritersUnderGroupCommitAreAllDurable) {
+TEST_F(PlaceStoreTest, ConcurrentWritersUnderGroupCommitAreAllDurable) {
   auto durable = PlaceStore::Create(dir(), "map", 99, ScoringType::kL1);
   auto database = durable;
   std::vector<std::thread> writers;
@@ -363,7 +363,7 @@ TEST_F(DurableDatabaseTest, ConcurrentWritersUnderGroupCommitAreAllDurable) {
 namespace hbrb {
 namespace {
 
-TEST(DurableDatabaseDeferred, CommitCallbacksComeOnceDurableAndTheWritesStay) {
+TEST(PlaceStoreDeferred, CommitCallbacksComeOnceDurableAndTheWritesStay) {
   testing::TempDir dir;
   std::atomic<int> committed{0};
   std::atomic<int> failed{0};
