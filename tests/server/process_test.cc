@@ -29,6 +29,7 @@
 #include "hbrb/util/bytes.h"
 #include "hbrb/util/crc32c.h"
 #include "hbrb/util/files.h"
+#include "child_process.h"
 #include "test_support.h"
 
 extern char** environ;
@@ -40,76 +41,12 @@ std::string ServerBinary() { return (testing::BinaryDir() / "bin" / "hbrb_server
 std::string ClientBinary() { return (testing::BinaryDir() / "bin" / "hbrb_client").string(); }
 
 // A child process whose stdout and stderr are read through one pipe.
-class Process {
- public:
-  explicit Process(std::vector<std::string> args) {
-    int fds[2];
-    if (pipe(fds) != 0) throw std::runtime_error("pipe failed");
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_adddup2(&actions, fds[1], 1);
-    posix_spawn_file_actions_adddup2(&actions, fds[1], 2);
-    posix_spawn_file_actions_addclose(&actions, fds[0]);
-    std::vector<char*> argv;
-    for (auto& arg : args) argv.push_back(arg.data());
-    argv.push_back(nullptr);
-    if (posix_spawn(&pid_, argv[0], &actions, nullptr, argv.data(), environ) != 0) {
-      throw std::runtime_error("cannot start " + args[0]);
-    }
-    posix_spawn_file_actions_destroy(&actions);
-    close(fds[1]);
-    output_ = fdopen(fds[0], "r");
-  }
-  ~Process() {
-    if (pid_ > 0) {
-      kill(pid_, SIGKILL);
-      Wait();
-    }
-    if (output_ != nullptr) fclose(output_);
-  }
-  // Reads lines until one contains `prefix` followed by `suffix`; returns the
-  // text between them.
-  std::string ReadUntil(const std::string& prefix, const std::string& suffix) {
-    char line[4096];
-    while (fgets(line, sizeof(line), output_) != nullptr) {
-      log_ += line;
-      const std::string text = line;
-      const std::size_t start = text.find(prefix);
-      if (start == std::string::npos) continue;
-      const std::size_t end = text.find(suffix, start + prefix.size());
-      if (end != std::string::npos) {
-        return text.substr(start + prefix.size(), end - start - prefix.size());
-      }
-    }
-    return "";
-  }
-  std::string RestOfOutput() {
-    char buffer[4096];
-    std::size_t n;
-    while ((n = fread(buffer, 1, sizeof(buffer), output_)) > 0) log_.append(buffer, n);
-    return log_;
-  }
-  void Signal(int signal) { kill(pid_, signal); }
-  // Everything read so far.
-  const std::string& log() const { return log_; }
-  int Wait() {
-    int status = 0;
-    waitpid(pid_, &status, 0);
-    pid_ = -1;
-    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-  }
-
- private:
-  pid_t pid_ = -1;
-  FILE* output_ = nullptr;
-  std::string log_;
-};
+using Process = testing::ChildProcess;
 
 // Runs a command to completion; returns its exit code and output.
 std::pair<int, std::string> RunCommand(std::vector<std::string> args) {
-  Process process(std::move(args));
-  std::string output = process.RestOfOutput();
-  return {process.Wait(), output};
+  testing::CommandResult result = testing::RunCommand(std::move(args));
+  return {result.exit_code, std::move(result.output)};
 }
 
 class ServerProcess {
