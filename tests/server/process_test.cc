@@ -627,7 +627,8 @@ TEST_F(ProcessTest, CraftedChecksumValidFilesAreIsolatedToTheirDatabase) {
     client::ClientOptions options;
     options.server = server.address();
     client::Client client(options);
-    for (const char* name : {"good", "huge-word", "huge-count", "past-end", "log-huge-word"}) {
+    for (const char* name :
+         {"good", "huge-word", "huge-count", "past-end", "log-huge-word", "log-huge-count"}) {
       client.CreateDatabase(name);
       client.AddEntry(name, BowVector{{3, 0.5}, {7, 0.5}}, EntryMetadata{1, "kept"});
     }
@@ -657,25 +658,28 @@ TEST_F(ProcessTest, CraftedChecksumValidFilesAreIsolatedToTheirDatabase) {
     const std::uint32_t length = 1u << 30;  // Metadata running past the end.
     std::memcpy(b.data() + metadata_at, &length, 4);
   });
-  {
-    // A checksummed log record adding an entry with a huge word id.
+  // Checksummed log records adding an entry with a huge word id, and with a
+  // word count far past the record's end.
+  auto write_log_record = [&](const std::string& name, std::uint32_t words, WordId word) {
     ByteWriter payload;
     payload.U8(1);
     payload.U64(1);
     payload.F64(0);
     payload.SizedString("");
     payload.SizedString("");
-    payload.U32(1);
-    payload.U32(0xFFFFFFF0u);
+    payload.U32(words);
+    payload.U32(word);
     payload.F64(1.0);
     ByteWriter frame;
-    frame.U32(static_cast<std::uint32_t>(payload.size()));
     const auto length = static_cast<std::uint32_t>(payload.size());
+    frame.U32(length);
     frame.U32(Crc32c(payload.bytes().data(), payload.size(), Crc32c(&length, 4)));
     frame.Bytes(payload.bytes().data(), payload.size());
-    const std::string path = PlaceStore::LogPath(data_dir, "log-huge-word");
+    const std::string path = PlaceStore::LogPath(data_dir, name);
     WriteFileAtomically(path, frame.bytes().data(), frame.size());
-  }
+  };
+  write_log_record("log-huge-word", 1, 0xFFFFFFF0u);
+  write_log_record("log-huge-count", 0xFFFFFFF0u, 3);
   ServerProcess server(vocab_path_, data_dir, "info");
   ASSERT_TRUE(server.started()) << server.process().RestOfOutput();
   client::ClientOptions options;
@@ -685,8 +689,9 @@ TEST_F(ProcessTest, CraftedChecksumValidFilesAreIsolatedToTheirDatabase) {
   EXPECT_EQ(client.Query("good", BowVector{{3, 0.5}, {7, 0.5}}).size(), 1u);
   std::vector<UnavailableDatabase> unavailable;
   client.ListDatabases(&unavailable);
-  EXPECT_EQ(unavailable.size(), 4u);
-  for (const char* name : {"huge-word", "huge-count", "past-end", "log-huge-word"}) {
+  EXPECT_EQ(unavailable.size(), 5u);
+  for (const char* name : {"huge-word", "huge-count", "past-end", "log-huge-word",
+                           "log-huge-count"}) {
     try {
       client.GetDatabase(name);
       ADD_FAILURE() << name << " was served";
