@@ -45,8 +45,9 @@ struct RecoveryReport {
 
 struct LogResourcesOptions {
   // Threads running the group commits (fdatasync and acknowledgements) of
-  // every log that shares these resources.
-  int sync_threads = 1;
+  // every log that shares these resources: syncs of different files cannot be
+  // shared, so several run at once (they wait on the disk, not the CPU).
+  int sync_threads = 4;
   // Log files kept open at once; a log whose every record is durable is closed
   // when more are open, and reopened by its next append. Logs with records
   // waiting for a sync stay open, so the cap can be passed for a moment.

@@ -96,6 +96,16 @@ void AtomicFileWriter::Append(const void* data, std::size_t size) {
     done += static_cast<std::size_t>(n);
   }
   written_ += size;
+  // Written back as it goes, a few MiB at a time: a large file never leaves
+  // a mass of dirty pages for the final fsync, which would hold up every
+  // other fsync of the disk (other databases' acknowledgements) meanwhile.
+  if (written_ - written_back_ >= kWriteBackBytes) {
+    ::sync_file_range(fd_, static_cast<off_t>(written_back_),
+                      static_cast<off_t>(written_ - written_back_),
+                      SYNC_FILE_RANGE_WAIT_BEFORE | SYNC_FILE_RANGE_WRITE |
+                          SYNC_FILE_RANGE_WAIT_AFTER);
+    written_back_ = written_;
+  }
 }
 
 void AtomicFileWriter::Commit() {

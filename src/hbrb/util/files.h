@@ -40,10 +40,13 @@ class AtomicFileWriter {
  private:
   void Fail(const char* what);
 
+  static constexpr std::uint64_t kWriteBackBytes = 4u << 20;
+
   const std::string path_;
   std::string temporary_;
   int fd_ = -1;
   std::uint64_t written_ = 0;
+  std::uint64_t written_back_ = 0;  // Bytes already handed to writeback.
 };
 
 // A whole regular file mapped read-only, for reading large files without
