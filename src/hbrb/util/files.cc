@@ -96,7 +96,7 @@ void AtomicFileWriter::Append(const void* data, std::size_t size) {
     done += static_cast<std::size_t>(n);
   }
   written_ += size;
-  // Written back as it goes, a few MiB at a time: a large file never leaves
+  // Written back as it goes, 1 MiB at a time: a large file never leaves
   // a mass of dirty pages for the final fsync, which would hold up every
   // other fsync of the disk (other databases' acknowledgements) meanwhile.
   if (written_ - written_back_ >= kWriteBackBytes) {

@@ -40,7 +40,7 @@ class AtomicFileWriter {
  private:
   void Fail(const char* what);
 
-  static constexpr std::uint64_t kWriteBackBytes = 4u << 20;
+  static constexpr std::uint64_t kWriteBackBytes = 1u << 20;
 
   const std::string path_;
   std::string temporary_;
