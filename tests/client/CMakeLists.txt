@@ -19,7 +19,14 @@ add_test(NAME client_package_install
   COMMAND ${CMAKE_COMMAND} -E env sh -c "rm -rf \"$0\" && \"$1\" --install \"$2\" --prefix \"$0\""
           ${_prefix} ${CMAKE_COMMAND} ${CMAKE_BINARY_DIR})
 set_tests_properties(client_package_install PROPERTIES FIXTURES_SETUP hbrb_installed TIMEOUT 300)
-foreach(_standard 11 14)
+# A sanitized build installs sanitized libraries, which a plain outside project
+# cannot link: the consumer builds run in the plain builds only.
+if(HBRB_SANITIZE)
+  set(_consumer_standards "")
+else()
+  set(_consumer_standards 11 14)
+endif()
+foreach(_standard ${_consumer_standards})
   add_test(NAME client_package_cxx${_standard}
     COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/consumer_test.sh ${_prefix}
             ${CMAKE_CURRENT_SOURCE_DIR}/consumer ${_standard}
