@@ -30,7 +30,10 @@ run_suite "$root/build" -DCMAKE_BUILD_TYPE=Release
 
 if [ "${HBRB_SANITIZERS:-1}" != 0 ]; then
   export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:strict_string_checks=1"
-  export LSAN_OPTIONS="suppressions=$root/tests/support/lsan.supp:print_suppressions=0"
+  # use_tls=0: LeakSanitizer's exit-time check crashes walking the dynamic TLS
+  # that OpenCV's GDAL image plugin leaves in any process that loaded it; no
+  # hbrb code keeps heap memory reachable only from thread-local storage.
+  export LSAN_OPTIONS="suppressions=$root/tests/support/lsan.supp:print_suppressions=0:use_tls=0"
   export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
   # Warnings are already errors in the Release pass; instrumented code draws
   # false maybe-uninitialized warnings from GCC 12, so they stay warnings here.

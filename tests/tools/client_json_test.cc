@@ -15,13 +15,6 @@
 #include "hbrb/io/io.h"
 #include "test_support.h"
 
-// Under LeakSanitizer: its leak check crashes walking the dynamic TLS that
-// OpenCV's GDAL image plugin leaves, so this binary's check skips
-// thread-local roots (GDAL's allocations reachable only from there are
-// suppressed in tests/support/lsan.supp). Without the sanitizer the symbol is
-// never read.
-extern "C" const char* __lsan_default_options() { return "use_tls=0"; }
-
 namespace hbrb::testing {
 namespace {
 
