@@ -44,6 +44,7 @@ struct Args {
   std::size_t train_memory_mb = 2048;
   int train_threads = 1;
   long long summary_seconds = 60;
+  bool no_training = false;
 };
 
 void AddOptions(CLI::App& app, Args& args) {
@@ -108,6 +109,8 @@ void AddOptions(CLI::App& app, Args& args) {
   AddNumber(app, "--kept-results", options.jobs.max_kept_results,
             "succeeded jobs whose vocabulary can still be downloaded or activated", std::size_t{1},
             std::size_t{1} << 20);
+  app.add_flag("--no-training", args.no_training,
+               "refuse training uploads (UNIMPLEMENTED): a replica that only serves");
   AddNumber(app, "--summary-seconds", args.summary_seconds,
             "period of the info-level request summary", 1LL, 1LL << 31);
   app.add_option("--log-level", args.log_level,
@@ -200,7 +203,8 @@ int main(int argc, char** argv) {
                  hbrb::FormatName(loaded.format));
     hbrb::server::Server server(
         hbrb::server::MakeServedVocabulary(loaded.vocabulary, loaded.format, vocab_path), options,
-        hbrb::server::LibraryTrainer(args.train_threads));
+        args.no_training ? hbrb::server::TrainerFunction()
+                         : hbrb::server::LibraryTrainer(args.train_threads));
     server.Start();
     spdlog::info("hbrb_server {} listening on {} (port {}){}{}", HBRB_VERSION, options.listen,
                  server.port(), options.tls_cert.empty() ? "" : ", TLS",

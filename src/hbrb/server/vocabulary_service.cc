@@ -59,7 +59,7 @@ class TransformStreamReactor
     : public grpc::ServerBidiReactor<v1::TransformRequest, v1::TransformResponse> {
  public:
   TransformStreamReactor(const ServiceContext& env, grpc::CallbackServerContext* context)
-      : env_(env), record_(env.stats, "TransformStream", context) {
+      : env_(env), context_(context), record_(env.stats, "TransformStream", context) {
     grpc::Status status = env_.authorizer->Check(*context, Role::kRead);
     if (!status.ok()) {
       Finish(status);
@@ -75,7 +75,10 @@ class TransformStreamReactor
     }
     response_.Clear();
     grpc::Status status = Guarded([&] {
+      // Checked per message: the served vocabulary may be swapped mid-stream.
       const ServedVocabularyPtr served = env_.vocabulary->Get();
+      grpc::Status expected = CheckExpectedVocabulary(*context_, *served->vocabulary);
+      if (!expected.ok()) return expected;
       TransformOne(*served->vocabulary, request_, "descriptors", &response_);
       return grpc::Status::OK;
     });
@@ -101,6 +104,7 @@ class TransformStreamReactor
 
  private:
   const ServiceContext& env_;
+  grpc::CallbackServerContext* context_;
   CallRecord record_;
   v1::TransformRequest request_;
   v1::TransformResponse response_;
