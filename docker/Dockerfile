@@ -18,7 +18,7 @@ FROM debian:12 AS runtime
 # Run-time libraries only (the -dev packages of stage 1 pull these in).
 RUN apt-get update -q \
  && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends \
-      libgrpc++1.51 libprotobuf32 libspdlog1.10 zlib1g \
+      libgrpc++1.51 libprotobuf32 libspdlog1.10 zlib1g libcpp-httplib0.11 \
       libopencv-core406 libopencv-imgproc406 libopencv-imgcodecs406 \
       libopencv-features2d406 libopencv-calib3d406 \
  && rm -rf /var/lib/apt/lists/*

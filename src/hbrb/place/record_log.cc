@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <chrono>
 #include <cstring>
 #include <vector>
 
@@ -122,6 +123,11 @@ std::size_t LogResources::open_files() const {
 std::uint64_t LogResources::sync_rounds() const {
   std::lock_guard lock(sync_mutex_);
   return sync_rounds_;
+}
+
+LogResources::SyncTotals LogResources::sync_totals() const {
+  return {syncs_.load(std::memory_order_relaxed), synced_records_.load(std::memory_order_relaxed),
+          sync_nanos_.load(std::memory_order_relaxed)};
 }
 
 void LogResources::ScheduleSync(std::shared_ptr<RecordLog> log) {
@@ -378,15 +384,25 @@ void RecordLog::SyncLocked(std::unique_lock<std::mutex>& lock) {
   const std::uint64_t target = appended_;
   const int fd = fd_;
   lock.unlock();
+  const auto sync_start = std::chrono::steady_clock::now();
   const int result = ::fdatasync(fd);
   const int error_number = errno;
+  const auto sync_nanos = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                              std::chrono::steady_clock::now() - sync_start)
+                              .count();
   lock.lock();
   syncing_ = false;
   if (result != 0) {
     failure_ = path_ + ": fdatasync failed: " + std::strerror(error_number);
     failure_code_ = error_number == ENOSPC ? ErrorCode::kResourceExhausted : ErrorCode::kIo;
-  } else if (target > durable_) {
-    durable_ = target;
+  } else {
+    resources_->syncs_.fetch_add(1, std::memory_order_relaxed);
+    resources_->sync_nanos_.fetch_add(static_cast<std::uint64_t>(sync_nanos),
+                                      std::memory_order_relaxed);
+    if (target > durable_) {
+      resources_->synced_records_.fetch_add(target - durable_, std::memory_order_relaxed);
+      durable_ = target;
+    }
   }
   synced_.notify_all();
   if (!failure_.empty()) throw Error(failure_code_, failure_);

@@ -2,6 +2,7 @@
 // durable place stores. The log knows nothing of what its records mean.
 #pragma once
 
+#include <atomic>
 #include <condition_variable>
 #include <cstddef>
 #include <cstdint>
@@ -77,6 +78,14 @@ class LogResources {
   std::size_t open_files() const;
   // Group-commit rounds run and fdatasyncs issued, over every log.
   std::uint64_t sync_rounds() const;
+  // The fdatasyncs of every log: how many succeeded, the records they made
+  // durable and the time spent in them.
+  struct SyncTotals {
+    std::uint64_t syncs = 0;
+    std::uint64_t records = 0;
+    std::uint64_t nanos = 0;
+  };
+  SyncTotals sync_totals() const;
 
  private:
   friend class RecordLog;
@@ -101,6 +110,9 @@ class LogResources {
   std::vector<std::thread> sync_threads_;
   bool stopping_ = false;
   std::uint64_t sync_rounds_ = 0;
+  std::atomic<std::uint64_t> syncs_{0};
+  std::atomic<std::uint64_t> synced_records_{0};
+  std::atomic<std::uint64_t> sync_nanos_{0};
   mutable std::mutex files_mutex_;
   LruList open_;  // Logs with an open file, most recently used first.
 };

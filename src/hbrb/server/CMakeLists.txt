@@ -1,11 +1,17 @@
 # hbrb_server_lib: the gRPC services; hbrb_server: the daemon.
 hbrb_add_library(server
   SOURCES active_vocabulary.cc auth.cc call_helpers.cc database_registry.cc job_manager.cc
-          place_database_service.cc served_vocabulary.cc server.cc trainer.cc
+          metrics.cc place_database_service.cc served_vocabulary.cc server.cc trainer.cc
           training_service.cc vocabulary_service.cc keyframe_database_service.cc
   PUBLIC hbrb_rpc_lib hbrb_loops_lib hbrb_train_lib gRPC::grpc++ gRPC::grpc++_reflection
          spdlog::spdlog)
 target_compile_definitions(hbrb_server_lib PUBLIC HBRB_VERSION="${PROJECT_VERSION}")
+
+# The Prometheus endpoint is served by cpp-httplib (its header only in
+# metrics.cc; its compile definitions must match the shared library's).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HBRB_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+target_link_libraries(hbrb_server_lib PRIVATE PkgConfig::HBRB_HTTPLIB)
 
 # The daemon's command line is parsed by CLI11 (header-only).
 find_package(CLI11 CONFIG REQUIRED)

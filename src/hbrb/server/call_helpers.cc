@@ -33,16 +33,7 @@ CallRecord::CallRecord(ServerStats* stats, const char* method,
     : stats_(stats), method_(method), context_(context), start_(Clock::now()) {}
 
 void CallRecord::Done(const grpc::Status& status) {
-  const auto micros =
-      std::chrono::duration_cast<std::chrono::microseconds>(Clock::now() - start_).count();
-  stats_->requests.fetch_add(1, std::memory_order_relaxed);
-  stats_->busy_micros.fetch_add(static_cast<std::uint64_t>(micros), std::memory_order_relaxed);
-  if (!status.ok()) stats_->errors.fetch_add(1, std::memory_order_relaxed);
-  if (spdlog::should_log(spdlog::level::debug)) {
-    spdlog::debug("{} {} -> {} ({} us){}{}", context_->peer(), method_,
-                  static_cast<int>(status.error_code()), micros, status.ok() ? "" : ": ",
-                  proto::Abbreviate(status.error_message(), proto::kMaxStatusMessage));
-  }
+  stats_->Record(method_, *context_, status, Clock::now() - start_);
 }
 
 grpc::Status CheckExpectedVocabulary(const grpc::ServerContextBase& context,

@@ -23,7 +23,8 @@ namespace hbrb::server {
 // exception escapes a handler.
 grpc::Status Guarded(const std::function<grpc::Status()>& body);
 
-// Counts and (at debug level) logs one finished call.
+// Counts one finished call (ServerStats::Record: counters, latency histogram,
+// the access line).
 class CallRecord {
  public:
   CallRecord(ServerStats* stats, const char* method, const grpc::ServerContextBase* context);

@@ -58,6 +58,8 @@ std::string JobManager::Submit(TrainingSet data, const TrainingJobOptions& optio
   // The trainer's own check, before anything is queued.
   ToTrainOptions(options, 1).Check();
   std::string id;
+  std::uint64_t images = 0;
+  std::uint64_t descriptors = 0;
   {
     std::lock_guard lock(mutex_);
     if (queue_.size() >= options_.max_queued_jobs) {
@@ -67,6 +69,8 @@ std::string JobManager::Submit(TrainingSet data, const TrainingJobOptions& optio
     }
     id = "job-" + std::to_string(next_job_++);
     auto job = std::make_unique<Job>();
+    images = data.num_images();
+    descriptors = data.descriptors.size() / 32;
     job->status.id = id;
     job->status.state = JobState::kQueued;
     job->status.stage = "queued";
@@ -81,6 +85,8 @@ std::string JobManager::Submit(TrainingSet data, const TrainingJobOptions& optio
     ForgetOldLocked();
   }
   work_ready_.notify_one();
+  spdlog::info("training {} queued: {} images, {} descriptors, k={} L={}", id,
+               images, descriptors, options.k, options.L);
   return id;
 }
 
@@ -138,7 +144,11 @@ TrainingJob JobManager::Cancel(const std::string& id) {
     job.data = TrainingSet{};
     job.status.state = JobState::kCancelled;
     job.status.stage = "cancelled";
+    ++ended_[JobState::kCancelled];
+    spdlog::info("training {} cancelled while queued", id);
     NotifyLocked(job);
+  } else {
+    spdlog::info("training {}: cancel requested (running, stops at its next check)", id);
   }
   return job.status;
 }
@@ -229,6 +239,7 @@ void JobManager::WorkerLoop() {
     job->status.state = JobState::kRunning;
     job->status.stage = "starting";
     NotifyLocked(*job);
+    spdlog::info("training {} started", id);
     lock.unlock();
 
     VocabularyPtr result;
@@ -275,6 +286,7 @@ void JobManager::WorkerLoop() {
     if (cancelled) {
       job->status.state = JobState::kCancelled;
       job->status.stage = "cancelled";
+      spdlog::info("training {} cancelled", id);
     } else if (!failure.empty() || result == nullptr) {
       job->status.state = JobState::kFailed;
       job->status.stage = "failed";
@@ -290,9 +302,16 @@ void JobManager::WorkerLoop() {
       spdlog::info("training {} done: {} words, checksum {:08x}", id, result->num_words(),
                    result->checksum());
     }
+    ++ended_[job->status.state];
     NotifyLocked(*job);
     ForgetOldLocked();
   }
+}
+
+std::uint64_t JobManager::ended(JobState state) const {
+  std::lock_guard lock(mutex_);
+  const auto found = ended_.find(state);
+  return found == ended_.end() ? 0 : found->second;
 }
 
 }  // namespace hbrb::server

@@ -58,6 +58,9 @@ class JobManager {
   void CheckQueueSpace() const;
   // Bytes of training data held now (uploads in progress and pending jobs).
   std::size_t reserved_bytes() const;
+  // Jobs that ended in `state` (kSucceeded, kFailed, kCancelled) since the
+  // start, forgotten ones included.
+  std::uint64_t ended(JobState state) const;
 
   // Queues a job; its memory (`memory` bytes, default data.descriptors.size(),
   // already reserved) is released when the job ends. Throws Error
@@ -107,6 +110,7 @@ class JobManager {
   std::uint64_t next_subscription_ = 1;
   std::uint64_t next_job_ = 1;
   std::size_t reserved_bytes_ = 0;
+  std::map<JobState, std::uint64_t> ended_;
   bool stopping_ = false;
   std::thread worker_;
 };

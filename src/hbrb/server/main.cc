@@ -44,6 +44,7 @@ struct Args {
   std::size_t train_memory_mb = 2048;
   int train_threads = 1;
   long long summary_seconds = 60;
+  std::string access_log = "on";
   bool no_training = false;
 };
 
@@ -113,8 +114,16 @@ void AddOptions(CLI::App& app, Args& args) {
                "refuse training uploads (UNIMPLEMENTED): a replica that only serves");
   AddNumber(app, "--summary-seconds", args.summary_seconds,
             "period of the info-level request summary", 1LL, 1LL << 31);
+  app.add_option("--access-log", args.access_log,
+                 "on: log one info-level line per finished call (method, peer, status,\n"
+                 "latency); off: none")
+      ->check(CLI::IsMember({"on", "off"}))
+      ->capture_default_str();
+  app.add_option("--metrics-listen", options.metrics_listen,
+                 "serve Prometheus metrics (GET /metrics) on HOST:PORT, e.g.\n"
+                 "127.0.0.1:9464; port 0 picks a free one; default: no endpoint");
   app.add_option("--log-level", args.log_level,
-                 "trace, debug, info, warn, error, critical or off; debug logs one line per call")
+                 "trace, debug, info, warn, error, critical or off")
       ->check(CLI::IsMember(
           {"trace", "debug", "info", "warn", "warning", "error", "err", "critical", "off"}))
       ->capture_default_str();
@@ -154,6 +163,7 @@ int main(int argc, char** argv) {
   options.max_upload_bytes = args.max_upload_mb << 20;
   options.jobs.memory_limit_bytes = args.train_memory_mb << 20;
   options.summary_interval = std::chrono::seconds(args.summary_seconds);
+  options.access_log = args.access_log == "on";
   spdlog::set_level(spdlog::level::from_str(args.log_level));
 
   // Signals are taken synchronously by the main thread; every other thread

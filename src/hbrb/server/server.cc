@@ -30,7 +30,9 @@
 #include <openssl/x509.h>
 #endif
 
+#include "grpc/health/v1/health.pb.h"
 #include "hbrb/io/io.h"
+#include "hbrb/rpc/convert.h"
 #include "hbrb/server/services.h"
 #include "hbrb/util/error.h"
 
@@ -272,6 +274,32 @@ std::shared_ptr<grpc::ServerCredentials> MakeCredentials(const ServerOptions& op
 
 }  // namespace
 
+void ServerOptions::Check() const {
+  if (summary_interval.count() <= 0) {
+    throw Error(ErrorCode::kInvalidArgument, "summary_interval must be positive");
+  }
+  if (!metrics_listen.empty()) SplitHostPort(metrics_listen, "--metrics-listen");
+}
+
+void ServerStats::Record(const char* method, const grpc::ServerContextBase& context,
+                         const grpc::Status& status, std::chrono::steady_clock::duration elapsed) {
+  const auto nanos = static_cast<std::uint64_t>(
+      std::max<std::int64_t>(0, std::chrono::duration_cast<std::chrono::nanoseconds>(elapsed).count()));
+  requests.fetch_add(1, std::memory_order_relaxed);
+  busy_micros.fetch_add(nanos / 1000, std::memory_order_relaxed);
+  if (!status.ok()) errors.fetch_add(1, std::memory_order_relaxed);
+  calls.Record(method, status.error_code(), nanos);
+  if (!access_log || !spdlog::should_log(spdlog::level::info)) return;
+  if (status.ok()) {
+    spdlog::info("call {} from {}: OK in {:.3f} ms", method, context.peer(),
+                 static_cast<double>(nanos) * 1e-6);
+  } else {
+    spdlog::info("call {} from {}: {} in {:.3f} ms: {}", method, context.peer(),
+                 StatusCodeName(status.error_code()), static_cast<double>(nanos) * 1e-6,
+                 proto::Abbreviate(status.error_message(), 256));
+  }
+}
+
 bool IsLoopbackAddress(const std::string& listen) {
   std::string host = listen;
   if (host.rfind("ipv4:", 0) == 0) host = host.substr(5);
@@ -303,6 +331,8 @@ Server::Server(ServedVocabularyPtr vocabulary, ServerOptions options, TrainerFun
 Server::~Server() { Shutdown(std::chrono::milliseconds(0)); }
 
 void Server::Start() {
+  options_.Check();
+  stats_.access_log = options_.access_log;
   if (!options_.data_dir.empty()) {
     std::error_code ec;
     if (std::filesystem::create_directories(options_.data_dir, ec)) {
@@ -359,6 +389,9 @@ void Server::Start() {
 
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  // gRPC's own health service is not built from generated code: this links
+  // grpc.health.v1's descriptor into the pool reflection answers from.
+  (void)grpc::health::v1::HealthCheckRequest::descriptor();
   // Credentials (TLS files checked) before anything is bound.
   std::shared_ptr<grpc::ServerCredentials> credentials = MakeCredentials(options_, authorizer_);
   grpc::ServerBuilder builder;
@@ -391,7 +424,111 @@ void Server::Start() {
     throw Error(ErrorCode::kIo, "cannot listen on " + options_.listen +
                                     " (address in use, or not an address of this machine?)");
   }
+  if (!options_.metrics_listen.empty()) {
+    try {
+      metrics_ = std::make_unique<MetricsEndpoint>(options_.metrics_listen,
+                                                    [this] { return RenderMetrics(); });
+    } catch (...) {
+      server_->Shutdown(std::chrono::system_clock::now());
+      server_->Wait();
+      server_.reset();
+      throw;
+    }
+    const bool ipv6 = metrics_->host().find(':') != std::string::npos;
+    spdlog::info("metrics on {}{}{}:{} (GET /metrics)", ipv6 ? "[" : "", metrics_->host(),
+                 ipv6 ? "]" : "", metrics_->port());
+    if (!IsLoopbackAddress(options_.metrics_listen)) {
+      spdlog::warn("metrics on {} beyond loopback: anyone who can reach it can read them "
+                   "(database names, call counts); the endpoint has no TLS or tokens",
+                   options_.metrics_listen);
+    }
+  }
   summary_thread_ = std::thread([this] { SummaryLoop(); });
+}
+
+std::string Server::RenderMetrics() const {
+  PrometheusText out;
+  WriteCallMetrics(stats_.calls, &out);
+
+  const ServedVocabularyPtr served = vocabulary_.Get();
+  char checksum[16];
+  std::snprintf(checksum, sizeof(checksum), "%08x", served->vocabulary->checksum());
+  out.Family("hbrb_vocabulary_info", "gauge",
+             "The served vocabulary: 1, with its identity (checksum) as a label.");
+  out.Sample("hbrb_vocabulary_info",
+             {{"checksum", checksum}, {"format", FormatName(served->format)}}, 1);
+  out.Family("hbrb_vocabulary_words", "gauge", "Words of the served vocabulary.");
+  out.Sample("hbrb_vocabulary_words", {}, static_cast<double>(served->vocabulary->num_words()));
+
+  const auto databases = databases_.List();
+  out.Family("hbrb_databases", "gauge", "Place databases available.");
+  out.Sample("hbrb_databases", {}, static_cast<double>(databases.size()));
+  out.Family("hbrb_databases_unavailable", "gauge", "Place databases that failed recovery.");
+  out.Sample("hbrb_databases_unavailable", {},
+             static_cast<double>(databases_.Unavailable().size()));
+  std::uint64_t total_entries = 0;
+  std::uint64_t store_compactions = 0;
+  for (const auto& [name, store] : databases) {
+    total_entries += store->size();
+    store_compactions += store->compactions();
+  }
+  out.Family("hbrb_database_entries_all", "gauge", "Entries of every place database together.");
+  out.Sample("hbrb_database_entries_all", {}, static_cast<double>(total_entries));
+  out.Family("hbrb_database_entries", "gauge",
+             "Entries of one place database (the first " +
+                 std::to_string(kMaxDatabasesInMetrics) + " by name).");
+  for (std::size_t i = 0; i < databases.size() && i < kMaxDatabasesInMetrics; ++i) {
+    out.Sample("hbrb_database_entries", {{"database", databases[i].first}},
+               static_cast<double>(databases[i].second->size()));
+  }
+  out.Family("hbrb_database_compactions_total", "counter",
+             "Compactions of the place databases available now (snapshot + new log).");
+  out.Sample("hbrb_database_compactions_total", {}, static_cast<double>(store_compactions));
+
+  if (const auto& resources = databases_.resources()) {
+    out.Family("hbrb_background_compactions_total", "counter",
+               "Compactions run by the background compaction thread.");
+    out.Sample("hbrb_background_compactions_total", {},
+               static_cast<double>(resources->compactions()));
+    const LogResources& logs = *resources->logs();
+    const LogResources::SyncTotals sync = logs.sync_totals();
+    out.Family("hbrb_log_syncs_total", "counter", "fdatasyncs of the database logs.");
+    out.Sample("hbrb_log_syncs_total", {}, static_cast<double>(sync.syncs));
+    out.Family("hbrb_log_synced_records_total", "counter",
+               "Log records made durable by those fdatasyncs (divided by the syncs: the mean "
+               "group-commit batch).");
+    out.Sample("hbrb_log_synced_records_total", {}, static_cast<double>(sync.records));
+    out.Family("hbrb_log_sync_seconds_total", "counter",
+               "Time spent in those fdatasyncs (divided by the syncs: the mean sync latency).");
+    out.Sample("hbrb_log_sync_seconds_total", {}, static_cast<double>(sync.nanos) * 1e-9);
+    out.Family("hbrb_log_sync_rounds_total", "counter", "Group-commit rounds of the sync threads.");
+    out.Sample("hbrb_log_sync_rounds_total", {}, static_cast<double>(logs.sync_rounds()));
+    out.Family("hbrb_log_open_files", "gauge", "Database log files open now.");
+    out.Sample("hbrb_log_open_files", {}, static_cast<double>(logs.open_files()));
+  }
+
+  std::map<JobState, std::uint64_t> jobs;
+  for (JobState state : {JobState::kQueued, JobState::kRunning, JobState::kSucceeded,
+                         JobState::kFailed, JobState::kCancelled}) {
+    jobs[state] = 0;
+  }
+  for (const TrainingJob& job : jobs_->List()) ++jobs[job.state];
+  out.Family("hbrb_training_jobs", "gauge",
+             "Training jobs the server knows (queued, running, and the finished ones it keeps), "
+             "by state.");
+  for (const auto& [state, count] : jobs) {
+    out.Sample("hbrb_training_jobs", {{"state", proto::JobStateName(state)}},
+               static_cast<double>(count));
+  }
+  out.Family("hbrb_training_jobs_ended_total", "counter",
+             "Training jobs that ended since the start, by final state.");
+  for (JobState state : {JobState::kSucceeded, JobState::kFailed, JobState::kCancelled}) {
+    out.Sample("hbrb_training_jobs_ended_total", {{"state", proto::JobStateName(state)}},
+               static_cast<double>(jobs_->ended(state)));
+  }
+  out.Family("hbrb_training_memory_bytes", "gauge", "Training data held now.");
+  out.Sample("hbrb_training_memory_bytes", {}, static_cast<double>(jobs_->reserved_bytes()));
+  return out.text();
 }
 
 void Server::SummaryLoop() {
@@ -425,6 +562,7 @@ void Server::Shutdown(std::chrono::milliseconds grace) {
   }
   state_changed_.notify_all();
   if (summary_thread_.joinable()) summary_thread_.join();
+  metrics_.reset();
   if (server_ != nullptr) {
     if (auto* health = server_->GetHealthCheckService()) health->Shutdown();
     server_->Shutdown(std::chrono::system_clock::now() + grace);

@@ -17,7 +17,12 @@
 #include "hbrb/server/auth.h"
 #include "hbrb/server/database_registry.h"
 #include "hbrb/server/job_manager.h"
+#include "hbrb/server/metrics.h"
 #include "hbrb/server/served_vocabulary.h"
+
+namespace grpc {
+class ServerContextBase;
+}  // namespace grpc
 
 namespace hbrb::server {
 
@@ -41,13 +46,26 @@ struct ServerOptions {
   std::optional<TokenTable> tokens;           // Bearer tokens; nullopt = no authorisation.
   JobManagerOptions jobs;                     // Training queue and memory cap.
   std::chrono::seconds summary_interval{60};  // Period of the info-level request summary.
+  bool access_log = true;                     // One info-level line per finished call.
+  // HOST:PORT of the Prometheus endpoint (GET /metrics); empty = none; port 0
+  // picks a free one (metrics_port()).
+  std::string metrics_listen;
+  // Throws Error (kInvalidArgument) naming the field out of range.
+  void Check() const;
 };
 
-// Request counters, for the periodic summary.
+// Request counters, for the periodic summary and the metrics endpoint.
 struct ServerStats {
   std::atomic<std::uint64_t> requests{0};     // Calls finished.
   std::atomic<std::uint64_t> errors{0};       // Calls finished with a non-OK status.
   std::atomic<std::uint64_t> busy_micros{0};  // Summed handler time of unary calls.
+  CallCounters calls;                         // Per method and status, with latencies.
+  bool access_log = true;                     // Log one info-level line per call.
+
+  // Counts a finished call (`method` as the handler names it, `elapsed` since
+  // it started) and writes its access line.
+  void Record(const char* method, const grpc::ServerContextBase& context,
+              const grpc::Status& status, std::chrono::steady_clock::duration elapsed);
 };
 
 // Everything the services share.
@@ -66,6 +84,10 @@ struct ServiceContext {
 // --max-upload-mb and --train-memory-mb: empty images are not free.
 inline constexpr std::size_t kUploadImageOverheadBytes = 64;
 
+// Place databases named one by one in the metrics at most (the rest are in
+// the totals): a bounded number of series whatever the number of databases.
+inline constexpr std::size_t kMaxDatabasesInMetrics = 1000;
+
 class Server {
  public:
   // `trainer` may be empty: training uploads then fail with UNIMPLEMENTED.
@@ -81,6 +103,10 @@ class Server {
   void Start();
   // The bound port (after Start).
   int port() const { return port_; }
+  // The bound port of the metrics endpoint (after Start); 0 without one.
+  int metrics_port() const { return metrics_ == nullptr ? 0 : metrics_->port(); }
+  // The Prometheus text exposition of the server's counters and state.
+  std::string RenderMetrics() const;
   // Stops accepting calls, lets running ones finish until `grace` ends (then
   // cancels them), compacts the databases of data_dir. Idempotent.
   void Shutdown(std::chrono::milliseconds grace = std::chrono::milliseconds(5000));
@@ -107,6 +133,7 @@ class Server {
   std::unique_ptr<grpc::Service> training_service_;
   std::unique_ptr<grpc::Service> keyframe_service_;
   std::unique_ptr<grpc::Server> server_;
+  std::unique_ptr<MetricsEndpoint> metrics_;
   int port_ = 0;
   std::mutex mutex_;
   std::condition_variable state_changed_;
