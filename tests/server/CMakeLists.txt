@@ -36,3 +36,10 @@ hbrb_add_gtest(hbrb_identity_restart_test
   SOURCES identity_restart_test.cc
   LIBS hbrb_io_lib hbrb_features_lib)
 add_dependencies(hbrb_identity_restart_test hbrb_server hbrb_client hbrb_convert)
+
+# The metrics endpoint scraped over HTTP, the access log, training job log
+# lines and reflection of the health service, on in-process servers.
+pkg_check_modules(HBRB_TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+hbrb_add_gtest(hbrb_metrics_test
+  SOURCES metrics_test.cc
+  LIBS hbrb_server_lib PkgConfig::HBRB_TEST_HTTPLIB)

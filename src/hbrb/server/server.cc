@@ -272,6 +272,15 @@ std::shared_ptr<grpc::ServerCredentials> MakeCredentials(const ServerOptions& op
   return credentials;
 }
 
+DatabaseRegistryOptions RegistryOptions(const ServerOptions& options) {
+  DatabaseRegistryOptions registry;
+  registry.data_dir = options.data_dir;
+  registry.store = options.store;
+  registry.logs = options.logs;
+  registry.max_databases = options.max_databases;
+  return registry;
+}
+
 }  // namespace
 
 void ServerOptions::Check() const {
@@ -313,8 +322,7 @@ bool IsLoopbackAddress(const std::string& listen) {
 Server::Server(ServedVocabularyPtr vocabulary, ServerOptions options, TrainerFunction trainer)
     : options_(std::move(options)),
       vocabulary_(std::move(vocabulary)),
-      databases_(DatabaseRegistryOptions{options_.data_dir, options_.store, options_.logs,
-                                         options_.max_databases}),
+      databases_(RegistryOptions(options_)),
       jobs_(std::make_unique<JobManager>(std::move(trainer), options_.jobs)),
       authorizer_(options_.tokens) {
   context_.vocabulary = &vocabulary_;
