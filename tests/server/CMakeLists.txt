@@ -43,3 +43,13 @@ pkg_check_modules(HBRB_TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 hbrb_add_gtest(hbrb_metrics_test
   SOURCES metrics_test.cc
   LIBS hbrb_server_lib PkgConfig::HBRB_TEST_HTTPLIB)
+
+# The README's Python recipe: stubs generated into the build folder, then
+# examples/python/hbrb_info.py against a real hbrb_server process.
+add_test(NAME python_example_info
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/python/example_test.py
+          --server $<TARGET_FILE:hbrb_server>
+          --proto-dir ${HBRB_PROTO_DIR}
+          --example ${CMAKE_SOURCE_DIR}/examples/python/hbrb_info.py
+          --stubs ${CMAKE_CURRENT_BINARY_DIR}/python_example_stubs)
+set_tests_properties(python_example_info PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120)
