@@ -1,13 +1,19 @@
 #include "hbrb/client/client.h"
 
+#include <arpa/inet.h>
 #include <grpcpp/grpcpp.h>
 
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <cstdio>
 #include <opencv2/core/mat.hpp>
-#include <thread>
 
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "hbrb/client/connection.h"
 #include "hbrb/features/opencv.h"
 #include "hbrb/rpc/convert.h"
+#include "hbrb/rpc/metadata.h"
 #include "hbrb/v1/hbrb.grpc.pb.h"
 
 namespace hbrb::client {
@@ -51,35 +57,145 @@ std::vector<std::uint8_t> DescriptorsFromMat(const cv::Mat& descriptors) {
   return PackDescriptors(descriptors);
 }
 
-struct Client::Stubs {
-  std::shared_ptr<grpc::Channel> channel;
-  std::unique_ptr<v1::VocabularyService::Stub> vocabulary;
-  std::unique_ptr<v1::PlaceDatabaseService::Stub> databases;
-  std::unique_ptr<v1::TrainingService::Stub> training;
-  std::unique_ptr<grpc::health::v1::Health::Stub> health;
+namespace {
 
-  // Runs one call, retrying idempotent ones while the server is unavailable.
-  template <typename Call>
-  void Run(const ClientOptions& options, const char* method, bool idempotent, Call&& call,
-           bool with_deadline = true) {
-    std::chrono::milliseconds delay = options.retry_backoff;
-    for (int attempt = 1;; ++attempt) {
-      grpc::ClientContext context;
-      if (with_deadline) context.set_deadline(std::chrono::system_clock::now() + options.deadline);
-      if (!options.token.empty()) context.AddMetadata("authorization", "Bearer " + options.token);
-      const grpc::Status status = call(context);
-      if (status.ok()) return;
-      if (!idempotent || status.error_code() != grpc::StatusCode::UNAVAILABLE ||
-          attempt >= options.max_attempts) {
-        throw RpcError(method, status);
-      }
-      std::this_thread::sleep_for(delay);
-      delay *= 2;
+// The gRPC target of one ClientOptions address (see client_options.h), or
+// an Error (kInvalidArgument) naming `field`.
+std::string ChannelTarget(const std::string& address, const std::string& field) {
+  const auto fail = [&](const std::string& why) {
+    throw Error(ErrorCode::kInvalidArgument, "client options: " + field + ": " + why);
+  };
+  if (address.empty()) fail("empty (give host:port)");
+  // One address, or a gRPC target (whose scheme says how to read the rest).
+  if (address.find(',') == std::string::npos || address.compare(0, 5, "ipv4:") == 0 ||
+      address.compare(0, 5, "ipv6:") == 0 || address.find("://") != std::string::npos) {
+    return address;
+  }
+  // A list of IP literals: gRPC's ipv4: or ipv6: target.
+  std::string family;
+  std::string target;
+  std::size_t start = 0;
+  while (start <= address.size()) {
+    std::size_t end = address.find(',', start);
+    if (end == std::string::npos) end = address.size();
+    std::string one = address.substr(start, end - start);
+    while (!one.empty() && one.front() == ' ') one.erase(one.begin());
+    while (!one.empty() && one.back() == ' ') one.pop_back();
+    const std::size_t port = one.rfind(':');
+    if (one.empty() || port == std::string::npos || port + 1 == one.size()) {
+      fail("'" + one + "' in the list is not IP:PORT");
     }
+    const std::string host = one.substr(0, port);
+    std::string this_family;
+    std::array<unsigned char, 16> bytes{};
+    if (inet_pton(AF_INET, host.c_str(), bytes.data()) == 1) {
+      this_family = "ipv4";
+    } else if (host.size() > 2 && host.front() == '[' && host.back() == ']' &&
+               inet_pton(AF_INET6, host.substr(1, host.size() - 2).c_str(), bytes.data()) == 1) {
+      this_family = "ipv6";
+    } else {
+      fail("'" + host +
+           "' in the list is not an IP address (a list holds IP literals; for a host name "
+           "with several addresses give it alone, or as dns:///name:port)");
+    }
+    for (char c : one.substr(port + 1)) {
+      if (c < '0' || c > '9') fail("'" + one + "': the port is not a number");
+    }
+    if (!family.empty() && family != this_family) fail("mixes IPv4 and IPv6 addresses");
+    family = this_family;
+    target += (target.empty() ? "" : ",") + one;
+    start = end + 1;
+  }
+  return family + ":" + target;
+}
+
+// The service config of a channel: round-robin over every address, and for
+// the retried channel a retry policy on UNAVAILABLE.
+std::string ServiceConfig(const ClientOptions& options, bool retried) {
+  std::string config = R"({"loadBalancingConfig":[{"round_robin":{}}])";
+  if (retried && options.max_attempts > 1) {
+    const double backoff = std::max<double>(options.retry_backoff.count(), 1) / 1000.0;
+    char policy[640];
+    std::snprintf(policy, sizeof(policy),
+                  R"(,"methodConfig":[{"name":[{"service":"hbrb.v1.VocabularyService"},)"
+                  R"({"service":"hbrb.v1.PlaceDatabaseService"},)"
+                  R"({"service":"hbrb.v1.TrainingService"},)"
+                  R"({"service":"hbrb.v1.KeyFrameDatabaseService"},)"
+                  R"({"service":"grpc.health.v1.Health"}],)"
+                  R"("retryPolicy":{"maxAttempts":%d,"initialBackoff":"%.3fs",)"
+                  R"("maxBackoff":"%.3fs","backoffMultiplier":2,)"
+                  R"("retryableStatusCodes":["UNAVAILABLE"]}}])",
+                  options.max_attempts, backoff, std::max(backoff, 5.0));
+    config += policy;
+  }
+  return config + "}";
+}
+
+}  // namespace
+
+// The two channels to one address: calls that may be repeated go on the
+// retried one, calls that change state on the other.
+struct Client::Channels {
+  std::shared_ptr<grpc::Channel> retried;
+  std::shared_ptr<grpc::Channel> once;
+};
+
+struct Client::Stubs {
+  Channels vocabulary_channels;
+  Channels database_channels;
+  Channels training_channels;
+  std::unique_ptr<v1::VocabularyService::Stub> vocabulary;  // Every call idempotent.
+  std::unique_ptr<v1::PlaceDatabaseService::Stub> databases;
+  std::unique_ptr<v1::PlaceDatabaseService::Stub> databases_once;
+  std::unique_ptr<v1::TrainingService::Stub> training;
+  std::unique_ptr<v1::TrainingService::Stub> training_once;
+  std::unique_ptr<grpc::health::v1::Health::Stub> health;
+  // ClientOptions::shards, each with its stub.
+  std::vector<std::pair<std::string, std::unique_ptr<v1::PlaceDatabaseService::Stub>>> shards;
+  // Bit 32 set: the low 32 bits are the expected vocabulary.
+  std::atomic<std::uint64_t> expected{0};
+
+  const Channels& ChannelsOf(Route route) const {
+    switch (route) {
+      case Route::kDatabases:
+        return database_channels;
+      case Route::kTraining:
+        return training_channels;
+      case Route::kVocabulary:
+        break;
+    }
+    return vocabulary_channels;
+  }
+
+  // Runs one call (gRPC retries it when the channel's policy says so).
+  template <typename Call>
+  void Run(const ClientOptions& options, const char* method, Call&& call,
+           const std::string& database = std::string(), bool with_deadline = true,
+           bool with_expected = true) {
+    grpc::ClientContext context;
+    if (with_deadline) context.set_deadline(std::chrono::system_clock::now() + options.deadline);
+    context.set_wait_for_ready(options.wait_for_ready);
+    if (!options.token.empty()) context.AddMetadata("authorization", "Bearer " + options.token);
+    if (!database.empty()) context.AddMetadata(proto::kDatabaseKey, database);
+    const std::uint64_t expected_now = expected.load(std::memory_order_acquire);
+    const bool sends_expected = with_expected && (expected_now >> 32) != 0;
+    if (sends_expected) {
+      context.AddMetadata(proto::kExpectedVocabularyKey,
+                          proto::ChecksumHex(static_cast<std::uint32_t>(expected_now)));
+    }
+    const grpc::Status status = call(context);
+    if (status.ok()) return;
+    if (sends_expected && status.error_code() == grpc::StatusCode::FAILED_PRECONDITION) {
+      if (const auto served = proto::ServedChecksumOfMismatch(status.error_message())) {
+        throw VocabularyChangedError(static_cast<std::uint32_t>(expected_now), *served, method);
+      }
+    }
+    throw RpcError(method, status);
   }
 };
 
 Client::Client(ClientOptions options) : options_(std::move(options)), stubs_(new Stubs) {
+  options_.Check();
   std::shared_ptr<grpc::ChannelCredentials> credentials;
   if (options_.tls) {
     grpc::SslCredentialsOptions ssl;
@@ -90,35 +206,97 @@ Client::Client(ClientOptions options) : options_(std::move(options)), stubs_(new
   } else {
     credentials = grpc::InsecureChannelCredentials();
   }
-  grpc::ChannelArguments arguments;
-  arguments.SetMaxReceiveMessageSize(static_cast<int>(options_.max_message_bytes));
-  arguments.SetMaxSendMessageSize(static_cast<int>(options_.max_message_bytes));
-  if (!options_.tls_server_name.empty()) {
-    arguments.SetSslTargetNameOverride(options_.tls_server_name);
+  const auto make_channel = [&](const std::string& address, const std::string& field,
+                                bool retried) {
+    grpc::ChannelArguments arguments;
+    arguments.SetMaxReceiveMessageSize(static_cast<int>(options_.max_message_bytes));
+    arguments.SetMaxSendMessageSize(static_cast<int>(options_.max_message_bytes));
+    if (!options_.tls_server_name.empty()) {
+      arguments.SetSslTargetNameOverride(options_.tls_server_name);
+    }
+    arguments.SetServiceConfigJSON(ServiceConfig(options_, retried));
+    return grpc::CreateCustomChannel(ChannelTarget(address, field), credentials, arguments);
+  };
+  const auto make_channels = [&](const std::string& address, const std::string& field) {
+    return Channels{make_channel(address, field, true), make_channel(address, field, false)};
+  };
+  stubs_->vocabulary_channels = make_channels(options_.server, "server");
+  stubs_->database_channels = options_.database_server.empty()
+                                  ? stubs_->vocabulary_channels
+                                  : make_channels(options_.database_server, "database_server");
+  stubs_->training_channels = options_.training_server.empty()
+                                  ? stubs_->vocabulary_channels
+                                  : make_channels(options_.training_server, "training_server");
+  stubs_->vocabulary = v1::VocabularyService::NewStub(stubs_->vocabulary_channels.retried);
+  stubs_->databases = v1::PlaceDatabaseService::NewStub(stubs_->database_channels.retried);
+  stubs_->databases_once = v1::PlaceDatabaseService::NewStub(stubs_->database_channels.once);
+  stubs_->training = v1::TrainingService::NewStub(stubs_->training_channels.retried);
+  stubs_->training_once = v1::TrainingService::NewStub(stubs_->training_channels.once);
+  stubs_->health = grpc::health::v1::Health::NewStub(stubs_->vocabulary_channels.retried);
+  if (!options_.expected_vocabulary.empty()) {
+    ExpectVocabulary(ParseChecksum(options_.expected_vocabulary));
   }
-  stubs_->channel = grpc::CreateCustomChannel(options_.server, credentials, arguments);
-  stubs_->vocabulary = v1::VocabularyService::NewStub(stubs_->channel);
-  stubs_->databases = v1::PlaceDatabaseService::NewStub(stubs_->channel);
-  stubs_->training = v1::TrainingService::NewStub(stubs_->channel);
-  stubs_->health = grpc::health::v1::Health::NewStub(stubs_->channel);
+  for (std::size_t i = 0; i < options_.shards.size(); ++i) {
+    stubs_->shards.emplace_back(
+        options_.shards[i], v1::PlaceDatabaseService::NewStub(make_channel(
+                                options_.shards[i], "shards[" + std::to_string(i) + "]", true)));
+  }
 }
 
 Client::~Client() = default;
 
-std::shared_ptr<grpc::Channel> Client::channel() const { return stubs_->channel; }
+void Client::ExpectVocabulary(std::optional<std::uint32_t> checksum) {
+  stubs_->expected.store(checksum ? (std::uint64_t{1} << 32) | *checksum : 0,
+                         std::memory_order_release);
+}
+
+std::optional<std::uint32_t> Client::expected_vocabulary() const {
+  const std::uint64_t expected = stubs_->expected.load(std::memory_order_acquire);
+  if ((expected >> 32) == 0) return std::nullopt;
+  return static_cast<std::uint32_t>(expected);
+}
+
+std::shared_ptr<grpc::Channel> Client::channel(Route route, bool retried) const {
+  const Channels& channels = stubs_->ChannelsOf(route);
+  return retried ? channels.retried : channels.once;
+}
+
+void Client::Call(const char* method, Route route, bool idempotent, const std::string& database,
+                  const std::function<grpc::Status(grpc::ClientContext&)>& call) {
+  (void)route;  // The caller's stub is made on channel(route, idempotent).
+  (void)idempotent;
+  stubs_->Run(options_, method, call, database);
+}
 
 void Client::Call(const char* method, bool idempotent,
                   const std::function<grpc::Status(grpc::ClientContext&)>& call) {
-  stubs_->Run(options_, method, idempotent, call);
+  Call(method, Route::kVocabulary, idempotent, std::string(), call);
+}
+
+std::uint32_t ParseChecksum(const std::string& text) {
+  const std::optional<std::uint32_t> checksum = proto::ParseChecksumHex(text);
+  if (!checksum) {
+    throw Error(ErrorCode::kInvalidArgument, "client options: expected_vocabulary: '" + text +
+                                                 "' is not a checksum of 8 hex digits");
+  }
+  return *checksum;
 }
 
 void ClientOptions::Check() const {
   const auto fail = [](const std::string& message) {
     throw Error(ErrorCode::kInvalidArgument, "client options: " + message);
   };
-  if (server.empty()) fail("server: empty (give host:port)");
+  ChannelTarget(server, "server");
+  if (!database_server.empty()) ChannelTarget(database_server, "database_server");
+  if (!training_server.empty()) ChannelTarget(training_server, "training_server");
+  for (std::size_t i = 0; i < shards.size(); ++i) {
+    ChannelTarget(shards[i], "shards[" + std::to_string(i) + "]");
+  }
+  if (!expected_vocabulary.empty()) ParseChecksum(expected_vocabulary);
   if (deadline.count() < 1) fail("deadline: below 1 ms");
-  if (max_attempts < 1) fail("max_attempts: below 1");
+  if (max_attempts < 1 || max_attempts > 5) {
+    fail("max_attempts: " + std::to_string(max_attempts) + " (must be 1 to 5)");
+  }
   if (retry_backoff.count() < 0) fail("retry_backoff: negative");
   if (!tls &&
       (!tls_ca.empty() || !tls_cert.empty() || !tls_key.empty() || !tls_server_name.empty())) {
@@ -134,7 +312,7 @@ void ClientOptions::Check() const {
 bool Client::Healthy() {
   grpc::health::v1::HealthCheckRequest request;
   grpc::health::v1::HealthCheckResponse response;
-  stubs_->Run(options_, "Health.Check", true, [&](grpc::ClientContext& context) {
+  stubs_->Run(options_, "Health.Check", [&](grpc::ClientContext& context) {
     return stubs_->health->Check(&context, request, &response);
   });
   return response.status() == grpc::health::v1::HealthCheckResponse::SERVING;
@@ -143,9 +321,12 @@ bool Client::Healthy() {
 VocabularyInfo Client::Info() {
   v1::InfoRequest request;
   v1::InfoResponse response;
-  stubs_->Run(options_, "Info", true, [&](grpc::ClientContext& context) {
-    return stubs_->vocabulary->Info(&context, request, &response);
-  });
+  stubs_->Run(
+      options_, "Info",
+      [&](grpc::ClientContext& context) {
+        return stubs_->vocabulary->Info(&context, request, &response);
+      },
+      /*database=*/std::string(), /*with_deadline=*/true, /*with_expected=*/false);
   return proto::FromProto(response);
 }
 
@@ -162,7 +343,7 @@ TransformResult Client::Transform(const std::vector<std::uint8_t>& descriptors, 
   request.set_with_features(with_features);
   request.set_levelsup(static_cast<std::uint32_t>(levelsup));
   v1::TransformResponse response;
-  stubs_->Run(options_, "Transform", true, [&](grpc::ClientContext& context) {
+  stubs_->Run(options_, "Transform", [&](grpc::ClientContext& context) {
     return stubs_->vocabulary->Transform(&context, request, &response);
   });
   return proto::FromProto(response);
@@ -182,7 +363,7 @@ std::vector<TransformResult> Client::TransformBatch(
     one->set_levelsup(static_cast<std::uint32_t>(levelsup));
   }
   v1::TransformBatchResponse response;
-  stubs_->Run(options_, "TransformBatch", true, [&](grpc::ClientContext& context) {
+  stubs_->Run(options_, "TransformBatch", [&](grpc::ClientContext& context) {
     return stubs_->vocabulary->TransformBatch(&context, request, &response);
   });
   std::vector<TransformResult> results;
@@ -196,7 +377,7 @@ double Client::Score(const BowVector& a, const BowVector& b, std::optional<Scori
   proto::ToProto(b, request.mutable_b()->mutable_bow());
   if (scoring.has_value()) request.set_scoring(proto::ToProto(*scoring));
   v1::ScoreResponse response;
-  stubs_->Run(options_, "Score", true, [&](grpc::ClientContext& context) {
+  stubs_->Run(options_, "Score", [&](grpc::ClientContext& context) {
     return stubs_->vocabulary->Score(&context, request, &response);
   });
   return response.score();
@@ -210,7 +391,7 @@ double Client::ScoreDescriptors(const std::vector<std::uint8_t>& a,
   request.mutable_b()->set_descriptors(b.data(), b.size());
   if (scoring.has_value()) request.set_scoring(proto::ToProto(*scoring));
   v1::ScoreResponse response;
-  stubs_->Run(options_, "Score", true, [&](grpc::ClientContext& context) {
+  stubs_->Run(options_, "Score", [&](grpc::ClientContext& context) {
     return stubs_->vocabulary->Score(&context, request, &response);
   });
   return response.score();
@@ -220,9 +401,12 @@ DatabaseInfo Client::CreateDatabase(const std::string& name) {
   v1::CreateDatabaseRequest request;
   request.set_name(name);
   v1::DatabaseInfo response;
-  stubs_->Run(options_, "CreateDatabase", false, [&](grpc::ClientContext& context) {
-    return stubs_->databases->CreateDatabase(&context, request, &response);
-  });
+  stubs_->Run(
+      options_, "CreateDatabase",
+      [&](grpc::ClientContext& context) {
+        return stubs_->databases_once->CreateDatabase(&context, request, &response);
+      },
+      name);
   return proto::FromProto(response);
 }
 
@@ -230,25 +414,47 @@ void Client::DropDatabase(const std::string& name) {
   v1::DropDatabaseRequest request;
   request.set_name(name);
   v1::DropDatabaseResponse response;
-  stubs_->Run(options_, "DropDatabase", false, [&](grpc::ClientContext& context) {
-    return stubs_->databases->DropDatabase(&context, request, &response);
-  });
+  stubs_->Run(
+      options_, "DropDatabase",
+      [&](grpc::ClientContext& context) {
+        return stubs_->databases_once->DropDatabase(&context, request, &response);
+      },
+      name);
 }
 
 std::vector<DatabaseInfo> Client::ListDatabases(std::vector<UnavailableDatabase>* unavailable) {
-  v1::ListDatabasesRequest request;
-  v1::ListDatabasesResponse response;
-  stubs_->Run(options_, "ListDatabases", true, [&](grpc::ClientContext& context) {
-    return stubs_->databases->ListDatabases(&context, request, &response);
-  });
+  const v1::ListDatabasesRequest request;
+  std::vector<v1::ListDatabasesResponse> responses;
+  if (stubs_->shards.empty()) {
+    stubs_->Run(options_, "ListDatabases", [&](grpc::ClientContext& context) {
+      return stubs_->databases->ListDatabases(&context, request, &responses.emplace_back());
+    });
+  } else {
+    for (const auto& [address, stub] : stubs_->shards) {
+      const std::string method = "ListDatabases on shard " + address;
+      stubs_->Run(options_, method.c_str(), [&](grpc::ClientContext& context) {
+        return stub->ListDatabases(&context, request, &responses.emplace_back());
+      });
+    }
+  }
   if (unavailable != nullptr) {
     unavailable->clear();
-    for (const auto& database : response.unavailable()) {
-      unavailable->push_back(proto::FromProto(database));
+    for (const auto& response : responses) {
+      for (const auto& database : response.unavailable()) {
+        unavailable->push_back(proto::FromProto(database));
+      }
     }
   }
   std::vector<DatabaseInfo> databases;
-  for (const auto& database : response.databases()) databases.push_back(proto::FromProto(database));
+  for (const auto& response : responses) {
+    for (const auto& database : response.databases()) {
+      databases.push_back(proto::FromProto(database));
+    }
+  }
+  if (responses.size() > 1) {
+    std::sort(databases.begin(), databases.end(),
+              [](const DatabaseInfo& a, const DatabaseInfo& b) { return a.name < b.name; });
+  }
   return databases;
 }
 
@@ -256,9 +462,12 @@ DatabaseInfo Client::GetDatabase(const std::string& name) {
   v1::GetDatabaseRequest request;
   request.set_name(name);
   v1::DatabaseInfo response;
-  stubs_->Run(options_, "GetDatabase", true, [&](grpc::ClientContext& context) {
-    return stubs_->databases->GetDatabase(&context, request, &response);
-  });
+  stubs_->Run(
+      options_, "GetDatabase",
+      [&](grpc::ClientContext& context) {
+        return stubs_->databases->GetDatabase(&context, request, &response);
+      },
+      name);
   return proto::FromProto(response);
 }
 
@@ -276,9 +485,12 @@ EntryId Client::AddEntry(const std::string& database, const std::vector<std::uin
   request.set_descriptors(descriptors.data(), descriptors.size());
   SetMetadata(metadata, &request);
   v1::AddEntryResponse response;
-  stubs_->Run(options_, "AddEntry", false, [&](grpc::ClientContext& context) {
-    return stubs_->databases->AddEntry(&context, request, &response);
-  });
+  stubs_->Run(
+      options_, "AddEntry",
+      [&](grpc::ClientContext& context) {
+        return stubs_->databases_once->AddEntry(&context, request, &response);
+      },
+      database);
   return response.entry_id();
 }
 
@@ -289,9 +501,12 @@ EntryId Client::AddEntry(const std::string& database, const BowVector& bow,
   proto::ToProto(bow, request.mutable_bow());
   SetMetadata(metadata, &request);
   v1::AddEntryResponse response;
-  stubs_->Run(options_, "AddEntry", false, [&](grpc::ClientContext& context) {
-    return stubs_->databases->AddEntry(&context, request, &response);
-  });
+  stubs_->Run(
+      options_, "AddEntry",
+      [&](grpc::ClientContext& context) {
+        return stubs_->databases_once->AddEntry(&context, request, &response);
+      },
+      database);
   return response.entry_id();
 }
 
@@ -300,9 +515,12 @@ void Client::EraseEntry(const std::string& database, EntryId entry) {
   request.set_database(database);
   request.set_entry_id(entry);
   v1::EraseEntryResponse response;
-  stubs_->Run(options_, "EraseEntry", false, [&](grpc::ClientContext& context) {
-    return stubs_->databases->EraseEntry(&context, request, &response);
-  });
+  stubs_->Run(
+      options_, "EraseEntry",
+      [&](grpc::ClientContext& context) {
+        return stubs_->databases_once->EraseEntry(&context, request, &response);
+      },
+      database);
 }
 
 namespace {
@@ -322,9 +540,12 @@ std::vector<QueryHit> Client::Query(const std::string& database,
   request.set_descriptors(descriptors.data(), descriptors.size());
   proto::ToProto(options, with_metadata, &request);  // A max_id of 0 never gets here.
   v1::QueryResponse response;
-  stubs_->Run(options_, "Query", true, [&](grpc::ClientContext& context) {
-    return stubs_->databases->Query(&context, request, &response);
-  });
+  stubs_->Run(
+      options_, "Query",
+      [&](grpc::ClientContext& context) {
+        return stubs_->databases->Query(&context, request, &response);
+      },
+      database);
   return Hits(response);
 }
 
@@ -336,9 +557,12 @@ std::vector<QueryHit> Client::Query(const std::string& database, const BowVector
   proto::ToProto(bow, request.mutable_bow());
   proto::ToProto(options, with_metadata, &request);  // A max_id of 0 never gets here.
   v1::QueryResponse response;
-  stubs_->Run(options_, "Query", true, [&](grpc::ClientContext& context) {
-    return stubs_->databases->Query(&context, request, &response);
-  });
+  stubs_->Run(
+      options_, "Query",
+      [&](grpc::ClientContext& context) {
+        return stubs_->databases->Query(&context, request, &response);
+      },
+      database);
   return Hits(response);
 }
 
@@ -350,9 +574,13 @@ LoopResult Client::DetectLoop(const std::string& database, const Frame& frame, b
   request.set_query_only(!add);
   proto::ToProto(options, request.mutable_options());
   v1::DetectLoopResponse response;
-  stubs_->Run(options_, "DetectLoop", /*idempotent=*/!add, [&](grpc::ClientContext& context) {
-    return stubs_->databases->DetectLoop(&context, request, &response);
-  });
+  stubs_->Run(
+      options_, "DetectLoop",
+      [&](grpc::ClientContext& context) {
+        return (add ? stubs_->databases_once : stubs_->databases)
+            ->DetectLoop(&context, request, &response);
+      },
+      database);
   return proto::FromProto(response);
 }
 
@@ -365,9 +593,9 @@ std::string Client::UploadTraining(const TrainingJobOptions& options,
   proto::ToProto(options, &wire_options);
   batch_images = std::max<std::size_t>(batch_images, 1);
   stubs_->Run(
-      options_, "UploadTraining", false,
+      options_, "UploadTraining",
       [&](grpc::ClientContext& context) {
-        auto writer = stubs_->training->UploadTraining(&context, &response);
+        auto writer = stubs_->training_once->UploadTraining(&context, &response);
         v1::UploadTrainingRequest message;
         *message.mutable_options() = wire_options;
         std::size_t sent = 0;
@@ -382,7 +610,7 @@ std::string Client::UploadTraining(const TrainingJobOptions& options,
         if (open) writer->WritesDone();
         return writer->Finish();
       },
-      /*with_deadline=*/false);
+      /*database=*/std::string(), /*with_deadline=*/false);
   return response.job_id();
 }
 
@@ -390,7 +618,7 @@ TrainingJob Client::GetJob(const std::string& job_id) {
   v1::JobRequest request;
   request.set_job_id(job_id);
   v1::JobStatus response;
-  stubs_->Run(options_, "GetJob", true, [&](grpc::ClientContext& context) {
+  stubs_->Run(options_, "GetJob", [&](grpc::ClientContext& context) {
     return stubs_->training->GetJob(&context, request, &response);
   });
   return proto::FromProto(response);
@@ -399,7 +627,7 @@ TrainingJob Client::GetJob(const std::string& job_id) {
 std::vector<TrainingJob> Client::ListJobs() {
   v1::ListJobsRequest request;
   v1::ListJobsResponse response;
-  stubs_->Run(options_, "ListJobs", true, [&](grpc::ClientContext& context) {
+  stubs_->Run(options_, "ListJobs", [&](grpc::ClientContext& context) {
     return stubs_->training->ListJobs(&context, request, &response);
   });
   std::vector<TrainingJob> jobs;
@@ -411,7 +639,7 @@ TrainingJob Client::CancelJob(const std::string& job_id) {
   v1::JobRequest request;
   request.set_job_id(job_id);
   v1::JobStatus response;
-  stubs_->Run(options_, "CancelJob", true, [&](grpc::ClientContext& context) {
+  stubs_->Run(options_, "CancelJob", [&](grpc::ClientContext& context) {
     return stubs_->training->CancelJob(&context, request, &response);
   });
   return proto::FromProto(response);
@@ -423,7 +651,7 @@ TrainingJob Client::WatchJob(const std::string& job_id,
   request.set_job_id(job_id);
   TrainingJob last;
   stubs_->Run(
-      options_, "WatchJob", true,
+      options_, "WatchJob",
       [&](grpc::ClientContext& context) {
         auto reader = stubs_->training->WatchJob(&context, request);
         v1::JobStatus status;
@@ -433,7 +661,7 @@ TrainingJob Client::WatchJob(const std::string& job_id,
         }
         return reader->Finish();
       },
-      /*with_deadline=*/false);
+      /*database=*/std::string(), /*with_deadline=*/false);
   return last;
 }
 
@@ -443,7 +671,7 @@ std::vector<std::uint8_t> Client::DownloadVocabulary(const std::string& job_id,
   request.set_job_id(job_id);
   request.set_format(proto::ToProto(format));
   std::vector<std::uint8_t> file;
-  stubs_->Run(options_, "DownloadVocabulary", true, [&](grpc::ClientContext& context) {
+  stubs_->Run(options_, "DownloadVocabulary", [&](grpc::ClientContext& context) {
     file.clear();
     auto reader = stubs_->training->DownloadVocabulary(&context, request);
     v1::VocabularyChunk chunk;
@@ -468,7 +696,7 @@ VocabularyInfo Client::ActivateVocabulary(const std::string& job_id) {
   v1::JobRequest request;
   request.set_job_id(job_id);
   v1::InfoResponse response;
-  stubs_->Run(options_, "ActivateVocabulary", true, [&](grpc::ClientContext& context) {
+  stubs_->Run(options_, "ActivateVocabulary", [&](grpc::ClientContext& context) {
     return stubs_->training->ActivateVocabulary(&context, request, &response);
   });
   return proto::FromProto(response);

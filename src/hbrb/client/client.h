@@ -57,6 +57,10 @@ using hbrb::VocabularyInfo;
 // throws Error (kInvalidArgument) otherwise.
 std::vector<std::uint8_t> DescriptorsFromMat(const cv::Mat& descriptors);
 
+// A vocabulary checksum from 8 hex digits (as Info prints it); throws Error
+// (kInvalidArgument) otherwise.
+std::uint32_t ParseChecksum(const std::string& text);
+
 class Client {
  public:
   explicit Client(ClientOptions options);
@@ -88,7 +92,10 @@ class Client {
   DatabaseInfo CreateDatabase(const std::string& name);
   void DropDatabase(const std::string& name);
   // Available databases; those that failed recovery on the server go to
-  // `unavailable` when given.
+  // `unavailable` when given. With ClientOptions::shards, every shard is
+  // asked and the answers merged (sorted by name); a shard that fails makes
+  // the whole call fail with RpcError naming it: a fleet-wide list is
+  // complete or not given.
   std::vector<DatabaseInfo> ListDatabases(std::vector<UnavailableDatabase>* unavailable = nullptr);
   DatabaseInfo GetDatabase(const std::string& name);
   EntryId AddEntry(const std::string& database, const std::vector<std::uint8_t>& descriptors,
@@ -126,15 +133,30 @@ class Client {
   std::vector<std::uint8_t> DownloadVocabulary(const std::string& job_id, VocabularyFormat format);
   VocabularyInfo ActivateVocabulary(const std::string& job_id);
 
-  std::shared_ptr<grpc::Channel> channel() const;
+  // The vocabulary every later call expects (sent as x-hbrb-vocabulary; Info
+  // never sends it); nullopt = none. Thread-safe.
+  void ExpectVocabulary(std::optional<std::uint32_t> checksum);
+  std::optional<std::uint32_t> expected_vocabulary() const;
 
-  // Runs one call of a stub made on channel() with this client's deadline,
-  // token and retries (an idempotent call is retried on UNAVAILABLE); throws
-  // RpcError naming `method` when it fails.
+  // Which of the configured servers a call goes to.
+  enum class Route { kVocabulary, kDatabases, kTraining };
+  // The channel of `route`: `retried` is the one whose service config
+  // retries calls on UNAVAILABLE (for idempotent calls only).
+  std::shared_ptr<grpc::Channel> channel(Route route = Route::kVocabulary,
+                                         bool retried = true) const;
+
+  // Runs one call of a stub made on channel(route, idempotent) with this
+  // client's deadline, token and expected vocabulary, plus `database` as
+  // x-hbrb-database metadata when it is not empty; throws RpcError naming
+  // `method` when it fails.
+  void Call(const char* method, Route route, bool idempotent, const std::string& database,
+            const std::function<grpc::Status(grpc::ClientContext&)>& call);
+  // A call on the vocabulary route.
   void Call(const char* method, bool idempotent,
             const std::function<grpc::Status(grpc::ClientContext&)>& call);
 
  private:
+  struct Channels;
   struct Stubs;
   ClientOptions options_;
   std::unique_ptr<Stubs> stubs_;

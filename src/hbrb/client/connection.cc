@@ -29,7 +29,11 @@ VocabularyChangedError::VocabularyChangedError(std::uint32_t pinned, std::uint32
       answered_(answered) {}
 
 Connection::Impl::Impl(const ClientOptions& options)
-    : client_(options), keyframes_(v1::KeyFrameDatabaseService::NewStub(client_.channel())) {}
+    : client_(options),
+      keyframes_(v1::KeyFrameDatabaseService::NewStub(
+          client_.channel(Client::Route::kDatabases, /*retried=*/true))),
+      keyframes_once_(v1::KeyFrameDatabaseService::NewStub(
+          client_.channel(Client::Route::kDatabases, /*retried=*/false))) {}
 
 VocabularyIdentity Connection::Impl::pinned() const {
   std::lock_guard lock(mutex_);
@@ -47,6 +51,9 @@ VocabularyIdentity Connection::Impl::Repin() {
   identity.weighting = static_cast<dbow2::WeightingType>(static_cast<int>(info.weighting));
   std::lock_guard lock(mutex_);
   pinned_ = identity;
+  // Every later call carries the pin, so a server serving another vocabulary
+  // refuses it before doing any work.
+  client_.ExpectVocabulary(identity.checksum);
   return identity;
 }
 
@@ -60,6 +67,15 @@ Connection::Connection(std::shared_ptr<Impl> impl) : impl_(std::move(impl)) {}
 Connection Connection::Open(const ClientOptions& options) {
   options.Check();
   auto impl = std::make_shared<Impl>(options);
+  const std::optional<std::uint32_t> expected = impl->client().expected_vocabulary();
+  const VocabularyInfo served = impl->client().Info();
+  if (expected && served.checksum != *expected) {
+    char message[200];
+    std::snprintf(message, sizeof(message),
+                  "%s serves vocabulary %08x, not the expected %08x (expected_vocabulary)",
+                  options.server.c_str(), served.checksum, *expected);
+    throw Error(ErrorCode::kFailedPrecondition, message);
+  }
   impl->Repin();
   return Connection(std::move(impl));
 }

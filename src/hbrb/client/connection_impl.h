@@ -19,14 +19,26 @@ class Connection::Impl {
   explicit Impl(const ClientOptions& options);
 
   Client& client() { return client_; }
-  v1::KeyFrameDatabaseService::Stub& keyframes() { return *keyframes_; }
+  // The keyframe stub for a call that may (`idempotent`) or may not be
+  // repeated, on the database route.
+  v1::KeyFrameDatabaseService::Stub& keyframes(bool idempotent) {
+    return idempotent ? *keyframes_ : *keyframes_once_;
+  }
+  // Runs one keyframe-database call of `database` (see Client::Call).
+  template <typename Call>
+  void KeyFrameCall(const char* method, const std::string& database, bool idempotent, Call&& call) {
+    v1::KeyFrameDatabaseService::Stub& stub = keyframes(idempotent);
+    client_.Call(method, Client::Route::kDatabases, idempotent, database,
+                 [&](grpc::ClientContext& context) { return call(stub, context); });
+  }
   VocabularyIdentity pinned() const;
   VocabularyIdentity Repin();
   void CheckPinned(std::uint32_t checksum, const std::string& method) const;
 
  private:
   Client client_;
-  std::unique_ptr<v1::KeyFrameDatabaseService::Stub> keyframes_;
+  std::unique_ptr<v1::KeyFrameDatabaseService::Stub> keyframes_;       // Retried.
+  std::unique_ptr<v1::KeyFrameDatabaseService::Stub> keyframes_once_;  // Never retried.
   mutable std::mutex mutex_;
   VocabularyIdentity pinned_;
 };

@@ -39,16 +39,18 @@ KeyFrameDatabaseClient::KeyFrameDatabaseClient(const Connection& connection,
   request.set_name(name);
   v1::KeyFrameDatabaseInfo info;
   try {
-    impl.client().Call("CreateKeyFrameDatabase", false, [&](grpc::ClientContext& context) {
-      return impl.keyframes().CreateKeyFrameDatabase(&context, request, &info);
-    });
+    impl.KeyFrameCall("CreateKeyFrameDatabase", name_, false,
+                      [&](v1::KeyFrameDatabaseService::Stub& stub, grpc::ClientContext& context) {
+                        return stub.CreateKeyFrameDatabase(&context, request, &info);
+                      });
   } catch (const RpcError& e) {
     if (e.status_code() != grpc::StatusCode::ALREADY_EXISTS) throw;
     v1::KeyFrameDatabaseRequest get;
     get.set_name(name);
-    impl.client().Call("GetKeyFrameDatabase", true, [&](grpc::ClientContext& context) {
-      return impl.keyframes().GetKeyFrameDatabase(&context, get, &info);
-    });
+    impl.KeyFrameCall("GetKeyFrameDatabase", name_, true,
+                      [&](v1::KeyFrameDatabaseService::Stub& stub, grpc::ClientContext& context) {
+                        return stub.GetKeyFrameDatabase(&context, get, &info);
+                      });
   }
   impl.CheckPinned(info.vocabulary_checksum(), "keyframe database '" + name + "'");
 }
@@ -62,9 +64,10 @@ void KeyFrameDatabaseClient::add(KeyFrameId id, const dbow2::BowVector& bow) {
   request.set_id(id);
   proto::ToProto(BowFromMap(bow), request.mutable_bow());
   v1::AddKeyFrameResponse response;
-  impl.client().Call("AddKeyFrame", false, [&](grpc::ClientContext& context) {
-    return impl.keyframes().AddKeyFrame(&context, request, &response);
-  });
+  impl.KeyFrameCall("AddKeyFrame", name_, false,
+                    [&](v1::KeyFrameDatabaseService::Stub& stub, grpc::ClientContext& context) {
+                      return stub.AddKeyFrame(&context, request, &response);
+                    });
   impl.CheckPinned(response.vocabulary_checksum(), "AddKeyFrame");
 }
 
@@ -74,9 +77,10 @@ void KeyFrameDatabaseClient::erase(KeyFrameId id) {
   request.set_database(name_);
   request.set_id(id);
   v1::EraseKeyFrameResponse response;
-  impl.client().Call("EraseKeyFrame", false, [&](grpc::ClientContext& context) {
-    return impl.keyframes().EraseKeyFrame(&context, request, &response);
-  });
+  impl.KeyFrameCall("EraseKeyFrame", name_, false,
+                    [&](v1::KeyFrameDatabaseService::Stub& stub, grpc::ClientContext& context) {
+                      return stub.EraseKeyFrame(&context, request, &response);
+                    });
 }
 
 void KeyFrameDatabaseClient::clear() {
@@ -84,9 +88,10 @@ void KeyFrameDatabaseClient::clear() {
   v1::KeyFrameDatabaseRequest request;
   request.set_name(name_);
   v1::ClearKeyFramesResponse response;
-  impl.client().Call("ClearKeyFrames", true, [&](grpc::ClientContext& context) {
-    return impl.keyframes().ClearKeyFrames(&context, request, &response);
-  });
+  impl.KeyFrameCall("ClearKeyFrames", name_, true,
+                    [&](v1::KeyFrameDatabaseService::Stub& stub, grpc::ClientContext& context) {
+                      return stub.ClearKeyFrames(&context, request, &response);
+                    });
 }
 
 std::size_t KeyFrameDatabaseClient::size() const {
@@ -94,9 +99,10 @@ std::size_t KeyFrameDatabaseClient::size() const {
   v1::KeyFrameDatabaseRequest request;
   request.set_name(name_);
   v1::KeyFrameDatabaseInfo info;
-  impl.client().Call("GetKeyFrameDatabase", true, [&](grpc::ClientContext& context) {
-    return impl.keyframes().GetKeyFrameDatabase(&context, request, &info);
-  });
+  impl.KeyFrameCall("GetKeyFrameDatabase", name_, true,
+                    [&](v1::KeyFrameDatabaseService::Stub& stub, grpc::ClientContext& context) {
+                      return stub.GetKeyFrameDatabase(&context, request, &info);
+                    });
   return static_cast<std::size_t>(info.keyframes());
 }
 
@@ -105,9 +111,10 @@ void KeyFrameDatabaseClient::drop() {
   v1::KeyFrameDatabaseRequest request;
   request.set_name(name_);
   v1::DropKeyFrameDatabaseResponse response;
-  impl.client().Call("DropKeyFrameDatabase", false, [&](grpc::ClientContext& context) {
-    return impl.keyframes().DropKeyFrameDatabase(&context, request, &response);
-  });
+  impl.KeyFrameCall("DropKeyFrameDatabase", name_, false,
+                    [&](v1::KeyFrameDatabaseService::Stub& stub, grpc::ClientContext& context) {
+                      return stub.DropKeyFrameDatabase(&context, request, &response);
+                    });
 }
 
 namespace {
@@ -120,9 +127,10 @@ keyframes::SharingKeyFrames FindSharing(Connection::Impl& impl, const std::strin
   proto::ToProto(BowFromMap(bow), request.mutable_bow());
   request.mutable_excluded()->Add(excluded.begin(), excluded.end());
   v1::FindSharingResponse response;
-  impl.client().Call("FindSharing", true, [&](grpc::ClientContext& context) {
-    return impl.keyframes().FindSharing(&context, request, &response);
-  });
+  impl.KeyFrameCall("FindSharing", database, true,
+                    [&](v1::KeyFrameDatabaseService::Stub& stub, grpc::ClientContext& context) {
+                      return stub.FindSharing(&context, request, &response);
+                    });
   impl.CheckPinned(response.vocabulary_checksum(), "FindSharing");
   return proto::FromProto(response.sharing(), "FindSharing.sharing");
 }
@@ -165,9 +173,10 @@ ProcessedKeyFrame KeyFrameDatabaseClient::ProcessKeyFrame(KeyFrameId id,
   request.mutable_connected()->Add(connected.begin(), connected.end());
   request.set_query_only(!options.add);
   v1::ProcessKeyFrameResponse response;
-  impl.client().Call("ProcessKeyFrame", !options.add, [&](grpc::ClientContext& context) {
-    return impl.keyframes().ProcessKeyFrame(&context, request, &response);
-  });
+  impl.KeyFrameCall("ProcessKeyFrame", name_, !options.add,
+                    [&](v1::KeyFrameDatabaseService::Stub& stub, grpc::ClientContext& context) {
+                      return stub.ProcessKeyFrame(&context, request, &response);
+                    });
   impl.CheckPinned(response.vocabulary_checksum(), "ProcessKeyFrame");
   if (response.connected_ids_size() != response.connected_scores_size()) {
     throw Error(ErrorCode::kInvalidArgument,

@@ -535,8 +535,29 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
   app.fallthrough();  // Global options after the command, inherited by every command.
   app.require_subcommand(1);
   const std::string global = "Global options";
-  app.add_option("--server", options.server, "server address HOST:PORT")
+  app.add_option("--server", options.server,
+                 "server address HOST:PORT; several (IP:PORT,IP:PORT) or dns:///NAME:PORT\n"
+                 "balance calls round-robin")
       ->capture_default_str()
+      ->group(global);
+  app.add_option("--database-server", options.database_server,
+                 "place and keyframe database calls go here (default: --server)")
+      ->group(global);
+  app.add_option("--training-server", options.training_server,
+                 "training calls go here (default: --server)")
+      ->group(global);
+  app.add_option("--shard", options.shards,
+                 "a shard's own address (repeat): db list asks every shard")
+      ->group(global);
+  app.add_option("--expect-vocabulary", options.expected_vocabulary,
+                 "checksum (8 hex digits) every call expects: a server serving another\n"
+                 "refuses the call (exit 1)")
+      ->group(global);
+  app.add_flag("--wait-for-ready", options.wait_for_ready,
+               "wait (up to --deadline-ms) for a server not reachable yet")
+      ->group(global);
+  AddNumber(app, "--max-attempts", options.max_attempts,
+            "tries of a call that may be repeated, when the server is unavailable", 1, 5)
       ->group(global);
   app.add_option("--token", options.token, "bearer token")->envname("HBRB_TOKEN")->group(global);
   app.add_flag("--tls", options.tls, "connect over TLS")->group(global);

@@ -2,12 +2,12 @@
 
 #include <spdlog/spdlog.h>
 
-#include <cstdio>
 #include <memory>
 #include <new>
 #include <string_view>
 
 #include "hbrb/rpc/convert.h"
+#include "hbrb/rpc/metadata.h"
 #include "hbrb/util/error.h"
 
 namespace hbrb::server {
@@ -39,32 +39,19 @@ void CallRecord::Done(const grpc::Status& status) {
 grpc::Status CheckExpectedVocabulary(const grpc::ServerContextBase& context,
                                      const Vocabulary& served) {
   const auto& metadata = context.client_metadata();
-  const auto found = metadata.find(kExpectedVocabularyKey);
+  const auto found = metadata.find(proto::kExpectedVocabularyKey);
   if (found == metadata.end()) return grpc::Status::OK;
   const std::string_view text(found->second.data(), found->second.size());
-  std::uint32_t expected = 0;
-  bool valid = text.size() == 8;
-  for (char c : text) {
-    int digit = -1;
-    if (c >= '0' && c <= '9') digit = c - '0';
-    if (c >= 'a' && c <= 'f') digit = c - 'a' + 10;
-    if (c >= 'A' && c <= 'F') digit = c - 'A' + 10;
-    if (digit < 0) valid = false;
-    expected = (expected << 4) | static_cast<std::uint32_t>(digit & 15);
-  }
-  if (!valid) {
+  const std::optional<std::uint32_t> expected = proto::ParseChecksumHex(text);
+  if (!expected) {
     return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
-                        std::string(kExpectedVocabularyKey) + " metadata: \"" +
+                        std::string(proto::kExpectedVocabularyKey) + " metadata: \"" +
                             proto::Abbreviate(std::string(text), 64) +
                             "\" is not a checksum of 8 hexadecimal digits");
   }
-  if (expected == served.checksum()) return grpc::Status::OK;
-  char message[200];
-  std::snprintf(message, sizeof(message),
-                "this server serves vocabulary %08x, the request expects %08x (a rollout in "
-                "progress: the replicas serve different vocabularies)",
-                served.checksum(), expected);
-  return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION, message);
+  if (*expected == served.checksum()) return grpc::Status::OK;
+  return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
+                      proto::VocabularyMismatchMessage(served.checksum(), *expected));
 }
 
 grpc::ServerUnaryReactor* Unary(const ServiceContext& env, grpc::CallbackServerContext* context,

@@ -37,13 +37,8 @@ class CallRecord {
   std::chrono::steady_clock::time_point start_;
 };
 
-// The request metadata key naming the vocabulary a client expects: its
-// checksum as 8 hexadecimal digits (Info's checksum). A fleet that is half
-// way through a rollout answers such a call on a replica serving another
-// vocabulary with FAILED_PRECONDITION instead of mixing word ids.
-inline constexpr char kExpectedVocabularyKey[] = "x-hbrb-vocabulary";
-
-// OK unless the call carries kExpectedVocabularyKey and `served` is another
+// OK unless the call carries proto::kExpectedVocabularyKey (hbrb/rpc/metadata.h)
+// and `served` is another
 // vocabulary (FAILED_PRECONDITION, naming both) or the value is not 8 hex
 // digits (INVALID_ARGUMENT).
 grpc::Status CheckExpectedVocabulary(const grpc::ServerContextBase& context,

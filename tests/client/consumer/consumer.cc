@@ -85,8 +85,9 @@ int main(int argc, char** argv) {
   try {
     hbrb::client::ClientOptions options;
     options.server = listen.str();
-    options.max_attempts = 12;  // The server is starting: UNAVAILABLE is retried (~80 s).
-    options.retry_backoff = std::chrono::milliseconds(20);
+    // The server may still be loading its vocabulary: the first call waits.
+    options.wait_for_ready = true;
+    options.deadline = std::chrono::milliseconds(120000);
     hbrb::client::Connection connection = hbrb::client::Connection::Open(options);
 
     hbrb::dbow2::Vocabulary local;

@@ -118,8 +118,9 @@ int main(int argc, char** argv) {
   try {
     hbrb::client::ClientOptions options;
     options.server = argv[1];
-    options.max_attempts = 12;  // The server may still be starting.
-    options.retry_backoff = std::chrono::milliseconds(20);
+    // The server may still be loading its vocabulary: the first call waits.
+    options.wait_for_ready = true;
+    options.deadline = std::chrono::milliseconds(120000);
     const hbrb::client::Connection connection = hbrb::client::Connection::Open(options);
     hbrb::client::KeyFrameDatabaseClient database(connection, "orbslam_robot");
     database.clear();
