@@ -358,12 +358,16 @@ void BM_AddLatencyDuringCompaction(benchmark::State& state) {
     // Compacts (one add first, so that the log is not empty) until the phase
     // has lasted kPhaseSeconds, at least once; the adds run meanwhile.
     std::atomic<bool> compacting_now{true};
+    std::string compaction_error;
     compactions = 0;
     std::thread compactor([&] {
       const auto start = Clock::now();
       do {
+        // On the resources' compaction thread, as a server's compactions run.
         big->Add(MakeBow(big_rng), MakeMetadata(big->next_id()));
-        big->Compact();
+        big->CompactInBackground();
+        resources->WaitIdle();
+        if (!big->compaction_error().empty()) compaction_error = big->compaction_error();
         ++compactions;
       } while (Clock::now() - start < std::chrono::duration<double>(kPhaseSeconds));
       compaction_seconds =
@@ -372,6 +376,10 @@ void BM_AddLatencyDuringCompaction(benchmark::State& state) {
     });
     compacting = TimedAdds(*small, pool, [&] { return compacting_now.load(); });
     compactor.join();
+    if (!compaction_error.empty()) {
+      state.SkipWithError(("compaction failed: " + compaction_error).c_str());
+      return;
+    }
 
     small->Close();
     small.reset();
@@ -388,7 +396,8 @@ void BM_AddLatencyDuringCompaction(benchmark::State& state) {
   state.counters["compacting_adds"] = static_cast<double>(compacting.size());
   state.counters["compactions"] = static_cast<double>(compactions);
   state.counters["compaction_s"] = compaction_seconds;
-  state.SetLabel(std::to_string(kWriterThreads) + " writers, 48 KB geometry per add");
+  state.SetLabel(std::to_string(kWriterThreads) + " writers, 48 KB geometry per add; compaction at " +
+                 RetainedBigStore().resources->priority());
 }
 BENCHMARK(BM_AddLatencyDuringCompaction)
     ->Iterations(1)

@@ -6,6 +6,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -275,6 +276,72 @@ TEST_F(PlaceStoreTest, ADamagedSnapshotIsAnErrorNamingTheFile) {
   }
   EXPECT_EQ(testing::ErrorCodeOf([&] { PlaceStore::Open(dir(), "missing"); }),
             ErrorCode::kNotFound);
+}
+
+// The offset in an error "<file>: offset N: ..." and the u32 stored there.
+std::uint32_t WordAtReportedOffset(const std::string& message, const std::string& file) {
+  const std::string marker = file + ": offset ";
+  const std::size_t at = message.find(marker);
+  if (at == std::string::npos) return 0xFFFFFFFFu;
+  const std::size_t offset = std::stoull(message.substr(at + marker.size()));
+  const std::vector<std::uint8_t> bytes = ReadAll(file);
+  if (offset + 4 > bytes.size()) return 0xFFFFFFFFu;
+  std::uint32_t word;
+  std::memcpy(&word, bytes.data() + offset, sizeof(word));
+  return word;
+}
+
+TEST_F(PlaceStoreTest, WordIdsBeyondTheVocabularysWordsAreCorruptNamingFileOffsetAndId) {
+  constexpr std::uint32_t kChecksum = 99;
+  {
+    auto durable = PlaceStore::Create(dir(), "map", kChecksum, ScoringType::kL1);
+    durable->Add({{1, 0.5}, {10, 0.25}, {500, 0.25}});
+    durable->Add({{3, 1.0}});
+    durable->Compact();  // Word 500 in the snapshot...
+    durable->Add({{2, 0.5}, {700, 0.5}});  // ... and 700 in the log.
+    durable->Add({{4, 1.0}});
+  }
+  // Within the vocabulary's words: opened, the largest word found.
+  StoreRecovery recovery;
+  {
+    auto opened =
+        PlaceStore::Open(dir(), "map", {}, nullptr, &recovery, VocabularyWords{kChecksum, 701});
+    EXPECT_EQ(opened->size(), 4u);
+    ASSERT_TRUE(opened->largest_stored_word().has_value());
+    EXPECT_EQ(opened->largest_stored_word()->id, 700u);
+    EXPECT_EQ(WordAtReportedOffset(opened->largest_stored_word()->where, log()), 700u)
+        << opened->largest_stored_word()->where;
+    // Adds are held to the same word count.
+    EXPECT_NO_THROW(opened->Add({{700, 1.0}}));
+    EXPECT_EQ(testing::ErrorCodeOf([&] { opened->Add({{701, 1.0}}); }),
+              ErrorCode::kInvalidArgument);
+  }
+  // Beyond it, in the log, then in the snapshot: kCorrupt naming the file,
+  // the offset of the word and the id.
+  struct Case {
+    std::uint32_t words;
+    std::string file;
+    std::uint32_t id;
+  };
+  for (const Case& c : {Case{700, log(), 700}, Case{500, snapshot(), 500}}) {
+    std::string message;
+    EXPECT_EQ(testing::ErrorCodeOf(
+                  [&] {
+                    PlaceStore::Open(dir(), "map", {}, nullptr, nullptr,
+                                     VocabularyWords{kChecksum, c.words});
+                  },
+                  &message),
+              ErrorCode::kCorrupt)
+        << c.words;
+    EXPECT_NE(message.find("word id " + std::to_string(c.id) + " beyond the " +
+                           std::to_string(c.words) + " words of vocabulary 00000063"),
+              std::string::npos)
+        << message;
+    EXPECT_EQ(WordAtReportedOffset(message, c.file), c.id) << message;
+  }
+  // Another vocabulary's word count does not apply to this database.
+  EXPECT_NO_THROW(PlaceStore::Open(dir(), "map", {}, nullptr, nullptr,
+                                   VocabularyWords{kChecksum + 1, 5}));
 }
 
 TEST_F(PlaceStoreTest, CreateRefusesAnExistingDatabaseAndReplacesAnOrphanLog) {

@@ -72,6 +72,64 @@ TEST(DatabaseRegistry, StartupRemovesOnlyTheWritersTemporaries) {
   EXPECT_EQ(registry.Unavailable()[0].first, "keep.hbrbdb.tmp.1");
 }
 
+TEST(DatabaseRegistry, WordIdsBeyondTheServedVocabularyMakeOnlyThatDatabaseUnavailable) {
+  testing::TempDir dir;
+  const fs::path data = dir.path() / "data";
+  {
+    DatabaseRegistry registry(InDirectory(data.string()));
+    registry.Recover();
+    registry.Create("good", 7, ScoringType::kL1)->Add({{1, 1.0}});
+    // Checksum-valid files whose word id only the vocabulary's word count
+    // (800) can refuse.
+    registry.Create("bad", 7, ScoringType::kL1)->Add({{1, 0.5}, {900, 0.5}});
+    registry.Release();
+  }
+  const std::string bad_log = PlaceStore::LogPath(data.string(), "bad");
+  const VocabularyWords served{7, 800};
+  {
+    // Recovered with the served vocabulary: refused at start.
+    DatabaseRegistry registry(InDirectory(data.string()));
+    const std::vector<DatabaseRecoveryOutcome> outcomes = registry.Recover(served);
+    ASSERT_EQ(outcomes.size(), 2u);
+    EXPECT_EQ(outcomes[0].name, "bad");
+    EXPECT_FALSE(outcomes[0].recovered);
+    EXPECT_NE(outcomes[0].error.find(bad_log + ": offset "), std::string::npos)
+        << outcomes[0].error;
+    EXPECT_NE(outcomes[0].error.find("word id 900 beyond the 800 words"), std::string::npos)
+        << outcomes[0].error;
+    EXPECT_TRUE(outcomes[1].recovered) << outcomes[1].error;
+    std::string message;
+    EXPECT_EQ(testing::ErrorCodeOf([&] { registry.Get("bad", served); }, &message),
+              ErrorCode::kDataLoss);
+    EXPECT_NE(message.find(bad_log), std::string::npos) << message;
+    EXPECT_EQ(registry.Get("good", served)->size(), 1u);
+    registry.Release();
+  }
+  // Recovered without a vocabulary (or while another was served): refused
+  // by the first call serving its vocabulary, and from then on.
+  DatabaseRegistry registry(InDirectory(data.string()));
+  for (const DatabaseRecoveryOutcome& outcome : registry.Recover()) {
+    EXPECT_TRUE(outcome.recovered) << outcome.name << ": " << outcome.error;
+  }
+  EXPECT_NO_THROW(registry.Get("bad", VocabularyWords{8, 800}));  // Not its vocabulary.
+  EXPECT_NO_THROW(registry.Get("bad", VocabularyWords{7, 901}));
+  std::string message;
+  EXPECT_EQ(testing::ErrorCodeOf([&] { registry.Get("bad", served); }, &message),
+            ErrorCode::kDataLoss);
+  EXPECT_NE(message.find(bad_log + ": offset "), std::string::npos) << message;
+  EXPECT_NE(message.find("word id 900 beyond the 800 words of vocabulary 00000007"),
+            std::string::npos)
+      << message;
+  EXPECT_EQ(testing::ErrorCodeOf([&] { registry.Get("bad"); }), ErrorCode::kDataLoss);
+  ASSERT_EQ(registry.Unavailable().size(), 1u);
+  EXPECT_EQ(registry.Unavailable()[0].first, "bad");
+  EXPECT_EQ(registry.Get("good", served)->size(), 1u);
+  // Its files are left as they were, and it can be dropped.
+  EXPECT_TRUE(fs::exists(bad_log));
+  registry.Drop("bad");
+  EXPECT_FALSE(fs::exists(bad_log));
+}
+
 TEST(DatabaseRegistry, LimitsAreResourceExhaustedNamingTheLimit) {
   testing::TempDir dir;
   DatabaseRegistryOptions options = InDirectory((dir.path() / "data").string());

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <mutex>
 
@@ -15,13 +16,14 @@
 
 namespace hbrb {
 
-void ValidateBow(const BowVector& bow) {
+void ValidateBow(const BowVector& bow, std::uint32_t words) {
   for (std::size_t i = 0; i < bow.size(); ++i) {
-    if (bow[i].word >= kMaxWords) {
-      throw Error(ErrorCode::kInvalidArgument, "bow vector entry " + std::to_string(i) +
-                                                   ": word id " + std::to_string(bow[i].word) +
-                                                   " beyond the " + std::to_string(kMaxWords) +
-                                                   " words of the largest vocabulary");
+    if (bow[i].word >= words) {
+      throw Error(ErrorCode::kInvalidArgument,
+                  "bow vector entry " + std::to_string(i) + ": word id " +
+                      std::to_string(bow[i].word) + " beyond the " + std::to_string(words) +
+                      (words == kMaxWords ? " words of the largest vocabulary"
+                                          : " words of the vocabulary"));
     }
     if (i > 0 && bow[i].word <= bow[i - 1].word) {
       throw Error(ErrorCode::kInvalidArgument, "bow vector entry " + std::to_string(i) +
@@ -32,6 +34,11 @@ void ValidateBow(const BowVector& bow) {
                   "bow vector entry " + std::to_string(i) + ": value is not finite");
     }
   }
+}
+
+std::uint32_t WordLimit(const std::optional<VocabularyWords>& vocabulary, std::uint32_t checksum) {
+  if (!vocabulary || vocabulary->checksum != checksum) return kMaxWords;
+  return std::min(vocabulary->words, kMaxWords);
 }
 
 PlaceIndex::PlaceIndex(std::uint32_t vocabulary_checksum, ScoringType scoring)
@@ -50,13 +57,57 @@ const std::vector<PlaceIndex::Posting>* PlaceIndex::FindPostings(WordId word) co
   return &(*inverted_[chunk])[word & (kWordsPerChunk - 1)];
 }
 
+namespace {
+
+[[noreturn]] void ThrowOutOfOrder(EntryId id, EntryId next_id) {
+  throw Error(ErrorCode::kInvalidArgument, "place index: entry id " + std::to_string(id) +
+                                               " out of order (next id " +
+                                               std::to_string(next_id) + ")");
+}
+
+}  // namespace
+
 void PlaceIndex::Insert(EntryId id, PlaceEntryPtr entry) {
   std::unique_lock lock(mutex_);
-  if (id < next_id_ || id > kMaxEntryId) {
-    throw Error(ErrorCode::kInvalidArgument, "place index: entry id " + std::to_string(id) +
-                                                 " out of order (next id " +
-                                                 std::to_string(next_id_) + ")");
+  if (id < next_id_ || id > kMaxEntryId) ThrowOutOfOrder(id, next_id_);
+  InsertLocked(id, entry);
+  entries_.emplace_hint(entries_.end(), id, std::move(entry));
+  next_id_ = id + 1;
+}
+
+void PlaceIndex::InsertBatch(std::vector<std::pair<EntryId, PlaceEntryPtr>> entries) {
+  std::unique_lock lock(mutex_);
+  EntryId next = next_id_;
+  WordId largest_word = 0;
+  for (const auto& [id, entry] : entries) {
+    if (id < next || id > kMaxEntryId) ThrowOutOfOrder(id, next);
+    next = id + 1;
+    if (!entry->bow.empty()) largest_word = std::max(largest_word, entry->bow.back().word);
   }
+  // Each list grown once to hold the batch, with an eighth to spare so that
+  // the adds that follow do not all double their lists at once. Not worth
+  // a pass over every word for a few entries (a log's adds between erases).
+  constexpr std::size_t kSizedBatch = 256;
+  if (entries.size() >= kSizedBatch) {
+    std::vector<std::uint32_t> counts(std::size_t{largest_word} + 1, 0);
+    for (const auto& [id, entry] : entries) {
+      for (const BowEntry& word : entry->bow) ++counts[word.word];
+    }
+    for (std::size_t word = 0; word < counts.size(); ++word) {
+      if (counts[word] == 0) continue;
+      std::vector<Posting>& postings = Postings(static_cast<WordId>(word));
+      const std::size_t needed = postings.size() + counts[word];
+      if (needed > postings.capacity()) postings.reserve(needed + counts[word] / 8);
+    }
+  }
+  for (auto& [id, entry] : entries) {
+    InsertLocked(id, entry);
+    entries_.emplace_hint(entries_.end(), id, std::move(entry));
+  }
+  next_id_ = next;
+}
+
+void PlaceIndex::InsertLocked(EntryId id, const PlaceEntryPtr& entry) {
   const auto posting_id = static_cast<std::uint32_t>(id);
   const BowVector& bow = entry->bow;
   // Each word touches two cold places, its list's header and its list's end:
@@ -75,8 +126,6 @@ void PlaceIndex::Insert(EntryId id, PlaceEntryPtr entry) {
     }
     Postings(bow[i].word).push_back(Posting{posting_id, bow[i].value});
   }
-  entries_.emplace_hint(entries_.end(), id, std::move(entry));
-  next_id_ = id + 1;
 }
 
 bool PlaceIndex::Erase(EntryId id) {
@@ -378,8 +427,25 @@ void EncodeSnapshot(const PlaceIndex& index, EntryId end, SnapshotEncoder& encod
 
 namespace {
 
+std::string WordIdBeyond(WordId word, std::uint32_t words, std::uint32_t checksum) {
+  char vocabulary[16];
+  std::snprintf(vocabulary, sizeof(vocabulary), "%08x", checksum);
+  return "word id " + std::to_string(word) + " beyond the " + std::to_string(words) +
+         " words of " + (words == kMaxWords ? std::string("the largest vocabulary")
+                                            : "vocabulary " + std::string(vocabulary));
+}
+
+// What decoding a snapshot checks its entries against and keeps track of.
+struct EntryChecks {
+  const std::string& source;
+  std::uint32_t word_limit;
+  std::uint32_t checksum;
+  std::optional<StoredWord>* largest;
+};
+
 // One entry of a snapshot, its vector validated.
-PlaceEntryPtr DecodeEntry(ByteReader& body, std::uint32_t version, std::size_t file_size) {
+PlaceEntryPtr DecodeEntry(ByteReader& body, std::uint32_t version, std::size_t file_size,
+                          const EntryChecks& checks) {
   auto entry = std::make_shared<PlaceEntry>();
   entry->metadata.timestamp = body.F64("timestamp");
   entry->metadata.data = body.SizedString("metadata");
@@ -387,15 +453,28 @@ PlaceEntryPtr DecodeEntry(ByteReader& body, std::uint32_t version, std::size_t f
   if (std::uint64_t{words} * 12 > body.remaining() || std::uint64_t{words} * 12 > file_size) {
     body.Fail("word count " + std::to_string(words) + " runs past the end of the file");
   }
+  const std::size_t words_offset = body.offset();
+  const std::uint8_t* packed = body.Bytes(std::size_t{words} * 12, "words");
   entry->bow.resize(words);
-  for (BowEntry& word : entry->bow) {
-    word.word = body.U32("word id");
-    word.value = body.F64("word value");
+  for (std::size_t i = 0; i < words; ++i) {
+    BowEntry& word = entry->bow[i];
+    word.word = LoadLittleEndian<std::uint32_t>(packed + 12 * i);
+    word.value = LoadLittleEndian<double>(packed + 12 * i + 4);
+    if (word.word >= checks.word_limit) {
+      ThrowCorruptAt(checks.source, words_offset + 12 * i,
+                     WordIdBeyond(word.word, checks.word_limit, checks.checksum));
+    }
   }
   try {
     ValidateBow(entry->bow);
   } catch (const Error& e) {
     body.Fail(e.what());
+  }
+  if (words > 0 && checks.largest &&
+      (!*checks.largest || entry->bow.back().word > (*checks.largest)->id)) {
+    *checks.largest = StoredWord{entry->bow.back().word,
+                                 checks.source + ": offset " +
+                                     std::to_string(words_offset + 12 * (std::size_t{words} - 1))};
   }
   if (version >= 2) entry->geometry = body.SizedString("geometry");
   return entry;
@@ -404,7 +483,10 @@ PlaceEntryPtr DecodeEntry(ByteReader& body, std::uint32_t version, std::size_t f
 }  // namespace
 
 std::unique_ptr<PlaceIndex> DecodeSnapshot(const std::uint8_t* data, std::size_t size,
-                                           const std::string& source) {
+                                           const std::string& source,
+                                           const std::optional<VocabularyWords>& vocabulary,
+                                           std::optional<StoredWord>* largest) {
+  if (largest) largest->reset();
   ByteReader r(data, size, source);
   if (std::memcmp(r.Bytes(sizeof(kSnapshotMagic), "magic"), kSnapshotMagic,
                   sizeof(kSnapshotMagic)) != 0) {
@@ -427,8 +509,12 @@ std::unique_ptr<PlaceIndex> DecodeSnapshot(const std::uint8_t* data, std::size_t
     body.Fail("invalid scoring type " + std::to_string(scoring));
   }
   auto index = std::make_unique<PlaceIndex>(checksum, static_cast<ScoringType>(scoring));
+  const EntryChecks checks{source, WordLimit(vocabulary, checksum), checksum, largest};
   const auto next_id = body.U64("next id");
   if (next_id > kMaxEntryId + 1) body.Fail("next id " + std::to_string(next_id) + " out of range");
+  // Decoded whole, then indexed in one batch: every posting list is sized
+  // once instead of growing entry by entry.
+  std::vector<std::pair<EntryId, PlaceEntryPtr>> decoded;
   std::uint64_t count = 0;
   bool first = true;
   EntryId previous = 0;
@@ -437,7 +523,7 @@ std::unique_ptr<PlaceIndex> DecodeSnapshot(const std::uint8_t* data, std::size_t
     if (id >= next_id || (!first && id <= previous)) body.Fail("entry ids out of order");
     first = false;
     previous = id;
-    index->Insert(id, DecodeEntry(body, version, size));
+    decoded.emplace_back(id, DecodeEntry(body, version, size, checks));
   };
   if (version >= 4) {
     while (true) {
@@ -453,8 +539,9 @@ std::unique_ptr<PlaceIndex> DecodeSnapshot(const std::uint8_t* data, std::size_t
     if (count > next_id) body.Fail("more entries than ids");
     for (std::uint64_t i = 0; i < count; ++i) read_entry();
   }
-  index->AdvanceNextId(next_id);
   if (body.offset() != size - 4) body.Fail("trailing bytes");
+  index->InsertBatch(std::move(decoded));
+  index->AdvanceNextId(next_id);
   return index;
 }
 

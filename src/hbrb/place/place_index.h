@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "hbrb/core/types.h"
+#include "hbrb/util/limits.h"
 
 namespace hbrb {
 
@@ -55,8 +56,26 @@ struct PlaceEntry {
 using PlaceEntryPtr = std::shared_ptr<const PlaceEntry>;
 
 // Throws Error (kInvalidArgument) naming the entry at fault unless word ids
-// are strictly increasing and below kMaxWords and every value is finite.
-void ValidateBow(const BowVector& bow);
+// are strictly increasing and below `words` (kMaxWords: the largest
+// vocabulary) and every value is finite.
+void ValidateBow(const BowVector& bow, std::uint32_t words = kMaxWords);
+
+// A vocabulary's word count, for checking the word ids read from the files of
+// a database made by it (whose vectors only hold ids below `words`).
+struct VocabularyWords {
+  std::uint32_t checksum = 0;       // The vocabulary (Vocabulary::checksum()).
+  std::uint32_t words = kMaxWords;  // Its word count, 1..kMaxWords.
+};
+
+// The largest word id read from a database's files, and where it was read.
+struct StoredWord {
+  WordId id = 0;
+  std::string where;  // "<file>: offset N".
+};
+
+// The word ids a database of vocabulary `checksum` may hold: below
+// vocabulary->words when it is that vocabulary, else below kMaxWords.
+std::uint32_t WordLimit(const std::optional<VocabularyWords>& vocabulary, std::uint32_t checksum);
 
 // Thread-safe: any number of concurrent queries; inserts and erases take the
 // lock exclusively. Every index belongs to one vocabulary (its checksum);
@@ -75,6 +94,10 @@ class PlaceIndex {
   // must be at least next_id() (throws Error kInvalidArgument otherwise);
   // next_id() becomes id + 1.
   void Insert(EntryId id, PlaceEntryPtr entry);
+  // Insert of many entries (ids increasing, the first at least next_id();
+  // throws Error kInvalidArgument before indexing any otherwise), each
+  // posting list grown once for all of them (start-up's bulk load).
+  void InsertBatch(std::vector<std::pair<EntryId, PlaceEntryPtr>> entries);
   // Removes an entry; false when there is none.
   bool Erase(EntryId id);
   // Raises next_id() to `next_id` (a snapshot's ids end past its last entry).
@@ -107,6 +130,8 @@ class PlaceIndex {
   static constexpr std::size_t kWordsPerChunk = std::size_t{1} << kChunkBits;
   using PostingChunk = std::array<std::vector<Posting>, kWordsPerChunk>;
 
+  // Indexes one entry's words; mutex_ held.
+  void InsertLocked(EntryId id, const PlaceEntryPtr& entry);
   // The list of `word`, made (with its chunk) if needed.
   std::vector<Posting>& Postings(WordId word);
   // The list of `word`, or null when it has none.
@@ -154,9 +179,13 @@ class SnapshotEncoder {
 void EncodeSnapshot(const PlaceIndex& index, EntryId end, SnapshotEncoder& encoder);
 
 // Decodes a snapshot (versions 1-4), verifying its checksum before anything
-// is allocated from it. Throws Error (kCorrupt) naming `source` and the offset
-// or field at fault.
+// is allocated from it; when it belongs to `vocabulary`, every word id is
+// checked against that vocabulary's word count. Sets `largest` to the largest
+// word id read (nullopt without any). Throws Error (kCorrupt) naming `source`
+// and the offset or field at fault.
 std::unique_ptr<PlaceIndex> DecodeSnapshot(const std::uint8_t* data, std::size_t size,
-                                           const std::string& source);
+                                           const std::string& source,
+                                           const std::optional<VocabularyWords>& vocabulary = {},
+                                           std::optional<StoredWord>* largest = nullptr);
 
 }  // namespace hbrb

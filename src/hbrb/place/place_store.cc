@@ -1,12 +1,18 @@
 #include "hbrb/place/place_store.h"
 
+#include <sys/resource.h>
 #include <sys/stat.h>
+#include <sys/syscall.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <string_view>
+#include <thread>
 #include <utility>
 
 #include "hbrb/util/bytes.h"
@@ -77,11 +83,98 @@ void PlaceStoreOptions::Check() const {
   if (compact_log_bytes < 4096) out_of_range("compact_log_bytes", compact_log_bytes, ">= 4096");
 }
 
+void CompactionOptions::Check() const {
+  if (write_piece_bytes < 4096 || write_piece_bytes > (std::size_t{1} << 30)) {
+    throw Error(ErrorCode::kInvalidArgument, "compaction write_piece_bytes " +
+                                                 std::to_string(write_piece_bytes) +
+                                                 " out of range 4096..1073741824");
+  }
+  if (max_yield_ms > 10'000) {
+    throw Error(ErrorCode::kInvalidArgument, "compaction max_yield_ms " +
+                                                 std::to_string(max_yield_ms) +
+                                                 " out of range 0..10000");
+  }
+  if (max_bytes_per_second != 0 && max_bytes_per_second < (1u << 20)) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "compaction max_bytes_per_second " + std::to_string(max_bytes_per_second) +
+                    " out of range: 0 (no limit) or at least 1048576");
+  }
+}
+
+namespace {
+
+// Lowers the calling thread's CPU priority to nice 10 (never raising it) and
+// its I/O priority to the lowest of the best-effort class (not the idle
+// class: the journal commits every fsync waits on may wait on this thread's
+// writes). Returns what it got.
+std::string LowerThisThreadsPriority() {
+#ifdef __linux__
+  const auto tid = static_cast<id_t>(::syscall(SYS_gettid));
+  std::string got;
+  errno = 0;
+  const int nice = ::getpriority(PRIO_PROCESS, tid);
+  if (errno == 0 && ::setpriority(PRIO_PROCESS, tid, std::max(nice, 10)) == 0) {
+    got = "nice " + std::to_string(std::max(nice, 10));
+  } else {
+    got = std::string("process's nice (setpriority: ") + std::strerror(errno) + ")";
+  }
+  constexpr int kWhoProcess = 1;       // IOPRIO_WHO_PROCESS: a thread id.
+  constexpr int kClassBestEffort = 2;  // IOPRIO_CLASS_BE.
+  constexpr int kClassShift = 13;
+  constexpr int kLowestLevel = 7;
+  if (::syscall(SYS_ioprio_set, kWhoProcess, tid, (kClassBestEffort << kClassShift) | kLowestLevel) ==
+      0) {
+    got += ", best-effort I/O level 7";
+  } else {
+    got += std::string(", process's I/O priority (ioprio_set: ") + std::strerror(errno) + ")";
+  }
+  return got;
+#else
+  return "process's priority (lowering it is implemented for Linux only)";
+#endif
+}
+
+// Paces a snapshot's pieces: steps aside for pending log syncs and keeps to
+// the byte rate.
+class SnapshotPacer {
+ public:
+  SnapshotPacer(const CompactionOptions& options, LogResources* logs)
+      : options_(options), logs_(logs), start_(std::chrono::steady_clock::now()) {}
+
+  void BeforePiece(std::size_t bytes) {
+    if (options_.max_yield_ms > 0 && logs_ != nullptr) {
+      logs_->WaitForPendingSyncs(std::chrono::milliseconds(options_.max_yield_ms));
+    }
+    if (options_.max_bytes_per_second > 0) {
+      const std::chrono::duration<double> due(static_cast<double>(written_) /
+                                              static_cast<double>(options_.max_bytes_per_second));
+      std::this_thread::sleep_until(
+          start_ + std::chrono::duration_cast<std::chrono::steady_clock::duration>(due));
+    }
+    written_ += bytes;
+  }
+
+ private:
+  const CompactionOptions& options_;
+  LogResources* const logs_;
+  const std::chrono::steady_clock::time_point start_;
+  std::uint64_t written_ = 0;
+};
+
+}  // namespace
+
 // ---- StoreResources ---------------------------------------------------------
 
-StoreResources::StoreResources(const LogResourcesOptions& log_options)
-    : logs_(std::make_shared<LogResources>(log_options)) {
+StoreResources::StoreResources(const LogResourcesOptions& log_options,
+                               const CompactionOptions& compaction)
+    : logs_(std::make_shared<LogResources>(log_options)), compaction_(compaction) {
+  compaction_.Check();
   thread_ = std::thread([this] { CompactionLoop(); });
+}
+
+std::string StoreResources::priority() const {
+  std::lock_guard lock(mutex_);
+  return priority_;
 }
 
 StoreResources::~StoreResources() {
@@ -114,7 +207,10 @@ void StoreResources::WaitIdle() {
 }
 
 void StoreResources::CompactionLoop() {
+  const std::string priority = compaction_.background_priority ? LowerThisThreadsPriority()
+                                                               : std::string("process's priority");
   std::unique_lock lock(mutex_);
+  priority_ = priority;
   while (true) {
     work_.wait(lock, [this] { return stopping_ || !queue_.empty(); });
     if (stopping_) break;
@@ -190,9 +286,9 @@ std::shared_ptr<PlaceStore> PlaceStore::Create(const std::string& dir, const std
   return store;
 }
 
-void PlaceStore::Replay(std::string_view payload, const std::string& where,
-                        StoreRecovery* found) {
-  ByteReader reader(payload, where);
+void PlaceStore::Replay(std::string_view payload, const std::string& path, std::size_t record,
+                        std::uint64_t offset, StoreRecovery* found) {
+  ByteReader reader(payload, path + ": record " + std::to_string(record));
   const auto expect_end = [&reader] {
     if (reader.remaining() != 0) reader.Fail("trailing bytes");
   };
@@ -209,10 +305,22 @@ void PlaceStore::Replay(std::string_view payload, const std::string& where,
     if (std::uint64_t{words} * 12 > reader.remaining()) {
       reader.Fail("word count " + std::to_string(words) + " runs past the end of the record");
     }
+    const std::uint64_t words_offset = offset + reader.offset();
     entry->bow.resize(words);
-    for (BowEntry& word : entry->bow) {
+    for (std::size_t i = 0; i < words; ++i) {
+      BowEntry& word = entry->bow[i];
       word.word = reader.U32("word id");
       word.value = reader.F64("word value");
+      if (word.word >= word_limit_) {
+        char vocabulary[16];
+        std::snprintf(vocabulary, sizeof(vocabulary), "%08x", index_->vocabulary_checksum());
+        ThrowCorruptAt(path, words_offset + 12 * i,
+                       "record " + std::to_string(record) + ": word id " +
+                           std::to_string(word.word) + " beyond the " +
+                           std::to_string(word_limit_) + " words of " +
+                           (word_limit_ == kMaxWords ? std::string("the largest vocabulary")
+                                                     : "vocabulary " + std::string(vocabulary)));
+      }
     }
     expect_end();
     try {
@@ -220,16 +328,22 @@ void PlaceStore::Replay(std::string_view payload, const std::string& where,
     } catch (const Error& e) {
       reader.Fail(e.what());
     }
+    if (words > 0 && (!found->largest_word || entry->bow.back().word > found->largest_word->id)) {
+      found->largest_word =
+          StoredWord{entry->bow.back().word,
+                     path + ": offset " + std::to_string(words_offset + 12 * (words - 1))};
+    }
     // Idempotent over a snapshot taken at any point of the log: an add below
     // the next id is already there (or erased since).
     if (id >= next_id_) {
-      index_->Insert(id, std::move(entry));
+      replayed_adds_.emplace_back(id, std::move(entry));
       next_id_ = id + 1;
       applied = true;
       ++found->replayed_adds;
     }
   } else if (type == kEraseRecord) {
     expect_end();
+    IndexReplayedAdds();  // The entry may be among them.
     applied = index_->Erase(id);
     if (applied) ++found->replayed_erases;
   } else {
@@ -238,10 +352,16 @@ void PlaceStore::Replay(std::string_view payload, const std::string& where,
   if (!applied) ++found->skipped_records;
 }
 
+void PlaceStore::IndexReplayedAdds() {
+  index_->InsertBatch(std::move(replayed_adds_));
+  replayed_adds_.clear();
+}
+
 std::shared_ptr<PlaceStore> PlaceStore::Open(const std::string& dir, const std::string& name,
                                              const PlaceStoreOptions& options,
                                              std::shared_ptr<StoreResources> resources,
-                                             StoreRecovery* recovery) {
+                                             StoreRecovery* recovery,
+                                             const std::optional<VocabularyWords>& vocabulary) {
   options.Check();
   if (!resources) resources = StoreResources::Default();
   StoreRecovery found;
@@ -251,23 +371,29 @@ std::shared_ptr<PlaceStore> PlaceStore::Open(const std::string& dir, const std::
   {
     const MappedFile snapshot(found.snapshot_path);
     snapshot_size = snapshot.size();
-    index = DecodeSnapshot(snapshot.data(), snapshot.size(), found.snapshot_path);
+    index = DecodeSnapshot(snapshot.data(), snapshot.size(), found.snapshot_path, vocabulary,
+                           &found.largest_word);
   }
   found.snapshot_entries = index->size();
+  const std::uint32_t word_limit = WordLimit(vocabulary, index->vocabulary_checksum());
   std::shared_ptr<PlaceStore> store(
       new PlaceStore(std::move(index), dir, name, options, resources));
   store->snapshot_bytes_ = snapshot_size;
+  store->word_limit_ = word_limit;
 
   auto replay_into = [&](const std::string& path) {
     std::size_t record = 0;
-    return [&, path, record](std::string_view payload) mutable {
-      store->Replay(payload, path + ": record " + std::to_string(record++), &found);
+    std::uint64_t offset = 0;  // The log's framing: u32 length, u32 CRC, payload.
+    return [&, path, record, offset](std::string_view payload) mutable {
+      store->Replay(payload, path, record++, offset + 8, &found);
+      offset += 8 + payload.size();
     };
   };
   const std::string log_path = LogPath(dir, name);
   const std::string next_path = NextLogPath(dir, name);
   store->log_ = RecordLog::Open(log_path, LogOptions(options), replay_into(log_path), &found.log,
                                 resources->logs());
+  store->IndexReplayedAdds();
   if (FileExists(next_path)) {
     // A compaction was interrupted: its newer segment holds the mutations
     // after its snapshot point. Replayed, then folded into a snapshot so that
@@ -275,6 +401,7 @@ std::shared_ptr<PlaceStore> PlaceStore::Open(const std::string& dir, const std::
     RecoveryReport next_report;
     RecordLog::Open(next_path, LogOptions(options), replay_into(next_path), &next_report,
                     resources->logs());
+    store->IndexReplayedAdds();
     found.next_log = next_report;
     store->WriteSnapshot(store->next_id_);
     RemoveFile(next_path);
@@ -283,6 +410,7 @@ std::shared_ptr<PlaceStore> PlaceStore::Open(const std::string& dir, const std::
     store->log_ = RecordLog::Open(
         log_path, LogOptions(options), [](std::string_view) {}, nullptr, resources->logs());
   }
+  store->largest_stored_word_ = found.largest_word;
   if (recovery) *recovery = std::move(found);
   return store;
 }
@@ -313,7 +441,7 @@ std::optional<std::string> PlaceStore::Geometry(EntryId id) const {
 
 EntryId PlaceStore::ApplyAdd(BowVector bow, EntryMetadata metadata, std::string geometry,
                              std::shared_ptr<RecordLog>* log, std::uint64_t* sequence) {
-  ValidateBow(bow);
+  ValidateBow(bow, word_limit_);
   if (metadata.data.size() > options_.max_metadata_bytes) {
     throw Error(ErrorCode::kResourceExhausted,
                 "entry metadata of " + std::to_string(metadata.data.size()) +
@@ -456,10 +584,25 @@ void PlaceStore::Compact() {
   CompactLocked();
 }
 
+void PlaceStore::CompactInBackground() {
+  if (dir_.empty() || compaction_scheduled_.exchange(true)) return;
+  resources_->ScheduleCompaction(weak_from_this());
+}
+
 void PlaceStore::WriteSnapshot(EntryId end) {
-  AtomicFileWriter file(SnapshotPath(dir_, name_));
+  const CompactionOptions& pace = resources_->compaction_options();
+  AtomicFileWriter file(SnapshotPath(dir_, name_), pace.write_piece_bytes);
+  SnapshotPacer pacer(pace, resources_->logs().get());
   SnapshotEncoder encoder(
-      [&file](const std::uint8_t* data, std::size_t size) { file.Append(data, size); },
+      [&](const std::uint8_t* data, std::size_t size) {
+        while (size > 0) {
+          const std::size_t piece = std::min(size, pace.write_piece_bytes);
+          pacer.BeforePiece(piece);
+          file.Append(data, piece);
+          data += piece;
+          size -= piece;
+        }
+      },
       index_->vocabulary_checksum(), index_->scoring(), end);
   EncodeSnapshot(*index_, end, encoder);
   encoder.Finish();

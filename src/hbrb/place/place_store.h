@@ -38,6 +38,25 @@ struct PlaceStoreOptions {
   void Check() const;
 };
 
+// How snapshots are written: they share the disk with every database's log
+// syncs, which acknowledgements wait for.
+struct CompactionOptions {
+  // A snapshot is written and handed to the disk (and waited for) this many
+  // bytes at a time: a log sync arriving meanwhile queues behind one piece.
+  std::size_t write_piece_bytes = 256u << 10;
+  // Before each piece the writer steps aside for the log syncs running or
+  // queued at that moment, for this long at most (0: never).
+  std::uint32_t max_yield_ms = 20;
+  // Snapshot bytes written per second at most (0: no limit).
+  std::uint64_t max_bytes_per_second = 0;
+  // The background compaction thread runs at nice 10 and in the idle I/O
+  // class (Linux; elsewhere, or when the kernel refuses, it stays at the
+  // process's priority: StoreResources::priority() says which).
+  bool background_priority = true;
+  // Throws Error (kInvalidArgument) naming the field out of range.
+  void Check() const;
+};
+
 // What Open found.
 struct StoreRecovery {
   std::string snapshot_path;         // Snapshot read.
@@ -49,6 +68,8 @@ struct StoreRecovery {
   // A compaction a crash interrupted: the newer log segment found, replayed
   // after the log, and folded into a new snapshot before serving.
   std::optional<RecoveryReport> next_log;
+  // The largest word id in the snapshot and the logs, and where it is.
+  std::optional<StoredWord> largest_word;
 };
 
 class PlaceStore;
@@ -57,7 +78,8 @@ class PlaceStore;
 // descriptors, and one background thread that compacts the stores in turn.
 class StoreResources {
  public:
-  explicit StoreResources(const LogResourcesOptions& log_options = {});
+  explicit StoreResources(const LogResourcesOptions& log_options = {},
+                          const CompactionOptions& compaction = {});
   ~StoreResources();  // Waits for a compaction in progress; queued ones are dropped.
   StoreResources(const StoreResources&) = delete;
   StoreResources& operator=(const StoreResources&) = delete;
@@ -66,6 +88,10 @@ class StoreResources {
   static std::shared_ptr<StoreResources> Default();
 
   const std::shared_ptr<LogResources>& logs() const { return logs_; }
+  const CompactionOptions& compaction_options() const { return compaction_; }
+  // The priority the compaction thread runs at, e.g. "nice 10, idle I/O
+  // class", or why it could not be lowered (once the thread has started).
+  std::string priority() const;
   std::uint64_t compactions() const { return compactions_; }
   // Blocks until no compaction is queued or running (tests, benchmarks).
   void WaitIdle();
@@ -76,7 +102,9 @@ class StoreResources {
   void CompactionLoop();
 
   const std::shared_ptr<LogResources> logs_;
-  std::mutex mutex_;
+  const CompactionOptions compaction_;
+  mutable std::mutex mutex_;
+  std::string priority_;  // Guarded by mutex_; set by the thread as it starts.
   std::condition_variable work_;
   std::condition_variable idle_;
   std::deque<std::weak_ptr<PlaceStore>> queue_;
@@ -117,14 +145,16 @@ class PlaceStore : public std::enable_shared_from_this<PlaceStore> {
                                             std::shared_ptr<StoreResources> resources = nullptr);
   // Recovers a durable store: the snapshot and the log are read through
   // mappings (not copied into memory), every count and id checked before it
-  // is used; a torn or corrupt log tail is truncated (described in
-  // `recovery`). Throws Error naming the file: kNotFound without a snapshot,
-  // kCorrupt for a damaged snapshot or a checksummed log record that does not
-  // decode, kIo.
+  // is used (word ids against `vocabulary`'s word count when the store
+  // belongs to it, else against kMaxWords); a torn or corrupt log tail is
+  // truncated (described in `recovery`). Throws Error naming the file: kNotFound
+  // without a snapshot, kCorrupt (naming the offset) for a damaged snapshot or
+  // a checksummed log record that does not decode, kIo.
   static std::shared_ptr<PlaceStore> Open(const std::string& dir, const std::string& name,
                                           const PlaceStoreOptions& options = {},
                                           std::shared_ptr<StoreResources> resources = nullptr,
-                                          StoreRecovery* recovery = nullptr);
+                                          StoreRecovery* recovery = nullptr,
+                                          const std::optional<VocabularyWords>& vocabulary = {});
   // Deletes the files of a store (the snapshot first: a crash in between
   // leaves only logs, which Open ignores and Create replaces).
   static void Remove(const std::string& dir, const std::string& name);
@@ -170,12 +200,19 @@ class PlaceStore : public std::enable_shared_from_this<PlaceStore> {
   EntryId next_id() const;
   bool Contains(EntryId id) const { return index_->Contains(id); }
   const PlaceIndex& index() const { return *index_; }
+  // The largest word id Open read from the files, and where (nullopt for a
+  // new store, one in memory, or files without words). Adds since are not
+  // counted: their callers check them against the vocabulary.
+  const std::optional<StoredWord>& largest_stored_word() const { return largest_stored_word_; }
 
   // Writes a snapshot now, on the caller's thread (as the background
   // compaction does), and shortens the log to the mutations made meanwhile.
   // Throws Error (kIo / kResourceExhausted); the store stays as durable as
   // before when it fails. A no-op in memory.
   void Compact();
+  // Queues a compaction on the resources' background thread, however long
+  // the log (returns at once; a no-op in memory or when one is queued).
+  void CompactInBackground();
   // Refuses every later mutation with Error (kNotFound) and waits for a
   // compaction in progress: the store is being dropped, its files can go.
   void Close();
@@ -210,14 +247,22 @@ class PlaceStore : public std::enable_shared_from_this<PlaceStore> {
   void CompactLocked();
   // Writes a snapshot of the entries below `end` and commits it.
   void WriteSnapshot(EntryId end);
-  // Applies one logged mutation during recovery.
-  void Replay(std::string_view payload, const std::string& where, StoreRecovery* found);
+  // Applies one logged mutation during recovery: record `record` of `path`,
+  // its payload at byte `offset` of the file.
+  void Replay(std::string_view payload, const std::string& path, std::size_t record,
+              std::uint64_t offset, StoreRecovery* found);
+  void IndexReplayedAdds();
 
   const std::unique_ptr<PlaceIndex> index_;
   const std::string dir_;   // Empty in memory.
   const std::string name_;
   const PlaceStoreOptions options_;
   const std::shared_ptr<StoreResources> resources_;  // Null in memory.
+  std::uint32_t word_limit_ = kMaxWords;  // Word ids of adds are below this.
+  std::optional<StoredWord> largest_stored_word_;  // Set by Open only.
+  // Adds replayed by Open, indexed in batches (before an erase and at the end
+  // of each log segment).
+  std::vector<std::pair<EntryId, PlaceEntryPtr>> replayed_adds_;
 
   mutable std::mutex write_mutex_;  // Held while an id is taken and its record appended.
   EntryId next_id_ = 0;

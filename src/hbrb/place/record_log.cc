@@ -130,6 +130,21 @@ LogResources::SyncTotals LogResources::sync_totals() const {
           sync_nanos_.load(std::memory_order_relaxed)};
 }
 
+void LogResources::WaitForPendingSyncs(std::chrono::milliseconds max_wait) {
+  std::unique_lock lock(flight_mutex_);
+  std::size_t queued = 0;
+  {
+    std::lock_guard queue_lock(sync_mutex_);
+    queued = sync_queue_.size();
+  }
+  if (syncs_in_flight_ == 0 && queued == 0) return;
+  // A queued round may need no fdatasync of its own (another covered it):
+  // only one landing is awaited for the queue.
+  const std::uint64_t target =
+      syncs_landed_ + std::max<std::uint64_t>(syncs_in_flight_, queued > 0 ? 1 : 0);
+  flight_done_.wait_for(lock, max_wait, [&] { return syncs_landed_ >= target; });
+}
+
 void LogResources::ScheduleSync(std::shared_ptr<RecordLog> log) {
   {
     std::lock_guard lock(sync_mutex_);
@@ -384,9 +399,19 @@ void RecordLog::SyncLocked(std::unique_lock<std::mutex>& lock) {
   const std::uint64_t target = appended_;
   const int fd = fd_;
   lock.unlock();
+  {
+    std::lock_guard flight(resources_->flight_mutex_);
+    ++resources_->syncs_in_flight_;
+  }
   const auto sync_start = std::chrono::steady_clock::now();
   const int result = ::fdatasync(fd);
   const int error_number = errno;
+  {
+    std::lock_guard flight(resources_->flight_mutex_);
+    --resources_->syncs_in_flight_;
+    ++resources_->syncs_landed_;
+  }
+  resources_->flight_done_.notify_all();
   const auto sync_nanos = std::chrono::duration_cast<std::chrono::nanoseconds>(
                               std::chrono::steady_clock::now() - sync_start)
                               .count();

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <cstddef>
 #include <cstdint>
@@ -86,6 +87,10 @@ class LogResources {
     std::uint64_t nanos = 0;
   };
   SyncTotals sync_totals() const;
+  // Blocks until the fdatasyncs of logs running or queued at the call have
+  // finished, for `max_wait` at most (a background writer stepping aside for
+  // the syncs acknowledgements wait on). Returns at once when there are none.
+  void WaitForPendingSyncs(std::chrono::milliseconds max_wait);
 
  private:
   friend class RecordLog;
@@ -115,6 +120,12 @@ class LogResources {
   std::atomic<std::uint64_t> sync_nanos_{0};
   mutable std::mutex files_mutex_;
   LruList open_;  // Logs with an open file, most recently used first.
+  // fdatasyncs in progress (by sync threads or WaitDurable callers) and
+  // finished, for WaitForPendingSyncs.
+  std::mutex flight_mutex_;
+  std::condition_variable flight_done_;
+  std::uint64_t syncs_in_flight_ = 0;
+  std::uint64_t syncs_landed_ = 0;
 };
 
 // Record framing, little-endian: u32 payload length, u32 CRC-32C over the

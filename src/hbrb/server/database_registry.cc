@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <regex>
@@ -22,6 +23,7 @@ constexpr const char* kSnapshotExtension = ".hbrbdb";
 void DatabaseRegistryOptions::Check() const {
   store.Check();
   logs.Check();
+  compaction.Check();
   if (max_databases < 1 || max_databases > (1u << 20)) {
     throw Error(ErrorCode::kInvalidArgument, "max_databases " + std::to_string(max_databases) +
                                                  " out of range 1..1048576");
@@ -37,7 +39,7 @@ DatabaseRegistryOptions Checked(DatabaseRegistryOptions options) {
 
 DatabaseRegistry::DatabaseRegistry(DatabaseRegistryOptions options)
     : options_(Checked(std::move(options))),
-      resources_(std::make_shared<StoreResources>(options_.logs)) {}
+      resources_(std::make_shared<StoreResources>(options_.logs, options_.compaction)) {}
 
 DatabaseRegistry::~DatabaseRegistry() { Release(); }
 
@@ -161,6 +163,34 @@ std::shared_ptr<PlaceStore> DatabaseRegistry::Get(const std::string& name) const
   return it->second.store;
 }
 
+std::shared_ptr<PlaceStore> DatabaseRegistry::Get(const std::string& name,
+                                                  const VocabularyWords& served) {
+  std::shared_ptr<PlaceStore> store = Get(name);
+  const std::optional<StoredWord>& largest = store->largest_stored_word();
+  if (store->vocabulary_checksum() != served.checksum || !largest ||
+      largest->id < served.words) {
+    return store;
+  }
+  char vocabulary[16];
+  std::snprintf(vocabulary, sizeof(vocabulary), "%08x", served.checksum);
+  const std::string error = largest->where + ": word id " + std::to_string(largest->id) +
+                            " beyond the " + std::to_string(served.words) +
+                            " words of vocabulary " + vocabulary;
+  {
+    std::lock_guard lock(mutex_);
+    auto it = databases_.find(name);
+    if (it != databases_.end() && it->second.store == store) {
+      store->Close();
+      it->second = Slot{};
+      it->second.error = error;
+      spdlog::error("database '{}' is unavailable (its files are left as they are): {}",
+                    proto::Abbreviate(name), error);
+    }
+  }
+  throw Error(ErrorCode::kDataLoss, "database '" + proto::Abbreviate(name) +
+                                        "' is unavailable: it failed recovery: " + error);
+}
+
 std::vector<std::pair<std::string, std::shared_ptr<PlaceStore>>> DatabaseRegistry::List() const {
   std::lock_guard lock(mutex_);
   std::vector<std::pair<std::string, std::shared_ptr<PlaceStore>>> available;
@@ -179,7 +209,8 @@ std::vector<std::pair<std::string, std::string>> DatabaseRegistry::Unavailable()
   return unavailable;
 }
 
-std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
+std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover(
+    const std::optional<VocabularyWords>& served) {
   namespace fs = std::filesystem;
   std::vector<DatabaseRecoveryOutcome> outcomes;
   if (data_dir().empty()) return outcomes;
@@ -228,7 +259,7 @@ std::vector<DatabaseRecoveryOutcome> DatabaseRegistry::Recover() {
     try {
       ValidateName(name);
       slot.store =
-          PlaceStore::Open(data_dir(), name, options_.store, resources_, &outcome.recovery);
+          PlaceStore::Open(data_dir(), name, options_.store, resources_, &outcome.recovery, served);
       outcome.recovered = true;
     } catch (const Error& e) {
       outcome.error = e.what();

@@ -6,6 +6,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -21,6 +22,7 @@ struct DatabaseRegistryOptions {
   PlaceStoreOptions store;         // Every database's limits, sync policy and compaction.
   LogResourcesOptions logs;        // Sync threads and open log files shared by all databases.
   std::size_t max_databases = 1000;  // Databases at most, unavailable ones included.
+  CompactionOptions compaction;    // How the shared compaction thread writes snapshots.
   // Throws Error (kInvalidArgument) naming the field out of range.
   void Check() const;
 };
@@ -57,6 +59,12 @@ class DatabaseRegistry {
   // Throws Error: kNotFound, or kDataLoss for a database that failed recovery
   // (the message names the file at fault).
   std::shared_ptr<PlaceStore> Get(const std::string& name) const;
+  // Get for a call serving vocabulary `served`: a database of that vocabulary
+  // whose files hold a word id beyond its word count (read while another
+  // vocabulary was served, or recovered without one) is made unavailable
+  // here, closed and its files left as they are, and is kDataLoss naming the
+  // file, offset and word id, now and on every later call.
+  std::shared_ptr<PlaceStore> Get(const std::string& name, const VocabularyWords& served);
   // Available databases, name-sorted.
   std::vector<std::pair<std::string, std::shared_ptr<PlaceStore>>> List() const;
   // Databases that failed recovery, name-sorted, with their errors.
@@ -77,11 +85,14 @@ class DatabaseRegistry {
 
   // Takes the data directory (creating it if needed, and locking it: one
   // process at a time) and recovers every database in it; one outcome per
-  // snapshot found. A database that fails (out of memory included) is kept as
-  // unavailable: its files are left untouched. Throws Error:
-  // kFailedPrecondition when another process holds the directory, kIo when it
-  // cannot be created, locked or read.
-  std::vector<DatabaseRecoveryOutcome> Recover();
+  // snapshot found. The word ids of the databases of `served` (the vocabulary
+  // served at start, when known) are checked against its word count. A
+  // database that fails (out of memory included) is kept as unavailable: its
+  // files are left untouched. Throws Error: kFailedPrecondition when another
+  // process holds the directory, kIo when it cannot be created, locked or
+  // read.
+  std::vector<DatabaseRecoveryOutcome> Recover(
+      const std::optional<VocabularyWords>& served = std::nullopt);
   // Compacts every durable database (snapshot + empty log), so that the next
   // start replays nothing. Returns the errors, one line per database.
   std::vector<std::string> CompactAll();

@@ -30,7 +30,12 @@ struct UsableDatabase {
 };
 
 UsableDatabase OpenUsable(const ServiceContext& env, const std::string& name) {
-  UsableDatabase result{env.databases->Get(name), env.vocabulary->Get()};
+  const ServedVocabularyPtr served_vocabulary = env.vocabulary->Get();
+  const Vocabulary& vocabulary = *served_vocabulary->vocabulary;
+  UsableDatabase result{
+      env.databases->Get(name, VocabularyWords{vocabulary.checksum(),
+                                               static_cast<std::uint32_t>(vocabulary.num_words())}),
+      served_vocabulary};
   const std::uint32_t served = result.served->vocabulary->checksum();
   if (result.database->vocabulary_checksum() != served) {
     char message[256];

@@ -62,7 +62,8 @@ void SyncDirectoryOf(const std::string& path) {
   if (synced != 0) ThrowSystemError("directory fsync failed for", path, error_number);
 }
 
-AtomicFileWriter::AtomicFileWriter(std::string path) : path_(std::move(path)) {
+AtomicFileWriter::AtomicFileWriter(std::string path, std::uint64_t write_back_bytes)
+    : path_(std::move(path)), write_back_bytes_(std::max<std::uint64_t>(write_back_bytes, 1)) {
   static std::atomic<unsigned> counter{0};
   temporary_ =
       path_ + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter.fetch_add(1));
@@ -96,10 +97,10 @@ void AtomicFileWriter::Append(const void* data, std::size_t size) {
     done += static_cast<std::size_t>(n);
   }
   written_ += size;
-  // Written back as it goes, 1 MiB at a time: a large file never leaves
-  // a mass of dirty pages for the final fsync, which would hold up every
-  // other fsync of the disk (other databases' acknowledgements) meanwhile.
-  if (written_ - written_back_ >= kWriteBackBytes) {
+  // Written back as it goes: a large file never leaves a mass of dirty pages
+  // for the final fsync, which would hold up every other fsync of the disk
+  // (other databases' acknowledgements) meanwhile.
+  if (written_ - written_back_ >= write_back_bytes_) {
     ::sync_file_range(fd_, static_cast<off_t>(written_back_),
                       static_cast<off_t>(written_ - written_back_),
                       SYNC_FILE_RANGE_WAIT_BEFORE | SYNC_FILE_RANGE_WRITE |

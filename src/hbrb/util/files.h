@@ -24,10 +24,12 @@ void WriteFileAtomically(const std::string& path, const void* data, std::size_t 
 // "<path>.tmp.<pid>.<n>" (0600), Commit fsyncs it, renames it over `path` and
 // fsyncs the directory. Destroyed without Commit (or after a failure), it
 // removes the temporary: `path` is never half-written. Errors as
-// WriteFileAtomically.
+// WriteFileAtomically. Written bytes are handed to the disk (and waited for)
+// every `write_back_bytes`, so that a large file never leaves a mass of dirty
+// pages for the final fsync.
 class AtomicFileWriter {
  public:
-  explicit AtomicFileWriter(std::string path);
+  explicit AtomicFileWriter(std::string path, std::uint64_t write_back_bytes = 1u << 20);
   ~AtomicFileWriter();
   AtomicFileWriter(const AtomicFileWriter&) = delete;
   AtomicFileWriter& operator=(const AtomicFileWriter&) = delete;
@@ -40,9 +42,8 @@ class AtomicFileWriter {
  private:
   void Fail(const char* what);
 
-  static constexpr std::uint64_t kWriteBackBytes = 1u << 20;
-
   const std::string path_;
+  const std::uint64_t write_back_bytes_;
   std::string temporary_;
   int fd_ = -1;
   std::uint64_t written_ = 0;
