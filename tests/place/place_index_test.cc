@@ -331,3 +331,78 @@ TEST(DatabaseWordIds, LargestWordIdIsIndexedAndFound) {
 
 }  // namespace
 }  // namespace hbrb
+
+namespace hbrb {
+namespace {
+
+// Random sorted vectors over `words` ids, with a few ids far beyond (other
+// posting chunks).
+std::vector<BowVector> SpreadVectors(std::size_t count, std::uint32_t seed) {
+  std::mt19937 random(seed);
+  std::uniform_int_distribution<WordId> word(0, 20'000);
+  std::uniform_int_distribution<WordId> far(5'000'000, 5'000'100);
+  std::uniform_real_distribution<double> value(0.01, 1.0);
+  std::vector<BowVector> vectors(count);
+  for (BowVector& bow : vectors) {
+    std::vector<WordId> ids;
+    for (int i = 0; i < 30; ++i) ids.push_back(word(random));
+    if (random() % 4 == 0) ids.push_back(far(random));
+    std::sort(ids.begin(), ids.end());
+    ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
+    for (WordId id : ids) bow.push_back({id, value(random)});
+  }
+  return vectors;
+}
+
+TEST(PlaceIndexBatch, BatchInsertAnswersAsInsertsOneByOne) {
+  const std::vector<BowVector> vectors = SpreadVectors(9'300, 5);
+  for (ScoringType scoring : {ScoringType::kL1, ScoringType::kDotProduct}) {
+    PlaceIndex one_by_one(7, scoring);
+    PlaceIndex batched(7, scoring);
+    std::vector<std::pair<EntryId, PlaceEntryPtr>> small, large;
+    for (std::size_t i = 0; i < 9'000; ++i) {
+      auto entry = std::make_shared<PlaceEntry>();
+      entry->bow = vectors[i];
+      entry->metadata.data = std::to_string(i);
+      const EntryId id = 2 * i + 1;  // Ids with gaps.
+      one_by_one.Insert(id, entry);
+      (i < 100 ? small : large).emplace_back(id, entry);
+    }
+    batched.InsertBatch(small);  // A few entries: one by one.
+    // Out of order: refused whole, nothing indexed.
+    std::vector<std::pair<EntryId, PlaceEntryPtr>> backwards = {large[1], large[0]};
+    EXPECT_EQ(testing::ErrorCodeOf([&] { batched.InsertBatch(backwards); }),
+              ErrorCode::kInvalidArgument);
+    EXPECT_EQ(batched.size(), 100u);
+    batched.InsertBatch(large);  // Staged, over lists the first batch made.
+    for (std::size_t i = 9'000; i < vectors.size(); ++i) {
+      auto entry = std::make_shared<PlaceEntry>();
+      entry->bow = vectors[i];
+      one_by_one.Insert(2 * i + 1, entry);
+      batched.Insert(2 * i + 1, entry);
+    }
+    for (EntryId id = 1; id < 4'000; id += 37) {
+      EXPECT_EQ(one_by_one.Erase(id), batched.Erase(id));
+    }
+    ASSERT_EQ(batched.size(), one_by_one.size());
+    ASSERT_EQ(batched.next_id(), one_by_one.next_id());
+    DatabaseQueryOptions options;
+    options.max_results = 40;
+    const std::vector<BowVector> queries = SpreadVectors(60, 6);
+    for (std::size_t q = 0; q < queries.size(); ++q) {
+      const auto expected = one_by_one.Query(queries[q], options);
+      const auto got = batched.Query(queries[q], options);
+      ASSERT_EQ(got.size(), expected.size()) << q;
+      ASSERT_FALSE(got.empty()) << q;
+      for (std::size_t i = 0; i < got.size(); ++i) {
+        EXPECT_EQ(got[i].entry, expected[i].entry) << q << " " << i;
+        EXPECT_EQ(got[i].score, expected[i].score) << q << " " << i;  // Bit for bit.
+        EXPECT_EQ(got[i].common_words, expected[i].common_words) << q << " " << i;
+        EXPECT_EQ(got[i].metadata.data, expected[i].metadata.data) << q << " " << i;
+      }
+    }
+  }
+}
+
+}  // namespace
+}  // namespace hbrb

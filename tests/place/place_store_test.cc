@@ -6,6 +6,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -176,6 +177,53 @@ TEST_F(PlaceStoreTest, WritesGoOnWhileASnapshotIsWritten) {
   EXPECT_EQ(recovery.snapshot_entries + recovery.replayed_adds, 1551u);
   EXPECT_EQ(reopened->Serialize(), before);
   std::cout << during << " of 50 adds acknowledged during the snapshot write\n";
+}
+
+// The compaction thread's snapshot writes keep to the configured byte rate,
+// in pieces, at a lowered priority, and the snapshot is the same database.
+TEST_F(PlaceStoreTest, BackgroundSnapshotsKeepToTheirByteRate) {
+  CompactionOptions compaction;
+  compaction.write_piece_bytes = 64 << 10;
+  compaction.max_bytes_per_second = 1 << 20;
+  auto resources = std::make_shared<StoreResources>(LogResourcesOptions{}, compaction);
+  PlaceStoreOptions options;
+  options.compact_log_bytes = std::uint64_t{1} << 40;  // Only the compaction below.
+  auto store = PlaceStore::Create(dir(), "map", 99, ScoringType::kL1, options, resources);
+  const std::string geometry(24 << 10, 'g');  // About 2.5 MB of snapshot in all.
+  for (std::uint32_t i = 0; i < 100; ++i) store->Add(Vector(i), {}, geometry);
+  const auto start = std::chrono::steady_clock::now();
+  store->CompactInBackground();
+  resources->WaitIdle();
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  EXPECT_EQ(store->compaction_error(), "");
+  ASSERT_EQ(store->compactions(), 1u);
+  ASSERT_GT(store->snapshot_bytes(), 2u << 20);
+  // Its first MiB is due at once, every later one a second after the last.
+  const double least = static_cast<double>(store->snapshot_bytes() - (1u << 20)) / (1u << 20);
+  EXPECT_GE(seconds, least) << store->snapshot_bytes() << " bytes";
+#ifdef __linux__
+  EXPECT_NE(resources->priority().find("nice"), std::string::npos) << resources->priority();
+#endif
+  const std::vector<std::uint8_t> before = store->Serialize();
+  store->Close();
+  store.reset();
+  StoreRecovery recovery;
+  auto reopened = PlaceStore::Open(dir(), "map", options, resources, &recovery);
+  EXPECT_EQ(recovery.snapshot_entries, 100u);
+  EXPECT_EQ(recovery.replayed_adds, 0u);
+  EXPECT_EQ(reopened->Serialize(), before);
+
+  CompactionOptions bad;
+  bad.write_piece_bytes = 100;
+  EXPECT_EQ(testing::ErrorCodeOf([&] { bad.Check(); }), ErrorCode::kInvalidArgument);
+  bad = {};
+  bad.max_bytes_per_second = 1000;
+  EXPECT_EQ(testing::ErrorCodeOf([&] { bad.Check(); }), ErrorCode::kInvalidArgument);
+  bad = {};
+  bad.max_yield_ms = 60'000;
+  EXPECT_EQ(testing::ErrorCodeOf([&] { bad.Check(); }), ErrorCode::kInvalidArgument);
+  EXPECT_NO_THROW(CompactionOptions().Check());
 }
 
 // A crash after the segment swap, before the snapshot is in place: both

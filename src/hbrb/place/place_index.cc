@@ -89,6 +89,7 @@ void PlaceIndex::InsertBatch(std::vector<std::pair<EntryId, PlaceEntryPtr>> entr
   // a pass over every word for a few entries (a log's adds between erases).
   constexpr std::size_t kSizedBatch = 256;
   if (entries.size() >= kSizedBatch) {
+    // Every list (and chunk) the staging below fills is made here.
     std::vector<std::uint32_t> counts(std::size_t{largest_word} + 1, 0);
     for (const auto& [id, entry] : entries) {
       for (const BowEntry& word : entry->bow) ++counts[word.word];
@@ -100,11 +101,57 @@ void PlaceIndex::InsertBatch(std::vector<std::pair<EntryId, PlaceEntryPtr>> entr
       if (needed > postings.capacity()) postings.reserve(needed + counts[word] / 8);
     }
   }
-  for (auto& [id, entry] : entries) {
-    InsertLocked(id, entry);
-    entries_.emplace_hint(entries_.end(), id, std::move(entry));
+  if (entries.size() < kSizedBatch) {
+    for (auto& [id, entry] : entries) InsertLocked(id, entry);
+  } else {
+    InsertStagedLocked(entries);
   }
+  for (auto& [id, entry] : entries) entries_.emplace_hint(entries_.end(), id, std::move(entry));
   next_id_ = next;
+}
+
+void PlaceIndex::InsertStagedLocked(const std::vector<std::pair<EntryId, PlaceEntryPtr>>& entries) {
+  // Entry by entry, every word lands in another list: a cache miss for its
+  // header and one for its end, whatever the prefetching. Staged a group of
+  // entries at a time by chunk of kWordsPerChunk lists (a stable counting
+  // sort, so that each list still gets its entries by increasing id), the
+  // postings of one chunk land in lists whose headers and ends stay cached.
+  struct Staged {
+    std::uint32_t word;
+    std::uint32_t entry;
+    double value;
+  };
+  constexpr std::size_t kGroupEntries = 4096;
+  std::vector<std::size_t> chunk_start;
+  std::vector<Staged> staged;
+  for (std::size_t group = 0; group < entries.size(); group += kGroupEntries) {
+    const std::size_t group_end = std::min(entries.size(), group + kGroupEntries);
+    chunk_start.assign(inverted_.size() + 1, 0);
+    std::size_t total = 0;
+    for (std::size_t i = group; i < group_end; ++i) {
+      for (const BowEntry& word : entries[i].second->bow) ++chunk_start[(word.word >> kChunkBits) + 1];
+      total += entries[i].second->bow.size();
+    }
+    for (std::size_t chunk = 1; chunk < chunk_start.size(); ++chunk) {
+      chunk_start[chunk] += chunk_start[chunk - 1];
+    }
+    staged.resize(total);
+    std::vector<std::size_t> fill(chunk_start.begin(), chunk_start.end() - 1);
+    for (std::size_t i = group; i < group_end; ++i) {
+      const auto posting_id = static_cast<std::uint32_t>(entries[i].first);
+      for (const BowEntry& word : entries[i].second->bow) {
+        staged[fill[word.word >> kChunkBits]++] = Staged{word.word, posting_id, word.value};
+      }
+    }
+    for (std::size_t chunk = 0; chunk + 1 < chunk_start.size(); ++chunk) {
+      if (chunk_start[chunk] == chunk_start[chunk + 1]) continue;
+      PostingChunk& lists = *inverted_[chunk];
+      for (std::size_t k = chunk_start[chunk]; k < chunk_start[chunk + 1]; ++k) {
+        lists[staged[k].word & (kWordsPerChunk - 1)].push_back(
+            Posting{staged[k].entry, staged[k].value});
+      }
+    }
+  }
 }
 
 void PlaceIndex::InsertLocked(EntryId id, const PlaceEntryPtr& entry) {

@@ -132,6 +132,8 @@ class PlaceIndex {
 
   // Indexes one entry's words; mutex_ held.
   void InsertLocked(EntryId id, const PlaceEntryPtr& entry);
+  // The words of a batch of entries (their lists and chunks made); mutex_ held.
+  void InsertStagedLocked(const std::vector<std::pair<EntryId, PlaceEntryPtr>>& entries);
   // The list of `word`, made (with its chunk) if needed.
   std::vector<Posting>& Postings(WordId word);
   // The list of `word`, or null when it has none.
