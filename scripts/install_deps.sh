@@ -10,7 +10,8 @@ packages=(
   libcpp-httplib-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   clang libclang-rt-14-dev
-  openssl python3-grpcio python3-grpc-tools python3-protobuf
+  openssl python3-grpcio python3-grpc-tools python3-protobuf python3-yaml
+  nginx-light
   opencv-doc
 )
 
@@ -26,5 +27,12 @@ echo "install_deps: installing ${missing[*]}"
 SUDO=""
 [ "$(id -u)" -ne 0 ] && SUDO="sudo"
 export DEBIAN_FRONTEND=noninteractive
+# Packages with a service (nginx) must not start it: hbrb's tests run their
+# own instances. Debian's policy-rc.d hook says so for the install only.
+if [ ! -e /usr/sbin/policy-rc.d ]; then
+  printf '#!/bin/sh\nexit 101\n' | $SUDO tee /usr/sbin/policy-rc.d > /dev/null
+  $SUDO chmod 755 /usr/sbin/policy-rc.d
+  trap '$SUDO rm -f /usr/sbin/policy-rc.d' EXIT
+fi
 $SUDO apt-get update -q
 $SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"

@@ -16,7 +16,8 @@ target_link_libraries(hbrb_loops_test_support PUBLIC hbrb_test_support hbrb_eval
                       PRIVATE hbrb_warnings)
 target_compile_definitions(hbrb_test_support PRIVATE
   HBRB_DEFAULT_DATA_DIR="${HBRB_DATA_DIR}"
-  HBRB_BINARY_DIR="${CMAKE_BINARY_DIR}")
+  HBRB_BINARY_DIR="${CMAKE_BINARY_DIR}"
+  HBRB_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 # hbrb_add_gtest(NAME SOURCES ... [LIBS ...]): one gtest executable, each test
 # registered with ctest.
@@ -28,7 +29,8 @@ function(hbrb_add_gtest name)
                        PROPERTIES ENVIRONMENT "HBRB_DATA_DIR=${HBRB_DATA_DIR}")
 endfunction()
 
-foreach(_dir util core io train features place keyframes loops eval tools server client)
+foreach(_dir util core io train features place keyframes loops eval tools server client fleet
+        deploy)
   if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${_dir}/CMakeLists.txt")
     add_subdirectory(${_dir})
   endif()

@@ -69,9 +69,12 @@ class ServerProcess {
                                             const std::string& data_dir,
                                             const std::string& log_level,
                                             std::vector<std::string> extra) {
+    // No access lines: nothing reads the output pipe once the server is up,
+    // and a full pipe would stall its calls.
     std::vector<std::string> args = {ServerBinary(), "--vocab",     vocabulary,
                                      "--listen",     "127.0.0.1:0", "--data-dir",
-                                     data_dir,       "--log-level", log_level};
+                                     data_dir,       "--log-level", log_level,
+                                     "--access-log", "off"};
     args.insert(args.end(), extra.begin(), extra.end());
     return args;
   }

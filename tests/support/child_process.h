@@ -142,7 +142,10 @@ class ServerChild {
                                      "--listen",
                                      "127.0.0.1:0",
                                      "--data-dir",
-                                     data_dir};
+                                     data_dir,
+                                     // Nothing reads the pipe once the server is up.
+                                     "--access-log",
+                                     "off"};
     args.insert(args.end(), extra.begin(), extra.end());
     return args;
   }

@@ -20,6 +20,8 @@ std::filesystem::path DataPath(const std::string& relative) {
 
 std::filesystem::path BinaryDir() { return HBRB_BINARY_DIR; }
 
+std::filesystem::path SourceDir() { return HBRB_SOURCE_DIR; }
+
 void ExpectSameSpec(const TreeSpec& a, const TreeSpec& b) {
   EXPECT_EQ(a.k, b.k);
   EXPECT_EQ(a.L, b.L);

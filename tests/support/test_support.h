@@ -24,6 +24,8 @@ std::filesystem::path DataPath(const std::string& relative);
 
 // The build tree (for tests that start a built executable).
 std::filesystem::path BinaryDir();
+// The source tree (deploy/ scripts the tests run).
+std::filesystem::path SourceDir();
 
 // Skips the current test, with a message naming what is missing, when a path
 // under the shared data is absent. Use at the top of a test:
