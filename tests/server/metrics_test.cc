@@ -23,6 +23,7 @@
 #include <thread>
 #include <vector>
 
+#include "grpc/health/v1/health.grpc.pb.h"
 #include "hbrb/core/vocabulary.h"
 #include "hbrb/server/metrics.h"
 #include "hbrb/server/server.h"
@@ -356,34 +357,53 @@ std::vector<std::string> LinesWith(const std::string& text, const std::string& n
   return lines;
 }
 
-void MakeAccessLoggedCalls(const Server& server) {
+// Info, a GetDatabase that fails and a health check; returns the bytes of
+// Info's response and of GetDatabase's request.
+std::pair<std::size_t, std::size_t> MakeAccessLoggedCalls(const Server& server) {
   auto channel = ChannelTo(server);
   auto vocabulary_stub = v1::VocabularyService::NewStub(channel);
   auto database_stub = v1::PlaceDatabaseService::NewStub(channel);
-  EXPECT_EQ((Call<v1::InfoRequest, v1::InfoResponse>(
-                vocabulary_stub.get(), &v1::VocabularyService::Stub::Info, v1::InfoRequest())),
-            grpc::StatusCode::OK);
+  grpc::ClientContext info_context;
+  v1::InfoResponse info;
+  EXPECT_TRUE(vocabulary_stub->Info(&info_context, v1::InfoRequest(), &info).ok());
   v1::GetDatabaseRequest missing;
   missing.set_name("absent-db");
   EXPECT_EQ((Call<v1::GetDatabaseRequest, v1::DatabaseInfo>(
                 database_stub.get(), &v1::PlaceDatabaseService::Stub::GetDatabase, missing)),
             grpc::StatusCode::NOT_FOUND);
+  grpc::ClientContext health_context;
+  grpc::health::v1::HealthCheckResponse health;
+  const grpc::Status health_status = grpc::health::v1::Health::NewStub(channel)->Check(
+      &health_context, grpc::health::v1::HealthCheckRequest(), &health);
+  EXPECT_TRUE(health_status.ok()) << health_status.error_message();
+  EXPECT_EQ(health.status(), grpc::health::v1::HealthCheckResponse::SERVING);
+  return {info.ByteSizeLong(), missing.ByteSizeLong()};
 }
 
-TEST(AccessLogTest, OneInfoLinePerCallWithTheStatusName) {
+TEST(AccessLogTest, OneInfoLinePerCallWithTheStatusNameAndBytes) {
   LogCapture capture;
   auto server = StartServer(TestVocabulary(), ServerOptions{});
-  MakeAccessLoggedCalls(*server);
+  const auto [info_bytes, get_bytes] = MakeAccessLoggedCalls(*server);
   server->Shutdown();
   const std::string text = capture.text();
   const std::vector<std::string> calls = LinesWith(text, "call ");
-  ASSERT_EQ(calls.size(), 2u) << text;
+  ASSERT_EQ(calls.size(), 3u) << text;
   EXPECT_EQ(calls[0].rfind("info call Info from ipv4:127.0.0.1:", 0), 0u) << calls[0];
   EXPECT_NE(calls[0].find(": OK in "), std::string::npos) << calls[0];
-  EXPECT_NE(calls[0].find(" ms"), std::string::npos) << calls[0];
+  EXPECT_NE(calls[0].find(" ms, 0 -> " + std::to_string(info_bytes) + " bytes"),
+            std::string::npos)
+      << calls[0];
+  EXPECT_GT(info_bytes, 0u);
   EXPECT_EQ(calls[1].rfind("info call GetDatabase from ipv4:127.0.0.1:", 0), 0u) << calls[1];
   EXPECT_NE(calls[1].find(": NOT_FOUND in "), std::string::npos) << calls[1];
+  EXPECT_NE(calls[1].find(" ms, " + std::to_string(get_bytes) + " -> 0 bytes: "),
+            std::string::npos)
+      << calls[1];
   EXPECT_NE(calls[1].find("absent-db"), std::string::npos) << "the status message: " << calls[1];
+  // gRPC's own health service, by its full name.
+  EXPECT_EQ(calls[2].rfind("info call grpc.health.v1.Health/Check from ipv4:127.0.0.1:", 0), 0u)
+      << calls[2];
+  EXPECT_NE(calls[2].find(": OK in "), std::string::npos) << calls[2];
 }
 
 TEST(AccessLogTest, OffWritesNoCallLines) {
@@ -551,6 +571,10 @@ TEST(ReflectionTest, ListsAndDescribesTheHealthService) {
   EXPECT_TRUE(has("grpc.health.v1.Health")) << ::testing::PrintToString(services);
   EXPECT_TRUE(has("hbrb.v1.VocabularyService")) << ::testing::PrintToString(services);
   EXPECT_TRUE(has("hbrb.v1.PlaceDatabaseService")) << ::testing::PrintToString(services);
+  EXPECT_TRUE(has("hbrb.v1.TrainingService")) << ::testing::PrintToString(services);
+  EXPECT_TRUE(has("hbrb.v1.KeyFrameDatabaseService")) << ::testing::PrintToString(services);
+  EXPECT_TRUE(has("grpc.reflection.v1alpha.ServerReflection"))
+      << ::testing::PrintToString(services);
 
   // grpcurl's `describe grpc.health.v1.Health`: the file declaring the symbol.
   google::protobuf::UnknownFieldSet described;

@@ -33,6 +33,7 @@
 #include "grpc/health/v1/health.pb.h"
 #include "hbrb/io/io.h"
 #include "hbrb/rpc/convert.h"
+#include "hbrb/server/access_log.h"
 #include "hbrb/server/services.h"
 #include "hbrb/util/error.h"
 
@@ -290,7 +291,7 @@ void ServerOptions::Check() const {
   if (!metrics_listen.empty()) SplitHostPort(metrics_listen, "--metrics-listen");
 }
 
-void ServerStats::Record(const char* method, const grpc::ServerContextBase& context,
+void ServerStats::Record(const char* method, const grpc::ServerContextBase& /*context*/,
                          const grpc::Status& status, std::chrono::steady_clock::duration elapsed) {
   const auto nanos = static_cast<std::uint64_t>(
       std::max<std::int64_t>(0, std::chrono::duration_cast<std::chrono::nanoseconds>(elapsed).count()));
@@ -298,15 +299,6 @@ void ServerStats::Record(const char* method, const grpc::ServerContextBase& cont
   busy_micros.fetch_add(nanos / 1000, std::memory_order_relaxed);
   if (!status.ok()) errors.fetch_add(1, std::memory_order_relaxed);
   calls.Record(method, status.error_code(), nanos);
-  if (!access_log || !spdlog::should_log(spdlog::level::info)) return;
-  if (status.ok()) {
-    spdlog::info("call {} from {}: OK in {:.3f} ms", method, context.peer(),
-                 static_cast<double>(nanos) * 1e-6);
-  } else {
-    spdlog::info("call {} from {}: {} in {:.3f} ms: {}", method, context.peer(),
-                 StatusCodeName(status.error_code()), static_cast<double>(nanos) * 1e-6,
-                 proto::Abbreviate(status.error_message(), 256));
-  }
 }
 
 bool IsLoopbackAddress(const std::string& listen) {
@@ -340,7 +332,6 @@ Server::~Server() { Shutdown(std::chrono::milliseconds(0)); }
 
 void Server::Start() {
   options_.Check();
-  stats_.access_log = options_.access_log;
   if (!options_.data_dir.empty()) {
     std::error_code ec;
     if (std::filesystem::create_directories(options_.data_dir, ec)) {
@@ -409,6 +400,11 @@ void Server::Start() {
   builder.AddListeningPort(options_.listen, credentials, &port_);
   builder.SetMaxReceiveMessageSize(static_cast<int>(options_.max_message_bytes));
   builder.SetMaxSendMessageSize(static_cast<int>(options_.max_message_bytes));
+  if (options_.access_log) {
+    std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> creators;
+    creators.push_back(MakeAccessLogFactory());
+    builder.experimental().SetInterceptorCreators(std::move(creators));
+  }
   if (options_.threads > 0) {
     grpc::ResourceQuota quota("hbrb_server");
     quota.SetMaxThreads(options_.threads);

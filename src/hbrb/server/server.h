@@ -46,7 +46,8 @@ struct ServerOptions {
   std::optional<TokenTable> tokens;           // Bearer tokens; nullopt = no authorisation.
   JobManagerOptions jobs;                     // Training queue and memory cap.
   std::chrono::seconds summary_interval{60};  // Period of the info-level request summary.
-  bool access_log = true;                     // One info-level line per finished call.
+  bool access_log = true;                     // One info-level line per finished call
+                                              // (access_log.h).
   // HOST:PORT of the Prometheus endpoint (GET /metrics); empty = none; port 0
   // picks a free one (metrics_port()).
   std::string metrics_listen;
@@ -60,10 +61,9 @@ struct ServerStats {
   std::atomic<std::uint64_t> errors{0};       // Calls finished with a non-OK status.
   std::atomic<std::uint64_t> busy_micros{0};  // Summed handler time of unary calls.
   CallCounters calls;                         // Per method and status, with latencies.
-  bool access_log = true;                     // Log one info-level line per call.
 
   // Counts a finished call (`method` as the handler names it, `elapsed` since
-  // it started) and writes its access line.
+  // it started). The access line is written by the access log's interceptor.
   void Record(const char* method, const grpc::ServerContextBase& context,
               const grpc::Status& status, std::chrono::steady_clock::duration elapsed);
 };
