@@ -406,6 +406,40 @@ TEST(AccessLogTest, OneInfoLinePerCallWithTheStatusNameAndBytes) {
   EXPECT_NE(calls[2].find(": OK in "), std::string::npos) << calls[2];
 }
 
+TEST(AccessLogTest, AStreamsLineSumsItsMessages) {
+  LogCapture capture;
+  auto server = StartServer(TestVocabulary(), ServerOptions{});
+  auto stub = v1::VocabularyService::NewStub(ChannelTo(*server));
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(20));
+  auto stream = stub->TransformStream(&context);
+  std::size_t sent = 0;
+  std::size_t received = 0;
+  for (std::uint32_t i = 0; i < 3; ++i) {
+    v1::TransformRequest request;
+    const std::vector<std::uint8_t> descriptors = testing::RandomDescriptors(10 + 7 * i, 40 + i);
+    request.set_descriptors(std::string(descriptors.begin(), descriptors.end()));
+    request.set_frame_id(i + 1);
+    ASSERT_TRUE(stream->Write(request));
+    sent += request.ByteSizeLong();
+    v1::TransformResponse response;
+    ASSERT_TRUE(stream->Read(&response));
+    EXPECT_EQ(response.frame_id(), i + 1);
+    received += response.ByteSizeLong();
+  }
+  stream->WritesDone();
+  const grpc::Status status = stream->Finish();
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  server->Shutdown();
+  const std::vector<std::string> calls = LinesWith(capture.text(), "call TransformStream ");
+  ASSERT_EQ(calls.size(), 1u) << capture.text();
+  EXPECT_NE(calls[0].find(": OK in "), std::string::npos) << calls[0];
+  EXPECT_NE(calls[0].find(" ms, " + std::to_string(sent) + " -> " + std::to_string(received) +
+                          " bytes"),
+            std::string::npos)
+      << calls[0];
+}
+
 TEST(AccessLogTest, OffWritesNoCallLines) {
   LogCapture capture;
   ServerOptions options;

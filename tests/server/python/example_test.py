@@ -2,7 +2,8 @@
 """Runs examples/python/hbrb_info.py as the README tells users to: stubs made by
 `python3 -m grpc_tools.protoc` into a build folder, then the script against a
 real hbrb_server process on loopback. Its output must name what the server
-logged it serves, and the server's access log must show the two calls.
+logged it serves, the server's access log must show the two calls, and its
+metrics endpoint (--metrics-listen 127.0.0.1:0) must count them.
 
 Exit codes: 0 pass, 1 fail, 77 skipped (grpcio or grpcio-tools missing).
 """
@@ -15,6 +16,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import urllib.request
 
 try:
     import grpc  # noqa: F401
@@ -72,11 +74,15 @@ def main():
     with tempfile.TemporaryDirectory(prefix="hbrb-example-") as tmp:
         vocab = os.path.join(tmp, "voc.txt")
         words = write_vocabulary(vocab)
-        server = subprocess.Popen([args.server, "--vocab", vocab, "--listen", "127.0.0.1:0"],
+        server = subprocess.Popen([args.server, "--vocab", vocab, "--listen", "127.0.0.1:0",
+                                   "--metrics-listen", "127.0.0.1:0"],
                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        log, port, checksum = [], None, None
+        log, port, checksum, metrics_port = [], None, None, None
         for line in server.stdout:
             log.append(line)
+            match = re.search(r"metrics on 127\.0\.0\.1:(\d+) ", line)
+            if match:
+                metrics_port = int(match.group(1))
             match = re.search(r"checksum ([0-9a-f]{8})", line)
             if match:
                 checksum = match.group(1)
@@ -88,7 +94,7 @@ def main():
         drain = threading.Thread(target=lambda: log.extend(server.stdout), daemon=True)
         drain.start()
         try:
-            if port is None or checksum is None:
+            if port is None or checksum is None or metrics_port is None:
                 fail(f"hbrb_server did not start: {''.join(log)}")
             run = subprocess.run(
                 ["/usr/bin/python3", args.example, "--stubs", args.stubs,
@@ -106,6 +112,14 @@ def main():
             for pattern in expected:
                 if not re.search(pattern, run.stdout):
                     fail(f"the output lacks /{pattern}/")
+            with urllib.request.urlopen(f"http://127.0.0.1:{metrics_port}/metrics",
+                                        timeout=10) as response:
+                scrape = response.read().decode()
+            for series in (f'hbrb_calls_total{{method="Info",code="OK"}} 1',
+                           f'hbrb_calls_total{{method="Transform",code="OK"}} 1',
+                           f'hbrb_vocabulary_info{{checksum="{checksum}",format="orbslam-txt"}} 1'):
+                if series not in scrape.splitlines():
+                    fail(f"the scrape lacks the line '{series}':\n{scrape}")
         finally:
             server.terminate()
             server.wait(timeout=30)
