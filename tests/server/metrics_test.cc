@@ -281,6 +281,41 @@ TEST(MetricsTest, CountsEveryCallByMethodAndStatusName) {
   EXPECT_EQ(again.Get("hbrb_calls_total", {{"method", "AddEntry"}, {"code", "OK"}}), 7);
 }
 
+TEST(MetricsTest, DatabaseSeriesAreBoundedWhateverTheirNumber) {
+  ServerOptions options;
+  options.metrics_listen = "127.0.0.1:0";
+  options.access_log = false;
+  const std::size_t count = server::kMaxDatabasesInMetrics + 25;
+  options.max_databases = count;
+  VocabularyPtr vocabulary = TestVocabulary();
+  auto server = StartServer(vocabulary, options);
+  std::size_t entries = 0;
+  for (std::size_t i = 0; i < count; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "db-%05zu", i);
+    auto store = server->databases().Create(name, vocabulary->checksum(), vocabulary->scoring());
+    if (i % 100 == 0) {  // Some hold entries, before and after the cut.
+      const std::vector<std::uint8_t> descriptors =
+          testing::RandomDescriptors(10, static_cast<std::uint32_t>(i));
+      BowVector bow;
+      vocabulary->Transform(descriptors.data(), 10, &bow);
+      ASSERT_FALSE(bow.empty());
+      store->Add(std::move(bow), EntryMetadata{});
+      ++entries;
+    }
+  }
+  const Scrape scrape = ScrapeMetrics(*server);
+  std::size_t named = 0;
+  for (const auto& [name, labels] : scrape.order) named += name == "hbrb_database_entries";
+  EXPECT_EQ(named, server::kMaxDatabasesInMetrics);
+  EXPECT_EQ(scrape.Get("hbrb_databases"), static_cast<double>(count));
+  EXPECT_EQ(scrape.Get("hbrb_database_entries_all"), static_cast<double>(entries));
+  EXPECT_EQ(scrape.Get("hbrb_database_entries", {{"database", "db-00000"}}), 1);
+  EXPECT_EQ(scrape.Get("hbrb_database_entries", {{"database", "db-00001"}}), 0);
+  EXPECT_TRUE(std::isnan(scrape.Get("hbrb_database_entries", {{"database", "db-01010"}})))
+      << "beyond the first " << server::kMaxDatabasesInMetrics << " by name";
+}
+
 TEST(MetricsTest, EndpointAnswersOnlyMetricsAndStopsWithTheServer) {
   ServerOptions options;
   options.metrics_listen = "127.0.0.1:0";
