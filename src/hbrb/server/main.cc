@@ -116,7 +116,7 @@ void AddOptions(CLI::App& app, Args& args) {
             "period of the info-level request summary", 1LL, 1LL << 31);
   app.add_option("--access-log", args.access_log,
                  "on: log one info-level line per finished call (method, peer, status,\n"
-                 "latency); off: none")
+                 "latency, bytes); off: none")
       ->check(CLI::IsMember({"on", "off"}))
       ->capture_default_str();
   app.add_option("--metrics-listen", options.metrics_listen,
@@ -175,8 +175,9 @@ int main(int argc, char** argv) {
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
   try {
-    // Every input file is checked before the vocabulary, which can take long
-    // to load.
+    // Every option and input file is checked before the vocabulary, which can
+    // take long to load.
+    options.Check();
     for (const std::string* file :
          {&args.vocab, &args.tokens, &options.tls_cert, &options.tls_key, &options.tls_client_ca}) {
       if (file->empty()) continue;
