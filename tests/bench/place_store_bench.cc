@@ -241,6 +241,7 @@ void BuildBigStore() {
 struct OpenedBigStore {
   std::shared_ptr<StoreResources> resources;
   std::shared_ptr<PlaceStore> store;
+  CompactionOptions compaction;  // What `resources` was made with.
 };
 OpenedBigStore& RetainedBigStore() {
   static OpenedBigStore opened;
@@ -276,7 +277,7 @@ void BM_OpenBigStore(benchmark::State& state) {
     rss_growth = bench::CurrentRssBytes() - rss_before;
     peak_growth = bench::PeakRssBytes() - rss_before;
     entries = store->size();
-    RetainedBigStore() = {std::move(resources), std::move(store)};
+    RetainedBigStore() = {std::move(resources), std::move(store), CompactionOptions{}};
     state.ResumeTiming();
   }
   state.counters["open_s"] = seconds;
@@ -337,11 +338,17 @@ void BM_AddLatencyDuringCompaction(benchmark::State& state) {
   std::vector<double> idle, compacting;
   std::size_t compactions = 0;
   double compaction_seconds = 0;
+  CompactionOptions compaction;
+  compaction.write_piece_bytes = static_cast<std::size_t>(state.range(0)) << 10;
+  compaction.max_yield_ms = static_cast<std::uint32_t>(state.range(1));
   for (auto _ : state) {
     // As in a server: every store shares one StoreResources.
-    if (!RetainedBigStore().store) {
-      auto resources = std::make_shared<StoreResources>();
-      RetainedBigStore() = {resources, PlaceStore::Open(dir, kBigName, {}, resources)};
+    OpenedBigStore& retained = RetainedBigStore();
+    if (!retained.store || retained.compaction.write_piece_bytes != compaction.write_piece_bytes ||
+        retained.compaction.max_yield_ms != compaction.max_yield_ms) {
+      retained = {};
+      auto resources = std::make_shared<StoreResources>(LogResourcesOptions{}, compaction);
+      retained = {resources, PlaceStore::Open(dir, kBigName, {}, resources), compaction};
     }
     const std::shared_ptr<StoreResources> resources = RetainedBigStore().resources;
     PlaceStore* big = RetainedBigStore().store.get();
@@ -400,6 +407,9 @@ void BM_AddLatencyDuringCompaction(benchmark::State& state) {
                  RetainedBigStore().resources->priority());
 }
 BENCHMARK(BM_AddLatencyDuringCompaction)
+    ->ArgNames({"piece_KiB", "yield_ms"})
+    ->Args({256, 20})  // The defaults.
+    ->Args({1024, 0})  // Pieces as large as before, no stepping aside.
     ->Iterations(1)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();

@@ -170,6 +170,9 @@ StoreResources::StoreResources(const LogResourcesOptions& log_options,
     : logs_(std::make_shared<LogResources>(log_options)), compaction_(compaction) {
   compaction_.Check();
   thread_ = std::thread([this] { CompactionLoop(); });
+  // Once the thread has set its priority, priority() says what it got.
+  std::unique_lock lock(mutex_);
+  idle_.wait(lock, [this] { return !priority_.empty(); });
 }
 
 std::string StoreResources::priority() const {
@@ -211,6 +214,7 @@ void StoreResources::CompactionLoop() {
                                                                : std::string("process's priority");
   std::unique_lock lock(mutex_);
   priority_ = priority;
+  idle_.notify_all();
   while (true) {
     work_.wait(lock, [this] { return stopping_ || !queue_.empty(); });
     if (stopping_) break;

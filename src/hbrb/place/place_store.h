@@ -89,8 +89,8 @@ class StoreResources {
 
   const std::shared_ptr<LogResources>& logs() const { return logs_; }
   const CompactionOptions& compaction_options() const { return compaction_; }
-  // The priority the compaction thread runs at, e.g. "nice 10, idle I/O
-  // class", or why it could not be lowered (once the thread has started).
+  // The priority the compaction thread runs at, e.g. "nice 10, best-effort
+  // I/O level 7", or why it could not be lowered.
   std::string priority() const;
   std::uint64_t compactions() const { return compactions_; }
   // Blocks until no compaction is queued or running (tests, benchmarks).
