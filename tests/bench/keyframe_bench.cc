@@ -53,6 +53,7 @@ struct Fixture {
     vocabulary = Vocabulary::FromSpec(testing::FullTreeSpec(10, 5, 2024), "full k10 L5");
     server::ServerOptions server_options;
     server_options.listen = "127.0.0.1:0";
+    server_options.access_log = false;  // Timed calls, not their log lines.
     server = std::make_unique<server::Server>(
         server::MakeServedVocabulary(vocabulary, VocabularyFormat::kNative, "bench"),
         server_options, server::TrainerFunction{});

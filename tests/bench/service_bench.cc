@@ -53,6 +53,7 @@ struct Fixture {
     vocabulary = Vocabulary::FromSpec(testing::FullTreeSpec(10, 6, 2024), "full k10 L6");
     server::ServerOptions options;
     options.listen = "127.0.0.1:0";
+    options.access_log = false;  // Timed calls, not their log lines.
     server = std::make_unique<server::Server>(
         server::MakeServedVocabulary(vocabulary, VocabularyFormat::kNative, "bench"), options,
         server::TrainerFunction{});
@@ -381,6 +382,7 @@ RealServer& RealQueryServer() {
     auto* s = new RealServer();
     server::ServerOptions options;
     options.listen = "127.0.0.1:0";
+    options.access_log = false;  // Timed calls, not their log lines.
     s->server = std::make_unique<server::Server>(
         server::MakeServedVocabulary(Real().vocabulary, VocabularyFormat::kNative, "trained"),
         options, server::TrainerFunction{});
@@ -517,6 +519,7 @@ void StartDurableServer(const benchmark::State& state) {
   fs::create_directories(durable_run->data_dir);
   server::ServerOptions options;
   options.listen = "127.0.0.1:0";
+  options.access_log = false;  // Timed calls, not their log lines.
   options.data_dir = durable_run->data_dir.string();
   options.store.sync = static_cast<SyncPolicy>(state.range(0));
   durable_run->server = std::make_unique<server::Server>(
