@@ -54,8 +54,7 @@ struct Fleet {
     }
     for (int i = 0; i < 3; ++i) {
       servers.push_back(
-          std::make_unique<FleetServer>(vocabulary, dir.path() / ("server" + std::to_string(i)),
-                                        std::vector<std::string>{"--log-level", "warn"}));
+          std::make_unique<FleetServer>(vocabulary, dir.path() / ("server" + std::to_string(i))));
     }
     std::filesystem::create_directory(dir.path() / "router");
     router = std::make_unique<FleetRouter>(dir.path() / "router");

@@ -89,6 +89,8 @@ inline double MetricValue(const std::string& scrape, const std::string& series) 
 // One hbrb_server of the fleet: a fixed port and data folder, started,
 // killed and started again at will. Its access log is off (nothing reads
 // the output pipe past start-up); its metrics are on a port of its own.
+// Start() reads the info-level start-up lines: `extra` must not lower the
+// log level below info.
 class FleetServer {
  public:
   FleetServer(std::string vocabulary, std::filesystem::path data_dir,
