@@ -25,6 +25,7 @@
 
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "hbrb/core/vocabulary.h"
+#include "hbrb/server/auth.h"
 #include "hbrb/server/metrics.h"
 #include "hbrb/server/server.h"
 #include "hbrb/util/error.h"
@@ -473,6 +474,36 @@ TEST(AccessLogTest, AStreamsLineSumsItsMessages) {
                           " bytes"),
             std::string::npos)
       << calls[0];
+}
+
+TEST(AccessLogTest, CallsRefusedAtTheMetadataStageAreCountedAndLogged) {
+  LogCapture capture;
+  ServerOptions options;
+  options.metrics_listen = "127.0.0.1:0";
+  options.tokens = server::TokenTable::Parse("reader-token read\n", "test tokens");
+  auto server = StartServer(TestVocabulary(), options);
+  auto stub = v1::VocabularyService::NewStub(ChannelTo(*server));
+  for (const char* token : {"", "wrong-token", "reader-token"}) {
+    grpc::ClientContext context;
+    if (*token != '\0') context.AddMetadata("authorization", std::string("Bearer ") + token);
+    v1::InfoResponse response;
+    const grpc::StatusCode code = stub->Info(&context, v1::InfoRequest(), &response).error_code();
+    EXPECT_EQ(code, std::string(token) == "reader-token" ? grpc::StatusCode::OK
+                                                         : grpc::StatusCode::UNAUTHENTICATED)
+        << token;
+  }
+  const Scrape scrape = ScrapeMetrics(*server);
+  server->Shutdown();
+  EXPECT_EQ(scrape.Get("hbrb_calls_total", {{"method", "Info"}, {"code", "UNAUTHENTICATED"}}), 2);
+  EXPECT_EQ(scrape.Get("hbrb_calls_total", {{"method", "Info"}, {"code", "OK"}}), 1);
+  const std::string text = capture.text();
+  const std::vector<std::string> refused =
+      LinesWith(text, "call hbrb.v1.VocabularyService/Info: UNAUTHENTICATED at the metadata stage");
+  EXPECT_EQ(refused.size(), 2u) << text;
+  for (const std::string& line : refused) {
+    EXPECT_EQ(line.find("wrong-token"), std::string::npos) << "a token in the log: " << line;
+  }
+  EXPECT_EQ(LinesWith(text, "call Info from ").size(), 1u) << text;
 }
 
 TEST(AccessLogTest, OffWritesNoCallLines) {

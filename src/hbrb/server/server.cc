@@ -176,29 +176,48 @@ bool AddressInUse(const std::string& listen) {
 // With a token table, rejects calls without a known bearer token while their
 // metadata arrives, before the request body is read or parsed. Roles are
 // checked by the handlers (Authorizer::Check). The health service stays open
-// to probes without a token.
-grpc::Status CheckCallMetadata(const Authorizer& authorizer,
+// to probes without a token. A refused call never reaches a handler or the
+// access log's interceptor: it is counted and logged here.
+grpc::Status CheckCallMetadata(const MetadataCheck& check,
                                const std::multimap<grpc::string_ref, grpc::string_ref>& metadata) {
+  std::string_view method;
   auto path = metadata.find(":path");
   if (path != metadata.end()) {
-    const std::string_view method(path->second.data(), path->second.size());
+    method = std::string_view(path->second.data(), path->second.size());
     if (method.rfind("/grpc.health.v1.Health/", 0) == 0) return grpc::Status::OK;
   }
   auto it = metadata.find("authorization");
-  return authorizer.Authenticate(it == metadata.end() ? nullptr : &it->second);
+  grpc::Status status =
+      check.authorizer->Authenticate(it == metadata.end() ? nullptr : &it->second);
+  if (!status.ok()) {
+    // hbrb.v1's methods by their names (a bounded set); anything else as one.
+    std::string name = "(other)";
+    if (method.rfind("/hbrb.v1.", 0) == 0 && method.size() <= 128) {
+      name = std::string(method.substr(method.rfind('/') + 1));
+    }
+    check.stats->requests.fetch_add(1, std::memory_order_relaxed);
+    check.stats->errors.fetch_add(1, std::memory_order_relaxed);
+    check.stats->calls.Record(name, status.error_code(), 0);
+    if (check.access_log) {
+      spdlog::info("call {}: {} at the metadata stage: {}",
+                   proto::Abbreviate(method.empty() ? "(no path)" : method.substr(1), 128),
+                   StatusCodeName(status.error_code()), status.error_message());
+    }
+  }
+  return status;
 }
 
 class TokenMetadataProcessor final : public grpc::AuthMetadataProcessor {
  public:
-  explicit TokenMetadataProcessor(const Authorizer* authorizer) : authorizer_(authorizer) {}
+  explicit TokenMetadataProcessor(const MetadataCheck* check) : check_(check) {}
   bool IsBlocking() const override { return false; }
   grpc::Status Process(const InputMetadata& auth_metadata, grpc::AuthContext*, OutputMetadata*,
                        OutputMetadata*) override {
-    return CheckCallMetadata(*authorizer_, auth_metadata);
+    return CheckCallMetadata(*check_, auth_metadata);
   }
 
  private:
-  const Authorizer* authorizer_;
+  const MetadataCheck* check_;
 };
 
 // Insecure credentials that reject calls without a known token while their
@@ -207,14 +226,14 @@ class TokenMetadataProcessor final : public grpc::AuthMetadataProcessor {
 // auth filter) take a processor: this wraps them with one.
 class InsecureTokenCredentials final : public grpc::ServerCredentials {
  public:
-  explicit InsecureTokenCredentials(const Authorizer* authorizer)
+  explicit InsecureTokenCredentials(const MetadataCheck* check)
       : credentials_(grpc_insecure_server_credentials_create()) {
     grpc_auth_metadata_processor processor{};
     processor.process = &InsecureTokenCredentials::Process;
     processor.destroy = nullptr;
     // The core credentials outlive this object (the server holds them): the
-    // state is the Authorizer, which lives as long as the Server.
-    processor.state = const_cast<Authorizer*>(authorizer);
+    // state is the Server's MetadataCheck, which lives as long as the Server.
+    processor.state = const_cast<MetadataCheck*>(check);
     grpc_server_credentials_set_auth_metadata_processor(credentials_, processor);
   }
   ~InsecureTokenCredentials() override { grpc_server_credentials_release(credentials_); }
@@ -227,7 +246,7 @@ class InsecureTokenCredentials final : public grpc::ServerCredentials {
 
   static void Process(void* state, grpc_auth_context*, const grpc_metadata* md, std::size_t count,
                       grpc_process_auth_metadata_done_cb done, void* user_data) {
-    const auto* authorizer = static_cast<const Authorizer*>(state);
+    const auto* check = static_cast<const MetadataCheck*>(state);
     std::multimap<grpc::string_ref, grpc::string_ref> metadata;
     for (std::size_t i = 0; i < count; ++i) {
       metadata.emplace(
@@ -236,7 +255,7 @@ class InsecureTokenCredentials final : public grpc::ServerCredentials {
           grpc::string_ref(reinterpret_cast<const char*>(GRPC_SLICE_START_PTR(md[i].value)),
                            GRPC_SLICE_LENGTH(md[i].value)));
     }
-    const grpc::Status status = CheckCallMetadata(*authorizer, metadata);
+    const grpc::Status status = CheckCallMetadata(*check, metadata);
     done(user_data, nullptr, 0, nullptr, 0, static_cast<grpc_status_code>(status.error_code()),
          status.ok() ? nullptr : status.error_message().c_str());
   }
@@ -245,12 +264,13 @@ class InsecureTokenCredentials final : public grpc::ServerCredentials {
 };
 
 std::shared_ptr<grpc::ServerCredentials> MakeCredentials(const ServerOptions& options,
-                                                         const Authorizer& authorizer) {
+                                                         const MetadataCheck& check) {
+  const Authorizer& authorizer = *check.authorizer;
   if (options.tls_cert.empty() && options.tls_key.empty()) {
     if (!options.tls_client_ca.empty()) {
       throw Error(ErrorCode::kInvalidArgument, "--tls-client-ca needs --tls-cert and --tls-key");
     }
-    if (authorizer.enabled()) return std::make_shared<InsecureTokenCredentials>(&authorizer);
+    if (authorizer.enabled()) return std::make_shared<InsecureTokenCredentials>(&check);
     return grpc::InsecureServerCredentials();
   }
   if (options.tls_cert.empty() || options.tls_key.empty()) {
@@ -268,7 +288,7 @@ std::shared_ptr<grpc::ServerCredentials> MakeCredentials(const ServerOptions& op
   }
   std::shared_ptr<grpc::ServerCredentials> credentials = grpc::SslServerCredentials(ssl);
   if (authorizer.enabled()) {
-    credentials->SetAuthMetadataProcessor(std::make_shared<TokenMetadataProcessor>(&authorizer));
+    credentials->SetAuthMetadataProcessor(std::make_shared<TokenMetadataProcessor>(&check));
   }
   return credentials;
 }
@@ -392,7 +412,8 @@ void Server::Start() {
   // grpc.health.v1's descriptor into the pool reflection answers from.
   (void)grpc::health::v1::HealthCheckRequest::descriptor();
   // Credentials (TLS files checked) before anything is bound.
-  std::shared_ptr<grpc::ServerCredentials> credentials = MakeCredentials(options_, authorizer_);
+  metadata_check_ = MetadataCheck{&authorizer_, &stats_, options_.access_log};
+  std::shared_ptr<grpc::ServerCredentials> credentials = MakeCredentials(options_, metadata_check_);
   grpc::ServerBuilder builder;
   // gRPC sets SO_REUSEPORT by default: a second server on the port would
   // share it silently. Without it the bind fails.

@@ -68,6 +68,14 @@ struct ServerStats {
               const grpc::Status& status, std::chrono::steady_clock::duration elapsed);
 };
 
+// What the token check at the metadata stage needs (server.cc); it lives as
+// long as the Server.
+struct MetadataCheck {
+  const Authorizer* authorizer = nullptr;  // The token table.
+  ServerStats* stats = nullptr;            // Counts the calls it refuses.
+  bool access_log = true;                  // Logs them.
+};
+
 // Everything the services share.
 struct ServiceContext {
   VocabularyHolder* vocabulary = nullptr;   // Served vocabulary.
@@ -127,6 +135,7 @@ class Server {
   std::unique_ptr<JobManager> jobs_;
   Authorizer authorizer_;
   ServerStats stats_;
+  MetadataCheck metadata_check_;
   ServiceContext context_;
   std::unique_ptr<grpc::Service> vocabulary_service_;
   std::unique_ptr<grpc::Service> database_service_;
