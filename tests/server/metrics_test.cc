@@ -317,6 +317,30 @@ TEST(MetricsTest, DatabaseSeriesAreBoundedWhateverTheirNumber) {
       << "beyond the first " << server::kMaxDatabasesInMetrics << " by name";
 }
 
+TEST(MetricsTest, CountsCompactions) {
+  testing::TempDir dir;
+  ServerOptions options;
+  options.metrics_listen = "127.0.0.1:0";
+  options.access_log = false;
+  options.data_dir = (dir.path() / "data").string();
+  options.store.compact_log_bytes = 4096;  // The least: compactions after a few dozen adds.
+  VocabularyPtr vocabulary = TestVocabulary();
+  auto server = StartServer(vocabulary, options);
+  EXPECT_EQ(ScrapeMetrics(*server).Get("hbrb_background_compactions_total"), 0);
+  auto store = server->databases().Create("compacted", vocabulary->checksum(),
+                                          vocabulary->scoring());
+  for (std::uint32_t i = 0; i < 300; ++i) {
+    const std::vector<std::uint8_t> descriptors = testing::RandomDescriptors(30, 70 + i);
+    BowVector bow;
+    vocabulary->Transform(descriptors.data(), 30, &bow);
+    store->Add(std::move(bow), EntryMetadata{});
+  }
+  server->databases().resources()->WaitIdle();
+  const double compactions = ScrapeMetrics(*server).Get("hbrb_background_compactions_total");
+  EXPECT_GE(compactions, 1);
+  EXPECT_EQ(compactions, static_cast<double>(server->databases().resources()->compactions()));
+}
+
 TEST(MetricsTest, EndpointAnswersOnlyMetricsAndStopsWithTheServer) {
   ServerOptions options;
   options.metrics_listen = "127.0.0.1:0";

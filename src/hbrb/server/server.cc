@@ -492,11 +492,7 @@ std::string Server::RenderMetrics() const {
   out.Sample("hbrb_databases_unavailable", {},
              static_cast<double>(databases_.Unavailable().size()));
   std::uint64_t total_entries = 0;
-  std::uint64_t store_compactions = 0;
-  for (const auto& [name, store] : databases) {
-    total_entries += store->size();
-    store_compactions += store->compactions();
-  }
+  for (const auto& [name, store] : databases) total_entries += store->size();
   out.Family("hbrb_database_entries_all", "gauge", "Entries of every place database together.");
   out.Sample("hbrb_database_entries_all", {}, static_cast<double>(total_entries));
   out.Family("hbrb_database_entries", "gauge",
@@ -506,13 +502,11 @@ std::string Server::RenderMetrics() const {
     out.Sample("hbrb_database_entries", {{"database", databases[i].first}},
                static_cast<double>(databases[i].second->size()));
   }
-  out.Family("hbrb_database_compactions_total", "counter",
-             "Compactions of the place databases available now (snapshot + new log).");
-  out.Sample("hbrb_database_compactions_total", {}, static_cast<double>(store_compactions));
 
   if (const auto& resources = databases_.resources()) {
     out.Family("hbrb_background_compactions_total", "counter",
-               "Compactions run by the background compaction thread.");
+               "Compactions of the place databases (snapshot + new log) run by the background "
+               "compaction thread.");
     out.Sample("hbrb_background_compactions_total", {},
                static_cast<double>(resources->compactions()));
     const LogResources& logs = *resources->logs();
