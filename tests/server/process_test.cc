@@ -145,6 +145,15 @@ TEST_F(ProcessTest, ClientCommandsAndDatabasesSurviveARestart) {
   std::snprintf(checksum, sizeof(checksum), "%08x", vocabulary_->checksum());
   EXPECT_NE(info.find(checksum), std::string::npos);
   EXPECT_EQ(client({"health"}).first, 0);
+  // The expected vocabulary: the served one passes; another is refused by
+  // the server (exit 1), naming both, and nothing is created.
+  EXPECT_EQ(client({"--expect-vocabulary", checksum, "transform", images_[0]}).first, 0);
+  auto [expect_code, expect] =
+      client({"--expect-vocabulary", "0000000f", "db", "create", "never-created"});
+  EXPECT_EQ(expect_code, 1) << expect;
+  EXPECT_NE(expect.find(std::string("serves vocabulary ") + checksum), std::string::npos)
+      << expect;
+  EXPECT_EQ(client({"db", "info", "never-created"}).first, 1);
 
   auto [transform_code, transform] = client({"transform", images_[0]});
   EXPECT_EQ(transform_code, 0);
@@ -458,6 +467,9 @@ TEST_F(ProcessTest, CommandLinesAreChecked) {
   refused({ServerBinary(), "--vocab", vocab_path_, "--train-queue", "99999999999999999999999"},
           "--train-queue");
   refused({ClientBinary(), "--deadline-ms", "0", "info"}, "--deadline-ms");
+  refused({ClientBinary(), "--max-attempts", "6", "info"}, "--max-attempts");
+  refused({ClientBinary(), "--server", "replica-a:1,replica-b:1", "info"}, "not an IP address");
+  refused({ClientBinary(), "--expect-vocabulary", "xyz", "info"}, "8 hex digits");
   refused({ClientBinary(), "train", "--images", dir_.path().string(), "--k", "1"}, "--k");
   refused({ClientBinary(), "train", "--images", dir_.path().string(), "--seed", "-1"}, "--seed");
   refused({ClientBinary(), "db", "erase", "map", "1x"}, "ID");

@@ -11,11 +11,12 @@ namespace hbrb::client {
 namespace {
 
 std::string PinMessage(std::uint32_t pinned, std::uint32_t answered, const std::string& method) {
-  char text[256];
+  char text[512];
   std::snprintf(text, sizeof(text),
-                "%s: answered with vocabulary %08x, but this client is pinned to %08x (the "
-                "server's vocabulary was swapped; word ids of the two do not mix: Repin() to "
-                "adopt the new one on purpose)",
+                "%s: the server serves vocabulary %08x, but this client expects %08x (its "
+                "pin or expected_vocabulary: the served one was swapped, or the replicas "
+                "disagree; word ids of two vocabularies do not mix: Repin() adopts the served "
+                "one on purpose)",
                 method.c_str(), answered, pinned);
   return text;
 }

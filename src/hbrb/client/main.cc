@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "hbrb/client/client.h"
+#include "hbrb/client/connection.h"
 #include "hbrb/client/images.h"
 #include "hbrb/io/io.h"
 #include "hbrb/loops/loop_detector.h"
@@ -737,6 +738,11 @@ int main(int argc, char** argv) {
     options.tls = true;
   }
   try {
+    options.Check();
+  } catch (const hbrb::Error& e) {
+    return CliUsageError(app, e.what());
+  }
+  try {
     Client client(options);
     return Dispatch(client, app, args);
   } catch (const UsageError& e) {
@@ -758,6 +764,9 @@ int main(int argc, char** argv) {
       default:
         return 1;
     }
+  } catch (const hbrb::client::VocabularyChangedError& e) {
+    std::cerr << "hbrb_client: " << e.what() << "\n";
+    return 1;  // The server refused: it serves another vocabulary.
   } catch (const hbrb::Error& e) {
     std::cerr << "hbrb_client: " << e.what() << "\n";
     return 5;
