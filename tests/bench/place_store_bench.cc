@@ -341,11 +341,15 @@ void BM_AddLatencyDuringCompaction(benchmark::State& state) {
   CompactionOptions compaction;
   compaction.write_piece_bytes = static_cast<std::size_t>(state.range(0)) << 10;
   compaction.max_yield_ms = static_cast<std::uint32_t>(state.range(1));
+  compaction.background_priority = state.range(2) != 0;
+  compaction.max_bytes_per_second = static_cast<std::uint64_t>(state.range(3)) << 20;
   for (auto _ : state) {
     // As in a server: every store shares one StoreResources.
     OpenedBigStore& retained = RetainedBigStore();
     if (!retained.store || retained.compaction.write_piece_bytes != compaction.write_piece_bytes ||
-        retained.compaction.max_yield_ms != compaction.max_yield_ms) {
+        retained.compaction.max_yield_ms != compaction.max_yield_ms ||
+        retained.compaction.background_priority != compaction.background_priority ||
+        retained.compaction.max_bytes_per_second != compaction.max_bytes_per_second) {
       retained = {};
       auto resources = std::make_shared<StoreResources>(LogResourcesOptions{}, compaction);
       retained = {resources, PlaceStore::Open(dir, kBigName, {}, resources), compaction};
@@ -407,9 +411,11 @@ void BM_AddLatencyDuringCompaction(benchmark::State& state) {
                  RetainedBigStore().resources->priority());
 }
 BENCHMARK(BM_AddLatencyDuringCompaction)
-    ->ArgNames({"piece_KiB", "yield_ms"})
-    ->Args({256, 20})  // The defaults.
-    ->Args({1024, 0})  // Pieces as large as before, no stepping aside.
+    ->ArgNames({"piece_KiB", "yield_ms", "lowered", "MiB_per_s"})
+    ->Args({1024, 0, 1, 0})   // The defaults.
+    ->Args({1024, 0, 0, 0})   // The compaction thread at the process's priority.
+    ->Args({256, 20, 1, 0})   // Smaller pieces, stepping aside for pending log syncs.
+    ->Args({1024, 0, 1, 64})  // A byte rate.
     ->Iterations(1)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();

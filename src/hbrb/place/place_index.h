@@ -96,7 +96,8 @@ class PlaceIndex {
   void Insert(EntryId id, PlaceEntryPtr entry);
   // Insert of many entries (ids increasing, the first at least next_id();
   // throws Error kInvalidArgument before indexing any otherwise), each
-  // posting list grown once for all of them (start-up's bulk load).
+  // posting list grown once for all of them (start-up's bulk load). Should
+  // an allocation fail midway, the index is to be discarded (as Open does).
   void InsertBatch(std::vector<std::pair<EntryId, PlaceEntryPtr>> entries);
   // Removes an entry; false when there is none.
   bool Erase(EntryId id);

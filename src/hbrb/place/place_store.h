@@ -43,10 +43,12 @@ struct PlaceStoreOptions {
 struct CompactionOptions {
   // A snapshot is written and handed to the disk (and waited for) this many
   // bytes at a time: a log sync arriving meanwhile queues behind one piece.
-  std::size_t write_piece_bytes = 256u << 10;
+  std::size_t write_piece_bytes = 1u << 20;
   // Before each piece the writer steps aside for the log syncs running or
-  // queued at that moment, for this long at most (0: never).
-  std::uint32_t max_yield_ms = 20;
+  // queued at that moment, for this long at most (0: never). Off by
+  // default: on the benchmark's disk it made compactions 2.5x longer without
+  // lowering the acknowledgements' p99 (place_store_bench).
+  std::uint32_t max_yield_ms = 0;
   // Snapshot bytes written per second at most (0: no limit).
   std::uint64_t max_bytes_per_second = 0;
   // The background compaction thread runs at nice 10 and in the idle I/O
