@@ -36,13 +36,13 @@ std::unique_ptr<server::Server> StartServer(bool access_log, VocabularyPtr vocab
 void BM_InfoCall(benchmark::State& state) {
   const bool access_log = state.range(0) != 0;
   auto previous = spdlog::default_logger();
-  auto discard = std::make_shared<spdlog::logger>(
-      "discard", std::make_shared<spdlog::sinks::null_sink_mt>());
+  auto discard =
+      std::make_shared<spdlog::logger>("discard", std::make_shared<spdlog::sinks::null_sink_mt>());
   discard->set_level(spdlog::level::info);
   spdlog::set_default_logger(discard);
   {
-    auto server = StartServer(
-        access_log, Vocabulary::FromSpec(testing::FullTreeSpec(4, 3, 1), "bench tree"));
+    auto server =
+        StartServer(access_log, Vocabulary::FromSpec(testing::FullTreeSpec(4, 3, 1), "bench tree"));
     auto stub = v1::VocabularyService::NewStub(grpc::CreateChannel(
         "127.0.0.1:" + std::to_string(server->port()), grpc::InsecureChannelCredentials()));
     for (auto _ : state) {

@@ -2,6 +2,8 @@
 // HTTP on loopback from an in-process server after real calls, the access
 // log lines (captured from spdlog), the training jobs' log lines, and server
 // reflection describing the health service.
+#include "hbrb/server/metrics.h"
+
 #include <google/protobuf/descriptor.pb.h>
 #include <google/protobuf/io/coded_stream.h>
 #include <google/protobuf/io/zero_copy_stream_impl_lite.h>
@@ -26,7 +28,6 @@
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "hbrb/core/vocabulary.h"
 #include "hbrb/server/auth.h"
-#include "hbrb/server/metrics.h"
 #include "hbrb/server/server.h"
 #include "hbrb/util/error.h"
 #include "hbrb/v1/hbrb.grpc.pb.h"
@@ -77,7 +78,8 @@ struct Scrape {
     const auto found = values.find(Key(name, labels));
     return found == values.end() ? std::nan("") : found->second;
   }
-  static std::string Key(const std::string& name, const std::map<std::string, std::string>& labels) {
+  static std::string Key(const std::string& name,
+                         const std::map<std::string, std::string>& labels) {
     std::string key = name;
     for (const auto& [label, value] : labels) key += "|" + label + "=" + value;
     return key;
@@ -169,8 +171,7 @@ void ExpectConsistentHistograms(const Scrape& scrape) {
   for (const auto& [name, labels] : scrape.order) {
     if (name != "hbrb_call_seconds_bucket") continue;
     const double le = labels.at("le") == "+Inf" ? INFINITY : std::stod(labels.at("le"));
-    buckets[{labels.at("method"), labels.at("code")}].emplace_back(le,
-                                                                   scrape.Get(name, labels));
+    buckets[{labels.at("method"), labels.at("code")}].emplace_back(le, scrape.Get(name, labels));
   }
   EXPECT_FALSE(buckets.empty());
   for (const auto& [series, points] : buckets) {
@@ -182,7 +183,7 @@ void ExpectConsistentHistograms(const Scrape& scrape) {
     }
     EXPECT_TRUE(std::isinf(points.back().first));
     const std::map<std::string, std::string> labels = {{"method", series.first},
-                                                        {"code", series.second}};
+                                                       {"code", series.second}};
     EXPECT_EQ(points.back().second, scrape.Get("hbrb_call_seconds_count", labels));
     EXPECT_EQ(points.back().second, scrape.Get("hbrb_calls_total", labels));
     EXPECT_GE(scrape.Get("hbrb_call_seconds_sum", labels), 0.0);
@@ -204,26 +205,25 @@ TEST(MetricsTest, CountsEveryCallByMethodAndStatusName) {
   using DS = v1::PlaceDatabaseService::Stub;
 
   v1::TransformRequest transform;
-  transform.set_descriptors(
-      std::string(reinterpret_cast<const char*>(testing::RandomDescriptors(50, 3).data()),
-                  50 * 32));
+  transform.set_descriptors(std::string(
+      reinterpret_cast<const char*>(testing::RandomDescriptors(50, 3).data()), 50 * 32));
   v1::TransformRequest torn;  // Not a whole number of descriptors.
   torn.set_descriptors(std::string(33, 'x'));
   for (int i = 0; i < 5; ++i) {
     EXPECT_EQ((Call<v1::TransformRequest, v1::TransformResponse>(vocabulary_stub.get(),
-                                                                  &VS::Transform, transform)),
+                                                                 &VS::Transform, transform)),
               grpc::StatusCode::OK);
   }
   for (int i = 0; i < 3; ++i) {
     EXPECT_EQ((Call<v1::TransformRequest, v1::TransformResponse>(vocabulary_stub.get(),
-                                                                  &VS::Transform, torn)),
+                                                                 &VS::Transform, torn)),
               grpc::StatusCode::INVALID_ARGUMENT);
   }
   v1::GetDatabaseRequest missing;
   missing.set_name("no-such-database");
   for (int i = 0; i < 2; ++i) {
-    EXPECT_EQ((Call<v1::GetDatabaseRequest, v1::DatabaseInfo>(database_stub.get(),
-                                                              &DS::GetDatabase, missing)),
+    EXPECT_EQ((Call<v1::GetDatabaseRequest, v1::DatabaseInfo>(database_stub.get(), &DS::GetDatabase,
+                                                              missing)),
               grpc::StatusCode::NOT_FOUND);
   }
   v1::CreateDatabaseRequest create;
@@ -234,13 +234,13 @@ TEST(MetricsTest, CountsEveryCallByMethodAndStatusName) {
   v1::AddEntryRequest add;
   add.set_database("places");
   for (int i = 0; i < 7; ++i) {
-    add.set_descriptors(std::string(
-        reinterpret_cast<const char*>(
-            testing::RandomDescriptors(20, 100 + static_cast<std::uint32_t>(i)).data()),
-        20 * 32));
-    EXPECT_EQ((Call<v1::AddEntryRequest, v1::AddEntryResponse>(database_stub.get(),
-                                                               &DS::AddEntry, add)),
-              grpc::StatusCode::OK);
+    add.set_descriptors(
+        std::string(reinterpret_cast<const char*>(
+                        testing::RandomDescriptors(20, 100 + static_cast<std::uint32_t>(i)).data()),
+                    20 * 32));
+    EXPECT_EQ(
+        (Call<v1::AddEntryRequest, v1::AddEntryResponse>(database_stub.get(), &DS::AddEntry, add)),
+        grpc::StatusCode::OK);
   }
 
   const Scrape scrape = ScrapeMetrics(*server);
@@ -275,7 +275,7 @@ TEST(MetricsTest, CountsEveryCallByMethodAndStatusName) {
 
   // More calls show up in the next scrape; scraping is not a call.
   EXPECT_EQ((Call<v1::TransformRequest, v1::TransformResponse>(vocabulary_stub.get(),
-                                                                &VS::Transform, transform)),
+                                                               &VS::Transform, transform)),
             grpc::StatusCode::OK);
   const Scrape again = ScrapeMetrics(*server);
   EXPECT_EQ(again.Get("hbrb_calls_total", {{"method", "Transform"}, {"code", "OK"}}), 6);
@@ -327,8 +327,8 @@ TEST(MetricsTest, CountsCompactions) {
   VocabularyPtr vocabulary = TestVocabulary();
   auto server = StartServer(vocabulary, options);
   EXPECT_EQ(ScrapeMetrics(*server).Get("hbrb_background_compactions_total"), 0);
-  auto store = server->databases().Create("compacted", vocabulary->checksum(),
-                                          vocabulary->scoring());
+  auto store =
+      server->databases().Create("compacted", vocabulary->checksum(), vocabulary->scoring());
   for (std::uint32_t i = 0; i < 300; ++i) {
     const std::vector<std::uint8_t> descriptors = testing::RandomDescriptors(30, 70 + i);
     BowVector bow;
@@ -450,14 +450,12 @@ TEST(AccessLogTest, OneInfoLinePerCallWithTheStatusNameAndBytes) {
   ASSERT_EQ(calls.size(), 3u) << text;
   EXPECT_EQ(calls[0].rfind("info call Info from ipv4:127.0.0.1:", 0), 0u) << calls[0];
   EXPECT_NE(calls[0].find(": OK in "), std::string::npos) << calls[0];
-  EXPECT_NE(calls[0].find(" ms, 0 -> " + std::to_string(info_bytes) + " bytes"),
-            std::string::npos)
+  EXPECT_NE(calls[0].find(" ms, 0 -> " + std::to_string(info_bytes) + " bytes"), std::string::npos)
       << calls[0];
   EXPECT_GT(info_bytes, 0u);
   EXPECT_EQ(calls[1].rfind("info call GetDatabase from ipv4:127.0.0.1:", 0), 0u) << calls[1];
   EXPECT_NE(calls[1].find(": NOT_FOUND in "), std::string::npos) << calls[1];
-  EXPECT_NE(calls[1].find(" ms, " + std::to_string(get_bytes) + " -> 0 bytes: "),
-            std::string::npos)
+  EXPECT_NE(calls[1].find(" ms, " + std::to_string(get_bytes) + " -> 0 bytes: "), std::string::npos)
       << calls[1];
   EXPECT_NE(calls[1].find("absent-db"), std::string::npos) << "the status message: " << calls[1];
   // gRPC's own health service, by its full name.
@@ -494,9 +492,9 @@ TEST(AccessLogTest, AStreamsLineSumsItsMessages) {
   const std::vector<std::string> calls = LinesWith(capture.text(), "call TransformStream ");
   ASSERT_EQ(calls.size(), 1u) << capture.text();
   EXPECT_NE(calls[0].find(": OK in "), std::string::npos) << calls[0];
-  EXPECT_NE(calls[0].find(" ms, " + std::to_string(sent) + " -> " + std::to_string(received) +
-                          " bytes"),
-            std::string::npos)
+  EXPECT_NE(
+      calls[0].find(" ms, " + std::to_string(sent) + " -> " + std::to_string(received) + " bytes"),
+      std::string::npos)
       << calls[0];
 }
 
@@ -628,8 +626,10 @@ std::string AskReflection(const Server& server, const std::string& request) {
   grpc::CompletionQueue queue;
   grpc::ClientContext context;
   context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(20));
-  auto call = stub.PrepareCall(&context, "/grpc.reflection.v1alpha.ServerReflection/"
-                                         "ServerReflectionInfo", &queue);
+  auto call = stub.PrepareCall(&context,
+                               "/grpc.reflection.v1alpha.ServerReflection/"
+                               "ServerReflectionInfo",
+                               &queue);
   void* tag = nullptr;
   bool ok = false;
   auto next = [&](std::intptr_t expected) {
@@ -702,8 +702,8 @@ TEST(ReflectionTest, ListsAndDescribesTheHealthService) {
 
   // grpcurl's `describe grpc.health.v1.Health`: the file declaring the symbol.
   google::protobuf::UnknownFieldSet described;
-  ASSERT_TRUE(
-      described.ParseFromString(AskReflection(*server, ReflectionRequest(4, "grpc.health.v1.Health"))));
+  ASSERT_TRUE(described.ParseFromString(
+      AskReflection(*server, ReflectionRequest(4, "grpc.health.v1.Health"))));
   const std::vector<std::string> files = NestedStrings(described, 4, 1);
   ASSERT_FALSE(files.empty()) << "no file descriptor for grpc.health.v1.Health (error response: "
                               << NestedStrings(described, 7, 2).size() << " messages)";

@@ -66,8 +66,7 @@ class AccessLogInterceptor final : public grpc::experimental::Interceptor {
     std::string_view method = info_->method();
     // hbrb.v1's methods by the names the metrics use; others in full.
     method = own_service_ ? method.substr(method.rfind('/') + 1) : method.substr(1);
-    const double millis =
-        std::chrono::duration<double, std::milli>(Clock::now() - start_).count();
+    const double millis = std::chrono::duration<double, std::milli>(Clock::now() - start_).count();
     const std::string received = received_known_ ? std::to_string(received_.load()) : "?";
     const std::string peer = info_->server_context()->peer();
     if (status.ok()) {

@@ -85,8 +85,8 @@ std::string JobManager::Submit(TrainingSet data, const TrainingJobOptions& optio
     ForgetOldLocked();
   }
   work_ready_.notify_one();
-  spdlog::info("training {} queued: {} images, {} descriptors, k={} L={}", id,
-               images, descriptors, options.k, options.L);
+  spdlog::info("training {} queued: {} images, {} descriptors, k={} L={}", id, images, descriptors,
+               options.k, options.L);
   return id;
 }
 

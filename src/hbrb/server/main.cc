@@ -122,8 +122,7 @@ void AddOptions(CLI::App& app, Args& args) {
   app.add_option("--metrics-listen", options.metrics_listen,
                  "serve Prometheus metrics (GET /metrics) on HOST:PORT, e.g.\n"
                  "127.0.0.1:9464; port 0 picks a free one; default: no endpoint");
-  app.add_option("--log-level", args.log_level,
-                 "trace, debug, info, warn, error, critical or off")
+  app.add_option("--log-level", args.log_level, "trace, debug, info, warn, error, critical or off")
       ->check(CLI::IsMember(
           {"trace", "debug", "info", "warn", "warning", "error", "err", "critical", "off"}))
       ->capture_default_str();

@@ -16,24 +16,23 @@
 namespace hbrb::server {
 
 const char* StatusCodeName(grpc::StatusCode code) {
-  static constexpr const char* kNames[CallCounters::kCodes] = {
-      "OK",
-      "CANCELLED",
-      "UNKNOWN",
-      "INVALID_ARGUMENT",
-      "DEADLINE_EXCEEDED",
-      "NOT_FOUND",
-      "ALREADY_EXISTS",
-      "PERMISSION_DENIED",
-      "RESOURCE_EXHAUSTED",
-      "FAILED_PRECONDITION",
-      "ABORTED",
-      "OUT_OF_RANGE",
-      "UNIMPLEMENTED",
-      "INTERNAL",
-      "UNAVAILABLE",
-      "DATA_LOSS",
-      "UNAUTHENTICATED"};
+  static constexpr const char* kNames[CallCounters::kCodes] = {"OK",
+                                                               "CANCELLED",
+                                                               "UNKNOWN",
+                                                               "INVALID_ARGUMENT",
+                                                               "DEADLINE_EXCEEDED",
+                                                               "NOT_FOUND",
+                                                               "ALREADY_EXISTS",
+                                                               "PERMISSION_DENIED",
+                                                               "RESOURCE_EXHAUSTED",
+                                                               "FAILED_PRECONDITION",
+                                                               "ABORTED",
+                                                               "OUT_OF_RANGE",
+                                                               "UNIMPLEMENTED",
+                                                               "INTERNAL",
+                                                               "UNAVAILABLE",
+                                                               "DATA_LOSS",
+                                                               "UNAUTHENTICATED"};
   const int number = static_cast<int>(code);
   return number >= 0 && number < CallCounters::kCodes ? kNames[number] : "UNKNOWN";
 }
@@ -180,8 +179,8 @@ void WriteCallMetrics(const CallCounters& calls, PrometheusText* out) {
 std::pair<std::string, int> SplitHostPort(const std::string& listen, const char* flag) {
   const std::size_t colon = listen.rfind(':');
   if (colon == std::string::npos || colon == 0 || colon + 1 == listen.size()) {
-    throw Error(ErrorCode::kInvalidArgument, std::string(flag) + " " + listen +
-                                                 ": expected HOST:PORT (e.g. 127.0.0.1:9464)");
+    throw Error(ErrorCode::kInvalidArgument,
+                std::string(flag) + " " + listen + ": expected HOST:PORT (e.g. 127.0.0.1:9464)");
   }
   std::string host = listen.substr(0, colon);
   if (host.size() >= 2 && host.front() == '[' && host.back() == ']') {
@@ -197,8 +196,8 @@ std::pair<std::string, int> SplitHostPort(const std::string& listen, const char*
     port = port * 10 + (c - '0');
   }
   if (host.empty() || port < 0 || port > 65535) {
-    throw Error(ErrorCode::kInvalidArgument, std::string(flag) + " " + listen + ": port '" +
-                                                 port_text + "' is not 0..65535");
+    throw Error(ErrorCode::kInvalidArgument,
+                std::string(flag) + " " + listen + ": port '" + port_text + "' is not 0..65535");
   }
   return {host, port};
 }
@@ -229,10 +228,10 @@ MetricsEndpoint::MetricsEndpoint(const std::string& listen, std::function<std::s
     int yes = 1;
     ::setsockopt(socket, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof(yes));
   });
-  http.Get("/metrics", [render = std::move(render)](const httplib::Request&,
-                                                    httplib::Response& response) {
-    response.set_content(render(), "text/plain; version=0.0.4; charset=utf-8");
-  });
+  http.Get("/metrics",
+           [render = std::move(render)](const httplib::Request&, httplib::Response& response) {
+             response.set_content(render(), "text/plain; version=0.0.4; charset=utf-8");
+           });
   http.set_error_handler([](const httplib::Request&, httplib::Response& response) {
     if (response.status == 404) {
       response.set_content("not found: the metrics are at /metrics\n", "text/plain");

@@ -27,7 +27,7 @@ const char* StatusCodeName(grpc::StatusCode code);
 // Upper bounds (seconds) of the call latency histogram buckets; +Inf follows.
 inline constexpr std::array<double, 16> kCallSecondsBounds = {
     0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025,
-    0.05,   0.1,     0.25,   0.5,   1,      2.5,   5,     10};
+    0.05,   0.1,     0.25,   0.5,   1,      2.5,   5,    10};
 
 // Counts of finished calls and their latency histograms, per method and status
 // code. Thread-safe; recording takes a shared lock and a few relaxed atomic
@@ -35,7 +35,7 @@ inline constexpr std::array<double, 16> kCallSecondsBounds = {
 // Method names come from the handlers, so their number is bounded.
 class CallCounters {
  public:
-  static constexpr int kCodes = 17;  // grpc::StatusCode 0..16.
+  static constexpr int kCodes = 17;                                       // grpc::StatusCode 0..16.
   static constexpr std::size_t kBuckets = kCallSecondsBounds.size() + 1;  // The last is +Inf.
 
   void Record(std::string_view method, grpc::StatusCode code, std::uint64_t nanos);

@@ -313,8 +313,8 @@ void ServerOptions::Check() const {
 
 void ServerStats::Record(const char* method, const grpc::ServerContextBase& /*context*/,
                          const grpc::Status& status, std::chrono::steady_clock::duration elapsed) {
-  const auto nanos = static_cast<std::uint64_t>(
-      std::max<std::int64_t>(0, std::chrono::duration_cast<std::chrono::nanoseconds>(elapsed).count()));
+  const auto nanos = static_cast<std::uint64_t>(std::max<std::int64_t>(
+      0, std::chrono::duration_cast<std::chrono::nanoseconds>(elapsed).count()));
   requests.fetch_add(1, std::memory_order_relaxed);
   busy_micros.fetch_add(nanos / 1000, std::memory_order_relaxed);
   if (!status.ok()) errors.fetch_add(1, std::memory_order_relaxed);
@@ -452,7 +452,7 @@ void Server::Start() {
   if (!options_.metrics_listen.empty()) {
     try {
       metrics_ = std::make_unique<MetricsEndpoint>(options_.metrics_listen,
-                                                    [this] { return RenderMetrics(); });
+                                                   [this] { return RenderMetrics(); });
     } catch (...) {
       server_->Shutdown(std::chrono::system_clock::now());
       server_->Wait();
@@ -463,9 +463,10 @@ void Server::Start() {
     spdlog::info("metrics on {}{}{}:{} (GET /metrics)", ipv6 ? "[" : "", metrics_->host(),
                  ipv6 ? "]" : "", metrics_->port());
     if (!IsLoopbackAddress(options_.metrics_listen)) {
-      spdlog::warn("metrics on {} beyond loopback: anyone who can reach it can read them "
-                   "(database names, call counts); the endpoint has no TLS or tokens",
-                   options_.metrics_listen);
+      spdlog::warn(
+          "metrics on {} beyond loopback: anyone who can reach it can read them "
+          "(database names, call counts); the endpoint has no TLS or tokens",
+          options_.metrics_listen);
     }
   }
   summary_thread_ = std::thread([this] { SummaryLoop(); });
@@ -496,8 +497,8 @@ std::string Server::RenderMetrics() const {
   out.Family("hbrb_database_entries_all", "gauge", "Entries of every place database together.");
   out.Sample("hbrb_database_entries_all", {}, static_cast<double>(total_entries));
   out.Family("hbrb_database_entries", "gauge",
-             "Entries of one place database (the first " +
-                 std::to_string(kMaxDatabasesInMetrics) + " by name).");
+             "Entries of one place database (the first " + std::to_string(kMaxDatabasesInMetrics) +
+                 " by name).");
   for (std::size_t i = 0; i < databases.size() && i < kMaxDatabasesInMetrics; ++i) {
     out.Sample("hbrb_database_entries", {{"database", databases[i].first}},
                static_cast<double>(databases[i].second->size()));
