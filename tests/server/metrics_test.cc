@@ -190,6 +190,22 @@ void ExpectConsistentHistograms(const Scrape& scrape) {
   }
 }
 
+TEST(MetricsTest, TextExpositionEscapesLabelsAndRoundTripsValues) {
+  server::PrometheusText text;
+  text.Family("x_total", "counter", "A test family.");
+  const std::string awkward = "a \"quoted\" back\\slash\nnewline";
+  text.Sample("x_total", {{"label", awkward}, {"other", "plain"}}, 3);
+  text.Sample("x_total", {{"label", "fraction"}}, 0.1 + 0.2);
+  text.Sample("x_total", {{"label", "large"}}, 12345678901234.0);
+  const Scrape scrape = ParseExposition(text.text());
+  EXPECT_EQ(scrape.Get("x_total", {{"label", awkward}, {"other", "plain"}}), 3) << text.text();
+  EXPECT_EQ(scrape.Get("x_total", {{"label", "fraction"}}), 0.1 + 0.2) << "not round-tripped";
+  EXPECT_EQ(scrape.Get("x_total", {{"label", "large"}}), 12345678901234.0) << text.text();
+  EXPECT_EQ(scrape.types.at("x_total"), "counter");
+  EXPECT_EQ(std::count(text.text().begin(), text.text().end(), '\n'), 2 + 3)
+      << "an unescaped newline: " << text.text();
+}
+
 TEST(MetricsTest, CountsEveryCallByMethodAndStatusName) {
   testing::TempDir dir;
   ServerOptions options;
