@@ -39,6 +39,7 @@ add_dependencies(hbrb_identity_restart_test hbrb_server hbrb_client hbrb_convert
 
 # The metrics endpoint scraped over HTTP, the access log, training job log
 # lines and reflection of the health service, on in-process servers.
+find_package(PkgConfig REQUIRED)
 pkg_check_modules(HBRB_TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 hbrb_add_gtest(hbrb_metrics_test
   SOURCES metrics_test.cc
