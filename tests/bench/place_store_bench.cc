@@ -412,10 +412,10 @@ void BM_AddLatencyDuringCompaction(benchmark::State& state) {
 }
 BENCHMARK(BM_AddLatencyDuringCompaction)
     ->ArgNames({"piece_KiB", "yield_ms", "lowered", "MiB_per_s"})
-    ->Args({1024, 0, 1, 0})   // The defaults.
-    ->Args({1024, 0, 0, 0})   // The compaction thread at the process's priority.
-    ->Args({256, 20, 1, 0})   // Smaller pieces, stepping aside for pending log syncs.
-    ->Args({1024, 0, 1, 64})  // A byte rate.
+    ->Args({1024, 0, 1, 64})  // The defaults.
+    ->Args({1024, 0, 1, 0})   // No byte rate.
+    ->Args({1024, 0, 0, 0})   // No byte rate, the compaction thread at the process's priority.
+    ->Args({256, 20, 1, 0})   // No byte rate, smaller pieces, stepping aside for log syncs.
     ->Iterations(1)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();

@@ -49,8 +49,12 @@ struct CompactionOptions {
   // default: on the benchmark's disk it made compactions 2.5x longer without
   // lowering the acknowledgements' p99 (place_store_bench).
   std::uint32_t max_yield_ms = 0;
-  // Snapshot bytes written per second at most (0: no limit).
-  std::uint64_t max_bytes_per_second = 0;
+  // Snapshot bytes written per second at most (0: no limit). At 64 MiB/s a
+  // 1.1 GB snapshot takes about 17 s instead of 2.5-5 s, and the other
+  // databases' add p99 stays within 2x of its idle value
+  // (place_store_bench); the log grows meanwhile, as it does during any
+  // compaction.
+  std::uint64_t max_bytes_per_second = std::uint64_t{64} << 20;
   // The background compaction thread runs at nice 10 and in the idle I/O
   // class (Linux; elsewhere, or when the kernel refuses, it stays at the
   // process's priority: StoreResources::priority() says which).
