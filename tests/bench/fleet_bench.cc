@@ -80,9 +80,10 @@ struct Fleet {
   }
 };
 
+// Destroyed at exit, which stops its processes.
 Fleet& Shared() {
-  static Fleet* fleet = new Fleet();
-  return *fleet;
+  static Fleet fleet;
+  return fleet;
 }
 
 // range(0): servers; range(1): 1 = through nginx, 0 = direct.

@@ -64,7 +64,7 @@ struct Fixture {
     v1::CreateKeyFrameDatabaseRequest create;
     create.set_name("bench");
     v1::KeyFrameDatabaseInfo info;
-    client.Call("CreateKeyFrameDatabase", false, [&](grpc::ClientContext& context) {
+    client.Call("CreateKeyFrameDatabase", [&](grpc::ClientContext& context) {
       return stub->CreateKeyFrameDatabase(&context, create, &info);
     });
     local = registry.Create("bench", vocabulary->checksum(), vocabulary->scoring());
@@ -78,7 +78,7 @@ struct Fixture {
       add.set_id(id);
       proto::ToProto(bow, add.mutable_bow());
       v1::AddKeyFrameResponse added;
-      client.Call("AddKeyFrame", false, [&](grpc::ClientContext& context) {
+      client.Call("AddKeyFrame", [&](grpc::ClientContext& context) {
         return stub->AddKeyFrame(&context, add, &added);
       });
       local->Add(id, std::move(bow));
@@ -135,7 +135,7 @@ void BM_ProcessKeyFrameRaw(benchmark::State& state) {
     request.set_with_features(true);
     request.mutable_connected()->Add(kConnected.begin(), kConnected.end());
     v1::ProcessKeyFrameResponse response;
-    client.Call("ProcessKeyFrame", false, [&](grpc::ClientContext& context) {
+    client.Call("ProcessKeyFrame", [&](grpc::ClientContext& context) {
       return stub->ProcessKeyFrame(&context, request, &response);
     });
     const double elapsed = std::chrono::duration<double, std::micro>(Clock::now() - start).count();
@@ -146,7 +146,7 @@ void BM_ProcessKeyFrameRaw(benchmark::State& state) {
     erase.set_database("bench");
     erase.set_id(kNewId);
     v1::EraseKeyFrameResponse erased;
-    client.Call("EraseKeyFrame", false, [&](grpc::ClientContext& context) {
+    client.Call("EraseKeyFrame", [&](grpc::ClientContext& context) {
       return stub->EraseKeyFrame(&context, erase, &erased);
     });
   }

@@ -17,6 +17,7 @@
 #include "hbrb/client/connection.h"
 #include "hbrb/rpc/metadata.h"
 #include "hbrb/v1/hbrb.grpc.pb.h"
+#include "hbrb/v1/keyframes.grpc.pb.h"
 #include "test_support.h"
 
 namespace hbrb::testing {
@@ -295,6 +296,40 @@ TEST(ClientRouting, AServerOfAnotherVocabularyRefusesTheCall) {
   const grpc::Status status = stub->Transform(&context, request, &response);
   EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_NE(status.error_message().find("x-hbrb-vocabulary"), std::string::npos);
+}
+
+TEST(ClientRouting, ARequestRoutedByAnotherDatabaseNameIsRefused) {
+  ClientTestServer server(RandomTestVocabulary(31));
+  const auto channel = grpc::CreateChannel(Address(*server), grpc::InsecureChannelCredentials());
+  const auto routed_as = [](grpc::ClientContext* context, const std::string& name) {
+    context->AddMetadata(proto::kDatabaseKey, name);
+  };
+  auto places = v1::PlaceDatabaseService::NewStub(channel);
+  {
+    grpc::ClientContext context;
+    routed_as(&context, "robot-a");
+    v1::CreateDatabaseRequest request;
+    request.set_name("robot-b");
+    v1::DatabaseInfo response;
+    const grpc::Status status = places->CreateDatabase(&context, request, &response);
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_NE(status.error_message().find("robot-a"), std::string::npos) << status.error_message();
+  }
+  auto keyframes = v1::KeyFrameDatabaseService::NewStub(channel);
+  {
+    grpc::ClientContext context;
+    routed_as(&context, "robot-a");
+    v1::CreateKeyFrameDatabaseRequest request;
+    request.set_name("robot-b");
+    v1::KeyFrameDatabaseInfo response;
+    EXPECT_EQ(keyframes->CreateKeyFrameDatabase(&context, request, &response).error_code(),
+              grpc::StatusCode::INVALID_ARGUMENT);
+  }
+  EXPECT_TRUE((*server).databases().List().empty());
+  // The client library's own calls agree with their metadata.
+  Client client(server.Options());
+  client.CreateDatabase("robot-b");
+  EXPECT_EQ(client.GetDatabase("robot-b").entries, 0u);
 }
 
 TEST(ClientRouting, ListDatabasesAsksEveryShardAndFailsNamingOneThatIsDown) {

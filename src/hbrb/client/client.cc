@@ -261,16 +261,9 @@ std::shared_ptr<grpc::Channel> Client::channel(Route route, bool retried) const 
   return retried ? channels.retried : channels.once;
 }
 
-void Client::Call(const char* method, Route route, bool idempotent, const std::string& database,
-                  const std::function<grpc::Status(grpc::ClientContext&)>& call) {
-  (void)route;  // The caller's stub is made on channel(route, idempotent).
-  (void)idempotent;
+void Client::Call(const char* method, const std::function<grpc::Status(grpc::ClientContext&)>& call,
+                  const std::string& database) {
   stubs_->Run(options_, method, call, database);
-}
-
-void Client::Call(const char* method, bool idempotent,
-                  const std::function<grpc::Status(grpc::ClientContext&)>& call) {
-  Call(method, Route::kVocabulary, idempotent, std::string(), call);
 }
 
 std::uint32_t ParseChecksum(const std::string& text) {

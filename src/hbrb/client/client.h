@@ -145,15 +145,13 @@ class Client {
   std::shared_ptr<grpc::Channel> channel(Route route = Route::kVocabulary,
                                          bool retried = true) const;
 
-  // Runs one call of a stub made on channel(route, idempotent) with this
-  // client's deadline, token and expected vocabulary, plus `database` as
-  // x-hbrb-database metadata when it is not empty; throws RpcError naming
-  // `method` when it fails.
-  void Call(const char* method, Route route, bool idempotent, const std::string& database,
-            const std::function<grpc::Status(grpc::ClientContext&)>& call);
-  // A call on the vocabulary route.
-  void Call(const char* method, bool idempotent,
-            const std::function<grpc::Status(grpc::ClientContext&)>& call);
+  // Runs one call of a stub made on channel(): this client's deadline, token
+  // and expected vocabulary, plus `database` as x-hbrb-database metadata when
+  // it is not empty (a database call); throws RpcError naming `method` when
+  // it fails. Whether it is retried is the channel's (channel(route, true)
+  // retries, channel(route, false) never).
+  void Call(const char* method, const std::function<grpc::Status(grpc::ClientContext&)>& call,
+            const std::string& database = std::string());
 
  private:
   struct Channels;

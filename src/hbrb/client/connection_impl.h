@@ -28,8 +28,8 @@ class Connection::Impl {
   template <typename Call>
   void KeyFrameCall(const char* method, const std::string& database, bool idempotent, Call&& call) {
     v1::KeyFrameDatabaseService::Stub& stub = keyframes(idempotent);
-    client_.Call(method, Client::Route::kDatabases, idempotent, database,
-                 [&](grpc::ClientContext& context) { return call(stub, context); });
+    client_.Call(
+        method, [&](grpc::ClientContext& context) { return call(stub, context); }, database);
   }
   VocabularyIdentity pinned() const;
   VocabularyIdentity Repin();

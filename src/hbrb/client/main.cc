@@ -71,7 +71,7 @@ struct Args {
   int k = 10, L = 6;                    // train.
   std::string clusterer = "hbrb";       // train.
   std::uint64_t seed = 0;               // train.
-  int max_features = 1000;              // train, loops.
+  hbrb::client::ImageOptions extraction;   // ORB extraction of every command that reads images.
   bool activate = false, no_wait = false;  // train.
   std::string folder;                      // loops --images.
   std::string database;                    // loops --database.
@@ -178,7 +178,8 @@ int RunInfo(Client& client, const Args& args) {
 int RunTransform(Client& client, const Args& args) {
   json images = json::array();
   for (const std::string& path : hbrb::ListImages(args.images)) {
-    const std::vector<std::uint8_t> descriptors = hbrb::client::ImageDescriptors(path);
+    const std::vector<std::uint8_t> descriptors =
+        hbrb::client::ImageDescriptors(path, args.extraction);
     const hbrb::client::TransformResult result = client.Transform(descriptors);
     if (args.json) {
       json bow = json::array();
@@ -205,8 +206,9 @@ int RunTransform(Client& client, const Args& args) {
 }
 
 int RunScore(Client& client, const Args& args) {
-  const double score = client.ScoreDescriptors(hbrb::client::ImageDescriptors(args.image_a),
-                                               hbrb::client::ImageDescriptors(args.image_b));
+  const double score =
+      client.ScoreDescriptors(hbrb::client::ImageDescriptors(args.image_a, args.extraction),
+                              hbrb::client::ImageDescriptors(args.image_b, args.extraction));
   if (args.json) {
     PrintJson({{"a", args.image_a}, {"b", args.image_b}, {"score", score}});
     return 0;
@@ -272,7 +274,7 @@ int RunDb(Client& client, const std::string& action, const Args& args, bool has_
       const std::string& path = paths[i];
       hbrb::EntryMetadata metadata{static_cast<double>(i), path};
       const hbrb::EntryId id =
-          client.AddEntry(name, hbrb::client::ImageDescriptors(path), metadata);
+          client.AddEntry(name, hbrb::client::ImageDescriptors(path, args.extraction), metadata);
       if (as_json) {
         added.push_back({{"image", path}, {"entry", id}});
       } else {
@@ -293,8 +295,9 @@ int RunDb(Client& client, const std::string& action, const Args& args, bool has_
     if (has_max_id) options.max_id = args.max_id;
     options.min_score = args.min_score;
     json results = json::array();
-    for (const auto& hit : client.Query(name, hbrb::client::ImageDescriptors(args.image), options,
-                                        /*with_metadata=*/true)) {
+    for (const auto& hit :
+         client.Query(name, hbrb::client::ImageDescriptors(args.image, args.extraction), options,
+                      /*with_metadata=*/true)) {
       if (as_json) {
         results.push_back({{"entry", hit.entry},
                            {"score", hit.score},
@@ -368,7 +371,7 @@ int RunTrain(Client& client, const Args& args) {
     ProgressBar("extract", static_cast<double>(i + 1) / static_cast<double>(paths.size()),
                 std::to_string(i + 1) + "/" + std::to_string(paths.size()) + " images");
     try {
-      images.push_back(hbrb::client::ImageDescriptors(paths[i], args.max_features));
+      images.push_back(hbrb::client::ImageDescriptors(paths[i], args.extraction));
       descriptors += images.back().size() / 32;
     } catch (const hbrb::Error& e) {
       EndProgress();
@@ -443,7 +446,6 @@ int RunLoops(Client& client, const Args& args) {
     std::cerr << "hbrb_client: " << e.what() << "\n";
     return 1;
   }
-  const int max_features = args.max_features;
   const std::vector<std::string> paths = LoopFrames(args.folder);
   const std::string db =
       args.database.empty() ? "loops-" + std::to_string(::getpid()) : args.database;
@@ -463,7 +465,7 @@ int RunLoops(Client& client, const Args& args) {
   json loops = json::array();
   try {
     for (std::size_t i = 0; i < paths.size(); ++i) {
-      hbrb::Frame frame = hbrb::client::ImageFrame(paths[i], max_features);
+      hbrb::Frame frame = hbrb::client::ImageFrame(paths[i], args.extraction);
       frame.timestamp = static_cast<double>(i);
       const hbrb::LoopResult result = client.DetectLoop(db, frame, /*add=*/true, options);
       image_of_entry[result.query_id] = name_of(paths[i]);
@@ -525,6 +527,32 @@ constexpr char kFooter[] =
     "Run 'hbrb_client COMMAND --help' for a command's arguments.\n"
     "Exit codes: 0 success, 1 the server refused the request, 2 usage error,\n"
     "3 server unreachable or too slow, 4 not authorised, 5 a local file problem.";
+
+// The ORB options of a command that reads images.
+void AddImageOptions(CLI::App& command, hbrb::client::ImageOptions& image) {
+  const std::string group = "ORB extraction";
+  hbrb::OrbOptions& orb = image.orb;
+  AddNumber(command, "--max-features", orb.max_features, "ORB features per image", 1, 1 << 20)
+      ->group(group);
+  AddReal(command, "--scale-factor", orb.scale_factor, "pyramid scale factor (above 1, at most 4)",
+          CLI::Range(1.0, 4.0))
+      ->group(group);
+  AddNumber(command, "--levels", orb.levels, "pyramid levels", 1, 32)->group(group);
+  AddNumber(command, "--fast-threshold", orb.fast_threshold, "FAST threshold", 1, 255)
+      ->group(group);
+  AddNumber(command, "--min-fast-threshold", orb.min_fast_threshold,
+            "FAST threshold of cells without corners (with --distribute)", 1, 255)
+      ->group(group);
+  command
+      .add_flag("--distribute", orb.distribute,
+                "ORB-SLAM's keypoint distribution (a grid per level, a quadtree)")
+      ->group(group);
+  AddReal(command, "--upscale", image.upscale,
+          "enlarge each image by this factor first (1 to 8; 2 on 160x120 images gives\n"
+          "several times more keypoints)",
+          CLI::Range(1.0, 8.0))
+      ->group(group);
+}
 
 // The whole command line: global options and every command.
 void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, Args& args) {
@@ -621,7 +649,6 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
       ->capture_default_str();
   AddNumber(*train, "--seed", args.seed, "random seed", std::uint64_t{0},
             std::numeric_limits<std::uint64_t>::max());
-  AddNumber(*train, "--max-features", args.max_features, "ORB features per image", 1, 1 << 20);
   train
       ->add_option("--out", args.out,
                    std::string("vocabulary file: ") + hbrb::WritableFormatsHelp())
@@ -663,7 +690,9 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
   loops->add_flag("--no-geometry", args.no_geometry, "no geometric check");
   AddNumber(*loops, "--max-results", detector.max_results, "database results per query",
             std::size_t{0}, std::size_t{1} << 30);
-  AddNumber(*loops, "--max-features", args.max_features, "ORB features per image", 1, 1 << 20);
+  for (CLI::App* command : {transform, score, add, query, train, loops}) {
+    AddImageOptions(*command, args.extraction);
+  }
 }
 
 int Dispatch(Client& client, const CLI::App& app, const Args& args) {
@@ -739,6 +768,7 @@ int main(int argc, char** argv) {
   }
   try {
     options.Check();
+    args.extraction.Check();
   } catch (const hbrb::Error& e) {
     return CliUsageError(app, e.what());
   }

@@ -54,6 +54,20 @@ grpc::Status CheckExpectedVocabulary(const grpc::ServerContextBase& context,
                       proto::VocabularyMismatchMessage(served.checksum(), *expected));
 }
 
+void CheckRoutedDatabase(const grpc::ServerContextBase& context, const std::string& database) {
+  const auto& metadata = context.client_metadata();
+  const auto found = metadata.find(proto::kDatabaseKey);
+  if (found == metadata.end()) return;
+  const std::string_view routed(found->second.data(), found->second.size());
+  if (routed == database) return;
+  throw Error(ErrorCode::kInvalidArgument,
+              std::string(proto::kDatabaseKey) + " metadata \"" +
+                  proto::Abbreviate(std::string(routed), 128) +
+                  "\" names another database than the request's \"" +
+                  proto::Abbreviate(database, 128) +
+                  "\" (the proxy routes by the metadata: the two must agree)");
+}
+
 grpc::ServerUnaryReactor* Unary(const ServiceContext& env, grpc::CallbackServerContext* context,
                                 const char* method, Role role,
                                 const std::function<grpc::Status()>& body) {

@@ -44,6 +44,13 @@ class CallRecord {
 grpc::Status CheckExpectedVocabulary(const grpc::ServerContextBase& context,
                                      const Vocabulary& served);
 
+// A database call's x-hbrb-database metadata (proto::kDatabaseKey, by which
+// a fleet's proxy routed it to this shard), when present, must name the
+// database the request names: a call routed by one name and acting on
+// another would create or look for that database on a shard not its own.
+// Throws Error (kInvalidArgument) naming both.
+void CheckRoutedDatabase(const grpc::ServerContextBase& context, const std::string& database);
+
 // The common shape of every unary handler: authorise, check the expected
 // vocabulary, run, count.
 grpc::ServerUnaryReactor* Unary(const ServiceContext& env, grpc::CallbackServerContext* context,

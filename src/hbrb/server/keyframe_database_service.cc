@@ -91,6 +91,7 @@ class KeyFrameDatabaseServiceImpl final : public v1::KeyFrameDatabaseService::Ca
                                                    const v1::CreateKeyFrameDatabaseRequest* request,
                                                    v1::KeyFrameDatabaseInfo* response) override {
     return Unary(env_, context, "CreateKeyFrameDatabase", Role::kWrite, [&] {
+      CheckRoutedDatabase(*context, request->name());
       DatabaseRegistry::ValidateName(request->name());
       const ServedVocabularyPtr served = env_.vocabulary->Get();
       auto database = registry_.Create(request->name(), served->vocabulary->checksum(),
@@ -105,6 +106,7 @@ class KeyFrameDatabaseServiceImpl final : public v1::KeyFrameDatabaseService::Ca
                                                  const v1::KeyFrameDatabaseRequest* request,
                                                  v1::DropKeyFrameDatabaseResponse*) override {
     return Unary(env_, context, "DropKeyFrameDatabase", Role::kAdmin, [&] {
+      CheckRoutedDatabase(*context, request->name());
       registry_.Drop(request->name());
       spdlog::info("keyframe database '{}' dropped", proto::Abbreviate(request->name()));
       return grpc::Status::OK;
@@ -115,6 +117,7 @@ class KeyFrameDatabaseServiceImpl final : public v1::KeyFrameDatabaseService::Ca
                                                 const v1::KeyFrameDatabaseRequest* request,
                                                 v1::KeyFrameDatabaseInfo* response) override {
     return Unary(env_, context, "GetKeyFrameDatabase", Role::kRead, [&] {
+      CheckRoutedDatabase(*context, request->name());
       Describe(*registry_.Get(request->name()), env_.vocabulary->Get()->vocabulary->checksum(),
                response);
       return grpc::Status::OK;
@@ -137,6 +140,7 @@ class KeyFrameDatabaseServiceImpl final : public v1::KeyFrameDatabaseService::Ca
                                         const v1::AddKeyFrameRequest* request,
                                         v1::AddKeyFrameResponse* response) override {
     return Unary(env_, context, "AddKeyFrame", Role::kWrite, [&] {
+      CheckRoutedDatabase(*context, request->database());
       UsableKeyFrameDatabase target = OpenUsable(env_, registry_, request->database());
       BowVector bow =
           RequestBow(request->bow(), *target.served->vocabulary, registry_.limits().database);
@@ -150,6 +154,7 @@ class KeyFrameDatabaseServiceImpl final : public v1::KeyFrameDatabaseService::Ca
                                           const v1::EraseKeyFrameRequest* request,
                                           v1::EraseKeyFrameResponse*) override {
     return Unary(env_, context, "EraseKeyFrame", Role::kWrite, [&] {
+      CheckRoutedDatabase(*context, request->database());
       registry_.Get(request->database())->Erase(request->id());
       return grpc::Status::OK;
     });
@@ -159,6 +164,7 @@ class KeyFrameDatabaseServiceImpl final : public v1::KeyFrameDatabaseService::Ca
                                            const v1::KeyFrameDatabaseRequest* request,
                                            v1::ClearKeyFramesResponse*) override {
     return Unary(env_, context, "ClearKeyFrames", Role::kWrite, [&] {
+      CheckRoutedDatabase(*context, request->name());
       registry_.Get(request->name())->Clear();
       return grpc::Status::OK;
     });
@@ -168,6 +174,7 @@ class KeyFrameDatabaseServiceImpl final : public v1::KeyFrameDatabaseService::Ca
                                         const v1::FindSharingRequest* request,
                                         v1::FindSharingResponse* response) override {
     return Unary(env_, context, "FindSharing", Role::kRead, [&] {
+      CheckRoutedDatabase(*context, request->database());
       const keyframes::KeyFrameDatabaseLimits& limits = registry_.limits().database;
       CheckIdCount(request->excluded(), limits, "excluded");
       UsableKeyFrameDatabase target = OpenUsable(env_, registry_, request->database());
@@ -185,6 +192,7 @@ class KeyFrameDatabaseServiceImpl final : public v1::KeyFrameDatabaseService::Ca
                                             v1::ProcessKeyFrameResponse* response) override {
     const Role role = request->query_only() ? Role::kRead : Role::kWrite;
     return Unary(env_, context, "ProcessKeyFrame", role, [&] {
+      CheckRoutedDatabase(*context, request->database());
       const keyframes::KeyFrameDatabaseLimits& limits = registry_.limits().database;
       CheckIdCount(request->connected(), limits, "connected");
       const std::size_t n = proto::DescriptorCount(request->descriptors(), "descriptors");

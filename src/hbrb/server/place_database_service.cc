@@ -71,6 +71,7 @@ class PlaceDatabaseServiceImpl final : public v1::PlaceDatabaseService::Callback
                                            const v1::CreateDatabaseRequest* request,
                                            v1::DatabaseInfo* response) override {
     return Unary(env_, context, "CreateDatabase", Role::kWrite, [&] {
+      CheckRoutedDatabase(*context, request->name());
       const ServedVocabularyPtr served = env_.vocabulary->Get();
       auto database = env_.databases->Create(request->name(), served->vocabulary->checksum(),
                                              served->vocabulary->scoring());
@@ -85,6 +86,7 @@ class PlaceDatabaseServiceImpl final : public v1::PlaceDatabaseService::Callback
                                          const v1::DropDatabaseRequest* request,
                                          v1::DropDatabaseResponse*) override {
     return Unary(env_, context, "DropDatabase", Role::kAdmin, [&] {
+      CheckRoutedDatabase(*context, request->name());
       env_.databases->Drop(request->name());
       spdlog::info("database '{}' dropped", request->name());
       return grpc::Status::OK;
@@ -110,6 +112,7 @@ class PlaceDatabaseServiceImpl final : public v1::PlaceDatabaseService::Callback
                                         const v1::GetDatabaseRequest* request,
                                         v1::DatabaseInfo* response) override {
     return Unary(env_, context, "GetDatabase", Role::kRead, [&] {
+      CheckRoutedDatabase(*context, request->name());
       const std::uint32_t served = env_.vocabulary->Get()->vocabulary->checksum();
       proto::ToProto(
           DescribeDatabase(request->name(), *env_.databases->Get(request->name()), served),
@@ -122,6 +125,7 @@ class PlaceDatabaseServiceImpl final : public v1::PlaceDatabaseService::Callback
                                      const v1::AddEntryRequest* request,
                                      v1::AddEntryResponse* response) override {
     return DeferredUnary(env_, context, "AddEntry", Role::kWrite, [&](Finisher finish) {
+      CheckRoutedDatabase(*context, request->database());
       UsableDatabase target = OpenUsable(env_, request->database());
       BowVector bow = RequestVector(*request, *target.served->vocabulary);
       EntryMetadata metadata{request->timestamp(), request->metadata()};
@@ -138,6 +142,7 @@ class PlaceDatabaseServiceImpl final : public v1::PlaceDatabaseService::Callback
                                        const v1::EraseEntryRequest* request,
                                        v1::EraseEntryResponse*) override {
     return DeferredUnary(env_, context, "EraseEntry", Role::kWrite, [&](Finisher finish) {
+      CheckRoutedDatabase(*context, request->database());
       env_.databases->Get(request->database())
           ->EraseDeferred(request->entry_id(), [finish](EntryId, std::exception_ptr failure) {
             finish(CommitStatus(failure));
@@ -149,6 +154,7 @@ class PlaceDatabaseServiceImpl final : public v1::PlaceDatabaseService::Callback
                                   const v1::QueryRequest* request,
                                   v1::QueryResponse* response) override {
     return Unary(env_, context, "Query", Role::kRead, [&] {
+      CheckRoutedDatabase(*context, request->database());
       UsableDatabase target = OpenUsable(env_, request->database());
       const BowVector bow = RequestVector(*request, *target.served->vocabulary);
       const DatabaseQueryOptions options = proto::QueryOptionsFromProto(*request);
@@ -164,6 +170,7 @@ class PlaceDatabaseServiceImpl final : public v1::PlaceDatabaseService::Callback
                                        v1::DetectLoopResponse* response) override {
     const Role role = request->query_only() ? Role::kRead : Role::kWrite;
     return DeferredUnary(env_, context, "DetectLoop", role, [&, context](Finisher finish) {
+      CheckRoutedDatabase(*context, request->database());
       // Options and frame are checked before any database or detector lock.
       const LoopDetectorOptions options = proto::FromProto(request->options());
       options.Check();
@@ -177,8 +184,8 @@ class PlaceDatabaseServiceImpl final : public v1::PlaceDatabaseService::Callback
       // A read-only call runs against the writer's sequence without advancing
       // or replacing it.
       const std::shared_ptr<LoopDetector> detector =
-          env_.databases->Detector(request->database(), target.database,
-                                   target.served->vocabulary, options, request->query_only());
+          env_.databases->Detector(request->database(), target.database, target.served->vocabulary,
+                                   options, request->query_only());
       // An added frame is answered once durable, without holding this thread.
       // A call whose deadline passes or that is cancelled stops its geometric
       // check (and releases the detector) within a bounded time.

@@ -62,7 +62,7 @@ class TransformStreamReactor
       : env_(env), context_(context), record_(env.stats, "TransformStream", context) {
     grpc::Status status = env_.authorizer->Check(*context, Role::kRead);
     if (!status.ok()) {
-      Finish(status);
+      End(status);
       return;
     }
     StartRead(&request_);
@@ -70,7 +70,7 @@ class TransformStreamReactor
 
   void OnReadDone(bool ok) override {
     if (!ok) {
-      Finish(grpc::Status::OK);
+      End(grpc::Status::OK);
       return;
     }
     response_.Clear();
@@ -83,7 +83,7 @@ class TransformStreamReactor
       return grpc::Status::OK;
     });
     if (!status.ok()) {
-      Finish(status);
+      End(status);
       return;
     }
     StartWrite(&response_);
@@ -91,23 +91,30 @@ class TransformStreamReactor
 
   void OnWriteDone(bool ok) override {
     if (!ok) {
-      Finish(grpc::Status(grpc::StatusCode::CANCELLED, "stream closed by the client"));
+      End(grpc::Status(grpc::StatusCode::CANCELLED, "stream closed by the client"));
       return;
     }
     StartRead(&request_);
   }
 
   void OnDone() override {
-    record_.Done(grpc::Status::OK);
+    record_.Done(status_);
     delete this;
   }
 
  private:
+  // Finishes the stream with `status`, which its record counts.
+  void End(const grpc::Status& status) {
+    status_ = status;
+    Finish(status);
+  }
+
   const ServiceContext& env_;
   grpc::CallbackServerContext* context_;
   CallRecord record_;
   v1::TransformRequest request_;
   v1::TransformResponse response_;
+  grpc::Status status_;
 };
 
 class VocabularyServiceImpl final : public v1::VocabularyService::CallbackService {
