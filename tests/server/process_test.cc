@@ -717,7 +717,45 @@ TEST_F(ProcessTest, CraftedChecksumValidFilesAreIsolatedToTheirDatabase) {
   }
   // The files of the unavailable databases are left as they were.
   EXPECT_TRUE(std::filesystem::exists(PlaceStore::SnapshotPath(data_dir, "huge-word")));
+
+  // A word id within the largest vocabulary but beyond the served one's words:
+  // the first call serving that vocabulary makes the database unavailable,
+  // naming the file, the offset and the id; the others stay served.
   EXPECT_EQ(server.Stop(), 0);
+  const auto words = static_cast<std::uint32_t>(vocabulary_->num_words());
+  {
+    ServerProcess writer(vocab_path_, data_dir, "info");
+    ASSERT_TRUE(writer.started());
+    client::ClientOptions writer_options;
+    writer_options.server = writer.address();
+    client::Client(writer_options).CreateDatabase("log-beyond-vocabulary");
+    EXPECT_EQ(writer.Stop(), 0);
+  }
+  write_log_record("log-beyond-vocabulary", 1, words);
+  ServerProcess restarted(vocab_path_, data_dir, "info");
+  ASSERT_TRUE(restarted.started()) << restarted.process().RestOfOutput();
+  client::ClientOptions restarted_options;
+  restarted_options.server = restarted.address();
+  client::Client again(restarted_options);
+  const std::string expected = PlaceStore::LogPath(data_dir, "log-beyond-vocabulary");
+  for (int call = 0; call < 2; ++call) {
+    try {
+      again.Query("log-beyond-vocabulary", BowVector{{3, 1.0}});
+      ADD_FAILURE() << "a database holding word id " << words << " of " << words
+                    << " words was served";
+    } catch (const client::RpcError& e) {
+      EXPECT_EQ(e.status_code(), grpc::StatusCode::DATA_LOSS) << e.what();
+      const std::string message = e.what();
+      EXPECT_NE(message.find(expected + ": offset "), std::string::npos) << message;
+      EXPECT_NE(message.find("word id " + std::to_string(words) + " beyond the " +
+                             std::to_string(words) + " words"),
+                std::string::npos)
+          << message;
+    }
+  }
+  EXPECT_EQ(again.Query("good", BowVector{{3, 0.5}, {7, 0.5}}).size(), 1u);
+  EXPECT_TRUE(std::filesystem::exists(expected));
+  EXPECT_EQ(restarted.Stop(), 0);
 }
 
 // Thousands of durable databases, all written to, under a descriptor limit
