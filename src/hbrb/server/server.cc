@@ -362,7 +362,11 @@ void Server::Start() {
       throw Error(ErrorCode::kIo, "--data-dir " + options_.data_dir + ": not a writable directory" +
                                       (ec ? " (" + ec.message() + ")" : std::string()));
     }
-    for (const DatabaseRecoveryOutcome& outcome : databases_.Recover()) {
+    // Word ids in the files are checked against the vocabulary served now.
+    const Vocabulary& served_at_start = *vocabulary_.Get()->vocabulary;
+    const VocabularyWords served_words{served_at_start.checksum(),
+                                       static_cast<std::uint32_t>(served_at_start.num_words())};
+    for (const DatabaseRecoveryOutcome& outcome : databases_.Recover(served_words)) {
       if (!outcome.recovered) {
         spdlog::error("database '{}' is unavailable (its files are left as they are): {}",
                       outcome.name, outcome.error);
@@ -382,9 +386,10 @@ void Server::Start() {
             outcome.name, r.log.dropped_bytes, r.log.reason, r.log.saved_tail_path);
       }
       if (r.next_log) {
-        spdlog::info("database '{}': a compaction a crash interrupted was completed ({} records "
-                     "of its newer log segment replayed)",
-                     outcome.name, r.next_log->records);
+        spdlog::info(
+            "database '{}': a compaction a crash interrupted was completed ({} records "
+            "of its newer log segment replayed)",
+            outcome.name, r.next_log->records);
       }
     }
   }
@@ -392,9 +397,9 @@ void Server::Start() {
     const LogResourcesOptions& logs = databases_.resources()->logs()->options();
     spdlog::info(
         "place databases in {}: at most {} databases, {} entries each, {} log files open at "
-        "once, {} sync thread(s), one compaction thread",
-        options_.data_dir, options_.max_databases, options_.store.max_entries,
-        logs.max_open_files, logs.sync_threads);
+        "once, {} sync thread(s), one compaction thread ({})",
+        options_.data_dir, options_.max_databases, options_.store.max_entries, logs.max_open_files,
+        logs.sync_threads, databases_.resources()->priority());
   }
   const bool tls = !options_.tls_cert.empty();
   if (!IsLoopbackAddress(options_.listen) && (!tls || !authorizer_.enabled())) {
