@@ -14,32 +14,11 @@
 #include "hbrb/features/opencv.h"
 #include "hbrb/rpc/convert.h"
 #include "hbrb/rpc/metadata.h"
+#include "hbrb/rpc/status_name.h"
 #include "hbrb/v1/hbrb.grpc.pb.h"
 
 namespace hbrb::client {
 namespace {
-
-std::string StatusName(grpc::StatusCode code) {
-  static const char* const kNames[] = {"OK",
-                                       "CANCELLED",
-                                       "UNKNOWN",
-                                       "INVALID_ARGUMENT",
-                                       "DEADLINE_EXCEEDED",
-                                       "NOT_FOUND",
-                                       "ALREADY_EXISTS",
-                                       "PERMISSION_DENIED",
-                                       "RESOURCE_EXHAUSTED",
-                                       "FAILED_PRECONDITION",
-                                       "ABORTED",
-                                       "OUT_OF_RANGE",
-                                       "UNIMPLEMENTED",
-                                       "INTERNAL",
-                                       "UNAVAILABLE",
-                                       "DATA_LOSS",
-                                       "UNAUTHENTICATED"};
-  const int index = static_cast<int>(code);
-  return index >= 0 && index < 17 ? kNames[index] : std::to_string(index);
-}
 
 std::string ReadText(const std::string& path) {
   const std::vector<std::uint8_t> bytes = ReadFileBytes(path);
@@ -50,7 +29,8 @@ std::string ReadText(const std::string& path) {
 
 RpcError::RpcError(const std::string& method, const grpc::Status& status)
     : Error(proto::ErrorCodeFromStatus(status.error_code()),
-            method + ": " + status.error_message() + " [" + StatusName(status.error_code()) + "]"),
+            method + ": " + status.error_message() + " [" +
+                proto::StatusCodeName(status.error_code()) + "]"),
       status_code_(status.error_code()) {}
 
 std::vector<std::uint8_t> DescriptorsFromMat(const cv::Mat& descriptors) {

@@ -15,28 +15,6 @@
 
 namespace hbrb::server {
 
-const char* StatusCodeName(grpc::StatusCode code) {
-  static constexpr const char* kNames[CallCounters::kCodes] = {"OK",
-                                                               "CANCELLED",
-                                                               "UNKNOWN",
-                                                               "INVALID_ARGUMENT",
-                                                               "DEADLINE_EXCEEDED",
-                                                               "NOT_FOUND",
-                                                               "ALREADY_EXISTS",
-                                                               "PERMISSION_DENIED",
-                                                               "RESOURCE_EXHAUSTED",
-                                                               "FAILED_PRECONDITION",
-                                                               "ABORTED",
-                                                               "OUT_OF_RANGE",
-                                                               "UNIMPLEMENTED",
-                                                               "INTERNAL",
-                                                               "UNAVAILABLE",
-                                                               "DATA_LOSS",
-                                                               "UNAUTHENTICATED"};
-  const int number = static_cast<int>(code);
-  return number >= 0 && number < CallCounters::kCodes ? kNames[number] : "UNKNOWN";
-}
-
 CallCounters::MethodSeries& CallCounters::Find(std::string_view method) {
   {
     std::shared_lock lock(mutex_);

@@ -18,11 +18,11 @@
 #include <utility>
 #include <vector>
 
+#include "hbrb/rpc/status_name.h"
+
 namespace hbrb::server {
 
-// The name of a gRPC status code as gRPC spells it ("OK", "NOT_FOUND", ...);
-// "UNKNOWN" for a number outside the 17 codes.
-const char* StatusCodeName(grpc::StatusCode code);
+using proto::StatusCodeName;
 
 // Upper bounds (seconds) of the call latency histogram buckets; +Inf follows.
 inline constexpr std::array<double, 16> kCallSecondsBounds = {
@@ -35,7 +35,7 @@ inline constexpr std::array<double, 16> kCallSecondsBounds = {
 // Method names come from the handlers, so their number is bounded.
 class CallCounters {
  public:
-  static constexpr int kCodes = 17;                                       // grpc::StatusCode 0..16.
+  static constexpr int kCodes = proto::kStatusCodes;                      // grpc::StatusCode 0..16.
   static constexpr std::size_t kBuckets = kCallSecondsBounds.size() + 1;  // The last is +Inf.
 
   void Record(std::string_view method, grpc::StatusCode code, std::uint64_t nanos);
