@@ -164,6 +164,27 @@ Scrape ScrapeMetrics(const Server& server) {
   return ParseExposition(body);
 }
 
+// The (le, cumulative count) points of an unlabelled histogram, checked to be
+// increasing in le and cumulative, ending with +Inf at its _count.
+std::vector<std::pair<double, double>> HistogramBuckets(const Scrape& scrape,
+                                                        const std::string& name) {
+  std::vector<std::pair<double, double>> points;
+  for (const auto& [sample, labels] : scrape.order) {
+    if (sample != name + "_bucket") continue;
+    const double le = labels.at("le") == "+Inf" ? INFINITY : std::stod(labels.at("le"));
+    points.emplace_back(le, scrape.Get(sample, labels));
+  }
+  for (std::size_t i = 1; i < points.size(); ++i) {
+    EXPECT_LT(points[i - 1].first, points[i].first) << name << ": le not increasing";
+    EXPECT_LE(points[i - 1].second, points[i].second) << name << ": buckets not cumulative";
+  }
+  if (!points.empty()) {
+    EXPECT_TRUE(std::isinf(points.back().first)) << name;
+    EXPECT_EQ(points.back().second, scrape.Get(name + "_count")) << name;
+  }
+  return points;
+}
+
 // Every (method, code) series of hbrb_call_seconds: buckets cumulative in
 // increasing `le`, ending with +Inf equal to _count, equal to hbrb_calls_total.
 void ExpectConsistentHistograms(const Scrape& scrape) {
@@ -278,11 +299,28 @@ TEST(MetricsTest, CountsEveryCallByMethodAndStatusName) {
   EXPECT_EQ(scrape.Get("hbrb_databases"), 1);
   EXPECT_EQ(scrape.Get("hbrb_database_entries", {{"database", "places"}}), 7);
   EXPECT_EQ(scrape.Get("hbrb_database_entries_all"), 7);
-  // Every acknowledged add was made durable by an fdatasync (group commit).
-  EXPECT_GE(scrape.Get("hbrb_log_syncs_total"), 1);
-  EXPECT_GE(scrape.Get("hbrb_log_synced_records_total"), 7);
-  EXPECT_LE(scrape.Get("hbrb_log_syncs_total"), scrape.Get("hbrb_log_synced_records_total"));
-  EXPECT_GT(scrape.Get("hbrb_log_sync_seconds_total"), 0);
+  // Every acknowledged add was made durable by an fdatasync (group commit):
+  // the create's record and the 7 adds', in batches that sum to them.
+  EXPECT_EQ(scrape.types.at("hbrb_log_sync_seconds"), "histogram");
+  EXPECT_EQ(scrape.types.at("hbrb_log_sync_batch_records"), "histogram");
+  const std::vector<std::pair<double, double>> sync_seconds =
+      HistogramBuckets(scrape, "hbrb_log_sync_seconds");
+  const std::vector<std::pair<double, double>> sync_batches =
+      HistogramBuckets(scrape, "hbrb_log_sync_batch_records");
+  const double syncs = scrape.Get("hbrb_log_sync_seconds_count");
+  EXPECT_GE(syncs, 1);
+  EXPECT_LE(syncs, 8);
+  EXPECT_GT(scrape.Get("hbrb_log_sync_seconds_sum"), 0);
+  EXPECT_EQ(scrape.Get("hbrb_log_sync_batch_records_count"), syncs);
+  EXPECT_GE(scrape.Get("hbrb_log_sync_batch_records_sum"), 7);
+  EXPECT_LE(scrape.Get("hbrb_log_sync_batch_records_sum"), 8);
+  ASSERT_FALSE(sync_seconds.empty());
+  EXPECT_EQ(sync_seconds.back().second, syncs);
+  ASSERT_FALSE(sync_batches.empty());
+  EXPECT_EQ(sync_batches.back().second, syncs);
+  // Batches of 0 records are syncs another sync had covered; at least one
+  // sync made records durable.
+  EXPECT_LT(sync_batches.front().second, syncs);
 
   char checksum[16];
   std::snprintf(checksum, sizeof(checksum), "%08x", vocabulary->checksum());

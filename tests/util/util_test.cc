@@ -3,17 +3,20 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <filesystem>
 #include <fstream>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "hbrb/util/bytes.h"
 #include "hbrb/util/crc32c.h"
 #include "hbrb/util/error.h"
 #include "hbrb/util/files.h"
+#include "hbrb/util/histogram.h"
 #include "hbrb/util/image_list.h"
 #include "hbrb/util/simd.h"
 #include "hbrb/util/thread_pool.h"
@@ -170,6 +173,34 @@ TEST(ThreadPool, RunsEveryIndexOnceAndRethrowsTheFirstError) {
   std::atomic<int> count{0};
   pool.For(10, [&](std::size_t) { count.fetch_add(1); });
   EXPECT_EQ(count.load(), 10);
+}
+
+constexpr std::array<double, 3> kTestBounds = {1, 2, 4};
+
+TEST(AtomicHistogram, AValueLandsInTheFirstBucketWhoseBoundIsAtLeastIt) {
+  AtomicHistogram<kTestBounds> histogram;
+  for (double value : {0.0, 1.0, 1.5, 2.0, 3.0, 4.0, 4.5, 100.0}) histogram.Record(value);
+  const auto snapshot = histogram.Read();
+  EXPECT_EQ(snapshot.buckets, (std::array<std::uint64_t, 4>{2, 2, 2, 2}));
+  EXPECT_EQ(snapshot.count, 8u);
+  EXPECT_DOUBLE_EQ(snapshot.sum, 116.0);
+}
+
+TEST(AtomicHistogram, ConcurrentRecordsAreAllCounted) {
+  AtomicHistogram<kTestBounds> histogram;
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t) {
+    threads.emplace_back([&histogram, t] {
+      for (int i = 0; i < 10000; ++i) histogram.Record(static_cast<double>((i + t) % 6));
+    });
+  }
+  for (std::thread& thread : threads) thread.join();
+  const auto snapshot = histogram.Read();
+  EXPECT_EQ(snapshot.count, 40000u);
+  // Values 0..5 cycle: 0,1 -> bucket 0; 2 -> 1; 3,4 -> 2; 5 -> +Inf.
+  EXPECT_NEAR(static_cast<double>(snapshot.buckets[0]), 40000.0 * 2 / 6, 8);
+  EXPECT_NEAR(static_cast<double>(snapshot.buckets[3]), 40000.0 / 6, 8);
+  EXPECT_NEAR(snapshot.sum, 40000.0 * 2.5, 40);
 }
 
 }  // namespace

@@ -125,11 +125,6 @@ std::uint64_t LogResources::sync_rounds() const {
   return sync_rounds_;
 }
 
-LogResources::SyncTotals LogResources::sync_totals() const {
-  return {syncs_.load(std::memory_order_relaxed), synced_records_.load(std::memory_order_relaxed),
-          sync_nanos_.load(std::memory_order_relaxed)};
-}
-
 void LogResources::WaitForPendingSyncs(std::chrono::milliseconds max_wait) {
   std::unique_lock lock(flight_mutex_);
   std::size_t queued = 0;
@@ -421,13 +416,10 @@ void RecordLog::SyncLocked(std::unique_lock<std::mutex>& lock) {
     failure_ = path_ + ": fdatasync failed: " + std::strerror(error_number);
     failure_code_ = error_number == ENOSPC ? ErrorCode::kResourceExhausted : ErrorCode::kIo;
   } else {
-    resources_->syncs_.fetch_add(1, std::memory_order_relaxed);
-    resources_->sync_nanos_.fetch_add(static_cast<std::uint64_t>(sync_nanos),
-                                      std::memory_order_relaxed);
-    if (target > durable_) {
-      resources_->synced_records_.fetch_add(target - durable_, std::memory_order_relaxed);
-      durable_ = target;
-    }
+    resources_->sync_seconds_.Record(static_cast<double>(sync_nanos) * 1e-9);
+    const std::uint64_t batch = target > durable_ ? target - durable_ : 0;
+    resources_->sync_batch_.Record(static_cast<double>(batch));
+    if (batch > 0) durable_ = target;
   }
   synced_.notify_all();
   if (!failure_.empty()) throw Error(failure_code_, failure_);

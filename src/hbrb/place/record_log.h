@@ -2,6 +2,7 @@
 // durable place stores. The log knows nothing of what its records mean.
 #pragma once
 
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -20,6 +21,7 @@
 #include <vector>
 
 #include "hbrb/util/error.h"
+#include "hbrb/util/histogram.h"
 
 namespace hbrb {
 
@@ -44,6 +46,13 @@ struct RecoveryReport {
   std::string reason;               // Why the tail was dropped; empty when nothing was.
   std::string saved_tail_path;      // Where the dropped bytes were copied before truncation.
 };
+
+// Bucket bounds of the fdatasync latency (seconds) and batch size (records)
+// histograms.
+inline constexpr std::array<double, 14> kSyncSecondsBounds = {
+    0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5};
+inline constexpr std::array<double, 12> kSyncBatchBounds = {0,  1,   2,   4,   8,    16,
+                                                            32, 64, 128, 256, 1024, 4096};
 
 struct LogResourcesOptions {
   // Threads running the group commits (fdatasync and acknowledgements) of
@@ -79,14 +88,13 @@ class LogResources {
   std::size_t open_files() const;
   // Group-commit rounds run and fdatasyncs issued, over every log.
   std::uint64_t sync_rounds() const;
-  // The fdatasyncs of every log: how many succeeded, the records they made
-  // durable and the time spent in them.
-  struct SyncTotals {
-    std::uint64_t syncs = 0;
-    std::uint64_t records = 0;
-    std::uint64_t nanos = 0;
-  };
-  SyncTotals sync_totals() const;
+  // The successful fdatasyncs of every log, one value each: its latency in
+  // seconds, and the records it made durable (the group commit's batch; 0
+  // when another sync had covered them).
+  using SyncSeconds = AtomicHistogram<kSyncSecondsBounds>;
+  using SyncBatch = AtomicHistogram<kSyncBatchBounds>;
+  SyncSeconds::Snapshot sync_seconds() const { return sync_seconds_.Read(); }
+  SyncBatch::Snapshot sync_batch() const { return sync_batch_.Read(); }
   // Blocks until the fdatasyncs of logs running or queued at the call have
   // finished, for `max_wait` at most (a background writer stepping aside for
   // the syncs acknowledgements wait on). Returns at once when there are none.
@@ -115,9 +123,8 @@ class LogResources {
   std::vector<std::thread> sync_threads_;
   bool stopping_ = false;
   std::uint64_t sync_rounds_ = 0;
-  std::atomic<std::uint64_t> syncs_{0};
-  std::atomic<std::uint64_t> synced_records_{0};
-  std::atomic<std::uint64_t> sync_nanos_{0};
+  SyncSeconds sync_seconds_;
+  SyncBatch sync_batch_;
   mutable std::mutex files_mutex_;
   LruList open_;  // Logs with an open file, most recently used first.
   // fdatasyncs in progress (by sync threads or WaitDurable callers) and

@@ -30,13 +30,7 @@ CallCounters::MethodSeries& CallCounters::Find(std::string_view method) {
 void CallCounters::Record(std::string_view method, grpc::StatusCode code, std::uint64_t nanos) {
   int number = static_cast<int>(code);
   if (number < 0 || number >= kCodes) number = static_cast<int>(grpc::StatusCode::UNKNOWN);
-  CodeSeries& series = Find(method).codes[static_cast<std::size_t>(number)];
-  const double seconds = static_cast<double>(nanos) * 1e-9;
-  std::size_t bucket = 0;
-  while (bucket < kCallSecondsBounds.size() && seconds > kCallSecondsBounds[bucket]) ++bucket;
-  series.buckets[bucket].fetch_add(1, std::memory_order_relaxed);
-  series.sum_nanos.fetch_add(nanos, std::memory_order_relaxed);
-  series.count.fetch_add(1, std::memory_order_relaxed);
+  Find(method).codes[static_cast<std::size_t>(number)].Record(static_cast<double>(nanos) * 1e-9);
 }
 
 std::vector<CallCounters::Series> CallCounters::Snapshot() const {
@@ -44,18 +38,11 @@ std::vector<CallCounters::Series> CallCounters::Snapshot() const {
   std::shared_lock lock(mutex_);
   for (const auto& [method, series] : methods_) {
     for (int code = 0; code < kCodes; ++code) {
-      const CodeSeries& c = series->codes[static_cast<std::size_t>(code)];
       Series s;
       s.method = method;
       s.code = static_cast<grpc::StatusCode>(code);
-      // The count is the buckets' sum, so that it equals the +Inf bucket even
-      // while calls are being recorded.
-      for (std::size_t b = 0; b < kBuckets; ++b) {
-        s.buckets[b] = c.buckets[b].load(std::memory_order_relaxed);
-        s.count += s.buckets[b];
-      }
-      s.sum_nanos = c.sum_nanos.load(std::memory_order_relaxed);
-      if (s.count > 0) result.push_back(std::move(s));
+      s.seconds = series->codes[static_cast<std::size_t>(code)].Read();
+      if (s.seconds.count > 0) result.push_back(std::move(s));
     }
   }
   return result;
@@ -124,33 +111,41 @@ void PrometheusText::Sample(std::string_view name, const Labels& labels, double 
   text_ += '\n';
 }
 
+void PrometheusText::HistogramLines(std::string_view name, const Labels& labels,
+                                    const double* bounds, const std::uint64_t* buckets,
+                                    std::size_t bound_count, double sum) {
+  const std::string bucket_name = std::string(name) + "_bucket";
+  Labels with_le = labels;
+  with_le.emplace_back("le", "");
+  std::uint64_t cumulative = 0;
+  for (std::size_t b = 0; b <= bound_count; ++b) {
+    cumulative += buckets[b];
+    if (b < bound_count) {
+      char bound[32];
+      std::snprintf(bound, sizeof(bound), "%g", bounds[b]);
+      with_le.back().second = bound;
+    } else {
+      with_le.back().second = "+Inf";
+    }
+    Sample(bucket_name, with_le, static_cast<double>(cumulative));
+  }
+  Sample(std::string(name) + "_sum", labels, sum);
+  Sample(std::string(name) + "_count", labels, static_cast<double>(cumulative));
+}
+
 void WriteCallMetrics(const CallCounters& calls, PrometheusText* out) {
   const std::vector<CallCounters::Series> series = calls.Snapshot();
   out->Family("hbrb_calls_total", "counter", "Calls finished, by method and gRPC status code.");
   for (const auto& s : series) {
     out->Sample("hbrb_calls_total", {{"method", s.method}, {"code", StatusCodeName(s.code)}},
-                static_cast<double>(s.count));
+                static_cast<double>(s.seconds.count));
   }
   out->Family("hbrb_call_seconds", "histogram",
               "Time from a call's start to its status, by method and gRPC status code.");
   for (const auto& s : series) {
-    const std::string code = StatusCodeName(s.code);
-    std::uint64_t cumulative = 0;
-    for (std::size_t b = 0; b < CallCounters::kBuckets; ++b) {
-      cumulative += s.buckets[b];
-      char bound[32];
-      if (b < kCallSecondsBounds.size()) {
-        std::snprintf(bound, sizeof(bound), "%g", kCallSecondsBounds[b]);
-      } else {
-        std::snprintf(bound, sizeof(bound), "+Inf");
-      }
-      out->Sample("hbrb_call_seconds_bucket", {{"method", s.method}, {"code", code}, {"le", bound}},
-                  static_cast<double>(cumulative));
-    }
-    out->Sample("hbrb_call_seconds_sum", {{"method", s.method}, {"code", code}},
-                static_cast<double>(s.sum_nanos) * 1e-9);
-    out->Sample("hbrb_call_seconds_count", {{"method", s.method}, {"code", code}},
-                static_cast<double>(s.count));
+    out->Histogram<kCallSecondsBounds>("hbrb_call_seconds",
+                                       {{"method", s.method}, {"code", StatusCodeName(s.code)}},
+                                       s.seconds);
   }
 }
 

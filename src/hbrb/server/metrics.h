@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "hbrb/rpc/status_name.h"
+#include "hbrb/util/histogram.h"
 
 namespace hbrb::server {
 
@@ -35,30 +36,23 @@ inline constexpr std::array<double, 16> kCallSecondsBounds = {
 // Method names come from the handlers, so their number is bounded.
 class CallCounters {
  public:
-  static constexpr int kCodes = proto::kStatusCodes;                      // grpc::StatusCode 0..16.
-  static constexpr std::size_t kBuckets = kCallSecondsBounds.size() + 1;  // The last is +Inf.
+  static constexpr int kCodes = proto::kStatusCodes;  // grpc::StatusCode 0..16.
+  using Histogram = AtomicHistogram<kCallSecondsBounds>;
 
   void Record(std::string_view method, grpc::StatusCode code, std::uint64_t nanos);
 
-  // One (method, code) that has seen calls; buckets are not cumulative.
+  // One (method, code) that has seen calls, in seconds.
   struct Series {
     std::string method;
     grpc::StatusCode code = grpc::StatusCode::OK;
-    std::uint64_t count = 0;
-    std::uint64_t sum_nanos = 0;
-    std::array<std::uint64_t, kBuckets> buckets{};
+    Histogram::Snapshot seconds;
   };
   // Every series with at least one call, by method then code.
   std::vector<Series> Snapshot() const;
 
  private:
-  struct CodeSeries {
-    std::atomic<std::uint64_t> count{0};
-    std::atomic<std::uint64_t> sum_nanos{0};
-    std::array<std::atomic<std::uint64_t>, kBuckets> buckets{};
-  };
   struct MethodSeries {
-    std::array<CodeSeries, kCodes> codes;
+    std::array<Histogram, kCodes> codes;
   };
   MethodSeries& Find(std::string_view method);
 
@@ -75,9 +69,20 @@ class PrometheusText {
   void Family(std::string_view name, std::string_view type, std::string_view help);
   // One sample line; label values are escaped.
   void Sample(std::string_view name, const Labels& labels, double value);
+  // One series of histogram `name` (its Family written before): cumulative
+  // NAME_bucket lines with `labels` and le, NAME_sum and NAME_count.
+  template <const auto& kBounds>
+  void Histogram(std::string_view name, const Labels& labels,
+                 const typename AtomicHistogram<kBounds>::Snapshot& snapshot) {
+    HistogramLines(name, labels, kBounds.data(), snapshot.buckets.data(), kBounds.size(),
+                   snapshot.sum);
+  }
   const std::string& text() const { return text_; }
 
  private:
+  // `buckets`: bound_count + 1 counts, not cumulative, the last for +Inf.
+  void HistogramLines(std::string_view name, const Labels& labels, const double* bounds,
+                      const std::uint64_t* buckets, std::size_t bound_count, double sum);
   std::string text_;
 };
 

@@ -516,16 +516,12 @@ std::string Server::RenderMetrics() const {
     out.Sample("hbrb_background_compactions_total", {},
                static_cast<double>(resources->compactions()));
     const LogResources& logs = *resources->logs();
-    const LogResources::SyncTotals sync = logs.sync_totals();
-    out.Family("hbrb_log_syncs_total", "counter", "fdatasyncs of the database logs.");
-    out.Sample("hbrb_log_syncs_total", {}, static_cast<double>(sync.syncs));
-    out.Family("hbrb_log_synced_records_total", "counter",
-               "Log records made durable by those fdatasyncs (divided by the syncs: the mean "
-               "group-commit batch).");
-    out.Sample("hbrb_log_synced_records_total", {}, static_cast<double>(sync.records));
-    out.Family("hbrb_log_sync_seconds_total", "counter",
-               "Time spent in those fdatasyncs (divided by the syncs: the mean sync latency).");
-    out.Sample("hbrb_log_sync_seconds_total", {}, static_cast<double>(sync.nanos) * 1e-9);
+    out.Family("hbrb_log_sync_seconds", "histogram",
+               "Latency of each successful fdatasync of a database log (_count: the syncs).");
+    out.Histogram<kSyncSecondsBounds>("hbrb_log_sync_seconds", {}, logs.sync_seconds());
+    out.Family("hbrb_log_sync_batch_records", "histogram",
+               "Records each successful fdatasync made durable (the group commit's batch).");
+    out.Histogram<kSyncBatchBounds>("hbrb_log_sync_batch_records", {}, logs.sync_batch());
     out.Family("hbrb_log_sync_rounds_total", "counter", "Group-commit rounds of the sync threads.");
     out.Sample("hbrb_log_sync_rounds_total", {}, static_cast<double>(logs.sync_rounds()));
     out.Family("hbrb_log_open_files", "gauge", "Database log files open now.");
