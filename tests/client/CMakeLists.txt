@@ -2,7 +2,7 @@
 # remote), the vocabulary pin, and ORB-SLAM's keyframe database as a service
 # against the brute-force reference of tests/keyframes.
 hbrb_add_gtest(hbrb_client_test
-  SOURCES dbow2_compat_test.cc keyframe_service_test.cc routing_test.cc images_test.cc
+  SOURCES dbow2_compat_test.cc keyframe_service_test.cc routing_test.cc
   LIBS hbrb_server_lib hbrb_client_lib hbrb_loops_test_support)
 target_include_directories(hbrb_client_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../keyframes)
 

@@ -16,3 +16,8 @@ add_dependencies(hbrb_tools_test hbrb_convert hbrb_inspect hbrb_train hbrb_eval 
 hbrb_add_gtest(hbrb_client_json_test SOURCES client_json_test.cc
   LIBS hbrb_io_lib hbrb_client_lib nlohmann_json::nlohmann_json)
 add_dependencies(hbrb_client_json_test hbrb_server hbrb_client hbrb_inspect)
+
+# hbrb_train and hbrb_client train (against a real hbrb_server) on the same
+# real images give the same bytes.
+hbrb_add_gtest(hbrb_training_identity_test SOURCES training_identity_test.cc LIBS hbrb_io_lib)
+add_dependencies(hbrb_training_identity_test hbrb_server hbrb_client hbrb_train)

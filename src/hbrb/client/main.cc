@@ -22,6 +22,7 @@
 #include "hbrb/client/client.h"
 #include "hbrb/client/connection.h"
 #include "hbrb/client/images.h"
+#include "hbrb/features/orb_flags.h"
 #include "hbrb/io/io.h"
 #include "hbrb/loops/loop_detector.h"
 #include "hbrb/rpc/convert.h"
@@ -71,7 +72,7 @@ struct Args {
   int k = 10, L = 6;                    // train.
   std::string clusterer = "hbrb";       // train.
   std::uint64_t seed = 0;               // train.
-  hbrb::client::ImageOptions extraction;   // ORB extraction of every command that reads images.
+  hbrb::OrbOptions extraction;             // ORB extraction of every command that reads images.
   bool activate = false, no_wait = false;  // train.
   std::string folder;                      // loops --images.
   std::string database;                    // loops --database.
@@ -528,32 +529,6 @@ constexpr char kFooter[] =
     "Exit codes: 0 success, 1 the server refused the request, 2 usage error,\n"
     "3 server unreachable or too slow, 4 not authorised, 5 a local file problem.";
 
-// The ORB options of a command that reads images.
-void AddImageOptions(CLI::App& command, hbrb::client::ImageOptions& image) {
-  const std::string group = "ORB extraction";
-  hbrb::OrbOptions& orb = image.orb;
-  AddNumber(command, "--max-features", orb.max_features, "ORB features per image", 1, 1 << 20)
-      ->group(group);
-  AddReal(command, "--scale-factor", orb.scale_factor, "pyramid scale factor (above 1, at most 4)",
-          CLI::Range(1.0, 4.0))
-      ->group(group);
-  AddNumber(command, "--levels", orb.levels, "pyramid levels", 1, 32)->group(group);
-  AddNumber(command, "--fast-threshold", orb.fast_threshold, "FAST threshold", 1, 255)
-      ->group(group);
-  AddNumber(command, "--min-fast-threshold", orb.min_fast_threshold,
-            "FAST threshold of cells without corners (with --distribute)", 1, 255)
-      ->group(group);
-  command
-      .add_flag("--distribute", orb.distribute,
-                "ORB-SLAM's keypoint distribution (a grid per level, a quadtree)")
-      ->group(group);
-  AddReal(command, "--upscale", image.upscale,
-          "enlarge each image by this factor first (1 to 8; 2 on 160x120 images gives\n"
-          "several times more keypoints)",
-          CLI::Range(1.0, 8.0))
-      ->group(group);
-}
-
 // The whole command line: global options and every command.
 void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, Args& args) {
   app.formatter(std::make_shared<UsageFormatter>(
@@ -691,7 +666,7 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
   AddNumber(*loops, "--max-results", detector.max_results, "database results per query",
             std::size_t{0}, std::size_t{1} << 30);
   for (CLI::App* command : {transform, score, add, query, train, loops}) {
-    AddImageOptions(*command, args.extraction);
+    hbrb::cli::AddOrbFlags(*command, args.extraction);
   }
 }
 

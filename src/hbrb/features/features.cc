@@ -30,16 +30,6 @@ cv::Ptr<cv::ORB> MakeOrb(const OrbOptions& o, int edge_threshold, int first_leve
                          o.patch_size, o.fast_threshold);
 }
 
-void Validate(const OrbOptions& o) {
-  if (o.max_features < 1 || o.levels < 1 || o.scale_factor <= 1.f || o.patch_size < 2 ||
-      o.edge_threshold < 0 || o.first_level < 0 || (o.wta_k != 2 && o.wta_k != 3 && o.wta_k != 4) ||
-      o.cell_size < 8) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "OrbOptions: need max_features >= 1, levels >= 1, scale_factor > 1, "
-                "patch_size >= 2, wta_k in 2..4, cell_size >= 8");
-  }
-}
-
 // Intensity-centroid orientation in degrees over a disc of radius 15.
 float IntensityCentroidAngle(const cv::Mat& image, int x, int y) {
   static const std::vector<int> kSpan = [] {
@@ -223,8 +213,13 @@ std::vector<cv::KeyPoint> DistributedKeypoints(const cv::Mat& image, const OrbOp
   return all;
 }
 
-ImageFeatures ExtractFromMat(const cv::Mat& gray, const OrbOptions& options) {
-  Validate(options);
+ImageFeatures ExtractFromMat(const cv::Mat& source, const OrbOptions& options) {
+  options.Check();
+  cv::Mat enlarged;
+  if (options.upscale != 1.0) {
+    cv::resize(source, enlarged, cv::Size(), options.upscale, options.upscale, cv::INTER_LINEAR);
+  }
+  const cv::Mat& gray = options.upscale != 1.0 ? enlarged : source;
   std::vector<cv::KeyPoint> keypoints;
   cv::Mat descriptors;
   if (options.distribute) {
@@ -246,13 +241,36 @@ ImageFeatures ExtractFromMat(const cv::Mat& gray, const OrbOptions& options) {
     std::copy_n(descriptors.ptr<std::uint8_t>(r), 32, features.descriptors.data() + r * 32);
   }
   features.keypoints.reserve(keypoints.size());
+  const auto to_source = static_cast<float>(1.0 / options.upscale);
   for (const cv::KeyPoint& kp : keypoints) {
-    features.keypoints.push_back({kp.pt.x, kp.pt.y, kp.size, kp.angle, kp.response, kp.octave});
+    if (options.upscale == 1.0) {
+      features.keypoints.push_back({kp.pt.x, kp.pt.y, kp.size, kp.angle, kp.response, kp.octave});
+    } else {
+      features.keypoints.push_back({kp.pt.x * to_source, kp.pt.y * to_source,
+                                    kp.size * to_source, kp.angle, kp.response, kp.octave});
+    }
   }
   return features;
 }
 
 }  // namespace
+
+void OrbOptions::Check() const {
+  const auto fail = [](const std::string& field, const std::string& range) {
+    throw Error(ErrorCode::kInvalidArgument, "ORB options: " + field + " must be " + range);
+  };
+  if (max_features < 1 || max_features > (1 << 20)) fail("max_features", "1 to 1048576");
+  if (!(scale_factor > 1.0f && scale_factor <= 16.0f)) fail("scale_factor", "above 1, at most 16");
+  if (levels < 1 || levels > 32) fail("levels", "1 to 32");
+  if (edge_threshold < 0 || edge_threshold > (1 << 16)) fail("edge_threshold", "0 to 65536");
+  if (first_level < 0 || first_level > 32) fail("first_level", "0 to 32");
+  if (wta_k < 2 || wta_k > 4) fail("wta_k", "2, 3 or 4");
+  if (patch_size < 2 || patch_size > (1 << 16)) fail("patch_size", "2 to 65536");
+  if (fast_threshold < 0 || fast_threshold > 255) fail("fast_threshold", "0 to 255");
+  if (min_fast_threshold < 0 || min_fast_threshold > 255) fail("min_fast_threshold", "0 to 255");
+  if (cell_size < 8 || cell_size > (1 << 16)) fail("cell_size", "8 to 65536");
+  if (!(upscale >= 1.0 && upscale <= 8.0)) fail("upscale", "1 to 8");
+}
 
 ImageFeatures ExtractOrb(const std::uint8_t* gray, int width, int height, std::size_t stride,
                          const OrbOptions& options) {
@@ -278,7 +296,7 @@ ImageFeatures ExtractOrbFromFile(const std::string& path, const OrbOptions& opti
 TrainingSet ExtractTrainingSet(const std::vector<std::string>& paths, const OrbOptions& options,
                                int threads, ExtractionReport* report,
                                const std::function<void(std::size_t, std::size_t)>& progress) {
-  Validate(options);
+  options.Check();
   const auto start = std::chrono::steady_clock::now();
   struct Outcome {
     std::vector<std::uint8_t> descriptors;

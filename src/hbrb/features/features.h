@@ -31,6 +31,17 @@ struct OrbOptions {
   bool distribute = false;
   int min_fast_threshold = 7;  // FAST threshold for cells with no corner at fast_threshold.
   int cell_size = 30;          // Grid cell size in pixels when distributing.
+  // Enlarge the image by this factor before extracting (1 = as it is): small
+  // images (160x120 corridor cameras) give several times more keypoints at 2.
+  // Keypoints are reported in the coordinates of the image as given.
+  double upscale = 1.0;
+
+  // Throws Error (kInvalidArgument) naming the first field out of range:
+  // max_features 1..2^20, scale_factor (1, 16], levels 1..32, edge_threshold
+  // 0..65536, first_level 0..32, wta_k 2..4, patch_size 2..65536,
+  // fast_threshold and min_fast_threshold 0..255, cell_size 8..65536, upscale
+  // 1..8. The command-line flags (orb_flags.h) take the same ranges.
+  void Check() const;
 };
 
 // A keypoint in the coordinates of the source image.
@@ -48,7 +59,8 @@ struct ImageFeatures {
   std::vector<std::uint8_t> descriptors;  // keypoints.size() x 32 packed bytes.
 };
 
-// Extracts ORB from an 8-bit grayscale image (rows of `stride` bytes).
+// Extracts ORB from an 8-bit grayscale image (rows of `stride` bytes),
+// enlarged first by options.upscale.
 ImageFeatures ExtractOrb(const std::uint8_t* gray, int width, int height, std::size_t stride,
                          const OrbOptions& options);
 // Reads an image of any format OpenCV decodes, converts it to grayscale and

@@ -14,6 +14,7 @@
 
 #include "hbrb/eval/loop_eval_command.h"
 #include "hbrb/features/features.h"
+#include "hbrb/features/orb_flags.h"
 #include "hbrb/io/io.h"
 #include "hbrb/train/descriptor_file.h"
 #include "hbrb/train/train.h"
@@ -72,7 +73,6 @@ struct Args {
   std::string clusterer = "hbrb";
   std::string weighting = "tf-idf";
   std::string scoring = "l1";
-  std::string score = "harris";
   bool quiet = false;
 };
 
@@ -139,33 +139,7 @@ void AddOptions(CLI::App& app, Args& args, hbrb::TrainOptions& options, hbrb::Or
       ->group(output);
   app.add_flag("--quiet", args.quiet, "no progress output")->group(output);
 
-  const std::string features =
-      "ORB (defaults: cv::ORB::create(1000, 1.2, 8, 31, 0, 2, HARRIS_SCORE, 31, 20))";
-  AddNumber(app, "--features", orb.max_features, "keypoints kept per image", 1, 1 << 20)
-      ->group(features);
-  AddNumber(app, "--scale-factor", orb.scale_factor, "pyramid decimation ratio", 1.0001f, 16.0f)
-      ->group(features);
-  AddNumber(app, "--levels", orb.levels, "pyramid levels", 1, 32)->group(features);
-  AddNumber(app, "--edge-threshold", orb.edge_threshold, "border without keypoints, pixels", 0,
-            1 << 16)
-      ->group(features);
-  AddNumber(app, "--first-level", orb.first_level, "pyramid level of the source image", 0, 32)
-      ->group(features);
-  AddNumber(app, "--wta-k", orb.wta_k, "points compared per descriptor element", 2, 4)
-      ->group(features);
-  app.add_option("--score", args.score, "keypoint ranking")
-      ->check(CLI::IsMember({"harris", "fast"}))
-      ->capture_default_str()
-      ->group(features);
-  AddNumber(app, "--patch-size", orb.patch_size, "oriented BRIEF patch size", 2, 1 << 16)
-      ->group(features);
-  AddNumber(app, "--fast-threshold", orb.fast_threshold, "FAST threshold", 0, 255)->group(features);
-  app.add_flag("--distribute", orb.distribute,
-               "ORB-SLAM-style keypoint distribution over the image and levels")
-      ->group(features);
-  AddNumber(app, "--min-fast-threshold", orb.min_fast_threshold,
-            "FAST threshold for empty cells when distributing", 0, 255)
-      ->group(features);
+  hbrb::cli::AddOrbFlags(app, orb);
   app.footer(
       "Exit status: 0 success, 1 an error (unreadable input, failed training), 2 bad usage.");
 }
@@ -203,7 +177,6 @@ int main(int argc, char** argv) {
                         "FBoW files hold only l1 scoring with tf-idf weighting (FBoW scores no "
                         "other way); choose another format or --scoring l1 --weighting tf-idf");
     }
-    orb.harris_score = args.score == "harris";
   } catch (const hbrb::Error& e) {
     return hbrb::tools::CliUsageError(app, e.what());
   }
