@@ -3,7 +3,9 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <array>
 #include <chrono>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -12,6 +14,7 @@
 #include <sstream>
 #include <string>
 
+#include "hbrb/eval/loop_eval.h"
 #include "test_support.h"
 
 namespace hbrb {
@@ -30,6 +33,51 @@ int RunCommand(const std::string& command_line, const fs::path& out, const fs::p
   const std::string command = command_line + " >" + out.string() + " 2>" + err.string();
   const int status = std::system(command.c_str());
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+// Pixels of exactly palette colour `color` in `image`, within the box of
+// half-size `radius` around `at` (the whole image when radius < 0).
+int CountPaletteColor(const cv::Mat& image, int color, std::array<int, 2> at = {0, 0},
+                      int radius = -1) {
+  const std::array<std::uint8_t, 3> bgr = PrCurveColor(color);
+  int count = 0;
+  for (int y = 0; y < image.rows; ++y) {
+    for (int x = 0; x < image.cols; ++x) {
+      if (radius >= 0 && (std::abs(x - at[0]) > radius || std::abs(y - at[1]) > radius)) continue;
+      const cv::Vec3b p = image.at<cv::Vec3b>(y, x);
+      count += p[0] == bgr[0] && p[1] == bgr[1] && p[2] == bgr[2];
+    }
+  }
+  return count;
+}
+
+// The curves of a NAME_rtabmap_pr.csv file, as the tool draws them.
+std::vector<NamedCurve> CurvesOfCsv(const std::string& csv, int color) {
+  std::vector<NamedCurve> curves = {{"detector", {}, color}, {"top1", {}, color, true}};
+  std::istringstream lines(csv);
+  std::string line;
+  std::getline(lines, line);  // Header.
+  while (std::getline(lines, line)) {
+    std::istringstream fields(line);
+    std::string curve, threshold, predictions, true_positives, precision, recall;
+    std::getline(fields, curve, ',');
+    std::getline(fields, threshold, ',');
+    std::getline(fields, predictions, ',');
+    std::getline(fields, true_positives, ',');
+    std::getline(fields, precision, ',');
+    std::getline(fields, recall);
+    curves[curve == "detector" ? 0 : 1].points.push_back(
+        {std::stod(threshold), std::stoul(predictions), std::stoul(true_positives),
+         std::stod(precision), std::stod(recall)});
+  }
+  return curves;
+}
+
+// The value of a "vocabulary,dataset,metric,value" line of loop_eval.csv.
+double LoopEvalFigure(const std::string& csv, const std::string& prefix) {
+  const std::size_t at = csv.find(prefix);
+  if (at == std::string::npos) return -1;
+  return std::stod(csv.substr(at + prefix.size()));
 }
 
 int RunLoopEval(const std::string& arguments, const fs::path& out, const fs::path& err) {
@@ -67,6 +115,39 @@ TEST(LoopEvalTool, WritesTableCsvAndCurves) {
     const cv::Mat image = cv::imread((results / png).string(), cv::IMREAD_COLOR);
     EXPECT_FALSE(image.empty()) << png;
   }
+  // One colour per vocabulary in every plot of the run: palette colour 0 for
+  // the first, 1 for the second, in its own plot and in the shared ones.
+  const cv::Mat first = cv::imread((results / "first_rtabmap_pr.png").string(), cv::IMREAD_COLOR);
+  const cv::Mat second =
+      cv::imread((results / "vocabulary_rtabmap_pr.png").string(), cv::IMREAD_COLOR);
+  ASSERT_FALSE(first.empty());
+  ASSERT_FALSE(second.empty());
+  EXPECT_GT(CountPaletteColor(first, 0), 100);
+  EXPECT_EQ(CountPaletteColor(first, 1), 0);
+  EXPECT_GT(CountPaletteColor(second, 1), 100);
+  EXPECT_EQ(CountPaletteColor(second, 0), 0);
+  for (const char* png : {"rtabmap_pr_all.png", "rtabmap_pr_detector.png", "rtabmap_pr_top1.png"}) {
+    const cv::Mat image = cv::imread((results / png).string(), cv::IMREAD_COLOR);
+    ASSERT_FALSE(image.empty()) << png;
+    EXPECT_GT(CountPaletteColor(image, 0), 20) << png;
+    EXPECT_GT(CountPaletteColor(image, 1), 20) << png;
+    for (int other = 2; other < 10; ++other) {
+      const std::array<std::uint8_t, 3> bgr = PrCurveColor(other);
+      if (bgr[0] == bgr[1] && bgr[1] == bgr[2]) continue;  // A grey, as in antialiased text.
+      EXPECT_EQ(CountPaletteColor(image, other), 0) << png << ", palette colour " << other;
+    }
+  }
+  // The first vocabulary's operating point (the table's precision and
+  // recall): a diamond of its colour where the layout puts that point.
+  std::vector<NamedCurve> curves = CurvesOfCsv(curve_a, 0);
+  const double precision = LoopEvalFigure(csv, "first,rtabmap,precision,");
+  const double recall = LoopEvalFigure(csv, "first,rtabmap,recall,");
+  ASSERT_GE(precision, 0) << csv;
+  ASSERT_GE(recall, 0) << csv;
+  curves[0].operating_point = PrPoint{0.3, 0, 0, precision, recall};
+  const std::array<int, 2> at = PrCurveLayout(curves).Pixel(recall, precision);
+  EXPECT_GT(CountPaletteColor(first, 0, at, 5), recall > 0 ? 70 : 35)
+      << "operating point at pixel " << at[0] << "," << at[1];
 }
 
 TEST(LoopEvalTool, ReportsUsageAndMissingData) {

@@ -356,38 +356,79 @@ void DrawMarker(cv::Mat& image, cv::Point p, const cv::Scalar& color, bool hollo
   }
 }
 
+// The operating point: a diamond of radius 9 filled with the curve's colour,
+// outlined in black.
+void DrawOperatingPoint(cv::Mat& image, cv::Point p, const cv::Scalar& fill) {
+  const std::vector<cv::Point> diamond = {p + cv::Point(0, -9), p + cv::Point(9, 0),
+                                          p + cv::Point(0, 9), p + cv::Point(-9, 0)};
+  cv::fillConvexPoly(image, diamond, fill, cv::LINE_8);
+  cv::polylines(image, diamond, true, cv::Scalar(0, 0, 0), 1, cv::LINE_8);
+}
+
+const std::vector<cv::Scalar>& Palette() {
+  static const std::vector<cv::Scalar> colors = {
+      {200, 60, 20}, {20, 20, 210}, {30, 150, 30}, {160, 30, 160},  {0, 140, 230},
+      {90, 90, 90},  {180, 170, 0}, {60, 60, 140}, {140, 100, 255}, {0, 90, 40}};
+  return colors;
+}
+
+cv::Scalar CurveColor(const NamedCurve& curve, std::size_t position) {
+  const std::size_t index = curve.color >= 0 ? static_cast<std::size_t>(curve.color) : position;
+  return Palette()[index % Palette().size()];
+}
+
 }  // namespace
 
-void WritePrCurvePng(const std::string& path, const std::string& title,
-                     const std::vector<NamedCurve>& curves) {
-  const int width = 800;
-  const int height = 600;
-  const int left = 90;
-  const int right = 30;
-  const int top = 60;
-  const int bottom = 80;
-  cv::Mat image(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
-  const int plot_width = width - left - right;
-  const int plot_height = height - top - bottom;
+std::array<std::uint8_t, 3> PrCurveColor(int color) {
+  const cv::Scalar& c = Palette()[static_cast<std::size_t>(std::max(color, 0)) % Palette().size()];
+  return {static_cast<std::uint8_t>(c[0]), static_cast<std::uint8_t>(c[1]),
+          static_cast<std::uint8_t>(c[2])};
+}
+
+std::array<int, 2> PrPlotLayout::Pixel(double recall, double precision) const {
+  const double y = (precision_top - precision) / (precision_top - precision_floor);
+  return {frame_left + static_cast<int>(std::lround(recall * (frame_right - frame_left))),
+          frame_top + static_cast<int>(std::lround(y * (frame_bottom - frame_top)))};
+}
+
+PrPlotLayout PrCurveLayout(const std::vector<NamedCurve>& curves) {
+  PrPlotLayout layout;
   // Precision from the lowest point's tenth up to 1: detectors mostly sit
   // near precision 1, where a 0..1 axis would pile their curves together.
   double lowest = 1;
   for (const NamedCurve& curve : curves) {
     for (const PrPoint& point : curve.points) lowest = std::min(lowest, point.precision);
+    if (curve.operating_point) lowest = std::min(lowest, curve.operating_point->precision);
   }
   const int first_tick = std::clamp(static_cast<int>(std::floor(lowest * 10 - 1e-9)), 0, 9);
-  const double precision_floor = first_tick / 10.0;
+  layout.precision_floor = first_tick / 10.0;
+  // Headroom of 4% of the axis (at least 18 pixels) above precision 1.
+  layout.precision_top = 1 + 0.04 * (1 - layout.precision_floor);
+  return layout;
+}
+
+void WritePrCurvePng(const std::string& path, const std::string& title,
+                     const std::vector<NamedCurve>& curves) {
+  const PrPlotLayout layout = PrCurveLayout(curves);
+  const int width = layout.width;
+  const int height = layout.height;
+  const int left = layout.frame_left;
+  const int top = layout.frame_top;
+  cv::Mat image(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
+  const int plot_width = layout.frame_right - layout.frame_left;
+  const int plot_height = layout.frame_bottom - layout.frame_top;
+  const double precision_floor = layout.precision_floor;
+  const int first_tick = static_cast<int>(std::lround(precision_floor * 10));
   auto to_pixel = [&](double recall, double precision) {
-    const double y = (1 - precision) / (1 - precision_floor);
-    return cv::Point(left + static_cast<int>(std::lround(recall * plot_width)),
-                     top + static_cast<int>(std::lround(y * plot_height)));
+    const std::array<int, 2> p = layout.Pixel(recall, precision);
+    return cv::Point(p[0], p[1]);
   };
   const int font = cv::FONT_HERSHEY_SIMPLEX;
   const cv::Scalar black(0, 0, 0);
   const cv::Scalar grid(220, 220, 220);
   for (int tick = 0; tick <= 10; ++tick) {
     const double v = tick / 10.0;
-    cv::line(image, to_pixel(v, precision_floor), to_pixel(v, 1), grid, 1);
+    cv::line(image, to_pixel(v, precision_floor), to_pixel(v, layout.precision_top), grid, 1);
     if (tick % 2 == 0) {
       char label[8];
       std::snprintf(label, sizeof(label), "%.1f", v);
@@ -407,7 +448,7 @@ void WritePrCurvePng(const std::string& path, const std::string& title,
     cv::putText(image, label, to_pixel(0, v) + cv::Point(step >= 10 ? -40 : -48, 5), font, 0.5,
                 black, 1, cv::LINE_AA);
   }
-  cv::rectangle(image, to_pixel(0, 1), to_pixel(1, precision_floor), black, 1);
+  cv::rectangle(image, to_pixel(0, layout.precision_top), to_pixel(1, precision_floor), black, 1);
   cv::putText(image, "recall", cv::Point(left + plot_width / 2 - 30, height - 25), font, 0.7, black,
               1, cv::LINE_AA);
   cv::Mat label(30, 120, CV_8UC3, cv::Scalar(255, 255, 255));
@@ -417,15 +458,12 @@ void WritePrCurvePng(const std::string& path, const std::string& title,
   rotated.copyTo(image(cv::Rect(8, top + plot_height / 2 - 60, rotated.cols, rotated.rows)));
   cv::putText(image, title, cv::Point(left, 35), font, 0.7, black, 2, cv::LINE_AA);
 
-  const std::vector<cv::Scalar> colors = {
-      {200, 60, 20}, {20, 20, 210}, {30, 150, 30}, {160, 30, 160},  {0, 140, 230},
-      {90, 90, 90},  {180, 170, 0}, {60, 60, 140}, {140, 100, 255}, {0, 90, 40}};
-  const int legend_rows = static_cast<int>(curves.size());
+  bool any_operating_point = false;
+  for (const NamedCurve& curve : curves) any_operating_point |= curve.operating_point.has_value();
+  const int legend_rows = static_cast<int>(curves.size()) + (any_operating_point ? 1 : 0);
   // Drawn last to first so that the first curve stays on top.
   for (std::size_t c = curves.size(); c-- > 0;) {
-    const std::size_t color_index =
-        curves[c].color >= 0 ? static_cast<std::size_t>(curves[c].color) : c;
-    const cv::Scalar color = colors[color_index % colors.size()];
+    const cv::Scalar color = CurveColor(curves[c], c);
     const int thickness = curves[c].thin ? 1 : 2;
     std::vector<PrPoint> points = curves[c].points;
     std::stable_sort(points.begin(), points.end(), [](const PrPoint& a, const PrPoint& b) {
@@ -445,17 +483,21 @@ void WritePrCurvePng(const std::string& path, const std::string& title,
       DrawMarker(image, p, color, curves[c].thin);
     }
   }
+  // Operating points over every curve.
+  for (std::size_t c = curves.size(); c-- > 0;) {
+    if (!curves[c].operating_point) continue;
+    const PrPoint& point = *curves[c].operating_point;
+    DrawOperatingPoint(image, to_pixel(point.recall, point.precision), CurveColor(curves[c], c));
+  }
   // The legend, bottom left, on a white box so that no curve runs through it.
-  if (!curves.empty()) {
+  if (legend_rows > 0) {
     const cv::Point corner(left + 14, top + plot_height - 20 * legend_rows - 12);
     cv::rectangle(image, corner, cv::Point(left + 360, top + plot_height - 8),
                   cv::Scalar(255, 255, 255), cv::FILLED);
     cv::rectangle(image, corner, cv::Point(left + 360, top + plot_height - 8), grid, 1);
   }
   for (std::size_t c = 0; c < curves.size(); ++c) {
-    const std::size_t color_index =
-        curves[c].color >= 0 ? static_cast<std::size_t>(curves[c].color) : c;
-    const cv::Scalar color = colors[color_index % colors.size()];
+    const cv::Scalar color = CurveColor(curves[c], c);
     const int thickness = curves[c].thin ? 1 : 2;
     const int row = static_cast<int>(c);
     const cv::Point legend(left + 20, top + plot_height - 20 * (legend_rows - row));
@@ -467,6 +509,12 @@ void WritePrCurvePng(const std::string& path, const std::string& title,
     DrawMarker(image, legend + cv::Point(15, 0), color, curves[c].thin);
     cv::putText(image, curves[c].name, legend + cv::Point(38, 5), font, 0.45, black, 1,
                 cv::LINE_AA);
+  }
+  if (any_operating_point) {
+    const cv::Point legend(left + 20, top + plot_height - 20);
+    DrawOperatingPoint(image, legend + cv::Point(15, 0), cv::Scalar(255, 255, 255));
+    cv::putText(image, "operating point (the detector's settings)", legend + cv::Point(38, 5), font,
+                0.45, black, 1, cv::LINE_AA);
   }
   bool written = false;
   try {

@@ -7,6 +7,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -118,7 +119,35 @@ struct NamedCurve {
   std::vector<PrPoint> points;  // Any order; drawn by increasing recall.
   int color = -1;               // Palette index (10 colours, cycled); -1: the curve's position.
   bool thin = false;            // Thin line and hollow markers (e.g. a baseline).
+  // The point the detector runs at, drawn as a large diamond outlined in
+  // black (explained in the legend), when set.
+  std::optional<PrPoint> operating_point = std::nullopt;
 };
+
+// The colour (blue, green, red) of palette index `color` of WritePrCurvePng.
+std::array<std::uint8_t, 3> PrCurveColor(int color);
+
+// Where WritePrCurvePng draws: the frame of the plot area in pixels of its
+// 800 x 600 image, and the precision range it spans. Precision runs from
+// `precision_floor` (the lowest tenth at or below every point) at the bottom
+// to a little above 1 at the top, so that a curve at precision 1 is drawn
+// inside the frame.
+struct PrPlotLayout {
+  int width = 800;             // Image width, pixels.
+  int height = 600;            // Image height, pixels.
+  int frame_left = 90;         // Column of the frame's left side (recall 0).
+  int frame_right = 770;       // Column of the frame's right side (recall 1).
+  int frame_top = 60;          // Row of the frame's top side (precision_top).
+  int frame_bottom = 520;      // Row of the frame's bottom side (precision_floor).
+  double precision_floor = 0;  // Precision at frame_bottom.
+  double precision_top = 1;    // Precision at frame_top (above 1).
+
+  // The pixel (column, row) of a point.
+  std::array<int, 2> Pixel(double recall, double precision) const;
+};
+
+// The layout WritePrCurvePng uses for `curves`.
+PrPlotLayout PrCurveLayout(const std::vector<NamedCurve>& curves);
 
 // Draws precision against recall (both 0..1) with axes, ticks, legend and
 // title into a PNG. Throws Error (kIo) when the file cannot be written.

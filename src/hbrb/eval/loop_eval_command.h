@@ -216,12 +216,20 @@ inline void RunLoopEval(const LoopEvalArgs& args) {
               << loops.frames_with_loops << " revisiting frames\n";
     const std::string base = (fs::path(args.out) / names[v]).string();
     WriteLoopCurveCsv(base + "_rtabmap_pr.csv", loops);
-    WritePrCurvePng(base + "_rtabmap_pr.png", "rtabmap-loops: " + names[v],
-                    {{"loop detector (min normalised score)", loops.detector_curve, 0},
-                     {"raw top-1 retrieval (score)", loops.retrieval_curve, 1, true}});
-    all_curves.push_back({names[v] + " detector", loops.detector_curve, static_cast<int>(v)});
+    // One colour per vocabulary in every plot: its detector curve solid, its
+    // raw top-1 retrieval curve dashed, its operating point a diamond.
+    const int color = static_cast<int>(v);
+    const PrPoint operating_point{args.alpha, loops.detections, loops.true_positives,
+                                  loops.precision, loops.recall};
+    WritePrCurvePng(
+        base + "_rtabmap_pr.png", "rtabmap-loops: " + names[v],
+        {{"loop detector (min normalised score)", loops.detector_curve, color, false,
+          operating_point},
+         {"raw top-1 retrieval (score)", loops.retrieval_curve, color, true, std::nullopt}});
     all_curves.push_back(
-        {names[v] + " raw top-1", loops.retrieval_curve, static_cast<int>(v), true});
+        {names[v] + " detector", loops.detector_curve, color, false, operating_point});
+    all_curves.push_back(
+        {names[v] + " raw top-1", loops.retrieval_curve, color, true, std::nullopt});
     rows.push_back({names[v],
                     {{"rtabmap precision", loops.precision},
                      {"rtabmap recall", loops.recall},

@@ -1,5 +1,7 @@
-// hbrb_eval: compares vocabularies on held-out images; `hbrb_eval loops`
-// compares them at loop detection and place recognition on real sequences.
+// hbrb_eval: compares vocabularies on held-out images or, with
+// --homographies, at word repeatability on real viewpoint changes; `hbrb_eval
+// loops` compares them at loop detection and place recognition on real
+// sequences.
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <cstdio>
@@ -8,10 +10,12 @@
 #include <iostream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "hbrb/eval/evaluate.h"
+#include "hbrb/eval/homography_eval.h"
 #include "hbrb/eval/loop_eval_command.h"
 #include "hbrb/features/features.h"
 #include "hbrb/io/io.h"
@@ -25,10 +29,12 @@ struct Args {
   std::vector<std::string> vocabularies;
   std::vector<std::string> images;
   std::vector<std::string> distractors;
+  std::vector<std::string> homographies;  // Sequence folders (the second form).
   std::size_t limit = 0;
   std::string csv = "hbrb_eval.csv";
   bool json = false;  // The tables as one JSON document instead of markdown.
   hbrb::EvalOptions options;
+  hbrb::HomographyEvalOptions homography;  // Features and seed copied from `options`.
 };
 
 // One vocabulary under evaluation.
@@ -55,24 +61,38 @@ std::string BaseName(const std::string& path) {
 
 void AddOptions(CLI::App& app, Args& args) {
   using hbrb::tools::AddNumber;
+  using hbrb::tools::AddReal;
   hbrb::EvalOptions& options = args.options;
   app.formatter(std::make_shared<hbrb::tools::UsageFormatter>(
       "usage: hbrb_eval --vocab FILE... --images DIR_OR_LIST... [options]\n"
+      "       hbrb_eval --vocab FILE... --homographies DIR... [options]\n"
       "       hbrb_eval loops --vocab [NAME=]FILE... [options]"));
   app.set_version_flag("--version", std::string("hbrb_eval ") + HBRB_VERSION);
   app.description(
       "The first form compares vocabularies on held-out images and their synthetic\n"
-      "revisits. `hbrb_eval loops` runs data/eval/rtabmap-loops through loop detection\n"
-      "and data/eval/kitti07 as place recognition for every vocabulary and prints one\n"
-      "table (options: `hbrb_eval loops --help`).");
+      "revisits. The second measures word repeatability on image sequences in the\n"
+      "HPatches / Oxford layout (images 1..N, homographies H_1_k or H1tokp from image 1\n"
+      "to image k): true correspondences in the same word, at the leaves and one and two\n"
+      "levels up, against random pairs. `hbrb_eval loops` runs data/eval/rtabmap-loops\n"
+      "through loop detection and data/eval/kitti07 as place recognition for every\n"
+      "vocabulary and prints one table (options: `hbrb_eval loops --help`).");
   app.add_option("--vocab", args.vocabularies,
                  "vocabularies to compare (any readable format); a FILE.stats.json written\n"
                  "by hbrb_train next to one adds its training time, peak memory and\n"
                  "train/query mismatch")
       ->required();
   app.add_option("--images", args.images,
-                 "held-out images (the database; each gets one synthetic revisit)")
-      ->required();
+                 "held-out images (the database; each gets one synthetic revisit)");
+  app.add_option("--homographies", args.homographies,
+                 "sequence folders: images k.EXT or imgk.EXT (k = 1..N) and, for every\n"
+                 "k >= 2, H_1_k or H1tokp holding the 3x3 homography image 1 -> image k");
+  AddReal(app, "--match-radius", args.homography.match_radius,
+          "--homographies: pixels within which a mapped keypoint corresponds",
+          CLI::Range(0.1, 1000.0));
+  AddReal(app, "--max-scale-ratio", args.homography.max_scale_ratio,
+          "--homographies: corresponding keypoint sizes (after the homography's local\n"
+          "scale) differ by at most this factor",
+          CLI::Range(1.0, 100.0));
   app.add_option("--distractors", args.distractors, "extra database images");
   AddNumber(app, "--limit", args.limit, "use at most N held-out images, 0 = all", std::size_t{0},
             std::numeric_limits<std::size_t>::max());
@@ -81,8 +101,9 @@ void AddOptions(CLI::App& app, Args& args) {
   AddNumber(app, "--threads", options.threads, "worker threads, 0 = all", 0, 4096);
   AddNumber(app, "--levelsup", options.levelsup, "FeatureVector level above the words", 0,
             hbrb::kMaxDepth);
-  AddNumber(app, "--random-pairs", options.random_pairs, "random pairs for the collision rate",
-            std::size_t{1}, std::size_t{1} << 32);
+  AddNumber(app, "--random-pairs", options.random_pairs,
+            "random pairs for the collision rate (--homographies: per sequence)", std::size_t{1},
+            std::size_t{1} << 32);
   app.add_flag("--distribute", options.orb.distribute, "ORB-SLAM-style keypoint distribution");
   AddNumber(app, "--features", options.orb.max_features, "ORB features per image", 1, 1 << 20);
   app.add_flag("--json", args.json,
@@ -90,7 +111,9 @@ void AddOptions(CLI::App& app, Args& args) {
   app.add_option("--csv", args.csv, "write the results as CSV")
       ->capture_default_str()
       ->check(hbrb::tools::WritableFile());
-  app.footer("Exit status: 0 success, 1 an error (unreadable vocabulary or images), 2 bad usage.");
+  app.footer(
+      "Exit status: 0 success, 1 an error (unreadable vocabulary, images or sequence), 2 bad "
+      "usage.");
 }
 
 // Reads every input before the long work: the image lists, every vocabulary
@@ -310,6 +333,181 @@ void WriteCsv(const std::vector<Row>& rows, const std::string& csv_path) {
   std::cerr << "wrote " << csv_path << "\n";
 }
 
+// One vocabulary of the --homographies form.
+struct HomographyRow {
+  std::string path;
+  std::string name;
+  hbrb::VocabularyPtr vocabulary;
+  hbrb::HomographyEvalResult result;
+};
+
+// The column label of a level: the leaves, then L-1 and L-2.
+std::string LevelLabel(int level) {
+  return level == 0 ? std::string("leaves") : "L-" + std::to_string(level);
+}
+
+std::string Share(const std::optional<double>& value, int digits) {
+  return value ? Fixed(*value, digits) : std::string("-");
+}
+
+void PrintAgreementRow(const std::string& sequence, const std::string& image,
+                       const std::string& keypoints, const hbrb::WordAgreement& a) {
+  std::cout << "| " << sequence << " | " << image << " | " << keypoints << " | " << a.true_pairs
+            << " | " << a.random_pairs << " |";
+  for (int level = 0; level < hbrb::kHomographyLevels; ++level) {
+    std::cout << " " << Share(a.repeatability(level), 4) << " | " << Share(a.collision(level), 5)
+              << " |";
+  }
+  std::cout << "\n";
+}
+
+// One markdown table per vocabulary: a row per image pair (1, k), per
+// sequence and overall.
+void PrintHomographyTables(const std::vector<HomographyRow>& rows,
+                           const hbrb::HomographyEvalOptions& options) {
+  for (const HomographyRow& row : rows) {
+    std::cout << "## " << row.name << " (L " << row.result.L << ", " << row.vocabulary->num_words()
+              << " words)\n\n"
+              << "| sequence | image | keypoints | true pairs | random pairs |";
+    for (int level = 0; level < hbrb::kHomographyLevels; ++level) {
+      std::cout << " " << LevelLabel(level) << " rep | " << LevelLabel(level) << " coll |";
+    }
+    std::cout << "\n|---|---|---|---|---|";
+    for (int level = 0; level < hbrb::kHomographyLevels; ++level) std::cout << "---|---|";
+    std::cout << "\n";
+    for (const hbrb::HomographySequenceResult& sequence : row.result.sequences) {
+      for (const hbrb::HomographyViewResult& view : sequence.views) {
+        PrintAgreementRow(
+            sequence.name, "1-" + std::to_string(view.index),
+            std::to_string(sequence.reference_keypoints) + "/" + std::to_string(view.keypoints),
+            view.agreement);
+      }
+      PrintAgreementRow(sequence.name, "all", "-", sequence.total);
+    }
+    PrintAgreementRow("overall", "all", "-", row.result.total);
+    std::cout << "\n";
+  }
+  std::cout << "rep: true correspondences (image 1 keypoints mapped by the homography, mutual "
+               "nearest within "
+            << options.match_radius << " px, sizes within a factor " << options.max_scale_ratio
+            << ") whose descriptors reach the same node; coll: the same for random pairs.\n";
+}
+
+nlohmann::json AgreementJson(const hbrb::WordAgreement& a, int L) {
+  nlohmann::json levels = nlohmann::json::array();
+  for (int level = 0; level < a.levels; ++level) {
+    const auto share = [](const std::optional<double>& v) {
+      return v ? nlohmann::json(*v) : nlohmann::json();
+    };
+    levels.push_back({{"levels_up", level},
+                      {"depth", L - level},
+                      {"same_true", a.same_true[level]},
+                      {"same_random", a.same_random[level]},
+                      {"repeatability", share(a.repeatability(level))},
+                      {"collision", share(a.collision(level))}});
+  }
+  return {{"true_pairs", a.true_pairs}, {"random_pairs", a.random_pairs}, {"levels", levels}};
+}
+
+void PrintHomographyJson(const std::vector<HomographyRow>& rows,
+                         const hbrb::HomographyEvalOptions& options) {
+  nlohmann::json vocabularies = nlohmann::json::array();
+  for (const HomographyRow& row : rows) {
+    const int L = row.result.L;
+    nlohmann::json sequences = nlohmann::json::array();
+    for (const hbrb::HomographySequenceResult& sequence : row.result.sequences) {
+      nlohmann::json images = nlohmann::json::array();
+      for (const hbrb::HomographyViewResult& view : sequence.views) {
+        nlohmann::json image = AgreementJson(view.agreement, L);
+        image["image"] = view.index;
+        image["keypoints"] = view.keypoints;
+        images.push_back(image);
+      }
+      sequences.push_back({{"sequence", sequence.name},
+                           {"reference_keypoints", sequence.reference_keypoints},
+                           {"images", images},
+                           {"total", AgreementJson(sequence.total, L)}});
+    }
+    vocabularies.push_back({{"vocabulary", row.name},
+                            {"file", row.path},
+                            {"L", L},
+                            {"words", row.vocabulary->num_words()},
+                            {"sequences", sequences},
+                            {"overall", AgreementJson(row.result.total, L)}});
+  }
+  const nlohmann::json document = {{"match_radius", options.match_radius},
+                                   {"max_scale_ratio", options.max_scale_ratio},
+                                   {"seed", options.seed},
+                                   {"vocabularies", vocabularies}};
+  std::cout << document.dump(2) << "\n";
+}
+
+// The CSV of the --homographies form: one line per vocabulary, sequence, image
+// pair and level ("all" the sequence's pool, sequence "overall" every pair's).
+void WriteHomographyCsv(const std::vector<HomographyRow>& rows, const std::string& csv_path) {
+  std::ofstream csv(csv_path);
+  csv << "vocabulary,sequence,image,levels_up,depth,true_pairs,same_true,repeatability,"
+         "random_pairs,same_random,collision\n";
+  auto write = [&](const HomographyRow& row, const std::string& sequence, const std::string& image,
+                   const hbrb::WordAgreement& a) {
+    for (int level = 0; level < a.levels; ++level) {
+      const auto rep = a.repeatability(level);
+      const auto coll = a.collision(level);
+      csv << row.name << "," << sequence << "," << image << "," << level << ","
+          << row.result.L - level << "," << a.true_pairs << "," << a.same_true[level] << ","
+          << (rep ? std::to_string(*rep) : std::string()) << "," << a.random_pairs << ","
+          << a.same_random[level] << "," << (coll ? std::to_string(*coll) : std::string()) << "\n";
+    }
+  };
+  for (const HomographyRow& row : rows) {
+    for (const hbrb::HomographySequenceResult& sequence : row.result.sequences) {
+      for (const hbrb::HomographyViewResult& view : sequence.views) {
+        write(row, sequence.name, std::to_string(view.index), view.agreement);
+      }
+      write(row, sequence.name, "all", sequence.total);
+    }
+    write(row, "overall", "all", row.result.total);
+  }
+  if (!csv) throw hbrb::Error(hbrb::ErrorCode::kIo, csv_path + ": write failed");
+  std::cerr << "wrote " << csv_path << "\n";
+}
+
+// The --homographies form: every sequence folder and homography file, then
+// every vocabulary, is read and checked before any extraction. Throws Error.
+void RunHomographies(Args& args) {
+  hbrb::HomographyEvalOptions& options = args.homography;
+  options.orb = args.options.orb;
+  options.threads = args.options.threads;
+  options.seed = args.options.seed;
+  options.random_pairs = args.options.random_pairs;
+  options.Check();
+  std::vector<hbrb::HomographySequence> sequences;
+  for (const std::string& folder : args.homographies) {
+    sequences.push_back(hbrb::ReadHomographySequence(folder));
+  }
+  std::vector<HomographyRow> rows;
+  for (const std::string& path : args.vocabularies) {
+    HomographyRow row;
+    row.path = path;
+    row.name = BaseName(path);
+    row.vocabulary = hbrb::LoadVocabulary(path).vocabulary;
+    rows.push_back(std::move(row));
+  }
+  std::size_t views = 0;
+  for (const hbrb::HomographySequence& sequence : sequences) views += sequence.views.size();
+  std::cerr << "extracting " << sequences.size() << " sequences (" << views + sequences.size()
+            << " images)...\n";
+  const std::vector<hbrb::HomographySequenceSet> sets =
+      hbrb::PrepareHomographySets(sequences, options);
+  for (HomographyRow& row : rows) row.result = hbrb::EvaluateHomographies(*row.vocabulary, sets);
+  if (args.json) {
+    PrintHomographyJson(rows, options);
+  } else {
+    PrintHomographyTables(rows, options);
+  }
+  WriteHomographyCsv(rows, args.csv);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -320,7 +518,19 @@ int main(int argc, char** argv) {
   CLI::App app(std::string(), "hbrb_eval");
   AddOptions(app, args);
   if (const int code = hbrb::tools::ParseCli(app, argc, argv); code >= 0) return code;
+  if (args.images.empty() == args.homographies.empty()) {
+    return hbrb::tools::CliUsageError(app, "give either --images or --homographies");
+  }
+  if (!args.homographies.empty() && (!args.distractors.empty() || args.limit > 0)) {
+    return hbrb::tools::CliUsageError(app,
+                                      "--distractors and --limit apply to --images, not to "
+                                      "--homographies");
+  }
   try {
+    if (!args.homographies.empty()) {
+      RunHomographies(args);
+      return 0;
+    }
     std::vector<std::string> images;
     std::vector<std::string> distractors;
     std::vector<Row> rows = LoadInputs(args, &images, &distractors);
