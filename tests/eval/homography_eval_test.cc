@@ -404,6 +404,17 @@ TEST(HomographyEvalTool, WarpedSequenceInBothLayouts) {
       << Slurp(err);
   const std::string table = Slurp(out);
   EXPECT_NE(table.find("## small_voc.yml.gz (L 3, "), std::string::npos) << table;
+  // The ORB flags reach the extraction.
+  ASSERT_EQ(
+      RunEval("--vocab " + small.string() + " --threads 2 --features 150 --json --homographies " +
+                  (dir.path() / "hp_scene").string() + " --csv " + (dir.path() / "f.csv").string(),
+              out, err),
+      0)
+      << Slurp(err);
+  const nlohmann::json few = nlohmann::json::parse(Slurp(out))["vocabularies"][0]["sequences"][0];
+  EXPECT_LE(few["reference_keypoints"].get<int>(), 150);
+  EXPECT_GT(few["reference_keypoints"].get<int>(), 100);
+  for (const nlohmann::json& image : few["images"]) EXPECT_LE(image["keypoints"].get<int>(), 150);
   EXPECT_NE(table.find("| leaves rep | leaves coll | L-1 rep | L-1 coll | L-2 rep | L-2 coll |"),
             std::string::npos)
       << table;

@@ -244,8 +244,9 @@ TEST(LoopEvalTool, CommandLineIsCheckedBeforeAnyWork) {
     EXPECT_EQ(RunCommand(program + " --vocab x.bin --consistensy 2", out, err), 2) << program;
     EXPECT_NE(Slurp(err).find("did you mean '--consistency'"), std::string::npos) << Slurp(err);
     // Ranges and the detector's own checks.
-    for (const char* bad : {"--threads -1", "--features 0", "--levelsup 11", "--min-inliers=0",
-                            "--consistency ten", "--radius -2"}) {
+    for (const char* bad :
+         {"--threads -1", "--features 0", "--levelsup 11", "--min-inliers=0", "--consistency ten",
+          "--radius -2", "--upscale 9", "--scale-factor 1", "--score brief"}) {
       EXPECT_EQ(RunCommand(program + " --vocab x.bin " + bad, out, err), 2) << bad;
     }
     // An output folder that cannot be made (under a file), before reading the data.

@@ -26,6 +26,7 @@
 
 #include "hbrb/eval/loop_eval.h"
 #include "hbrb/features/features.h"
+#include "hbrb/features/orb_flags.h"
 #include "hbrb/io/io.h"
 #include "hbrb/loops/loop_detector.h"
 #include "hbrb/util/cli.h"
@@ -46,7 +47,7 @@ struct LoopEvalArgs {
   std::string data;                       // Shared data folder.
   std::string out = "loop_eval";          // Output folder of the CSV and PNG files.
   int threads = 0;                        // Feature extraction threads, 0: all.
-  int features = 1000;                    // ORB features per image.
+  OrbOptions orb;                         // Feature extraction of every frame.
   int levelsup = 2;                       // FeatureVector level of the geometric check.
   int consistency = 3;                    // Consecutive consistent queries needed.
   int min_inliers = 12;                   // RANSAC inliers needed.
@@ -81,7 +82,7 @@ inline void AddLoopEvalOptions(CLI::App& app, LoopEvalArgs& args) {
   app.add_option("-o,--out", args.out, "output folder for CSV and PNG files")
       ->capture_default_str();
   AddNumber(app, "--threads", args.threads, "feature extraction threads, 0 = all", 0, 4096);
-  AddNumber(app, "--features", args.features, "ORB features per image", 1, 1 << 20);
+  AddOrbFlags(app, args.orb);
   AddNumber(app, "--levelsup", args.levelsup, "FeatureVector level of the geometric check", 0,
             kMaxDepth);
   AddNumber(app, "--consistency", args.consistency, "consecutive consistent queries needed", 1,
@@ -103,6 +104,7 @@ inline void AddLoopEvalOptions(CLI::App& app, LoopEvalArgs& args) {
 inline std::string CheckLoopEvalArgs(LoopEvalArgs* args) {
   if (args->vocabularies.empty()) return "--vocab needs at least one file";
   try {
+    args->orb.Check();
     LoopEvalDetectorOptions(*args).Check();
   } catch (const Error& e) {
     return e.what();
@@ -182,8 +184,7 @@ inline void RunLoopEval(const LoopEvalArgs& args) {
   for (const std::string& path : paths) vocabularies.push_back(LoadVocabulary(path).vocabulary);
   fs::create_directories(args.out);
 
-  OrbOptions orb;
-  orb.max_features = args.features;
+  const OrbOptions& orb = args.orb;
   std::cerr << "extracting " << rtabmap.string() << "\n";
   const std::vector<Frame> sequence = ExtractFrames(rtabmap_images, orb, args.threads);
   std::cerr << "extracting " << kitti.string() << "\n";

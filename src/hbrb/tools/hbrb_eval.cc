@@ -18,6 +18,7 @@
 #include "hbrb/eval/homography_eval.h"
 #include "hbrb/eval/loop_eval_command.h"
 #include "hbrb/features/features.h"
+#include "hbrb/features/orb_flags.h"
 #include "hbrb/io/io.h"
 #include "hbrb/util/error.h"
 #include "hbrb/util/limits.h"
@@ -104,8 +105,7 @@ void AddOptions(CLI::App& app, Args& args) {
   AddNumber(app, "--random-pairs", options.random_pairs,
             "random pairs for the collision rate (--homographies: per sequence)", std::size_t{1},
             std::size_t{1} << 32);
-  app.add_flag("--distribute", options.orb.distribute, "ORB-SLAM-style keypoint distribution");
-  AddNumber(app, "--features", options.orb.max_features, "ORB features per image", 1, 1 << 20);
+  hbrb::cli::AddOrbFlags(app, options.orb);
   app.add_flag("--json", args.json,
                "print the tables as one JSON document (the CSV's column names)");
   app.add_option("--csv", args.csv, "write the results as CSV")
@@ -518,6 +518,11 @@ int main(int argc, char** argv) {
   CLI::App app(std::string(), "hbrb_eval");
   AddOptions(app, args);
   if (const int code = hbrb::tools::ParseCli(app, argc, argv); code >= 0) return code;
+  try {
+    args.options.orb.Check();
+  } catch (const hbrb::Error& e) {
+    return hbrb::tools::CliUsageError(app, e.what());
+  }
   if (args.images.empty() == args.homographies.empty()) {
     return hbrb::tools::CliUsageError(app, "give either --images or --homographies");
   }
