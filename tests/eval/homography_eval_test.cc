@@ -16,6 +16,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <random>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -145,6 +146,10 @@ TEST(HomographyFile, ParsesNineNumbersStrictly) {
   EXPECT_EQ(ErrorCodeOf([] { ParseHomography("1 0 0\n0 1 0,\n0 0 1", "f"); }, &message),
             ErrorCode::kCorrupt);
   EXPECT_NE(message.find("f: line 2: '0,' is not a finite number"), std::string::npos) << message;
+  EXPECT_EQ(ErrorCodeOf([] { ParseHomography(std::string("1 0 0 0 1 0 0 0 1\0\x01", 19), "f"); },
+                        &message),
+            ErrorCode::kCorrupt);
+  EXPECT_NE(message.find("f: line 1: '1?\?' is not a finite number"), std::string::npos) << message;
   for (const char* bad : {"1 0 0 0 1 0 0 0 nan", "1 0 0 0 1 0 0 0 inf", "1 0 0 0 1 0 0 0 1e999",
                           "1 0 0 0 1 0 0 0 0x1", "1 0 0 0 1 0 0 0 --1", "1 0 0 0 1 0 0 0 +"}) {
     EXPECT_EQ(ErrorCodeOf([&] { ParseHomography(bad, "f"); }), ErrorCode::kCorrupt) << bad;
@@ -156,6 +161,44 @@ TEST(HomographyFile, ParsesNineNumbersStrictly) {
   EXPECT_EQ(ErrorCodeOf([] { ParseHomography("0 0 0 0 0 0 0 0 0", "f"); }), ErrorCode::kCorrupt);
   // A tiny but regular matrix is a homography (scale does not matter).
   EXPECT_NO_THROW(ParseHomography("1e-9 0 0 0 1e-9 0 0 0 1e-9", "f"));
+}
+
+// Mutated homography files (bytes replaced, inserted, cut) parse to a
+// regular matrix or are refused as corrupt, never anything else.
+TEST(HomographyFile, MutatedTextIsParsedOrRefused) {
+  const std::string valid = HomographyText({0.9, -0.1, 12.5, 0.05, 1.1, -7.25, 1e-5, -2e-5, 1});
+  constexpr char kBytes[] = "0123456789+-.eE \t\n\r,xinfa\0\xff";
+  const std::string alphabet(kBytes, sizeof(kBytes) - 1);  // With the NUL byte.
+  std::mt19937 rng(7);
+  std::size_t parsed = 0;
+  for (int round = 0; round < 20000; ++round) {
+    std::string text = valid;
+    const int edits = 1 + static_cast<int>(rng() % 4);
+    for (int e = 0; e < edits && !text.empty(); ++e) {
+      const std::size_t at = rng() % text.size();
+      const char c = alphabet[rng() % alphabet.size()];
+      switch (rng() % 3) {
+        case 0:
+          text[at] = c;
+          break;
+        case 1:
+          text.insert(text.begin() + static_cast<std::ptrdiff_t>(at), c);
+          break;
+        default:
+          text.erase(at, 1 + rng() % 8);
+          break;
+      }
+    }
+    try {
+      const Homography h = ParseHomography(text, "mutated");
+      for (const double v : h) ASSERT_TRUE(std::isfinite(v)) << text;
+      ++parsed;
+    } catch (const Error& e) {
+      ASSERT_EQ(e.code(), ErrorCode::kCorrupt) << text;
+      ASSERT_EQ(std::string(e.what()).rfind("mutated: ", 0), 0u) << e.what();
+    }
+  }
+  EXPECT_GT(parsed, 100u);  // Some mutations keep nine numbers.
 }
 
 TEST(HomographyFile, ReadRefusesMissingAndOversizedFiles) {

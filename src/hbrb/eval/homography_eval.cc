@@ -124,7 +124,11 @@ Homography ParseHomography(const std::string& text, const std::string& source) {
     }
     std::size_t end = at;
     while (end < text.size() && !IsSpace(text[end])) ++end;
-    const std::string token = text.substr(at, std::min<std::size_t>(end - at, 40));
+    // The token as shown in messages: at most 40 bytes, unprintable ones as '?'.
+    std::string token = text.substr(at, std::min<std::size_t>(end - at, 40));
+    for (char& c : token) {
+      if (static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) >= 0x7f) c = '?';
+    }
     if (count == 9) {
       throw Error(ErrorCode::kCorrupt, source + ": line " + std::to_string(line) +
                                            ": more than 9 numbers (a homography is 3x3)");
