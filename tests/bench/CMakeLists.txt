@@ -14,3 +14,7 @@ foreach(_src ${HBRB_BENCH_SOURCES})
     target_link_libraries(${_name} PRIVATE hbrb_server_lib)
   endif()
 endforeach()
+# The place index before its lists were compacted, measured beside the index.
+if(TARGET place_index_bench AND TARGET hbrb_place_baseline)
+  target_link_libraries(place_index_bench PRIVATE hbrb_place_baseline)
+endif()

@@ -3,10 +3,15 @@
 #include <zlib.h>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <functional>
+#include <limits>
 #include <mutex>
+#include <new>
 
 #include "hbrb/core/scoring.h"
 #include "hbrb/util/bytes.h"
@@ -41,17 +46,184 @@ std::uint32_t WordLimit(const std::optional<VocabularyWords>& vocabulary, std::u
   return std::min(vocabulary->words, kMaxWords);
 }
 
+namespace {
+
+// ---- Weight codes ----------------------------------------------------------
+// A weight w in [2^-27, 32) is coded as 16 bits, exponent e (5 bits) and
+// mantissa m (11 bits): (1 + m / 2048) * 2^(e - 27), rounded to nearest, so
+// that |w - decoded| <= 2^-12 * decoded. Code 0 is 0 exactly (either sign).
+// kNoCode stands for every other value (negative, tiny, huge): such an
+// entry's score has no bound from the codes.
+constexpr int kWeightExponentBias = 27;
+constexpr std::uint16_t kNoCode = 0xFFFF;
+
+std::uint16_t EncodeWeight(double w) {
+  if (w == 0) return 0;
+  std::uint64_t bits;
+  std::memcpy(&bits, &w, sizeof bits);
+  if (bits >> 63) return kNoCode;  // Negative (NaN never reaches here).
+  int exponent = static_cast<int>(bits >> 52) - 1023;
+  std::uint64_t mantissa =
+      ((bits & ((std::uint64_t{1} << 52) - 1)) + (std::uint64_t{1} << 40)) >> 41;
+  if (mantissa == 2048) {
+    mantissa = 0;
+    ++exponent;
+  }
+  const int field = exponent + kWeightExponentBias;
+  if (field < 0 || field > 31) return kNoCode;
+  const auto code = static_cast<std::uint32_t>(field) << 11 | static_cast<std::uint32_t>(mantissa);
+  return code == 0 || code >= kNoCode ? kNoCode : static_cast<std::uint16_t>(code);
+}
+
+inline double DecodeWeight(std::uint16_t code) {
+  const std::uint64_t bits =
+      (std::uint64_t{code} << 41) + (std::uint64_t{1023 - kWeightExponentBias} << 52);
+  double w;
+  std::memcpy(&w, &bits, sizeof w);
+  return code == 0 ? 0.0 : w;
+}
+
+// ---- Varints ---------------------------------------------------------------
+
+inline std::size_t VarintSize(std::uint32_t value) {
+  std::size_t n = 1;
+  while (value >= 0x80) {
+    value >>= 7;
+    ++n;
+  }
+  return n;
+}
+
+inline std::uint8_t* PutVarint(std::uint8_t* out, std::uint32_t value) {
+  while (value >= 0x80) {
+    *out++ = static_cast<std::uint8_t>(value | 0x80);
+    value >>= 7;
+  }
+  *out++ = static_cast<std::uint8_t>(value);
+  return out;
+}
+
+// Lists are written by the index alone: their varints are well formed.
+inline std::uint32_t GetVarint(const std::uint8_t*& p) {
+  std::uint32_t value = *p & 0x7F;
+  if (!(*p++ & 0x80)) return value;
+  value |= std::uint32_t{*p & 0x7Fu} << 7;
+  if (!(*p++ & 0x80)) return value;
+  for (unsigned shift = 14;; shift += 7) {
+    value |= std::uint32_t{*p & 0x7Fu} << shift;
+    if (!(*p++ & 0x80)) return value;
+  }
+}
+
+inline std::uint16_t LoadCode(const std::uint8_t* p) {
+  std::uint16_t code;
+  std::memcpy(&code, p, sizeof code);
+  return code;
+}
+
+// Bytes allocated for a list using `bytes`: rounded up to a step of 1/16 to
+// 1/8 of the size (16 at least), less the 8 bytes of the allocator's chunk
+// header, so that an allocation fills its chunk.
+inline std::size_t CapacityFor(std::size_t bytes) {
+  if (bytes == 0) return 0;
+  const std::size_t with_header = bytes + 1 + 8;  // A byte past the end (NextDistance).
+  const unsigned width = static_cast<unsigned>(std::bit_width(with_header));
+  const unsigned shift = std::max(4u, width > 4 ? width - 4 : 0u);
+  const std::size_t step = std::size_t{1} << shift;
+  return ((with_header + step - 1) & ~(step - 1)) - 8;
+}
+
+}  // namespace
+
+PlaceIndex::PostingList::~PostingList() { std::free(data_); }
+
+std::size_t PlaceIndex::PostingList::capacity() const { return CapacityFor(size_); }
+
+void PlaceIndex::PostingList::Resize(std::size_t bytes) {
+  if (bytes == 0) {
+    std::free(data_);
+    data_ = nullptr;
+    return;
+  }
+  auto* grown = static_cast<std::uint8_t*>(std::realloc(data_, bytes));
+  if (grown == nullptr) throw std::bad_alloc();
+  data_ = grown;
+}
+
+void PlaceIndex::PostingList::Append(std::uint32_t entry, std::uint16_t weight) {
+  const std::uint32_t gap = empty() ? entry : entry - last_ - 1;
+  const std::size_t used = std::size_t{size_} + VarintSize(gap) + 2;
+  if (used > std::numeric_limits<std::uint32_t>::max()) {
+    throw Error(ErrorCode::kResourceExhausted, "place index: a posting list reached 4 GiB");
+  }
+  if (CapacityFor(used) != CapacityFor(size_)) Resize(CapacityFor(used));
+  AppendReserved(entry, weight);
+}
+
+void PlaceIndex::PostingList::Reserve(std::size_t bytes) {
+  const std::size_t needed = std::size_t{size_} + bytes;
+  if (needed > std::numeric_limits<std::uint32_t>::max()) {
+    throw Error(ErrorCode::kResourceExhausted, "place index: a posting list reached 4 GiB");
+  }
+  if (CapacityFor(needed) != CapacityFor(size_)) Resize(CapacityFor(needed));
+}
+
+void PlaceIndex::PostingList::AppendReserved(std::uint32_t entry, std::uint16_t weight) {
+  std::uint8_t* out = PutVarint(data_ + size_, empty() ? entry : entry - last_ - 1);
+  std::memcpy(out, &weight, sizeof weight);
+  size_ = static_cast<std::uint32_t>(out + 2 - data_);
+  last_ = entry;
+}
+
+bool PlaceIndex::PostingList::Remove(std::uint32_t entry) {
+  const std::uint8_t* p = data_;
+  const std::uint8_t* const end = data_ + size_;
+  std::int64_t previous = -1;
+  while (p < end) {
+    std::uint8_t* const start = data_ + (p - data_);
+    const std::uint32_t gap = GetVarint(p);
+    const std::int64_t id = previous + 1 + gap;
+    if (id > entry) return false;
+    if (id < entry) {
+      previous = id;
+      p += 2;
+      continue;
+    }
+    const std::uint8_t* next = p + 2;
+    std::size_t new_size;
+    if (next == end) {
+      new_size = static_cast<std::size_t>(start - data_);
+      if (previous >= 0) last_ = static_cast<std::uint32_t>(previous);
+    } else {
+      // The next posting's distance now runs from `previous`; its varint is
+      // never longer than the two it replaces.
+      const std::uint32_t next_gap = GetVarint(next);
+      std::uint8_t merged[5];
+      const std::size_t merged_size =
+          static_cast<std::size_t>(PutVarint(merged, gap + 1 + next_gap) - merged);
+      std::memcpy(start, merged, merged_size);
+      std::memmove(start + merged_size, next, static_cast<std::size_t>(end - next));
+      new_size = size_ - static_cast<std::size_t>(next - start) + merged_size;
+    }
+    const std::size_t old_capacity = CapacityFor(size_);
+    size_ = static_cast<std::uint32_t>(new_size);
+    if (CapacityFor(size_) != old_capacity) Resize(CapacityFor(size_));
+    return true;
+  }
+  return false;
+}
+
 PlaceIndex::PlaceIndex(std::uint32_t vocabulary_checksum, ScoringType scoring)
     : vocabulary_checksum_(vocabulary_checksum), scoring_(scoring) {}
 
-std::vector<PlaceIndex::Posting>& PlaceIndex::Postings(WordId word) {
+PlaceIndex::PostingList& PlaceIndex::Postings(WordId word) {
   const std::size_t chunk = word >> kChunkBits;
   if (chunk >= inverted_.size()) inverted_.resize(chunk + 1);
   if (!inverted_[chunk]) inverted_[chunk] = std::make_unique<PostingChunk>();
   return (*inverted_[chunk])[word & (kWordsPerChunk - 1)];
 }
 
-const std::vector<PlaceIndex::Posting>* PlaceIndex::FindPostings(WordId word) const {
+const PlaceIndex::PostingList* PlaceIndex::FindPostings(WordId word) const {
   const std::size_t chunk = word >> kChunkBits;
   if (chunk >= inverted_.size() || !inverted_[chunk]) return nullptr;
   return &(*inverted_[chunk])[word & (kWordsPerChunk - 1)];
@@ -61,16 +233,33 @@ namespace {
 
 [[noreturn]] void ThrowOutOfOrder(EntryId id, EntryId next_id) {
   throw Error(ErrorCode::kInvalidArgument, "place index: entry id " + std::to_string(id) +
-                                               " out of order (next id " +
-                                               std::to_string(next_id) + ")");
+                                               " out of order (next id " + std::to_string(next_id) +
+                                               ")");
 }
 
 }  // namespace
 
+namespace {
+
+bool HasWeightWithoutCode(const BowVector& bow) {
+  return std::any_of(bow.begin(), bow.end(),
+                     [](const BowEntry& word) { return EncodeWeight(word.value) == kNoCode; });
+}
+
+}  // namespace
+
+void PlaceIndex::NoteUnboundedLocked(EntryId id, const BowVector& bow) {
+  if (HasWeightWithoutCode(bow)) unbounded_entries_.push_back(static_cast<std::uint32_t>(id));
+}
+
 void PlaceIndex::Insert(EntryId id, PlaceEntryPtr entry) {
   std::unique_lock lock(mutex_);
   if (id < next_id_ || id > kMaxEntryId) ThrowOutOfOrder(id, next_id_);
+  // Room made first: nothing throws once the entry is indexed.
+  const bool unbounded = HasWeightWithoutCode(entry->bow);
+  if (unbounded) unbounded_entries_.reserve(unbounded_entries_.size() + 1);
   InsertLocked(id, entry);
+  if (unbounded) unbounded_entries_.push_back(static_cast<std::uint32_t>(id));
   entries_.emplace_hint(entries_.end(), id, std::move(entry));
   next_id_ = id + 1;
 }
@@ -84,29 +273,38 @@ void PlaceIndex::InsertBatch(std::vector<std::pair<EntryId, PlaceEntryPtr>> entr
     next = id + 1;
     if (!entry->bow.empty()) largest_word = std::max(largest_word, entry->bow.back().word);
   }
-  // Each list grown once to hold the batch, with an eighth to spare so that
-  // the adds that follow do not all double their lists at once. Not worth
-  // a pass over every word for a few entries (a log's adds between erases).
+  // Not worth a pass over every word for a few entries (a log's adds between
+  // erases): those lists grow as adds grow them.
   constexpr std::size_t kSizedBatch = 256;
-  if (entries.size() >= kSizedBatch) {
-    // Every list (and chunk) the staging below fills is made here.
-    std::vector<std::uint32_t> counts(std::size_t{largest_word} + 1, 0);
-    for (const auto& [id, entry] : entries) {
-      for (const BowEntry& word : entry->bow) ++counts[word.word];
-    }
-    for (std::size_t word = 0; word < counts.size(); ++word) {
-      if (counts[word] == 0) continue;
-      std::vector<Posting>& postings = Postings(static_cast<WordId>(word));
-      const std::size_t needed = postings.size() + counts[word];
-      if (needed > postings.capacity()) postings.reserve(needed + counts[word] / 8);
-    }
-  }
   if (entries.size() < kSizedBatch) {
     for (auto& [id, entry] : entries) InsertLocked(id, entry);
   } else {
+    // Each list (and chunk) sized once for the bytes the batch adds to it.
+    std::vector<std::uint32_t> added(std::size_t{largest_word} + 1, 0);
+    std::vector<std::uint32_t> last(std::size_t{largest_word} + 1, 0);
+    for (const auto& [id, entry] : entries) {
+      const auto posting_id = static_cast<std::uint32_t>(id);
+      for (const BowEntry& word : entry->bow) {
+        std::uint32_t gap = posting_id;
+        if (added[word.word] != 0) {
+          gap = posting_id - last[word.word] - 1;
+        } else {
+          const PostingList* list = FindPostings(word.word);
+          if (list != nullptr && !list->empty()) gap = posting_id - list->last() - 1;
+        }
+        added[word.word] += static_cast<std::uint32_t>(VarintSize(gap) + 2);
+        last[word.word] = posting_id;
+      }
+    }
+    for (std::size_t word = 0; word < added.size(); ++word) {
+      if (added[word] != 0) Postings(static_cast<WordId>(word)).Reserve(added[word]);
+    }
     InsertStagedLocked(entries);
   }
-  for (auto& [id, entry] : entries) entries_.emplace_hint(entries_.end(), id, std::move(entry));
+  for (auto& [id, entry] : entries) {
+    NoteUnboundedLocked(id, entry->bow);
+    entries_.emplace_hint(entries_.end(), id, std::move(entry));
+  }
   next_id_ = next;
 }
 
@@ -119,7 +317,7 @@ void PlaceIndex::InsertStagedLocked(const std::vector<std::pair<EntryId, PlaceEn
   struct Staged {
     std::uint32_t word;
     std::uint32_t entry;
-    double value;
+    std::uint16_t code;
   };
   constexpr std::size_t kGroupEntries = 4096;
   std::vector<std::size_t> chunk_start;
@@ -129,7 +327,8 @@ void PlaceIndex::InsertStagedLocked(const std::vector<std::pair<EntryId, PlaceEn
     chunk_start.assign(inverted_.size() + 1, 0);
     std::size_t total = 0;
     for (std::size_t i = group; i < group_end; ++i) {
-      for (const BowEntry& word : entries[i].second->bow) ++chunk_start[(word.word >> kChunkBits) + 1];
+      for (const BowEntry& word : entries[i].second->bow)
+        ++chunk_start[(word.word >> kChunkBits) + 1];
       total += entries[i].second->bow.size();
     }
     for (std::size_t chunk = 1; chunk < chunk_start.size(); ++chunk) {
@@ -140,15 +339,16 @@ void PlaceIndex::InsertStagedLocked(const std::vector<std::pair<EntryId, PlaceEn
     for (std::size_t i = group; i < group_end; ++i) {
       const auto posting_id = static_cast<std::uint32_t>(entries[i].first);
       for (const BowEntry& word : entries[i].second->bow) {
-        staged[fill[word.word >> kChunkBits]++] = Staged{word.word, posting_id, word.value};
+        staged[fill[word.word >> kChunkBits]++] =
+            Staged{word.word, posting_id, EncodeWeight(word.value)};
       }
     }
     for (std::size_t chunk = 0; chunk + 1 < chunk_start.size(); ++chunk) {
       if (chunk_start[chunk] == chunk_start[chunk + 1]) continue;
       PostingChunk& lists = *inverted_[chunk];
       for (std::size_t k = chunk_start[chunk]; k < chunk_start[chunk + 1]; ++k) {
-        lists[staged[k].word & (kWordsPerChunk - 1)].push_back(
-            Posting{staged[k].entry, staged[k].value});
+        lists[staged[k].word & (kWordsPerChunk - 1)].AppendReserved(staged[k].entry,
+                                                                    staged[k].code);
       }
     }
   }
@@ -165,13 +365,20 @@ void PlaceIndex::InsertLocked(EntryId id, const PlaceEntryPtr& entry) {
   for (std::size_t i = 0; i < std::min(n, kHeaderAhead); ++i) {
     __builtin_prefetch(&Postings(bow[i].word));
   }
-  for (std::size_t i = 0; i < n; ++i) {
-    if (i + kHeaderAhead < n) __builtin_prefetch(&Postings(bow[i + kHeaderAhead].word));
-    if (i + kTailAhead < n) {
-      const std::vector<Posting>& ahead = Postings(bow[i + kTailAhead].word);
-      __builtin_prefetch(ahead.data() + ahead.size(), 1);
+  std::size_t i = 0;
+  try {
+    for (; i < n; ++i) {
+      if (i + kHeaderAhead < n) __builtin_prefetch(&Postings(bow[i + kHeaderAhead].word));
+      if (i + kTailAhead < n) {
+        const PostingList& ahead = Postings(bow[i + kTailAhead].word);
+        __builtin_prefetch(ahead.data() + ahead.size(), 1);
+      }
+      Postings(bow[i].word).Append(posting_id, EncodeWeight(bow[i].value));
     }
-    Postings(bow[i].word).push_back(Posting{posting_id, bow[i].value});
+  } catch (...) {
+    // The words indexed so far are taken out again: the entry is not indexed.
+    for (std::size_t j = 0; j < i; ++j) Postings(bow[j].word).Remove(posting_id);
+    throw;
   }
 }
 
@@ -179,12 +386,12 @@ bool PlaceIndex::Erase(EntryId id) {
   std::unique_lock lock(mutex_);
   const auto entry = entries_.find(id);
   if (entry == entries_.end()) return false;
-  for (const BowEntry& word : entry->second->bow) {
-    std::vector<Posting>& postings = Postings(word.word);
-    auto it = std::lower_bound(postings.begin(), postings.end(), id,
-                               [](const Posting& p, EntryId value) { return p.entry < value; });
-    if (it != postings.end() && it->entry == id) postings.erase(it);
-    if (postings.empty()) postings.shrink_to_fit();
+  const auto posting_id = static_cast<std::uint32_t>(id);
+  for (const BowEntry& word : entry->second->bow) Postings(word.word).Remove(posting_id);
+  const auto unbounded =
+      std::lower_bound(unbounded_entries_.begin(), unbounded_entries_.end(), posting_id);
+  if (unbounded != unbounded_entries_.end() && *unbounded == posting_id) {
+    unbounded_entries_.erase(unbounded);
   }
   entries_.erase(entry);
   return true;
@@ -230,11 +437,12 @@ bool PlaceIndex::Contains(EntryId id) const {
 
 std::size_t PlaceIndex::posting_bytes() const {
   std::shared_lock lock(mutex_);
-  std::size_t bytes = inverted_.capacity() * sizeof(inverted_[0]);
+  std::size_t bytes = inverted_.capacity() * sizeof(inverted_[0]) +
+                      unbounded_entries_.capacity() * sizeof(std::uint32_t);
   for (const auto& chunk : inverted_) {
     if (!chunk) continue;
     bytes += sizeof(PostingChunk);
-    for (const std::vector<Posting>& list : *chunk) bytes += list.capacity() * sizeof(Posting);
+    for (const PostingList& list : *chunk) bytes += list.capacity();
   }
   return bytes;
 }
@@ -242,9 +450,7 @@ std::size_t PlaceIndex::posting_bytes() const {
 namespace {
 
 // The per-word term of hbrb::Score for the types whose score is a sum over the
-// common words, and the final step applied to that sum. Accumulating the terms
-// of one entry in increasing word order gives Score's result bit for bit (the
-// tests compare the two).
+// common words, and the final step applied to that sum (non-decreasing in it).
 template <ScoringType kType>
 double Term(double v, double w) {
   if constexpr (kType == ScoringType::kL1) {
@@ -256,147 +462,380 @@ double Term(double v, double w) {
   } else if constexpr (kType == ScoringType::kBhattacharyya) {
     return std::sqrt(v * w);
   } else {
-    return 0;  // KL is not a sum over common words: only the counts are kept.
+    return 0;
   }
 }
 
-double Finish(ScoringType type, double sum) {
-  switch (type) {
-    case ScoringType::kL1:
-      return -sum / 2.0;
-    case ScoringType::kL2:
-      return sum >= 1 ? 1.0 : 1.0 - std::sqrt(1.0 - sum);
-    case ScoringType::kChiSquare:
-      return 2.0 * sum;
-    default:
-      return sum;
+template <ScoringType kType>
+double Finish(double sum) {
+  if constexpr (kType == ScoringType::kL1) {
+    return -sum / 2.0;
+  } else if constexpr (kType == ScoringType::kL2) {
+    return sum >= 1 ? 1.0 : 1.0 - std::sqrt(1.0 - sum);
+  } else if constexpr (kType == ScoringType::kChiSquare) {
+    return 2.0 * sum;
+  } else {
+    return sum;
   }
 }
 
-// Per-entry sums of one block of entry ids.
+// How far a term over a decoded weight d may be from the term over the exact
+// weight w (|w - d| <= 2^-12 d, both >= 0), for a query value v:
+//  - v >= 0, every type: at most 2^-12 (1 + 2^-11) |term over d|. All terms
+//    have one sign, so a sum over decoded weights is within that factor of
+//    |sum| of the exact one: no bound needs accumulating.
+//  - L1, v < 0: the term is 0 over any w >= 0.
+//  - L2, dot product, v < 0: v w moves |v| |w - d| <= 2^-12 |v| d, summed
+//    per entry (Accumulator::bound += |v| d; terms of both signs).
+//  - chi-square, Bhattacharyya, v < 0: no bound (the bound adds infinity:
+//    such entries are scored from their vectors).
+constexpr double kRelativeError = 0x1p-12 * (1 + 0x1p-10);  // 2^-12 (1 + 2^-11), widened.
+
+// Per-entry sums of one block of entry ids: the sum of the terms over the
+// decoded weights, what bounds its distance from the exact sum where terms
+// have both signs (else 0; infinity for an entry without a bound), the words
+// in common.
 struct Accumulator {
   double sum = 0;
+  float bound = 0;
   std::uint32_t common = 0;
 };
 
 // Entries are scored a block of ids at a time so that the accumulators the
 // posting lists scatter into stay in the L2 cache (16 bytes x 8192).
 constexpr EntryId kBlock = 8192;
+constexpr std::uint32_t kListEnd = std::numeric_limits<std::uint32_t>::max();
 
-// One query word: its value and the part of its posting list not walked yet.
-template <typename Posting>
+// One query word: its value, what its postings' |terms| are multiplied by in
+// the bound (1, or infinity where there is none), and the part of its posting list not walked yet
+// (`entry` is the id of the posting at `next`, kListEnd past the end).
 struct ListCursor {
   double value;
-  const Posting* next;
-  const Posting* end;
+  double bound_scale;
+  const std::uint8_t* next;  // The weight code of posting `entry`.
+  const std::uint8_t* end;
+  std::uint32_t entry;
+};
+
+// The distance to the next posting from a list's bytes at `p`, moving `p`
+// past it. One and two bytes decode without branches (the allocation always
+// has a byte past the last posting: the load of 4 stays inside).
+inline std::uint32_t NextDistance(const std::uint8_t*& p) {
+  std::uint32_t bytes;
+  std::memcpy(&bytes, p, sizeof bytes);
+  if ((bytes & 0x8080) == 0x8080) return GetVarint(p);
+  const std::uint32_t two = bytes >> 7 & 1;
+  p += 1 + two;
+  return (bytes & 0x7F) | ((bytes >> 8 & 0x7F) << 7 & (0u - two));
+}
+
+// A list being walked: its cursor's state in registers.
+struct ListWalk {
+  const std::uint8_t* p;
+  const std::uint8_t* end;
+  std::uint32_t entry;
+  double value;
+  double scale;
+
+  explicit ListWalk(const ListCursor& list)
+      : p(list.next),
+        end(list.end),
+        entry(list.entry),
+        value(list.value),
+        scale(list.bound_scale) {}
+  void Store(ListCursor& list) const {
+    list.next = p;
+    list.entry = entry;
+  }
+  // Adds posting `entry` to its accumulator and moves to the next posting.
+  template <ScoringType kType, bool kSigned>
+  void Step(EntryId base, Accumulator* accumulators) {
+    Accumulator& a = accumulators[entry - base];
+    ++a.common;
+    if constexpr (kType != ScoringType::kKL) {
+      const double term = Term<kType>(value, DecodeWeight(LoadCode(p)));
+      a.sum += term;
+      if constexpr (kSigned) a.bound += static_cast<float>(scale * std::fabs(term));
+    }
+    p += 2;
+    entry = p == end ? kListEnd : entry + NextDistance(p) + 1;
+  }
 };
 
 // Walks every list up to `block_end`, adding to the accumulators of the block
-// starting at `base`, in list (= increasing word) order.
-template <ScoringType kType, typename Posting>
-void AccumulateBlock(std::vector<ListCursor<Posting>>& lists, EntryId base, EntryId block_end,
+// starting at `base`; kSigned: accumulates the bound (query values of both
+// signs). Each posting's id depends on the bytes of the one before: lists
+// are walked two at a time, so that two such chains run side by side (the
+// order in which a sum gets its terms does not matter: results are scored
+// from the vectors).
+template <ScoringType kType, bool kSigned>
+void AccumulateBlock(std::vector<ListCursor>& lists, EntryId base, EntryId block_end,
                      Accumulator* accumulators) {
   constexpr std::size_t kAhead = 4;  // Lists whose next postings are fetched ahead.
-  for (std::size_t i = 0; i < lists.size(); ++i) {
-    if (i + kAhead < lists.size() && lists[i + kAhead].next != lists[i + kAhead].end) {
+  const std::size_t n = lists.size();
+  std::size_t i = 0;
+  for (; i + 1 < n; i += 2) {
+    if (i + kAhead + 1 < n) {
       __builtin_prefetch(lists[i + kAhead].next);
+      __builtin_prefetch(lists[i + kAhead + 1].next);
     }
-    ListCursor<Posting>& list = lists[i];
-    const Posting* p = list.next;
-    const double v = list.value;
-    for (; p != list.end && p->entry < block_end; ++p) {
-      Accumulator& a = accumulators[p->entry - base];
-      ++a.common;
-      if constexpr (kType != ScoringType::kKL) a.sum += Term<kType>(v, p->value);
+    ListWalk first(lists[i]), second(lists[i + 1]);
+    while (first.entry < block_end && second.entry < block_end) {
+      first.Step<kType, kSigned>(base, accumulators);
+      second.Step<kType, kSigned>(base, accumulators);
     }
-    list.next = p;
+    while (first.entry < block_end) first.Step<kType, kSigned>(base, accumulators);
+    while (second.entry < block_end) second.Step<kType, kSigned>(base, accumulators);
+    first.Store(lists[i]);
+    second.Store(lists[i + 1]);
   }
+  if (i < n) {
+    ListWalk last(lists[i]);
+    while (last.entry < block_end) last.Step<kType, kSigned>(base, accumulators);
+    last.Store(lists[i]);
+  }
+}
+
+// The cursors of the query's words that have postings.
+template <typename FindList>
+std::vector<ListCursor> OpenLists(const BowVector& query, ScoringType type, FindList find) {
+  std::vector<ListCursor> lists;
+  lists.reserve(query.size());
+  for (const BowEntry& word : query) {
+    const auto* postings = find(word.word);
+    if (postings == nullptr || postings->empty()) continue;
+    const std::uint8_t* p = postings->data();
+    const std::uint32_t first = GetVarint(p);
+    double scale = 1;
+    if ((type == ScoringType::kChiSquare || type == ScoringType::kBhattacharyya) &&
+        word.value < 0) {
+      scale = std::numeric_limits<double>::infinity();
+    }
+    lists.push_back({word.value, scale, p, postings->data() + postings->size(), first});
+  }
+  return lists;
+}
+
+// The lowest id among the lists' next postings (kListEnd when all are walked).
+EntryId LowestNext(const std::vector<ListCursor>& lists) {
+  EntryId lowest = kListEnd;
+  for (const ListCursor& list : lists) lowest = std::min<EntryId>(lowest, list.entry);
+  return lowest;
 }
 
 }  // namespace
 
 std::vector<DatabaseQueryResult> PlaceIndex::Query(const BowVector& query,
-                                                 const DatabaseQueryOptions& options) const {
+                                                   const DatabaseQueryOptions& options) const {
   ValidateBow(query);
   std::shared_lock lock(mutex_);
   if (options.max_results == 0 || entries_.empty()) return {};
   const EntryId limit =
       options.max_id.has_value() ? std::min<EntryId>(*options.max_id, next_id_) : next_id_;
-  std::vector<ListCursor<Posting>> lists;
-  lists.reserve(query.size());
-  for (const BowEntry& word : query) {
-    const std::vector<Posting>* postings = FindPostings(word.word);
-    if (postings == nullptr || postings->empty()) continue;
-    lists.push_back({word.value, postings->data(), postings->data() + postings->size()});
+  std::vector<DatabaseQueryResult> best;
+  switch (scoring_) {
+    case ScoringType::kL1:
+      best = QuerySum<ScoringType::kL1>(query, options, limit);
+      break;
+    case ScoringType::kL2:
+      best = QuerySum<ScoringType::kL2>(query, options, limit);
+      break;
+    case ScoringType::kChiSquare:
+      best = QuerySum<ScoringType::kChiSquare>(query, options, limit);
+      break;
+    case ScoringType::kKL:
+      best = QueryDivergence(query, options, limit);
+      break;
+    case ScoringType::kBhattacharyya:
+      best = QuerySum<ScoringType::kBhattacharyya>(query, options, limit);
+      break;
+    case ScoringType::kDotProduct:
+      best = QuerySum<ScoringType::kDotProduct>(query, options, limit);
+      break;
+  }
+  for (DatabaseQueryResult& result : best) {
+    result.metadata = entries_.find(result.entry)->second->metadata;
+  }
+  return best;
+}
+
+namespace {
+
+// The best max_results offered so far (exact scores), worst on top.
+class BestResults {
+ public:
+  BestResults(std::size_t max_results, bool lower_is_better)
+      : max_results_(max_results), lower_is_better_(lower_is_better) {
+    best_.reserve(max_results + 1);
+  }
+  bool full() const { return best_.size() == max_results_; }
+  // The worst kept; only when full().
+  const DatabaseQueryResult& worst() const { return best_.front(); }
+  void Offer(DatabaseQueryResult candidate) {
+    if (full() && !Better(candidate, best_.front())) return;
+    best_.push_back(std::move(candidate));
+    std::push_heap(best_.begin(), best_.end(), Compare());
+    if (best_.size() > max_results_) {
+      std::pop_heap(best_.begin(), best_.end(), Compare());
+      best_.pop_back();
+    }
+  }
+  std::vector<DatabaseQueryResult> Take() {
+    std::sort_heap(best_.begin(), best_.end(), Compare());
+    return std::move(best_);
   }
 
-  // The best max_results so far, worst on top.
-  const bool lower_is_better = scoring_ == ScoringType::kKL;
-  auto better = [lower_is_better](const DatabaseQueryResult& a, const DatabaseQueryResult& b) {
-    if (a.score != b.score) return lower_is_better ? a.score < b.score : a.score > b.score;
+ private:
+  bool Better(const DatabaseQueryResult& a, const DatabaseQueryResult& b) const {
+    if (a.score != b.score) return lower_is_better_ ? a.score < b.score : a.score > b.score;
     return a.entry < b.entry;
-  };
-  std::vector<DatabaseQueryResult> best;
-  best.reserve(options.max_results + 1);
-  auto offer = [&](DatabaseQueryResult candidate) {
-    if (best.size() == options.max_results && !better(candidate, best.front())) return;
-    best.push_back(std::move(candidate));
-    std::push_heap(best.begin(), best.end(), better);
-    if (best.size() > options.max_results) {
-      std::pop_heap(best.begin(), best.end(), better);
-      best.pop_back();
+  }
+  struct Comparison {
+    const BestResults* results;
+    bool operator()(const DatabaseQueryResult& a, const DatabaseQueryResult& b) const {
+      return results->Better(a, b);
     }
+  };
+  Comparison Compare() const { return Comparison{this}; }
+
+  std::size_t max_results_;
+  bool lower_is_better_;
+  std::vector<DatabaseQueryResult> best_;
+};
+
+}  // namespace
+
+std::vector<DatabaseQueryResult> PlaceIndex::QueryDivergence(const BowVector& query,
+                                                             const DatabaseQueryOptions& options,
+                                                             EntryId limit) const {
+  std::vector<ListCursor> lists =
+      OpenLists(query, scoring_, [this](WordId word) { return FindPostings(word); });
+  BestResults best(options.max_results, /*lower_is_better=*/true);
+  std::vector<Accumulator> accumulators(kBlock);
+  while (true) {
+    const EntryId lowest = LowestNext(lists);
+    if (lowest >= limit) break;
+    const EntryId base = lowest / kBlock * kBlock;
+    const EntryId block_end = std::min(limit, base + kBlock);
+    AccumulateBlock<ScoringType::kKL, false>(lists, base, block_end, accumulators.data());
+    for (EntryId id = base; id < block_end; ++id) {
+      Accumulator& a = accumulators[id - base];
+      if (a.common == 0) continue;
+      best.Offer({id, Score(query, entries_.find(id)->second->bow, scoring_), a.common, {}});
+      a = Accumulator();
+    }
+  }
+  return best.Take();
+}
+
+template <ScoringType kType>
+std::vector<DatabaseQueryResult> PlaceIndex::QuerySum(const BowVector& query,
+                                                      const DatabaseQueryOptions& options,
+                                                      EntryId limit) const {
+  std::vector<ListCursor> lists =
+      OpenLists(query, kType, [this](WordId word) { return FindPostings(word); });
+  const std::size_t k = options.max_results;
+  const double min_score = options.min_score;
+  constexpr double kInfinity = std::numeric_limits<double>::infinity();
+  // An L1 term rounds relative to |v| + |w|, not to its own size: the
+  // query's part of that, for every candidate (the weights' part is in the
+  // bound's second factor).
+  const bool has_negative_values =
+      kType != ScoringType::kL1 &&
+      std::any_of(query.begin(), query.end(), [](const BowEntry& word) { return word.value < 0; });
+  double query_slack = 0;
+  if constexpr (kType == ScoringType::kL1) {
+    for (const BowEntry& word : query) query_slack += std::fabs(word.value);
+    query_slack *= 0x1p-46;
+  }
+
+  // Entries that may rank among the results: their score lies in [low, high].
+  struct Candidate {
+    std::uint32_t entry;
+    std::uint32_t common;
+    double low;
+    double high;
+  };
+  std::vector<Candidate> candidates;
+  // The k highest lower bounds of entries scoring at least min_score, lowest
+  // on top: once k are known, an entry whose upper bound is below the top
+  // cannot rank.
+  std::vector<double> lows;
+  lows.reserve(k + 1);
+  double threshold = -kInfinity;
+  auto drop_below_threshold = [&] {
+    std::erase_if(candidates, [&](const Candidate& c) { return c.high < threshold; });
   };
 
   std::vector<Accumulator> accumulators(kBlock);
   while (true) {
-    // The next block holding an unwalked posting below the limit.
-    EntryId lowest = limit;
-    for (const ListCursor<Posting>& list : lists) {
-      if (list.next != list.end) lowest = std::min<EntryId>(lowest, list.next->entry);
-    }
+    const EntryId lowest = LowestNext(lists);
     if (lowest >= limit) break;
     const EntryId base = lowest / kBlock * kBlock;
     const EntryId block_end = std::min(limit, base + kBlock);
-    switch (scoring_) {
-      case ScoringType::kL1:
-        AccumulateBlock<ScoringType::kL1>(lists, base, block_end, accumulators.data());
-        break;
-      case ScoringType::kL2:
-        AccumulateBlock<ScoringType::kL2>(lists, base, block_end, accumulators.data());
-        break;
-      case ScoringType::kChiSquare:
-        AccumulateBlock<ScoringType::kChiSquare>(lists, base, block_end, accumulators.data());
-        break;
-      case ScoringType::kKL:
-        AccumulateBlock<ScoringType::kKL>(lists, base, block_end, accumulators.data());
-        break;
-      case ScoringType::kBhattacharyya:
-        AccumulateBlock<ScoringType::kBhattacharyya>(lists, base, block_end, accumulators.data());
-        break;
-      case ScoringType::kDotProduct:
-        AccumulateBlock<ScoringType::kDotProduct>(lists, base, block_end, accumulators.data());
-        break;
+    if (has_negative_values) {
+      AccumulateBlock<kType, true>(lists, base, block_end, accumulators.data());
+    } else {
+      AccumulateBlock<kType, false>(lists, base, block_end, accumulators.data());
+    }
+    for (auto it = std::lower_bound(unbounded_entries_.begin(), unbounded_entries_.end(), base);
+         it != unbounded_entries_.end() && *it < block_end; ++it) {
+      Accumulator& a = accumulators[*it - base];
+      if (a.common != 0) a.bound = std::numeric_limits<float>::infinity();
     }
     for (EntryId id = base; id < block_end; ++id) {
       Accumulator& a = accumulators[id - base];
       if (a.common == 0) continue;
-      double score;
-      if (lower_is_better) {
-        score = Score(query, entries_.find(id)->second->bow, scoring_);
+      // The bound, widened for the rounding of both sums (at most `common`
+      // terms each; relative to the terms, and for L1 to the values, the
+      // weights below 32) and of the float sum of |terms|.
+      const double common = a.common;
+      const double slack = (common + 4) * 0x1p-44 + query_slack;
+      double bound;
+      if (has_negative_values) {
+        bound = static_cast<double>(a.bound) * (1 + (common + 2) * 0x1p-23) *
+                    (kRelativeError + (common + 4) * 0x1p-50) +
+                slack;
       } else {
-        score = Finish(scoring_, a.sum);
+        bound = std::fabs(a.sum) * (kRelativeError + (common + 4) * 0x1p-50) + slack + a.bound;
       }
-      if (lower_is_better || score >= options.min_score) {
-        offer(DatabaseQueryResult{id, score, a.common, {}});
+      double low = -kInfinity, high = kInfinity;
+      if (std::isfinite(a.sum) && std::isfinite(bound)) {
+        // Finish decreases for L1 (the sum is of non-positive terms).
+        const double below = Finish<kType>(a.sum - bound);
+        const double above = Finish<kType>(a.sum + bound);
+        low = std::min(below, above);
+        high = std::max(below, above);
       }
       a = Accumulator();
+      if (high < threshold || high < min_score) continue;
+      candidates.push_back(
+          {static_cast<std::uint32_t>(id), static_cast<std::uint32_t>(common), low, high});
+      if (low >= min_score && (lows.size() < k || low > lows.front())) {
+        lows.push_back(low);
+        std::push_heap(lows.begin(), lows.end(), std::greater<>());
+        if (lows.size() > k) {
+          std::pop_heap(lows.begin(), lows.end(), std::greater<>());
+          lows.pop_back();
+        }
+        if (lows.size() == k) threshold = lows.front();
+      }
     }
+    if (candidates.size() > 4 * k + 4096) drop_below_threshold();
   }
-  std::sort_heap(best.begin(), best.end(), better);
-  for (DatabaseQueryResult& result : best)
-    result.metadata = entries_.find(result.entry)->second->metadata;
-  return best;
+  drop_below_threshold();
+
+  // Scored from their vectors by decreasing upper bound, until the next
+  // upper bound is below the worst of k exact results.
+  std::sort(candidates.begin(), candidates.end(),
+            [](const Candidate& a, const Candidate& b) { return a.high > b.high; });
+  BestResults best(k, /*lower_is_better=*/false);
+  for (const Candidate& candidate : candidates) {
+    if (best.full() && candidate.high < best.worst().score) break;
+    const double score = Score(query, entries_.find(candidate.entry)->second->bow, kType);
+    if (score >= min_score) best.Offer({candidate.entry, score, candidate.common, {}});
+  }
+  return best.Take();
 }
 
 namespace {
@@ -414,8 +853,8 @@ constexpr std::size_t kSnapshotBatch = 256;
 
 }  // namespace
 
-SnapshotEncoder::SnapshotEncoder(Sink sink, std::uint32_t vocabulary_checksum,
-                                 ScoringType scoring, EntryId next_id)
+SnapshotEncoder::SnapshotEncoder(Sink sink, std::uint32_t vocabulary_checksum, ScoringType scoring,
+                                 EntryId next_id)
     : sink_(std::move(sink)) {
   ByteWriter header;
   header.Bytes(kSnapshotMagic, sizeof(kSnapshotMagic));
@@ -477,9 +916,9 @@ namespace {
 std::string WordIdBeyond(WordId word, std::uint32_t words, std::uint32_t checksum) {
   char vocabulary[16];
   std::snprintf(vocabulary, sizeof(vocabulary), "%08x", checksum);
-  return "word id " + std::to_string(word) + " beyond the " + std::to_string(words) +
-         " words of " + (words == kMaxWords ? std::string("the largest vocabulary")
-                                            : "vocabulary " + std::string(vocabulary));
+  return "word id " + std::to_string(word) + " beyond the " + std::to_string(words) + " words of " +
+         (words == kMaxWords ? std::string("the largest vocabulary")
+                             : "vocabulary " + std::string(vocabulary));
 }
 
 // What decoding a snapshot checks its entries against and keeps track of.
@@ -519,9 +958,9 @@ PlaceEntryPtr DecodeEntry(ByteReader& body, std::uint32_t version, std::size_t f
   }
   if (words > 0 && checks.largest &&
       (!*checks.largest || entry->bow.back().word > (*checks.largest)->id)) {
-    *checks.largest = StoredWord{entry->bow.back().word,
-                                 checks.source + ": offset " +
-                                     std::to_string(words_offset + 12 * (std::size_t{words} - 1))};
+    *checks.largest = StoredWord{
+        entry->bow.back().word,
+        checks.source + ": offset " + std::to_string(words_offset + 12 * (std::size_t{words} - 1))};
   }
   if (version >= 2) entry->geometry = body.SizedString("geometry");
   return entry;

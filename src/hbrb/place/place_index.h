@@ -49,9 +49,9 @@ struct DatabaseQueryResult {
 // One entry: immutable once indexed, shared by the index and a snapshot being
 // written from it.
 struct PlaceEntry {
-  BowVector bow;          // Sorted by word, as Transform makes it.
+  BowVector bow;  // Sorted by word, as Transform makes it.
   EntryMetadata metadata;
-  std::string geometry;   // Opaque bytes (e.g. keypoints and descriptors), not in query results.
+  std::string geometry;  // Opaque bytes (e.g. keypoints and descriptors), not in query results.
 };
 using PlaceEntryPtr = std::shared_ptr<const PlaceEntry>;
 
@@ -106,7 +106,11 @@ class PlaceIndex {
 
   // Entries sharing at least one word with `query`, best first, ties by
   // increasing id. Best is the highest score, except for KL (a divergence)
-  // where it is the lowest; min_score does not apply to KL.
+  // where it is the lowest; min_score does not apply to KL. Exact: every
+  // score is hbrb::Score(query, entry vector) bit for bit, computed from the
+  // entry's own vector. The postings' 16-bit weights only bound each
+  // entry's score (within 2^-12 of it, relative to the weights summed), so
+  // that only the entries that may rank among the results are scored so.
   std::vector<DatabaseQueryResult> Query(const BowVector& query,
                                          const DatabaseQueryOptions& options = {}) const;
   // The entry `id`, or null.
@@ -118,37 +122,82 @@ class PlaceIndex {
   std::size_t size() const;
   EntryId next_id() const;
   bool Contains(EntryId id) const;
-  // Bytes held by the posting lists (capacity, not size).
+  // Bytes held by the posting lists: their allocations (capacity, not size),
+  // the list headers and the tables of lists.
   std::size_t posting_bytes() const;
 
  private:
-  // 12 bytes: the index is most of a database's memory and of a query's reads.
-  struct __attribute__((packed)) Posting {
-    std::uint32_t entry;
-    double value;
+  // One word's postings, by increasing entry id, in one allocation: for each
+  // posting the distance of its id from the previous one's minus one (the
+  // first: its id), as a little-endian base-128 varint, then its weight's
+  // 16-bit code (EncodeWeight in place_index.cc). The allocation's size is a
+  // function of the bytes used (CapacityFor), about 1/16 above them.
+  class PostingList {
+   public:
+    PostingList() = default;
+    PostingList(const PostingList&) = delete;
+    PostingList& operator=(const PostingList&) = delete;
+    ~PostingList();
+
+    bool empty() const { return size_ == 0; }
+    std::uint32_t size() const { return size_; }
+    const std::uint8_t* data() const { return data_; }
+    // Id of the last posting; valid unless empty().
+    std::uint32_t last() const { return last_; }
+    // Bytes allocated.
+    std::size_t capacity() const;
+    // Appends a posting above last(); grows the allocation as needed.
+    void Append(std::uint32_t entry, std::uint16_t weight);
+    // Grows the allocation to hold `bytes` more, then appends without checks
+    // (AppendReserved) until they are used: a batch's exact size.
+    void Reserve(std::size_t bytes);
+    void AppendReserved(std::uint32_t entry, std::uint16_t weight);
+    // Removes the posting of `entry`; false when there is none.
+    bool Remove(std::uint32_t entry);
+
+   private:
+    void Resize(std::size_t bytes);
+
+    std::uint8_t* data_ = nullptr;
+    std::uint32_t size_ = 0;  // Bytes used.
+    std::uint32_t last_ = 0;
   };
   static constexpr unsigned kChunkBits = 12;
   static constexpr std::size_t kWordsPerChunk = std::size_t{1} << kChunkBits;
-  using PostingChunk = std::array<std::vector<Posting>, kWordsPerChunk>;
+  using PostingChunk = std::array<PostingList, kWordsPerChunk>;
 
   // Indexes one entry's words; mutex_ held.
   void InsertLocked(EntryId id, const PlaceEntryPtr& entry);
-  // The words of a batch of entries (their lists and chunks made); mutex_ held.
+  // The words of a batch of entries (their lists reserved); mutex_ held.
   void InsertStagedLocked(const std::vector<std::pair<EntryId, PlaceEntryPtr>>& entries);
+  // Records `id` among unbounded_entries_ when one of its weights has no code.
+  void NoteUnboundedLocked(EntryId id, const BowVector& bow);
   // The list of `word`, made (with its chunk) if needed.
-  std::vector<Posting>& Postings(WordId word);
+  PostingList& Postings(WordId word);
   // The list of `word`, or null when it has none.
-  const std::vector<Posting>* FindPostings(WordId word) const;
+  const PostingList* FindPostings(WordId word) const;
+  // The query of a type whose score is a sum over common words (all but KL).
+  template <ScoringType kType>
+  std::vector<DatabaseQueryResult> QuerySum(const BowVector& query,
+                                            const DatabaseQueryOptions& options,
+                                            EntryId limit) const;
+  // The KL query: every entry sharing a word is scored from its vector.
+  std::vector<DatabaseQueryResult> QueryDivergence(const BowVector& query,
+                                                   const DatabaseQueryOptions& options,
+                                                   EntryId limit) const;
 
   const std::uint32_t vocabulary_checksum_;
   const ScoringType scoring_;
   mutable std::shared_mutex mutex_;           // Guards the state below.
   std::map<EntryId, PlaceEntryPtr> entries_;  // Live entries by id.
   EntryId next_id_ = 0;                       // One past the largest id ever indexed.
-  // Posting lists by word id, each by increasing entry id: chunks of
-  // kWordsPerChunk lists made on first use, so a large word id costs one
-  // chunk, not a list per smaller id.
+  // Posting lists by word id: chunks of kWordsPerChunk lists made on first
+  // use, so a large word id costs one chunk, not a list per smaller id.
   std::vector<std::unique_ptr<PostingChunk>> inverted_;
+  // Live entries with a weight outside the codes' range (negative, tiny or
+  // huge), by increasing id: their scores have no bound from the codes, so
+  // they are always scored from their vectors.
+  std::vector<std::uint32_t> unbounded_entries_;
 };
 
 // The snapshot file of a place database (docs/formats.md, "Place database
