@@ -132,8 +132,6 @@ TEST(LoopEvalTool, WritesTableCsvAndCurves) {
     EXPECT_GT(CountPaletteColor(image, 0), 20) << png;
     EXPECT_GT(CountPaletteColor(image, 1), 20) << png;
     for (int other = 2; other < 10; ++other) {
-      const std::array<std::uint8_t, 3> bgr = PrCurveColor(other);
-      if (bgr[0] == bgr[1] && bgr[1] == bgr[2]) continue;  // A grey, as in antialiased text.
       EXPECT_EQ(CountPaletteColor(image, other), 0) << png << ", palette colour " << other;
     }
   }

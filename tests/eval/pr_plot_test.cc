@@ -126,8 +126,13 @@ TEST(PrPlot, PaletteIndexDecidesTheColour) {
     ASSERT_FALSE(image->empty());
     EXPECT_TRUE(HasColor(*image, p[0], p[1], PrCurveColor(6)));
   }
-  EXPECT_NE(PrCurveColor(0), PrCurveColor(1));
   EXPECT_EQ(PrCurveColor(10), PrCurveColor(0));  // Cycled.
+  // Ten colours, all different and none a grey (antialiased text is grey).
+  for (int a = 0; a < 10; ++a) {
+    const std::array<std::uint8_t, 3> bgr = PrCurveColor(a);
+    EXPECT_FALSE(bgr[0] == bgr[1] && bgr[1] == bgr[2]) << "palette colour " << a << " is grey";
+    for (int b = 0; b < a; ++b) EXPECT_NE(PrCurveColor(a), PrCurveColor(b)) << a << " " << b;
+  }
 }
 
 }  // namespace
