@@ -308,6 +308,53 @@ BENCHMARK(BM_Query100k)
     ->UseManualTime()
     ->Unit(benchmark::kMicrosecond);
 
+// Both layouts on the same query back to back (in alternating order), so that
+// the machine's load drifts alike for both: p50 of each and of the ratio.
+void BM_Query100kPaired(benchmark::State& state) {
+  const bool revisits = state.range(0) != 0;
+  const AnyIndex& baseline = QueryIndex(kBaseline);
+  const AnyIndex& compact = QueryIndex(kCompact);
+  const std::vector<BowVector>& queries = Queries(revisits);
+  DatabaseQueryOptions options;
+  std::vector<double> baseline_us, compact_us, ratios;
+  std::size_t next = 0;
+  auto timed = [&](const AnyIndex& index, const BowVector& query) {
+    const auto start = Clock::now();
+    const auto results = index.Query(query, options);
+    benchmark::DoNotOptimize(results.data());
+    return std::chrono::duration<double, std::micro>(Clock::now() - start).count();
+  };
+  for (auto _ : state) {
+    const BowVector& query = queries[next % queries.size()];
+    double b, c;
+    if (next++ % 2 == 0) {
+      b = timed(baseline, query);
+      c = timed(compact, query);
+    } else {
+      c = timed(compact, query);
+      b = timed(baseline, query);
+    }
+    state.SetIterationTime((b + c) * 1e-6);
+    baseline_us.push_back(b);
+    compact_us.push_back(c);
+    ratios.push_back(c / b);
+  }
+  state.counters["baseline_p50_us"] = Percentile(baseline_us, 0.5);
+  state.counters["compact_p50_us"] = Percentile(compact_us, 0.5);
+  state.counters["p50_ratio"] = Percentile(compact_us, 0.5) / Percentile(baseline_us, 0.5);
+  state.counters["median_pair_ratio"] = Percentile(ratios, 0.5);
+  state.counters["baseline_p99_us"] = Percentile(baseline_us, 0.99);
+  state.counters["compact_p99_us"] = Percentile(compact_us, 0.99);
+  state.SetLabel(revisits ? "revisits" : "unrelated");
+}
+BENCHMARK(BM_Query100kPaired)
+    ->ArgName("revisit")
+    ->Arg(1)
+    ->Arg(0)
+    ->Iterations(256)
+    ->UseManualTime()
+    ->Unit(benchmark::kMicrosecond);
+
 }  // namespace
 }  // namespace hbrb
 

@@ -146,7 +146,8 @@ std::vector<DatabaseQueryOptions> QueryOptions(EntryId next_id) {
           DatabaseQueryOptions{1, std::nullopt, 0.0},
           DatabaseQueryOptions{300, std::nullopt, 0.0},
           DatabaseQueryOptions{7, next_id / 2 + 3, 0.0},
-          DatabaseQueryOptions{25, EntryId{8192 + 17}, 0.0},
+          DatabaseQueryOptions{25, EntryId{16384 + 17}, 0.0},
+          DatabaseQueryOptions{25, EntryId{40000 + 17}, 0.0},
           DatabaseQueryOptions{50, std::nullopt, 0.02},
           DatabaseQueryOptions{100000, std::nullopt, -1e300}};
 }
@@ -156,21 +157,23 @@ TEST(CompactPlaceIndex, RandomVectorsMatchTheOraclesForEveryScoringType) {
     SCOPED_TRACE(ScoringName(type));
     std::mt19937 random(17 + static_cast<int>(type));
     Indexes indexes(type);
-    // Over several blocks of 8192 ids: one by one, then a staged batch, then
-    // one by one again; lists of a few to a few hundred postings.
+    // Over several blocks of ids (the index scores 16384 at a time), a whole
+    // block never used: one by one, then a staged batch, then one by one
+    // again; lists of a few to a few hundred postings.
     EntryId id = 0;
     for (; id < 3000; ++id) indexes.Insert(id, RandomBow(random, 20 + id % 40, 4000, type));
     std::vector<BowVector> batch;
     for (int i = 0; i < 12000; ++i) batch.push_back(RandomBow(random, 10 + i % 30, 4000, type));
+    id = 40000;
     indexes.InsertBatch(id, std::move(batch));
     id += 12000;
-    for (; id < 20000; ++id) indexes.Insert(id, RandomBow(random, 30, 4000, type));
+    for (; id < 57000; ++id) indexes.Insert(id, RandomBow(random, 30, 4000, type));
     // Near-ties: the same vector under many ids.
     const BowVector twin = RandomBow(random, 40, 4000, type);
     for (int i = 0; i < 40; ++i) indexes.Insert(id++, twin);
-    // Erases: a whole block, a stride, the first and the last ids.
-    for (EntryId e = 8192; e < 2 * 8192; ++e) indexes.Erase(e);
-    for (EntryId e = 1; e < 8000; e += 7) indexes.Erase(e);
+    // Erases: a stretch, a stride, the first and the last ids.
+    for (EntryId e = 44000; e < 50000; ++e) indexes.Erase(e);
+    for (EntryId e = 1; e < 3000; e += 7) indexes.Erase(e);
     indexes.Erase(0);
     indexes.Erase(id - 1);
     indexes.Erase(123456);  // Never added.

@@ -83,50 +83,42 @@ inline double DecodeWeight(std::uint16_t code) {
   return code == 0 ? 0.0 : w;
 }
 
-// ---- Varints ---------------------------------------------------------------
+// ---- Postings --------------------------------------------------------------
+// A posting is 4 bytes, little-endian: its distance (16 bits) and its weight's
+// code (16 bits); a distance from kLongDistance up is kLongDistance, the
+// code, then the distance in 32 bits (8 bytes).
+constexpr std::uint32_t kLongDistance = 0xFFFF;
 
-inline std::size_t VarintSize(std::uint32_t value) {
-  std::size_t n = 1;
-  while (value >= 0x80) {
-    value >>= 7;
-    ++n;
-  }
-  return n;
+inline std::size_t PostingSize(std::uint32_t distance) { return distance < kLongDistance ? 4 : 8; }
+
+inline std::uint32_t Load32(const std::uint8_t* p) {
+  std::uint32_t value;
+  std::memcpy(&value, p, sizeof value);
+  return value;
 }
 
-inline std::uint8_t* PutVarint(std::uint8_t* out, std::uint32_t value) {
-  while (value >= 0x80) {
-    *out++ = static_cast<std::uint8_t>(value | 0x80);
-    value >>= 7;
-  }
-  *out++ = static_cast<std::uint8_t>(value);
-  return out;
+inline std::uint8_t* PutPosting(std::uint8_t* out, std::uint32_t distance, std::uint16_t code) {
+  const std::uint32_t head = std::min(distance, kLongDistance) | std::uint32_t{code} << 16;
+  std::memcpy(out, &head, 4);
+  if (distance < kLongDistance) return out + 4;
+  std::memcpy(out + 4, &distance, 4);
+  return out + 8;
 }
 
-// Lists are written by the index alone: their varints are well formed.
-inline std::uint32_t GetVarint(const std::uint8_t*& p) {
-  std::uint32_t value = *p & 0x7F;
-  if (!(*p++ & 0x80)) return value;
-  value |= std::uint32_t{*p & 0x7Fu} << 7;
-  if (!(*p++ & 0x80)) return value;
-  for (unsigned shift = 14;; shift += 7) {
-    value |= std::uint32_t{*p & 0x7Fu} << shift;
-    if (!(*p++ & 0x80)) return value;
-  }
+// The distance of the posting at `p`, whose first 4 bytes are `head`.
+inline std::uint32_t DistanceOf(std::uint32_t head, const std::uint8_t* p) {
+  const std::uint32_t distance = head & 0xFFFF;
+  return distance < kLongDistance ? distance : Load32(p + 4);
 }
 
-inline std::uint16_t LoadCode(const std::uint8_t* p) {
-  std::uint16_t code;
-  std::memcpy(&code, p, sizeof code);
-  return code;
-}
+inline std::size_t SizeOf(std::uint32_t head) { return (head & 0xFFFF) < kLongDistance ? 4 : 8; }
 
 // Bytes allocated for a list using `bytes`: rounded up to a step of 1/16 to
 // 1/8 of the size (16 at least), less the 8 bytes of the allocator's chunk
 // header, so that an allocation fills its chunk.
 inline std::size_t CapacityFor(std::size_t bytes) {
   if (bytes == 0) return 0;
-  const std::size_t with_header = bytes + 1 + 8;  // A byte past the end (NextDistance).
+  const std::size_t with_header = bytes + 8;
   const unsigned width = static_cast<unsigned>(std::bit_width(with_header));
   const unsigned shift = std::max(4u, width > 4 ? width - 4 : 0u);
   const std::size_t step = std::size_t{1} << shift;
@@ -152,7 +144,7 @@ void PlaceIndex::PostingList::Resize(std::size_t bytes) {
 
 void PlaceIndex::PostingList::Append(std::uint32_t entry, std::uint16_t weight) {
   const std::uint32_t gap = empty() ? entry : entry - last_ - 1;
-  const std::size_t used = std::size_t{size_} + VarintSize(gap) + 2;
+  const std::size_t used = std::size_t{size_} + PostingSize(gap);
   if (used > std::numeric_limits<std::uint32_t>::max()) {
     throw Error(ErrorCode::kResourceExhausted, "place index: a posting list reached 4 GiB");
   }
@@ -169,41 +161,42 @@ void PlaceIndex::PostingList::Reserve(std::size_t bytes) {
 }
 
 void PlaceIndex::PostingList::AppendReserved(std::uint32_t entry, std::uint16_t weight) {
-  std::uint8_t* out = PutVarint(data_ + size_, empty() ? entry : entry - last_ - 1);
-  std::memcpy(out, &weight, sizeof weight);
-  size_ = static_cast<std::uint32_t>(out + 2 - data_);
+  std::uint8_t* out = PutPosting(data_ + size_, empty() ? entry : entry - last_ - 1, weight);
+  size_ = static_cast<std::uint32_t>(out - data_);
   last_ = entry;
 }
 
 bool PlaceIndex::PostingList::Remove(std::uint32_t entry) {
-  const std::uint8_t* p = data_;
-  const std::uint8_t* const end = data_ + size_;
+  std::uint8_t* const end = data_ + size_;
   std::int64_t previous = -1;
-  while (p < end) {
-    std::uint8_t* const start = data_ + (p - data_);
-    const std::uint32_t gap = GetVarint(p);
+  for (std::uint8_t* p = data_; p < end;) {
+    const std::uint32_t head = Load32(p);
+    const std::uint32_t gap = DistanceOf(head, p);
     const std::int64_t id = previous + 1 + gap;
     if (id > entry) return false;
+    std::uint8_t* const next = p + SizeOf(head);
     if (id < entry) {
       previous = id;
-      p += 2;
+      p = next;
       continue;
     }
-    const std::uint8_t* next = p + 2;
     std::size_t new_size;
     if (next == end) {
-      new_size = static_cast<std::size_t>(start - data_);
+      new_size = static_cast<std::size_t>(p - data_);
       if (previous >= 0) last_ = static_cast<std::uint32_t>(previous);
     } else {
-      // The next posting's distance now runs from `previous`; its varint is
-      // never longer than the two it replaces.
-      const std::uint32_t next_gap = GetVarint(next);
-      std::uint8_t merged[5];
-      const std::size_t merged_size =
-          static_cast<std::size_t>(PutVarint(merged, gap + 1 + next_gap) - merged);
-      std::memcpy(start, merged, merged_size);
-      std::memmove(start + merged_size, next, static_cast<std::size_t>(end - next));
-      new_size = size_ - static_cast<std::size_t>(next - start) + merged_size;
+      // The next posting's distance now runs from `previous`; it never takes
+      // more bytes than the two postings it replaces.
+      const std::uint32_t next_head = Load32(next);
+      const std::uint32_t next_gap = DistanceOf(next_head, next);
+      std::uint8_t* const after = next + SizeOf(next_head);
+      std::uint8_t merged[8];
+      const std::size_t merged_size = static_cast<std::size_t>(
+          PutPosting(merged, gap + 1 + next_gap, static_cast<std::uint16_t>(next_head >> 16)) -
+          merged);
+      std::memcpy(p, merged, merged_size);
+      std::memmove(p + merged_size, after, static_cast<std::size_t>(end - after));
+      new_size = size_ - static_cast<std::size_t>(after - p) + merged_size;
     }
     const std::size_t old_capacity = CapacityFor(size_);
     size_ = static_cast<std::uint32_t>(new_size);
@@ -292,7 +285,7 @@ void PlaceIndex::InsertBatch(std::vector<std::pair<EntryId, PlaceEntryPtr>> entr
           const PostingList* list = FindPostings(word.word);
           if (list != nullptr && !list->empty()) gap = posting_id - list->last() - 1;
         }
-        added[word.word] += static_cast<std::uint32_t>(VarintSize(gap) + 2);
+        added[word.word] += static_cast<std::uint32_t>(PostingSize(gap));
         last[word.word] = posting_id;
       }
     }
@@ -502,8 +495,8 @@ struct Accumulator {
 };
 
 // Entries are scored a block of ids at a time so that the accumulators the
-// posting lists scatter into stay in the L2 cache (16 bytes x 8192).
-constexpr EntryId kBlock = 8192;
+// posting lists scatter into stay in the L2 cache (16 bytes x 16384).
+constexpr EntryId kBlock = 16384;
 constexpr std::uint32_t kListEnd = std::numeric_limits<std::uint32_t>::max();
 
 // One query word: its value, what its postings' |terms| are multiplied by in
@@ -512,28 +505,18 @@ constexpr std::uint32_t kListEnd = std::numeric_limits<std::uint32_t>::max();
 struct ListCursor {
   double value;
   double bound_scale;
-  const std::uint8_t* next;  // The weight code of posting `entry`.
+  const std::uint8_t* next;  // Posting `entry`.
   const std::uint8_t* end;
   std::uint32_t entry;
 };
 
-// The distance to the next posting from a list's bytes at `p`, moving `p`
-// past it. One and two bytes decode without branches (the allocation always
-// has a byte past the last posting: the load of 4 stays inside).
-inline std::uint32_t NextDistance(const std::uint8_t*& p) {
-  std::uint32_t bytes;
-  std::memcpy(&bytes, p, sizeof bytes);
-  if ((bytes & 0x8080) == 0x8080) return GetVarint(p);
-  const std::uint32_t two = bytes >> 7 & 1;
-  p += 1 + two;
-  return (bytes & 0x7F) | ((bytes >> 8 & 0x7F) << 7 & (0u - two));
-}
-
-// A list being walked: its cursor's state in registers.
+// A list being walked: its cursor's state in registers, and the first 4
+// bytes of posting `entry`.
 struct ListWalk {
   const std::uint8_t* p;
   const std::uint8_t* end;
   std::uint32_t entry;
+  std::uint32_t head;
   double value;
   double scale;
 
@@ -541,6 +524,7 @@ struct ListWalk {
       : p(list.next),
         end(list.end),
         entry(list.entry),
+        head(list.entry == kListEnd ? 0 : Load32(list.next)),
         value(list.value),
         scale(list.bound_scale) {}
   void Store(ListCursor& list) const {
@@ -553,46 +537,36 @@ struct ListWalk {
     Accumulator& a = accumulators[entry - base];
     ++a.common;
     if constexpr (kType != ScoringType::kKL) {
-      const double term = Term<kType>(value, DecodeWeight(LoadCode(p)));
+      const double term = Term<kType>(value, DecodeWeight(static_cast<std::uint16_t>(head >> 16)));
       a.sum += term;
       if constexpr (kSigned) a.bound += static_cast<float>(scale * std::fabs(term));
     }
-    p += 2;
-    entry = p == end ? kListEnd : entry + NextDistance(p) + 1;
+    p += SizeOf(head);
+    if (p == end) {
+      entry = kListEnd;
+      return;
+    }
+    head = Load32(p);
+    entry += DistanceOf(head, p) + 1;
   }
 };
 
 // Walks every list up to `block_end`, adding to the accumulators of the block
 // starting at `base`; kSigned: accumulates the bound (query values of both
-// signs). Each posting's id depends on the bytes of the one before: lists
-// are walked two at a time, so that two such chains run side by side (the
-// order in which a sum gets its terms does not matter: results are scored
-// from the vectors).
+// signs).
 template <ScoringType kType, bool kSigned>
 void AccumulateBlock(std::vector<ListCursor>& lists, EntryId base, EntryId block_end,
                      Accumulator* accumulators) {
-  constexpr std::size_t kAhead = 4;  // Lists whose next postings are fetched ahead.
+  constexpr std::size_t kAhead = 8;  // Lists whose next postings are fetched ahead.
   const std::size_t n = lists.size();
-  std::size_t i = 0;
-  for (; i + 1 < n; i += 2) {
-    if (i + kAhead + 1 < n) {
-      __builtin_prefetch(lists[i + kAhead].next);
-      __builtin_prefetch(lists[i + kAhead + 1].next);
-    }
-    ListWalk first(lists[i]), second(lists[i + 1]);
-    while (first.entry < block_end && second.entry < block_end) {
-      first.Step<kType, kSigned>(base, accumulators);
-      second.Step<kType, kSigned>(base, accumulators);
-    }
-    while (first.entry < block_end) first.Step<kType, kSigned>(base, accumulators);
-    while (second.entry < block_end) second.Step<kType, kSigned>(base, accumulators);
-    first.Store(lists[i]);
-    second.Store(lists[i + 1]);
-  }
-  if (i < n) {
-    ListWalk last(lists[i]);
-    while (last.entry < block_end) last.Step<kType, kSigned>(base, accumulators);
-    last.Store(lists[i]);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (i + kAhead < n) __builtin_prefetch(lists[i + kAhead].next);
+    if (lists[i].entry >= block_end) continue;
+    ListWalk walk(lists[i]);
+    do {
+      walk.Step<kType, kSigned>(base, accumulators);
+    } while (walk.entry < block_end);
+    walk.Store(lists[i]);
   }
 }
 
@@ -605,7 +579,7 @@ std::vector<ListCursor> OpenLists(const BowVector& query, ScoringType type, Find
     const auto* postings = find(word.word);
     if (postings == nullptr || postings->empty()) continue;
     const std::uint8_t* p = postings->data();
-    const std::uint32_t first = GetVarint(p);
+    const std::uint32_t first = DistanceOf(Load32(p), p);
     double scale = 1;
     if ((type == ScoringType::kChiSquare || type == ScoringType::kBhattacharyya) &&
         word.value < 0) {
@@ -768,6 +742,51 @@ std::vector<DatabaseQueryResult> PlaceIndex::QuerySum(const BowVector& query,
   };
 
   std::vector<Accumulator> accumulators(kBlock);
+  // An entry's upper bound below `cutoff` cannot rank.
+  double cutoff = min_score;
+  const double fixed_slack = 4 * 0x1p-44 + query_slack;
+  // The candidates of one block, its accumulators cleared.
+  auto offer_block = [&]<bool kSigned>(EntryId base, EntryId block_end) {
+    for (EntryId id = base; id < block_end; ++id) {
+      Accumulator& a = accumulators[id - base];
+      if (a.common == 0) continue;
+      const double sum = a.sum;
+      const double common = a.common;
+      const double extra = a.bound;
+      a = Accumulator();
+      // The bound, widened for the rounding of both sums (at most `common`
+      // terms each; relative to the terms, and for L1 to the values and to
+      // the weights, below 32) and of the float sum of |terms|.
+      const double slack = common * 0x1p-44 + fixed_slack;
+      const double relative = kRelativeError + (common + 4) * 0x1p-50;
+      const double bound = kSigned ? extra * (1 + (common + 2) * 0x1p-23) * relative + slack
+                                   : std::fabs(sum) * relative + slack + extra;
+      // Finish decreases for L1 (a sum of non-positive terms).
+      constexpr bool kDecreasing = kType == ScoringType::kL1;
+      double high = Finish<kType>(kDecreasing ? sum - bound : sum + bound);
+      if (high < cutoff) continue;  // Never taken for a NaN: kept below.
+      double low = -kInfinity;
+      if (std::isfinite(sum) && std::isfinite(bound)) {
+        low = Finish<kType>(kDecreasing ? sum + bound : sum - bound);
+      } else {
+        high = kInfinity;
+      }
+      candidates.push_back(
+          {static_cast<std::uint32_t>(id), static_cast<std::uint32_t>(common), low, high});
+      if (low >= min_score && (lows.size() < k || low > lows.front())) {
+        lows.push_back(low);
+        std::push_heap(lows.begin(), lows.end(), std::greater<>());
+        if (lows.size() > k) {
+          std::pop_heap(lows.begin(), lows.end(), std::greater<>());
+          lows.pop_back();
+        }
+        if (lows.size() == k) {
+          threshold = lows.front();
+          cutoff = std::max(threshold, min_score);
+        }
+      }
+    }
+  };
   while (true) {
     const EntryId lowest = LowestNext(lists);
     if (lowest >= limit) break;
@@ -783,43 +802,10 @@ std::vector<DatabaseQueryResult> PlaceIndex::QuerySum(const BowVector& query,
       Accumulator& a = accumulators[*it - base];
       if (a.common != 0) a.bound = std::numeric_limits<float>::infinity();
     }
-    for (EntryId id = base; id < block_end; ++id) {
-      Accumulator& a = accumulators[id - base];
-      if (a.common == 0) continue;
-      // The bound, widened for the rounding of both sums (at most `common`
-      // terms each; relative to the terms, and for L1 to the values, the
-      // weights below 32) and of the float sum of |terms|.
-      const double common = a.common;
-      const double slack = (common + 4) * 0x1p-44 + query_slack;
-      double bound;
-      if (has_negative_values) {
-        bound = static_cast<double>(a.bound) * (1 + (common + 2) * 0x1p-23) *
-                    (kRelativeError + (common + 4) * 0x1p-50) +
-                slack;
-      } else {
-        bound = std::fabs(a.sum) * (kRelativeError + (common + 4) * 0x1p-50) + slack + a.bound;
-      }
-      double low = -kInfinity, high = kInfinity;
-      if (std::isfinite(a.sum) && std::isfinite(bound)) {
-        // Finish decreases for L1 (the sum is of non-positive terms).
-        const double below = Finish<kType>(a.sum - bound);
-        const double above = Finish<kType>(a.sum + bound);
-        low = std::min(below, above);
-        high = std::max(below, above);
-      }
-      a = Accumulator();
-      if (high < threshold || high < min_score) continue;
-      candidates.push_back(
-          {static_cast<std::uint32_t>(id), static_cast<std::uint32_t>(common), low, high});
-      if (low >= min_score && (lows.size() < k || low > lows.front())) {
-        lows.push_back(low);
-        std::push_heap(lows.begin(), lows.end(), std::greater<>());
-        if (lows.size() > k) {
-          std::pop_heap(lows.begin(), lows.end(), std::greater<>());
-          lows.pop_back();
-        }
-        if (lows.size() == k) threshold = lows.front();
-      }
+    if (has_negative_values) {
+      offer_block.template operator()<true>(base, block_end);
+    } else {
+      offer_block.template operator()<false>(base, block_end);
     }
     if (candidates.size() > 4 * k + 4096) drop_below_threshold();
   }

@@ -127,11 +127,12 @@ class PlaceIndex {
   std::size_t posting_bytes() const;
 
  private:
-  // One word's postings, by increasing entry id, in one allocation: for each
-  // posting the distance of its id from the previous one's minus one (the
-  // first: its id), as a little-endian base-128 varint, then its weight's
-  // 16-bit code (EncodeWeight in place_index.cc). The allocation's size is a
-  // function of the bytes used (CapacityFor), about 1/16 above them.
+  // One word's postings, by increasing entry id, in one allocation: 4 bytes
+  // each, the distance of its id from the previous one's minus one (the
+  // first: its id) in 16 bits and its weight's 16-bit code (EncodeWeight in
+  // place_index.cc); a distance of 65535 or more takes 4 bytes more. The
+  // allocation's size is a function of the bytes used (CapacityFor), 1/16 to
+  // 1/8 above them.
   class PostingList {
    public:
     PostingList() = default;
