@@ -8,7 +8,9 @@
 //  - memory per entry of the entries and the index together, with and
 //    without 48 KB of frame geometry (20k entries);
 //  - Query p50 and p99 on 100k entries (L1, 10 results), for queries that
-//    revisit a stored place and for unrelated ones.
+//    revisit a stored place and for unrelated ones, each layout on its own
+//    and both on every query back to back (the fairer ratio on a busy
+//    machine).
 // Run: place_index_bench --benchmark_repetitions=3
 #include <benchmark/benchmark.h>
 #include <malloc.h>
