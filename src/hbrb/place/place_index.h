@@ -109,8 +109,9 @@ class PlaceIndex {
   // where it is the lowest; min_score does not apply to KL. Exact: every
   // score is hbrb::Score(query, entry vector) bit for bit, computed from the
   // entry's own vector. The postings' 16-bit weights only bound each
-  // entry's score (within 2^-12 of it, relative to the weights summed), so
-  // that only the entries that may rank among the results are scored so.
+  // entry's score (the sum of its terms within about 2^-12 of the one over
+  // decoded weights, relative, for query values >= 0), so that only the
+  // entries that may rank among the results are scored so.
   std::vector<DatabaseQueryResult> Query(const BowVector& query,
                                          const DatabaseQueryOptions& options = {}) const;
   // The entry `id`, or null.
