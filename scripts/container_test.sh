@@ -127,6 +127,9 @@ cleanup() {
   local status=$?
   set +e
   trap - EXIT INT TERM
+  finish_step > /dev/null 2>&1
+  current_step="clean-up"
+  current_start=$(now)
   if [ -n "${server_pid}" ] && kill -0 "${server_pid}" 2>/dev/null; then
     echo "container_test: stopping the server (pid ${server_pid})" >&2
     kill -KILL "${server_pid}" 2>/dev/null
@@ -156,7 +159,7 @@ cleanup() {
     fi
   fi
   [ "${status}" -ne 0 ] && echo "container_test: exit status ${status}" >&2
-  finish_step > /dev/null 2>&1
+  finish_step
   print_summary
   exit "${status}"
 }
