@@ -3,12 +3,16 @@
 # runs the whole test suite through ctest; then builds and runs it again under
 # AddressSanitizer and UndefinedBehaviorSanitizer; then builds the libFuzzer
 # targets with clang and runs each for a bounded time from its seeds
-# (tests/fuzz/README.md).
+# (tests/fuzz/README.md); in CI (CI=true) or with HBRB_CONTAINER_TEST=1, it
+# last builds the container image with podman and runs the server from it
+# (scripts/container_test.sh: root, 16 GiB of disk, about 15-25 minutes).
 #
-#   bash scripts/test.sh                      # all three passes
+#   bash scripts/test.sh                      # the three passes (and the image in CI)
 #   HBRB_SANITIZERS=0 bash scripts/test.sh    # without the sanitizer pass
 #   HBRB_FUZZ_SECONDS=0 bash scripts/test.sh  # without the fuzz pass
 #   HBRB_FUZZ_SECONDS=60 bash scripts/test.sh # each fuzz target for 60 s (default 30)
+#   HBRB_CONTAINER_TEST=1 bash scripts/test.sh # with the container image, outside CI too
+#   HBRB_CONTAINER_TEST=0 bash scripts/test.sh # without it, in CI too
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -60,4 +64,21 @@ else
   echo "== fuzz: every target for ${fuzz_seconds}s"
   bash "$root/tests/fuzz/run.sh" "$root/build-fuzz" "$fuzz_seconds"
   echo "== fuzz: done in $((SECONDS - fuzz_start))s"
+fi
+
+# The container image, built and run for real (README, "Containers"). It
+# starts only when the passes above left it time: CI stops at 90 minutes, and
+# the image takes up to 25 on a loaded machine.
+container_default=0
+[ "${CI:-}" = true ] && container_default=1
+if [ "${HBRB_CONTAINER_TEST:-$container_default}" = 0 ]; then
+  echo "== container: skipped (set HBRB_CONTAINER_TEST=1 to build and run the image; CI does)"
+elif [ "$(id -u)" -ne 0 ]; then
+  echo "== container: SKIPPED: needs root (debootstrap, chroot and mounts)"
+elif [ "$SECONDS" -gt $((55 * 60)) ]; then
+  echo "== container: SKIPPED: the passes above took $((SECONDS / 60)) minutes, and the image" \
+    "needs up to 25 more; run scripts/container_test.sh on its own"
+else
+  echo "== container: scripts/container_test.sh (after $((SECONDS / 60)) minutes)"
+  bash "$root/scripts/container_test.sh" --jobs "$jobs" --git-ref HEAD
 fi
