@@ -7,7 +7,6 @@
 #include <fstream>
 #include <map>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <random>
 #include <system_error>
 #include <unordered_map>
@@ -94,20 +93,6 @@ class PointGrid {
   const double cell_;
   std::unordered_map<std::int64_t, std::vector<std::uint32_t>> cells_;
 };
-
-ImageFeatures ExtractImage(const std::string& path, const OrbOptions& orb, int* width,
-                           int* height) {
-  cv::Mat gray;
-  try {
-    gray = cv::imread(path, cv::IMREAD_GRAYSCALE);
-  } catch (const cv::Exception& e) {
-    throw Error(ErrorCode::kCorrupt, path + ": cannot decode image: " + e.what());
-  }
-  if (gray.empty()) throw Error(ErrorCode::kCorrupt, path + ": cannot decode image");
-  *width = gray.cols;
-  *height = gray.rows;
-  return ExtractOrb(gray.data, gray.cols, gray.rows, gray.step, orb);
-}
 
 }  // namespace
 
@@ -351,7 +336,9 @@ std::vector<HomographySequenceSet> PrepareHomographySets(
     ThreadPool pool(options.threads);
     pool.For(jobs.size(), [&](std::size_t n) {
       const Job& job = jobs[n];
-      ImageFeatures features = ExtractImage(*job.path, options.orb, &sizes[n][0], &sizes[n][1]);
+      ImageFeatures features = ExtractOrbFromFile(*job.path, options.orb);
+      sizes[n][0] = features.width;
+      sizes[n][1] = features.height;
       if (job.view < 0) {
         sets[job.sequence].reference = std::move(features);
       } else {

@@ -230,6 +230,8 @@ ImageFeatures ExtractFromMat(const cv::Mat& source, const OrbOptions& options) {
         ->detectAndCompute(gray, cv::noArray(), keypoints, descriptors);
   }
   ImageFeatures features;
+  features.width = source.cols;
+  features.height = source.rows;
   if (descriptors.empty()) return features;
   if (descriptors.cols != 32 || descriptors.type() != CV_8U) {
     throw Error(ErrorCode::kUnsupported, "ORB produced descriptors of " +

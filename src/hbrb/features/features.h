@@ -57,6 +57,8 @@ struct Keypoint {
 struct ImageFeatures {
   std::vector<Keypoint> keypoints;        // One per descriptor.
   std::vector<std::uint8_t> descriptors;  // keypoints.size() x 32 packed bytes.
+  int width = 0;                          // Of the image as given (before any upscale).
+  int height = 0;
 };
 
 // Extracts ORB from an 8-bit grayscale image (rows of `stride` bytes),
