@@ -1,6 +1,7 @@
 // The shared mechanisms of util: byte codec, CRC-32C at every SIMD level,
 // files, image listing and the thread pool.
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 
 #include <algorithm>
 #include <array>
@@ -115,6 +116,26 @@ TEST(Files, AtomicWriteThenReadBack) {
       ErrorCodeOf([&] { WriteFileAtomically((dir.path() / "no/such/dir/f").string(), "x", 1); },
                   &message),
       ErrorCode::kNotFound);
+}
+
+TEST(Files, OwnStateIsOwnerOnlyAndUserFilesFollowTheUmask) {
+  testing::TempDir dir;
+  const mode_t saved = ::umask(022);
+  const std::string state = (dir.path() / "state").string();
+  const std::string shared = (dir.path() / "shared").string();
+  WriteFileAtomically(state, "x", 1);
+  WriteFileAtomically(shared, "x", 1, FileAccess::kUmask);
+  ::umask(027);
+  const std::string group = (dir.path() / "group").string();
+  WriteFileAtomically(group, "x", 1, FileAccess::kUmask);
+  ::umask(saved);
+  const auto mode = [](const std::string& path) {
+    return fs::status(path).permissions() & fs::perms::all;
+  };
+  using P = fs::perms;
+  EXPECT_EQ(mode(state), P::owner_read | P::owner_write);
+  EXPECT_EQ(mode(shared), P::owner_read | P::owner_write | P::group_read | P::others_read);
+  EXPECT_EQ(mode(group), P::owner_read | P::owner_write | P::group_read);
 }
 
 TEST(ImageList, NaturalOrder) {

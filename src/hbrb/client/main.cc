@@ -331,7 +331,7 @@ json SaveDownload(Client& client, const std::string& job_id, const std::string& 
         hbrb::ParseVocabulary(native.data(), native.size(), "job " + job_id).vocabulary;
     file = hbrb::SerializeVocabulary(*vocabulary, format, hbrb::IsGzipPath(out));
   }
-  hbrb::WriteFileAtomically(out, file.data(), file.size());
+  hbrb::WriteFileAtomically(out, file.data(), file.size(), hbrb::FileAccess::kUmask);
   const hbrb::LoadedVocabulary written = hbrb::ParseVocabulary(file.data(), file.size(), out);
   char identity[16];
   std::snprintf(identity, sizeof(identity), "%08x", written.vocabulary->checksum());
@@ -521,7 +521,7 @@ int RunLoops(Client& client, const Args& args) {
 }
 
 constexpr char kDescription[] =
-    "The command line of hbrb_server. Global options may come before or after the\n"
+    "The command-line client of hbrb_server. Global options may come before or after the\n"
     "command.";
 
 constexpr char kFooter[] =

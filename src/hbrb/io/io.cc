@@ -413,7 +413,7 @@ bool WritingRenumbers(const Vocabulary& vocabulary, VocabularyFormat format) {
 void SaveVocabulary(const Vocabulary& vocabulary, const std::string& path,
                     VocabularyFormat format) {
   std::vector<std::uint8_t> bytes = SerializeVocabulary(vocabulary, format, IsGzipPath(path));
-  WriteFileAtomically(path, bytes.data(), bytes.size());
+  WriteFileAtomically(path, bytes.data(), bytes.size(), FileAccess::kUmask);
 }
 
 }  // namespace hbrb

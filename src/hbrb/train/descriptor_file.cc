@@ -35,7 +35,7 @@ std::vector<std::uint8_t> SerializeDescriptorFile(const TrainingSet& set) {
 
 void WriteDescriptorFile(const std::string& path, const TrainingSet& set) {
   const std::vector<std::uint8_t> bytes = SerializeDescriptorFile(set);
-  WriteFileAtomically(path, bytes.data(), bytes.size());
+  WriteFileAtomically(path, bytes.data(), bytes.size(), FileAccess::kUmask);
 }
 
 TrainingSet ParseDescriptorFile(const std::uint8_t* data, std::size_t size,

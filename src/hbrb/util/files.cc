@@ -62,12 +62,14 @@ void SyncDirectoryOf(const std::string& path) {
   if (synced != 0) ThrowSystemError("directory fsync failed for", path, error_number);
 }
 
-AtomicFileWriter::AtomicFileWriter(std::string path, std::uint64_t write_back_bytes)
+AtomicFileWriter::AtomicFileWriter(std::string path, std::uint64_t write_back_bytes,
+                                   FileAccess access)
     : path_(std::move(path)), write_back_bytes_(std::max<std::uint64_t>(write_back_bytes, 1)) {
   static std::atomic<unsigned> counter{0};
   temporary_ =
       path_ + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter.fetch_add(1));
-  fd_ = ::open(temporary_.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+  const mode_t mode = access == FileAccess::kOwnerOnly ? 0600 : 0666;  // Less the umask.
+  fd_ = ::open(temporary_.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, mode);
   if (fd_ < 0) ThrowSystemError("cannot create", temporary_, errno);
 }
 
@@ -128,8 +130,9 @@ void AtomicFileWriter::Commit() {
   SyncDirectoryOf(path_);
 }
 
-void WriteFileAtomically(const std::string& path, const void* data, std::size_t size) {
-  AtomicFileWriter writer(path);
+void WriteFileAtomically(const std::string& path, const void* data, std::size_t size,
+                         FileAccess access) {
+  AtomicFileWriter writer(path, std::uint64_t{1} << 20, access);
   writer.Append(data, size);
   writer.Commit();
 }

@@ -15,13 +15,21 @@ namespace hbrb {
 AlignedBuffer ReadFileAligned(const std::string& path);
 // Reads a whole file; throws Error (kNotFound / kIo) naming it.
 std::vector<std::uint8_t> ReadFileBytes(const std::string& path);
+// Who may read a written file: the server's own state (databases, logs, the
+// active-vocabulary record) stays its owner's; files made for users
+// (vocabularies, descriptor files) get the usual permissions (0666 less the
+// umask, 0644 under the common umask 022), so that another account can serve
+// them.
+enum class FileAccess { kOwnerOnly, kUmask };
+
 // Writes bytes to path atomically and durably (temporary file
 // "<path>.tmp.<pid>.<n>", fsync, rename, fsync of the directory). Throws Error
 // naming the file: kResourceExhausted when the disk is full, kIo otherwise.
-void WriteFileAtomically(const std::string& path, const void* data, std::size_t size);
+void WriteFileAtomically(const std::string& path, const void* data, std::size_t size,
+                         FileAccess access = FileAccess::kOwnerOnly);
 
 // A file written in pieces and made visible whole: bytes go to the temporary
-// "<path>.tmp.<pid>.<n>" (0600), Commit fsyncs it, renames it over `path` and
+// "<path>.tmp.<pid>.<n>" (0600, or 0666 less the umask), Commit fsyncs it, renames it over `path` and
 // fsyncs the directory. Destroyed without Commit (or after a failure), it
 // removes the temporary: `path` is never half-written. Errors as
 // WriteFileAtomically. Written bytes are handed to the disk (and waited for)
@@ -29,7 +37,8 @@ void WriteFileAtomically(const std::string& path, const void* data, std::size_t 
 // pages for the final fsync.
 class AtomicFileWriter {
  public:
-  explicit AtomicFileWriter(std::string path, std::uint64_t write_back_bytes = 1u << 20);
+  explicit AtomicFileWriter(std::string path, std::uint64_t write_back_bytes = 1u << 20,
+                            FileAccess access = FileAccess::kOwnerOnly);
   ~AtomicFileWriter();
   AtomicFileWriter(const AtomicFileWriter&) = delete;
   AtomicFileWriter& operator=(const AtomicFileWriter&) = delete;
