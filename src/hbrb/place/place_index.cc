@@ -500,20 +500,23 @@ constexpr EntryId kBlock = 16384;
 constexpr std::uint32_t kListEnd = std::numeric_limits<std::uint32_t>::max();
 
 // One query word: its value, what its postings' |terms| are multiplied by in
-// the bound (1, or infinity where there is none), and the part of its posting list not walked yet
-// (`entry` is the id of the posting at `next`, kListEnd past the end).
+// the bound (1, or infinity where there is none), and the part of its
+// posting list not walked yet: `entry` is the id of the next posting (kListEnd
+// past the end), `head` its first 4 bytes and `last` the address of its last
+// 4 bytes (its head, or its long distance), so that the posting after it
+// starts at last + 4 whatever its size.
 struct ListCursor {
   double value;
   double bound_scale;
-  const std::uint8_t* next;  // Posting `entry`.
+  const std::uint8_t* last;
   const std::uint8_t* end;
   std::uint32_t entry;
+  std::uint32_t head;
 };
 
-// A list being walked: its cursor's state in registers, and the first 4
-// bytes of posting `entry`.
+// A list being walked: its cursor's state in registers.
 struct ListWalk {
-  const std::uint8_t* p;
+  const std::uint8_t* last;
   const std::uint8_t* end;
   std::uint32_t entry;
   std::uint32_t head;
@@ -521,15 +524,16 @@ struct ListWalk {
   double scale;
 
   explicit ListWalk(const ListCursor& list)
-      : p(list.next),
+      : last(list.last),
         end(list.end),
         entry(list.entry),
-        head(list.entry == kListEnd ? 0 : Load32(list.next)),
+        head(list.head),
         value(list.value),
         scale(list.bound_scale) {}
   void Store(ListCursor& list) const {
-    list.next = p;
+    list.last = last;
     list.entry = entry;
+    list.head = head;
   }
   // Adds posting `entry` to its accumulator and moves to the next posting.
   template <ScoringType kType, bool kSigned>
@@ -541,13 +545,20 @@ struct ListWalk {
       a.sum += term;
       if constexpr (kSigned) a.bound += static_cast<float>(scale * std::fabs(term));
     }
-    p += SizeOf(head);
-    if (p == end) {
+    // The next posting's address never waits for this one's bytes: a long
+    // distance (rare) takes a branch of its own, predicted not taken.
+    last += 4;
+    if (last == end) {
       entry = kListEnd;
       return;
     }
-    head = Load32(p);
-    entry += DistanceOf(head, p) + 1;
+    head = Load32(last);
+    std::uint32_t distance = head & 0xFFFF;
+    if (distance == kLongDistance) [[unlikely]] {
+      last += 4;
+      distance = Load32(last);
+    }
+    entry += distance + 1;
   }
 };
 
@@ -560,7 +571,7 @@ void AccumulateBlock(std::vector<ListCursor>& lists, EntryId base, EntryId block
   constexpr std::size_t kAhead = 8;  // Lists whose next postings are fetched ahead.
   const std::size_t n = lists.size();
   for (std::size_t i = 0; i < n; ++i) {
-    if (i + kAhead < n) __builtin_prefetch(lists[i + kAhead].next);
+    if (i + kAhead < n) __builtin_prefetch(lists[i + kAhead].last);
     if (lists[i].entry >= block_end) continue;
     ListWalk walk(lists[i]);
     do {
@@ -579,13 +590,15 @@ std::vector<ListCursor> OpenLists(const BowVector& query, ScoringType type, Find
     const auto* postings = find(word.word);
     if (postings == nullptr || postings->empty()) continue;
     const std::uint8_t* p = postings->data();
-    const std::uint32_t first = DistanceOf(Load32(p), p);
+    const std::uint32_t head = Load32(p);
+    const std::uint32_t first = DistanceOf(head, p);
+    if (SizeOf(head) == 8) p += 4;
     double scale = 1;
     if ((type == ScoringType::kChiSquare || type == ScoringType::kBhattacharyya) &&
         word.value < 0) {
       scale = std::numeric_limits<double>::infinity();
     }
-    lists.push_back({word.value, scale, p, postings->data() + postings->size(), first});
+    lists.push_back({word.value, scale, p, postings->data() + postings->size(), first, head});
   }
   return lists;
 }
@@ -745,24 +758,36 @@ std::vector<DatabaseQueryResult> PlaceIndex::QuerySum(const BowVector& query,
   // An entry's upper bound below `cutoff` cannot rank.
   double cutoff = min_score;
   const double fixed_slack = 4 * 0x1p-44 + query_slack;
+  // The bound, widened for the rounding of both sums (at most `common` terms
+  // each; relative to the terms, and for L1 to the values and to the
+  // weights, below 32) and of the float sum of |terms|.
+  auto bound_of = [&]<bool kSigned>(double sum, double common, double extra) {
+    const double slack = common * 0x1p-44 + fixed_slack;
+    const double relative = kRelativeError + (common + 4) * 0x1p-50;
+    return kSigned ? extra * (1 + (common + 2) * 0x1p-23) * relative + slack
+                   : std::fabs(sum) * relative + slack + extra;
+  };
+  // Finish decreases for L1 (a sum of non-positive terms).
+  constexpr bool kDecreasing = kType == ScoringType::kL1;
+  // No entry has more words in common than the query has lists, and every
+  // step of bound_of and of the upper bound over it is monotonic: the upper
+  // bound over that count is at least an entry's own, so that an entry whose
+  // bound over it is below the cutoff is passed over without a branch on
+  // its count (a coin toss, at about one posting per entry).
+  const auto most_common = static_cast<double>(lists.size());
   // The candidates of one block, its accumulators cleared.
   auto offer_block = [&]<bool kSigned>(EntryId base, EntryId block_end) {
     for (EntryId id = base; id < block_end; ++id) {
       Accumulator& a = accumulators[id - base];
-      if (a.common == 0) continue;
       const double sum = a.sum;
-      const double common = a.common;
       const double extra = a.bound;
+      const std::uint32_t count = a.common;
       a = Accumulator();
-      // The bound, widened for the rounding of both sums (at most `common`
-      // terms each; relative to the terms, and for L1 to the values and to
-      // the weights, below 32) and of the float sum of |terms|.
-      const double slack = common * 0x1p-44 + fixed_slack;
-      const double relative = kRelativeError + (common + 4) * 0x1p-50;
-      const double bound = kSigned ? extra * (1 + (common + 2) * 0x1p-23) * relative + slack
-                                   : std::fabs(sum) * relative + slack + extra;
-      // Finish decreases for L1 (a sum of non-positive terms).
-      constexpr bool kDecreasing = kType == ScoringType::kL1;
+      const double widest = bound_of.template operator()<kSigned>(sum, most_common, extra);
+      if (Finish<kType>(kDecreasing ? sum - widest : sum + widest) < cutoff) continue;
+      if (count == 0) continue;
+      const double common = count;
+      const double bound = bound_of.template operator()<kSigned>(sum, common, extra);
       double high = Finish<kType>(kDecreasing ? sum - bound : sum + bound);
       if (high < cutoff) continue;  // Never taken for a NaN: kept below.
       double low = -kInfinity;
