@@ -283,6 +283,76 @@ TEST(Train, ConsistentHasNoMismatchAndNoDeadWords) {
   EXPECT_EQ(hbrb_mismatched, hbrb.stats.mismatched);
 }
 
+// N_c^2 times the squared distance of the 0/1 vector x to the mean of the
+// members `cluster` (N_c of them), exactly.
+std::int64_t ScaledDistanceToMean(const std::uint8_t* x, const std::vector<const std::uint8_t*>& cluster) {
+  const auto bit = [](const std::uint8_t* d, int i) { return (d[i / 8] >> (7 - i % 8)) & 1; };
+  const std::int64_t n = static_cast<std::int64_t>(cluster.size());
+  std::int64_t total = 0;
+  for (int i = 0; i < 256; ++i) {
+    std::int64_t ones = 0;
+    for (const std::uint8_t* member : cluster) ones += bit(member, i);
+    const std::int64_t diff = n * bit(x, i) - ones;
+    total += diff * diff;
+  }
+  return total;
+}
+
+// Real k-means run to convergence (no tolerance, no relative rule) leaves
+// every member nearest, exactly, to the mean of its own cluster. Small nodes
+// take the exact pairwise path, larger ones the tables; both must satisfy it.
+void ExpectConvergedKMeans(const TrainingSet& set, const std::string& what) {
+  TrainOptions options;
+  options.k = 10;
+  options.L = 1;
+  options.clusterer = Clusterer::kHbrb;
+  options.tolerance = 0;
+  options.relative_tolerance = 0;
+  options.max_iterations = 100000;
+  options.threads = 1;
+  const TrainResult result = TrainVocabulary(set, options);
+  ASSERT_EQ(result.training_words.size(), set.size()) << what;
+  std::map<WordId, std::vector<const std::uint8_t*>> clusters;
+  for (std::size_t i = 0; i < set.size(); ++i) {
+    clusters[result.training_words[i]].push_back(set.descriptors.data() + i * 32);
+  }
+  ASSERT_EQ(clusters.size(), 10u) << what;
+  std::size_t checked = 0;
+  for (std::size_t i = 0; i < set.size(); ++i) {
+    const std::uint8_t* x = set.descriptors.data() + i * 32;
+    const auto& own = clusters[result.training_words[i]];
+    const std::int64_t own_n = static_cast<std::int64_t>(own.size());
+    const std::int64_t own_d = ScaledDistanceToMean(x, own);
+    for (const auto& [word, other] : clusters) {
+      if (word == result.training_words[i]) continue;
+      const std::int64_t n = static_cast<std::int64_t>(other.size());
+      // own_d / own_n^2 <= d / n^2, as exact integers.
+      EXPECT_LE(own_d * n * n, ScaledDistanceToMean(x, other) * own_n * own_n)
+          << what << ": member " << i << " is nearer the mean of word " << word;
+      ++checked;
+    }
+  }
+  EXPECT_EQ(checked, set.size() * 9) << what;
+}
+
+TEST(TrainKMeans, SmallAndLargeNodesConvergeToNearestMeans) {
+  for (int m : {11, 40, 128, 129, 400}) {
+    const std::vector<std::uint8_t> random =
+        testing::RandomDescriptors(m, static_cast<std::uint32_t>(m));
+    TrainingSet set;
+    set.AddImage(random.data(), static_cast<std::size_t>(m));
+    ExpectConvergedKMeans(set, "random, m = " + std::to_string(m));
+  }
+  HBRB_REQUIRE_DATA(folder, "train/bsds500");
+  const TrainingSet real = RealDescriptors(folder, 1);
+  ASSERT_GT(real.size(), 400u);
+  for (std::size_t m : {std::size_t{12}, std::size_t{100}, std::size_t{128}, std::size_t{300}}) {
+    TrainingSet set;
+    set.AddImage(real.descriptors.data(), m);
+    ExpectConvergedKMeans(set, "real, m = " + std::to_string(m));
+  }
+}
+
 TEST(Train, CancellationStopsARunningBuild) {
   const TrainingSet set = PlantedClusters(32, 400, 40, 13, nullptr);
   TrainOptions options;

@@ -10,6 +10,7 @@
 #include <limits>
 #include <memory>
 #include <mutex>
+#include <numeric>
 #include <utility>
 
 #include "hbrb/core/dbow2_order.h"
@@ -34,6 +35,11 @@ constexpr std::size_t kSharedNodeMin = 32768;
 // Nodes at least this large use byte tables (costlier to build) for the real
 // assignment, smaller ones nibble tables.
 constexpr std::size_t kByteTableMin = 2048;
+// Nodes at most this large run the real k-means on their members' pairwise
+// bit overlaps (NodeClusterer::GramKMeans) instead of tables and bit counts,
+// whose fixed cost per iteration (k x 256 table entries and counts) would
+// exceed the work on the members themselves.
+constexpr std::size_t kGramMax = 128;
 
 std::uint64_t Mix(std::uint64_t z) {
   z += 0x9E3779B97F4A7C15ull;
@@ -191,7 +197,8 @@ class NodeClusterer {
       case Clusterer::kConsistent: {
         RealKMeans(node);
         Split split = SplitFromCounts();
-        return HammingLloyd(node, std::move(split.children), options_.polish_iterations, true);
+        return HammingLloyd(node, std::move(split.children), options_.polish_iterations, true,
+                            options_.relative_tolerance);
       }
     }
     throw Error(ErrorCode::kInternal, "unknown clusterer");
@@ -421,6 +428,10 @@ class NodeClusterer {
     Rng rng(node.key);
     const std::vector<std::size_t> seeds =
         SeedPlusPlus(node, std::max(1, options_.seeding_candidates), &rng);
+    if (node.m <= kGramMax) {
+      GramKMeans(node, seeds);
+      return;
+    }
     centroids_.assign(static_cast<std::size_t>(k_) * 256, 0.f);
     for (int c = 0; c < k_; ++c) {
       const std::uint8_t* s = Row(node, seeds[c]);
@@ -472,6 +483,152 @@ class NodeClusterer {
       if (++iteration >= max_iterations || max_shift <= options_.tolerance || settled) break;
       AssignRealAndCount(node, true);
     }
+  }
+
+  // RealKMeans for a node of at most kGramMax members, in exact integers.
+  // Every centroid is the mean of a set P of members (a seed alone at first),
+  // so with G_ij = |x_i AND x_j| (the Gram matrix of the 0/1 members),
+  //   ||x_i - mean(P)||^2 = (N^2 G_ii - 2 N S_i + T) / N^2,
+  //   N = |P|, S_i = sum over l in P of G_il, T = sum over j in P of S_j.
+  // Assignments compare these rationals exactly (ties to the lowest index);
+  // the objective, the stopping tests and the empty-cluster repair are those
+  // of the table path, computed from the same integers. Leaves labels,
+  // counts_ and sizes_ as RealKMeans does.
+  void GramKMeans(const NodeData& node, const std::vector<std::size_t>& seeds) {
+    const std::size_t m = node.m;
+    const std::size_t k = static_cast<std::size_t>(k_);
+    // |a AND b| = (|a| + |b| - H(a, b)) / 2, with the level's Hamming kernel.
+    gram_.resize(m * m);
+    std::uint32_t bits[kGramMax], distances[kGramMax];
+    const Descriptor zero{};
+    kernels_.hamming_to_point(node.x, m, zero.data(), bits);
+    for (std::size_t i = 0; i < m; ++i) {
+      kernels_.hamming_to_point(node.x, m, Row(node, i), distances);
+      for (std::size_t j = 0; j < m; ++j) {
+        gram_[i * m + j] = static_cast<std::uint16_t>((bits[i] + bits[j] - distances[j]) / 2);
+      }
+    }
+    // The centroids' sets: S (m x k), T and N per cluster.
+    std::vector<std::int64_t> s(m * k), t(k), n(k);
+    for (std::size_t c = 0; c < k; ++c) {
+      for (std::size_t i = 0; i < m; ++i) s[i * k + c] = gram_[i * m + seeds[c]];
+      t[c] = gram_[seeds[c] * m + seeds[c]];
+      n[c] = 1;
+    }
+    // The same for the clusters of the current labels.
+    std::vector<std::int64_t> s_now(m * k), t_now(k), n_now(k);
+    const auto assign = [&] {
+      for (std::size_t i = 0; i < m; ++i) {
+        const std::int64_t own = gram_[i * m + i];
+        std::size_t best = 0;
+        std::int64_t best_num = 0, best_den = 1;
+        for (std::size_t c = 0; c < k; ++c) {
+          const std::int64_t num = n[c] * n[c] * own - 2 * n[c] * s[i * k + c] + t[c];
+          const std::int64_t den = n[c] * n[c];
+          if (c == 0 || num * best_den < best_num * den) {
+            best = c;
+            best_num = num;
+            best_den = den;
+          }
+        }
+        node.labels[i] = static_cast<std::uint8_t>(best);
+      }
+    };
+    const auto measure = [&] {
+      std::fill(s_now.begin(), s_now.end(), 0);
+      std::fill(t_now.begin(), t_now.end(), 0);
+      std::fill(n_now.begin(), n_now.end(), 0);
+      for (std::size_t i = 0; i < m; ++i) {
+        const std::uint16_t* row = gram_.data() + i * m;
+        std::int64_t* out = s_now.data() + i * k;
+        for (std::size_t l = 0; l < m; ++l) out[node.labels[l]] += row[l];
+      }
+      for (std::size_t j = 0; j < m; ++j) {
+        t_now[node.labels[j]] += s_now[j * k + node.labels[j]];
+        ++n_now[node.labels[j]];
+      }
+    };
+    const int max_iterations = std::max(options_.max_iterations, 2);
+    int iteration = 1;
+    assign();
+    double previous_objective = -1;
+    for (;;) {
+      monitor_->Tick();
+      measure();
+      const bool fixed = FixEmptyGram(node, &n_now);
+      if (fixed) measure();
+      double objective = 0;
+      for (std::size_t c = 0; c < k; ++c) {
+        if (n_now[c] == 0) continue;
+        std::int64_t ones = 0;
+        for (std::size_t j = 0; j < m; ++j) {
+          if (node.labels[j] == c) ones += gram_[j * m + j];
+        }
+        objective += static_cast<double>(ones) -
+                     static_cast<double>(t_now[c]) / static_cast<double>(n_now[c]);
+      }
+      const bool settled =
+          options_.relative_tolerance > 0 && !fixed && previous_objective >= 0 &&
+          previous_objective - objective <= options_.relative_tolerance * previous_objective;
+      previous_objective = objective;
+      // Squared shift of each centroid, from the sets before and after.
+      double max_shift = 0;
+      std::vector<std::int64_t> cross(k, 0);
+      for (std::size_t j = 0; j < m; ++j) cross[node.labels[j]] += s[j * k + node.labels[j]];
+      for (std::size_t c = 0; c < k; ++c) {
+        if (n_now[c] == 0) continue;  // An empty cluster keeps its centroid.
+        const std::int64_t numerator = t_now[c] * n[c] * n[c] + t[c] * n_now[c] * n_now[c] -
+                                       2 * cross[c] * n_now[c] * n[c];
+        const double denominator = static_cast<double>(n_now[c] * n_now[c] * n[c] * n[c]);
+        max_shift = std::max(max_shift, static_cast<double>(numerator) / denominator);
+        for (std::size_t i = 0; i < m; ++i) s[i * k + c] = s_now[i * k + c];
+        t[c] = t_now[c];
+        n[c] = n_now[c];
+      }
+      if (++iteration >= max_iterations || max_shift <= options_.tolerance || settled) break;
+      assign();
+    }
+    counts_.assign(k * 256, 0);
+    kernels_.accumulate_bits(node.x, m, node.labels, k_, counts_.data());
+    sizes_.assign(k, 0);
+    for (std::size_t i = 0; i < m; ++i) ++sizes_[node.labels[i]];
+  }
+
+  // FixEmptyClusters for GramKMeans, on the sizes `n` of the current labels
+  // (updated): each empty cluster takes the member of the largest cluster
+  // farthest from that cluster's mean (the last such member on a tie).
+  bool FixEmptyGram(const NodeData& node, std::vector<std::int64_t>* n) {
+    const std::size_t m = node.m;
+    bool fixed = false;
+    for (int empty = 0; empty < k_; ++empty) {
+      if ((*n)[empty] != 0) continue;
+      int largest = 0;
+      for (int c = 1; c < k_; ++c) {
+        if ((*n)[c] > (*n)[largest]) largest = c;
+      }
+      if ((*n)[largest] < 2) break;
+      // N^2 times the squared distance to the mean, up to a term that is the
+      // same for every member of the cluster: N G_ii - 2 S_i.
+      std::int64_t best = std::numeric_limits<std::int64_t>::min();
+      std::size_t farthest = 0;
+      for (std::size_t i = 0; i < m; ++i) {
+        if (node.labels[i] != largest) continue;
+        std::int64_t overlap = 0;
+        for (std::size_t l = 0; l < m; ++l) {
+          if (node.labels[l] == largest) overlap += gram_[i * m + l];
+        }
+        const std::int64_t v = (*n)[largest] * gram_[i * m + i] - 2 * overlap;
+        if (v >= best) {
+          best = v;
+          farthest = i;
+        }
+      }
+      node.labels[farthest] = static_cast<std::uint8_t>(empty);
+      --(*n)[largest];
+      ++(*n)[empty];
+      fixed = true;
+    }
+    return fixed;
   }
 
   // The k-means objective of the current clusters with their means as
@@ -545,24 +702,42 @@ class NodeClusterer {
   // given centres until the assignment stops changing or the cap. The result
   // is always the Hamming assignment to the returned descriptors; with
   // `drop_empty` children without members are removed.
+  //
+  // When `relative_tolerance` > 0 the iterations also stop once an
+  // assignment lowered the Hamming objective (the sum of members' distances to
+  // their centres) by at most that fraction of the previous one; the centres
+  // are then updated once more and the members reassigned to them.
   Split HammingLloyd(const NodeData& node, std::vector<Descriptor> centres, int max_iterations,
-                     bool drop_empty) {
+                     bool drop_empty, double relative_tolerance = 0) {
     bool labels_current = false;
+    // The objective of the previous assignment; negative before the second.
+    double previous_objective = -1;
     for (int iteration = 0; iteration < std::max(1, max_iterations); ++iteration) {
       monitor_->Tick();
       const std::size_t total_changed =
           AssignAndCount(node, iteration > 0, [&](std::size_t begin, std::size_t end) {
             kernels_.assign_hamming(Row(node, begin), end - begin, centres[0].data(), k_,
-                                    node.labels + begin, nullptr);
+                                    node.labels + begin,
+                                    relative_tolerance > 0 ? node.distances + begin : nullptr);
           });
       const bool fixed = FixEmptyClusters(node, true, &centres);
       if (iteration > 0 && total_changed == 0 && !fixed) {
         labels_current = true;
         break;
       }
+      bool settled = false;
+      if (relative_tolerance > 0 && !fixed) {
+        // An integer sum, so the same whatever the chunks' threads.
+        const double objective = static_cast<double>(
+            std::accumulate(node.distances, node.distances + node.m, std::uint64_t{0}));
+        settled = previous_objective >= 0 &&
+                  previous_objective - objective <= relative_tolerance * previous_objective;
+        previous_objective = objective;
+      }
       for (int c = 0; c < k_; ++c) {
         if (sizes_[c] > 0) centres[c] = MajorityFromCounts(c);
       }
+      if (settled) break;
     }
     if (!labels_current) AssignHammingAll(node, centres);
     Split split;
@@ -592,6 +767,7 @@ class NodeClusterer {
   Monitor* monitor_;
   ThreadPool* pool_;
   std::vector<float> centroids_;
+  std::vector<std::uint16_t> gram_;  // GramKMeans: the members' pairwise bit overlaps.
   std::vector<float> tables_;
   std::vector<float> bias_;
   std::vector<std::uint32_t> counts_;

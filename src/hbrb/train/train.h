@@ -86,7 +86,10 @@ struct TrainOptions {
   // over members of the squared distance to their cluster's mean) by at most
   // this fraction of the objective, as k-means' relative `eps` in many
   // libraries; 0..1, 0 turns the test off (only `tolerance` and
-  // `max_iterations` stop). Computed from integer bit counts, so it never
+  // `max_iterations` stop). kConsistent's binary polish stops by the same
+  // fraction of its Hamming objective (the sum of members' distances to their
+  // binary centres), or when no label changes; k-majority always runs until
+  // no label changes, as DBoW2. Computed from integer bit counts, so it never
   // depends on the thread count.
   double relative_tolerance = 1e-3;
   // k-means++ candidates per centre (real k-means; OpenCV uses 3), >= 1.
