@@ -542,7 +542,9 @@ void Vocabulary::Quantize(const std::uint8_t* descriptors, std::size_t n, WordId
         const std::size_t bytes = std::size_t{next.num_children} * kDescriptorBytes;
         for (std::size_t offset = 0; offset < bytes; offset += 64)
           __builtin_prefetch(first + offset);
+        // The refs of the children may straddle two lines.
         __builtin_prefetch(v.refs + next.first_slot);
+        __builtin_prefetch(v.refs + next.first_slot + next.num_children - 1);
       }
     }
   }
