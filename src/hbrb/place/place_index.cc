@@ -581,24 +581,34 @@ void AccumulateBlock(std::vector<ListCursor>& lists, EntryId base, EntryId block
   }
 }
 
-// The cursors of the query's words that have postings.
+// The cursors of the query's words that have postings. Each word costs two
+// cold loads, its list's header then its first posting: the headers are
+// fetched a few words ahead, each list's first posting as soon as its header
+// is read, and the first postings read once all are on their way.
 template <typename FindList>
 std::vector<ListCursor> OpenLists(const BowVector& query, ScoringType type, FindList find) {
+  constexpr std::size_t kAhead = 8;
   std::vector<ListCursor> lists;
   lists.reserve(query.size());
-  for (const BowEntry& word : query) {
-    const auto* postings = find(word.word);
+  for (std::size_t i = 0; i < query.size(); ++i) {
+    if (i + kAhead < query.size()) {
+      if (const auto* ahead = find(query[i + kAhead].word)) __builtin_prefetch(ahead);
+    }
+    const auto* postings = find(query[i].word);
     if (postings == nullptr || postings->empty()) continue;
-    const std::uint8_t* p = postings->data();
-    const std::uint32_t head = Load32(p);
-    const std::uint32_t first = DistanceOf(head, p);
-    if (SizeOf(head) == 8) p += 4;
+    __builtin_prefetch(postings->data());
     double scale = 1;
     if ((type == ScoringType::kChiSquare || type == ScoringType::kBhattacharyya) &&
-        word.value < 0) {
+        query[i].value < 0) {
       scale = std::numeric_limits<double>::infinity();
     }
-    lists.push_back({word.value, scale, p, postings->data() + postings->size(), first, head});
+    lists.push_back({query[i].value, scale, postings->data(), postings->data() + postings->size(),
+                     0, 0});
+  }
+  for (ListCursor& list : lists) {
+    list.head = Load32(list.last);
+    list.entry = DistanceOf(list.head, list.last);
+    if (SizeOf(list.head) == 8) list.last += 4;
   }
   return lists;
 }
