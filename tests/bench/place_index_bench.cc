@@ -28,6 +28,7 @@
 #include "bench_support.h"
 #include "hbrb/core/scoring.h"
 #include "hbrb/place/place_index.h"
+#include "random_bow.h"
 
 namespace hbrb {
 namespace {
@@ -44,21 +45,9 @@ constexpr ScoringType kScoring = ScoringType::kL1;
 // 900 distinct words, sorted, a small term count times an idf of 2..12,
 // normalised to an L1 norm of 1.
 BowVector MakeBow(std::mt19937_64& rng) {
-  std::uniform_int_distribution<WordId> word(0, kVocabularyWords - 1);
-  std::vector<WordId> words;
-  while (words.size() < kWordsPerEntry) {
-    for (std::size_t i = words.size(); i < kWordsPerEntry; ++i) words.push_back(word(rng));
-    std::sort(words.begin(), words.end());
-    words.erase(std::unique(words.begin(), words.end()), words.end());
-  }
-  std::geometric_distribution<int> extra_count(0.7);
-  std::uniform_real_distribution<double> idf(2.0, 12.0);
-  BowVector bow(words.size());
-  for (std::size_t i = 0; i < words.size(); ++i) {
-    bow[i] = {words[i], (1 + extra_count(rng)) * idf(rng)};
-  }
-  NormalizeForScoring(&bow, kScoring);
-  return bow;
+  return testing::RandomBow(rng, {.words_per_vector = kWordsPerEntry,
+                                  .vocabulary_words = kVocabularyWords,
+                                  .scoring = kScoring});
 }
 
 // A revisit of `place`: three quarters of its words kept (values jittered),

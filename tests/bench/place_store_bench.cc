@@ -31,6 +31,7 @@
 
 #include "bench_support.h"
 #include "hbrb/place/place_store.h"
+#include "random_bow.h"
 
 namespace hbrb {
 namespace {
@@ -63,25 +64,8 @@ const fs::path& BenchDir() {
 // 900 distinct words, sorted, with tf-idf-like values (a small term count
 // times an idf of 2..12) normalised to an L1 norm of 1.
 BowVector MakeBow(std::mt19937_64& rng) {
-  std::uniform_int_distribution<WordId> word(0, kVocabularyWords - 1);
-  std::vector<WordId> words;
-  words.reserve(kWordsPerEntry + 64);
-  while (words.size() < kWordsPerEntry) {
-    for (std::size_t i = words.size(); i < kWordsPerEntry; ++i) words.push_back(word(rng));
-    std::sort(words.begin(), words.end());
-    words.erase(std::unique(words.begin(), words.end()), words.end());
-  }
-  std::geometric_distribution<int> extra_count(0.7);
-  std::uniform_real_distribution<double> idf(2.0, 12.0);
-  BowVector bow(words.size());
-  double sum = 0;
-  for (std::size_t i = 0; i < words.size(); ++i) {
-    bow[i].word = words[i];
-    bow[i].value = (1 + extra_count(rng)) * idf(rng);
-    sum += bow[i].value;
-  }
-  for (BowEntry& entry : bow) entry.value /= sum;
-  return bow;
+  return testing::RandomBow(
+      rng, {.words_per_vector = kWordsPerEntry, .vocabulary_words = kVocabularyWords});
 }
 
 std::string MakeGeometry(std::mt19937_64& rng) {

@@ -20,6 +20,7 @@
 #include "hbrb/place/place_index.h"
 #include "hbrb/util/image_list.h"
 #include "loops_test_util.h"
+#include "random_bow.h"
 #include "test_support.h"
 
 namespace hbrb {
@@ -126,19 +127,12 @@ class Indexes {
 // `length` distinct words below `words`, tf-idf-like values (a small count
 // times an idf of 1..10), normalised for `type`.
 BowVector RandomBow(std::mt19937& random, std::size_t length, WordId words, ScoringType type) {
-  std::uniform_int_distribution<WordId> word(0, words - 1);
-  std::vector<WordId> ids;
-  while (ids.size() < length) {
-    for (std::size_t i = ids.size(); i < length; ++i) ids.push_back(word(random));
-    std::sort(ids.begin(), ids.end());
-    ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
-  }
-  std::geometric_distribution<int> count(0.6);
-  std::uniform_real_distribution<double> idf(1.0, 10.0);
-  BowVector bow;
-  for (WordId id : ids) bow.push_back({id, (1 + count(random)) * idf(random)});
-  NormalizeForScoring(&bow, type);
-  return bow;
+  return testing::RandomBow(random, {.words_per_vector = length,
+                                     .vocabulary_words = words,
+                                     .extra_count_p = 0.6,
+                                     .min_idf = 1,
+                                     .max_idf = 10,
+                                     .scoring = type});
 }
 
 std::vector<DatabaseQueryOptions> QueryOptions(EntryId next_id) {
