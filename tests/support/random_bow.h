@@ -17,11 +17,11 @@ namespace hbrb::testing {
 // What RandomBow draws: each word's value is a term count (1 + a geometric
 // draw) times an idf drawn uniformly in [min_idf, max_idf).
 struct RandomBowShape {
-  std::size_t words_per_vector = 900;  // Distinct words in a vector.
-  WordId vocabulary_words = 700'000;   // Words are drawn uniformly below this.
-  double extra_count_p = 0.7;          // The geometric draw's success probability, (0, 1].
-  double min_idf = 2;                  // Lowest idf, > 0.
-  double max_idf = 12;                 // Highest idf (excluded), above min_idf.
+  std::size_t words_per_vector = 900;      // Distinct words in a vector.
+  WordId vocabulary_words = 700'000;       // Words are drawn uniformly below this.
+  double extra_count_p = 0.7;              // The geometric draw's success probability, (0, 1].
+  double min_idf = 2;                      // Lowest idf, > 0.
+  double max_idf = 12;                     // Highest idf (excluded), above min_idf.
   ScoringType scoring = ScoringType::kL1;  // What the vector is normalised for.
 
   // Throws Error (kInvalidArgument) naming the field at fault.

@@ -602,8 +602,8 @@ std::vector<ListCursor> OpenLists(const BowVector& query, ScoringType type, Find
         query[i].value < 0) {
       scale = std::numeric_limits<double>::infinity();
     }
-    lists.push_back({query[i].value, scale, postings->data(), postings->data() + postings->size(),
-                     0, 0});
+    lists.push_back(
+        {query[i].value, scale, postings->data(), postings->data() + postings->size(), 0, 0});
   }
   for (ListCursor& list : lists) {
     list.head = Load32(list.last);
@@ -785,41 +785,60 @@ std::vector<DatabaseQueryResult> PlaceIndex::QuerySum(const BowVector& query,
   // bound over it is below the cutoff is passed over without a branch on
   // its count (a coin toss, at about one posting per entry).
   const auto most_common = static_cast<double>(lists.size());
-  // The candidates of one block, its accumulators cleared.
+  // Whether an entry's upper bound over that count reaches the cutoff (never
+  // false for a NaN).
+  auto may_rank = [&]<bool kSigned>(const Accumulator& a) {
+    const double widest = bound_of.template operator()<kSigned>(a.sum, most_common, a.bound);
+    return !(Finish<kType>(kDecreasing ? a.sum - widest : a.sum + widest) < cutoff);
+  };
+  // Entry `id` among the candidates if it may rank.
+  auto offer = [&]<bool kSigned>(EntryId id, const Accumulator& a) {
+    if (a.common == 0 || !may_rank.template operator()<kSigned>(a)) return;
+    const double sum = a.sum;
+    const double common = a.common;
+    const double bound = bound_of.template operator()<kSigned>(sum, common, a.bound);
+    double high = Finish<kType>(kDecreasing ? sum - bound : sum + bound);
+    if (high < cutoff) return;  // Never taken for a NaN: kept below.
+    double low = -kInfinity;
+    if (std::isfinite(sum) && std::isfinite(bound)) {
+      low = Finish<kType>(kDecreasing ? sum + bound : sum - bound);
+    } else {
+      high = kInfinity;
+    }
+    candidates.push_back(
+        {static_cast<std::uint32_t>(id), static_cast<std::uint32_t>(common), low, high});
+    if (low >= min_score && (lows.size() < k || low > lows.front())) {
+      lows.push_back(low);
+      std::push_heap(lows.begin(), lows.end(), std::greater<>());
+      if (lows.size() > k) {
+        std::pop_heap(lows.begin(), lows.end(), std::greater<>());
+        lows.pop_back();
+      }
+      if (lows.size() == k) {
+        threshold = lows.front();
+        cutoff = std::max(threshold, min_score);
+      }
+    }
+  };
+  // The candidates of one block, its accumulators cleared. A group of
+  // entries takes one branch, on whether any of them may rank: most groups
+  // hold none once the cutoff is known.
   auto offer_block = [&]<bool kSigned>(EntryId base, EntryId block_end) {
-    for (EntryId id = base; id < block_end; ++id) {
-      Accumulator& a = accumulators[id - base];
-      const double sum = a.sum;
-      const double extra = a.bound;
-      const std::uint32_t count = a.common;
-      a = Accumulator();
-      const double widest = bound_of.template operator()<kSigned>(sum, most_common, extra);
-      if (Finish<kType>(kDecreasing ? sum - widest : sum + widest) < cutoff) continue;
-      if (count == 0) continue;
-      const double common = count;
-      const double bound = bound_of.template operator()<kSigned>(sum, common, extra);
-      double high = Finish<kType>(kDecreasing ? sum - bound : sum + bound);
-      if (high < cutoff) continue;  // Never taken for a NaN: kept below.
-      double low = -kInfinity;
-      if (std::isfinite(sum) && std::isfinite(bound)) {
-        low = Finish<kType>(kDecreasing ? sum + bound : sum - bound);
-      } else {
-        high = kInfinity;
+    constexpr std::size_t kGroup = 8;
+    const auto size = static_cast<std::size_t>(block_end - base);
+    for (std::size_t i = 0; i < size; i += kGroup) {
+      Accumulator* const group = accumulators.data() + i;
+      const std::size_t n = std::min(kGroup, size - i);
+      bool any = n < kGroup;
+      if (!any) {
+        for (std::size_t j = 0; j < kGroup; ++j)
+          any |= may_rank.template operator()<kSigned>(group[j]);
       }
-      candidates.push_back(
-          {static_cast<std::uint32_t>(id), static_cast<std::uint32_t>(common), low, high});
-      if (low >= min_score && (lows.size() < k || low > lows.front())) {
-        lows.push_back(low);
-        std::push_heap(lows.begin(), lows.end(), std::greater<>());
-        if (lows.size() > k) {
-          std::pop_heap(lows.begin(), lows.end(), std::greater<>());
-          lows.pop_back();
-        }
-        if (lows.size() == k) {
-          threshold = lows.front();
-          cutoff = std::max(threshold, min_score);
-        }
+      if (any) {
+        for (std::size_t j = 0; j < n; ++j)
+          offer.template operator()<kSigned>(base + i + j, group[j]);
       }
+      std::fill_n(group, n, Accumulator());
     }
   };
   while (true) {
