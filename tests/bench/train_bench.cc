@@ -25,6 +25,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <string>
 
 #include "bench_support.h"
 #include "hbrb/features/features.h"
@@ -220,13 +221,15 @@ void BM_TrainK10L6_10M(benchmark::State& state) {
   TrainCallbacks callbacks;
   callbacks.progress_interval_seconds = 5;
   callbacks.on_progress = [](const TrainProgress& p) {
-    std::fprintf(stderr,
-                 "%s: level %d, %zu nodes, %.1f%% of descriptor-levels, %.0f s elapsed, %.0f s "
-                 "left\n",
+    const std::string left =
+        p.remaining_seconds >= 0
+            ? ", ~" + std::to_string(static_cast<int>(p.remaining_seconds + 0.5)) + " s left"
+            : "";
+    std::fprintf(stderr, "%s: level %d, %zu nodes, %.1f%% of descriptor-levels, %.0f s elapsed%s\n",
                  p.stage.c_str(), p.level, p.nodes_done,
                  100.0 * static_cast<double>(p.descriptors_processed) /
                      static_cast<double>(std::max<std::size_t>(p.descriptors_total, 1)),
-                 p.elapsed_seconds, p.remaining_seconds);
+                 p.elapsed_seconds, left.c_str());
   };
   TrainStats stats;
   for (auto _ : state) {

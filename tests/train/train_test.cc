@@ -285,7 +285,8 @@ TEST(Train, ConsistentHasNoMismatchAndNoDeadWords) {
 
 // N_c^2 times the squared distance of the 0/1 vector x to the mean of the
 // members `cluster` (N_c of them), exactly.
-std::int64_t ScaledDistanceToMean(const std::uint8_t* x, const std::vector<const std::uint8_t*>& cluster) {
+std::int64_t ScaledDistanceToMean(const std::uint8_t* x,
+                                  const std::vector<const std::uint8_t*>& cluster) {
   const auto bit = [](const std::uint8_t* d, int i) { return (d[i / 8] >> (7 - i % 8)) & 1; };
   const std::int64_t n = static_cast<std::int64_t>(cluster.size());
   std::int64_t total = 0;

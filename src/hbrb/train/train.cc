@@ -577,8 +577,8 @@ class NodeClusterer {
       for (std::size_t j = 0; j < m; ++j) cross[node.labels[j]] += s[j * k + node.labels[j]];
       for (std::size_t c = 0; c < k; ++c) {
         if (n_now[c] == 0) continue;  // An empty cluster keeps its centroid.
-        const std::int64_t numerator = t_now[c] * n[c] * n[c] + t[c] * n_now[c] * n_now[c] -
-                                       2 * cross[c] * n_now[c] * n[c];
+        const std::int64_t numerator =
+            t_now[c] * n[c] * n[c] + t[c] * n_now[c] * n_now[c] - 2 * cross[c] * n_now[c] * n[c];
         const double denominator = static_cast<double>(n_now[c] * n_now[c] * n[c] * n[c]);
         max_shift = std::max(max_shift, static_cast<double>(numerator) / denominator);
         for (std::size_t i = 0; i < m; ++i) s[i * k + c] = s_now[i * k + c];
