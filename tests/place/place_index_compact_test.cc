@@ -12,6 +12,7 @@
 #include <memory>
 #include <random>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "baseline_place_index.h"
@@ -251,6 +252,60 @@ TEST(CompactPlaceIndex, FarApartIdsAndErasesThatMergeGaps) {
     EXPECT_EQ(indexes.compact().posting_bytes(), fresh.posting_bytes());
     EXPECT_TRUE(indexes.compact().Query(RandomBow(queries, 10, 50, type)).empty());
   }
+}
+
+TEST(CompactPlaceIndex, ConcurrentQueriesOfSeveralIndexesMatchTheBaseline) {
+  // Threads querying two indexes of different scoring types in turn (each
+  // thread reusing its scratch space from query to query and from one index
+  // to the other), against the baseline's results for the same queries.
+  constexpr ScoringType kTypes[] = {ScoringType::kL1, ScoringType::kKL};
+  std::mt19937 random(5);
+  std::vector<std::unique_ptr<Indexes>> indexes;
+  for (ScoringType type : kTypes) {
+    indexes.push_back(std::make_unique<Indexes>(type));
+    std::vector<BowVector> batch;
+    for (int i = 0; i < 36000; ++i) batch.push_back(RandomBow(random, 30, 3000, type));
+    indexes.back()->InsertBatch(0, std::move(batch));
+  }
+  struct Case {
+    const Indexes* indexes;
+    BowVector query;
+    DatabaseQueryOptions options;
+    std::vector<DatabaseQueryResult> expected;
+  };
+  std::vector<Case> cases;
+  for (int q = 0; q < 40; ++q) {
+    const Indexes& one = *indexes[q % 2];
+    Case c{&one,
+           RandomBow(random, 20 + q, 3000, kTypes[q % 2]),
+           DatabaseQueryOptions{static_cast<std::size_t>(1 + q % 12), std::nullopt, 0.0},
+           {}};
+    if (q % 5 == 4) c.options.max_id = EntryId{20000};
+    c.expected = one.baseline().Query(c.query, c.options);
+    ASSERT_FALSE(c.expected.empty());
+    cases.push_back(std::move(c));
+  }
+  constexpr int kThreads = 4;
+  std::vector<int> mismatches(kThreads, 0);
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kThreads; ++t) {
+    threads.emplace_back([&, t] {
+      for (int round = 0; round < 3; ++round) {
+        for (std::size_t i = 0; i < cases.size(); ++i) {
+          const Case& c = cases[(i * (t + 1) + round) % cases.size()];
+          const auto got = c.indexes->compact().Query(c.query, c.options);
+          bool same = got.size() == c.expected.size();
+          for (std::size_t r = 0; same && r < got.size(); ++r) {
+            same = got[r].entry == c.expected[r].entry && got[r].score == c.expected[r].score &&
+                   got[r].common_words == c.expected[r].common_words;
+          }
+          mismatches[t] += same ? 0 : 1;
+        }
+      }
+    });
+  }
+  for (std::thread& thread : threads) thread.join();
+  for (int t = 0; t < kThreads; ++t) EXPECT_EQ(mismatches[t], 0) << "thread " << t;
 }
 
 TEST(CompactPlaceIndex, ListBytesDependOnContentsNotOnHowTheyWereInserted) {

@@ -12,6 +12,7 @@
 #include <limits>
 #include <mutex>
 #include <new>
+#include <utility>
 
 #include "hbrb/core/scoring.h"
 #include "hbrb/util/bytes.h"
@@ -499,6 +500,29 @@ struct Accumulator {
 constexpr EntryId kBlock = 16384;
 constexpr std::uint32_t kListEnd = std::numeric_limits<std::uint32_t>::max();
 
+// The accumulators of one block, kept by each thread between its queries (all
+// zero then, every query clearing those it used): a query neither allocates
+// nor clears them. A query that throws takes its accumulators with it.
+class BlockAccumulators {
+ public:
+  BlockAccumulators() : accumulators_(std::exchange(Spare(), {})) {
+    if (accumulators_.size() != kBlock) accumulators_.assign(kBlock, Accumulator());
+  }
+  BlockAccumulators(const BlockAccumulators&) = delete;
+  BlockAccumulators& operator=(const BlockAccumulators&) = delete;
+  Accumulator* data() { return accumulators_.data(); }
+  Accumulator& operator[](std::size_t i) { return accumulators_[i]; }
+  // Hands them back to the thread, every one cleared.
+  void Release() { Spare() = std::move(accumulators_); }
+
+ private:
+  static std::vector<Accumulator>& Spare() {
+    thread_local std::vector<Accumulator> spare;
+    return spare;
+  }
+  std::vector<Accumulator> accumulators_;
+};
+
 // One query word: its value, what its postings' |terms| are multiplied by in
 // the bound (1, or infinity where there is none), and the part of its
 // posting list not walked yet: `entry` is the id of the next posting (kListEnd
@@ -708,7 +732,7 @@ std::vector<DatabaseQueryResult> PlaceIndex::QueryDivergence(const BowVector& qu
   std::vector<ListCursor> lists =
       OpenLists(query, scoring_, [this](WordId word) { return FindPostings(word); });
   BestResults best(options.max_results, /*lower_is_better=*/true);
-  std::vector<Accumulator> accumulators(kBlock);
+  BlockAccumulators accumulators;
   while (true) {
     const EntryId lowest = LowestNext(lists);
     if (lowest >= limit) break;
@@ -722,6 +746,7 @@ std::vector<DatabaseQueryResult> PlaceIndex::QueryDivergence(const BowVector& qu
       a = Accumulator();
     }
   }
+  accumulators.Release();
   return best.Take();
 }
 
@@ -764,7 +789,7 @@ std::vector<DatabaseQueryResult> PlaceIndex::QuerySum(const BowVector& query,
     std::erase_if(candidates, [&](const Candidate& c) { return c.high < threshold; });
   };
 
-  std::vector<Accumulator> accumulators(kBlock);
+  BlockAccumulators accumulators;
   // An entry's upper bound below `cutoff` cannot rank.
   double cutoff = min_score;
   const double fixed_slack = 4 * 0x1p-44 + query_slack;
@@ -863,6 +888,7 @@ std::vector<DatabaseQueryResult> PlaceIndex::QuerySum(const BowVector& query,
     }
     if (candidates.size() > 4 * k + 4096) drop_below_threshold();
   }
+  accumulators.Release();
   drop_below_threshold();
 
   // Scored from their vectors by decreasing upper bound, until the next

@@ -78,7 +78,8 @@ struct StoredWord {
 std::uint32_t WordLimit(const std::optional<VocabularyWords>& vocabulary, std::uint32_t checksum);
 
 // Thread-safe: any number of concurrent queries; inserts and erases take the
-// lock exclusively. Every index belongs to one vocabulary (its checksum);
+// lock exclusively. Each thread that has queried keeps 256 KiB of scratch
+// space for its next queries (of any index). Every index belongs to one vocabulary (its checksum);
 // callers must only pass vectors made by it.
 class PlaceIndex {
  public:
