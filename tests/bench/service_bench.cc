@@ -35,6 +35,7 @@
 #include "hbrb/server/server.h"
 #include "hbrb/train/descriptor_file.h"
 #include "hbrb/train/train.h"
+#include "hbrb/v1/hbrb.grpc.pb.h"
 #include "test_support.h"
 
 namespace hbrb {
@@ -127,6 +128,41 @@ void BM_Transform1000(benchmark::State& state) {
 BENCHMARK(BM_Transform1000)->UseRealTime()->Threads(1);
 BENCHMARK(BM_Transform1000)->UseRealTime()->Threads(4);
 BENCHMARK(BM_Transform1000)->UseRealTime()->Threads(8);
+
+// One client sending its transforms as messages of one TransformStream: the
+// latency of a 1000-descriptor transform without a call's own setup (headers,
+// stream creation, deadline), against BM_Transform1000's unary calls.
+void BM_Transform1000Stream(benchmark::State& state) {
+  Fixture& fixture = Shared();
+  client::Client client(fixture.Options());
+  auto stub = v1::VocabularyService::NewStub(client.channel());
+  grpc::ClientContext context;
+  auto stream = stub->TransformStream(&context);
+  v1::TransformRequest request;
+  v1::TransformResponse response;
+  std::vector<double> micros;
+  std::size_t next = 0;
+  for (auto _ : state) {
+    const std::vector<std::uint8_t>& input = fixture.inputs[next++ % fixture.inputs.size()];
+    const auto start = Clock::now();
+    request.set_descriptors(input.data(), input.size());
+    if (!stream->Write(request) || !stream->Read(&response)) {
+      state.SkipWithError("the stream ended");
+      break;
+    }
+    TransformResult result = proto::FromProto(response);
+    micros.push_back(std::chrono::duration<double, std::micro>(Clock::now() - start).count());
+    benchmark::DoNotOptimize(result);
+  }
+  stream->WritesDone();
+  const grpc::Status status = stream->Finish();
+  if (!status.ok()) state.SkipWithError(status.error_message().c_str());
+  Latencies latencies;
+  latencies.Add(micros);
+  latencies.Report(state);
+  state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations()));
+}
+BENCHMARK(BM_Transform1000Stream)->UseRealTime();
 
 // The same transforms in process, no RPC: the baseline of BM_Transform1000's
 // one-client latency (ratios p50 / p50, p99 / p99 of one run).
