@@ -155,11 +155,18 @@ TEST(Train, TinyTreeByHand) {
 
 TEST(Train, ByteIdenticalForOneAndTwoThreads) {
   // Large enough for the root to be clustered by both threads together.
+  // At L = 5 the deepest nodes are small enough for the exact pairwise path.
   const TrainingSet set = PlantedClusters(64, 700, 30, 11, nullptr);
-  for (Clusterer clusterer : kAllClusterers) {
+  for (const auto& [clusterer, depth] :
+       std::vector<std::pair<Clusterer, int>>{{Clusterer::kHbrb, 3},
+                                              {Clusterer::kKMajority, 3},
+                                              {Clusterer::kLocalBrb, 3},
+                                              {Clusterer::kConsistent, 3},
+                                              {Clusterer::kHbrb, 5},
+                                              {Clusterer::kConsistent, 5}}) {
     TrainOptions options;
     options.k = 8;
-    options.L = 3;
+    options.L = depth;
     options.clusterer = clusterer;
     options.seed = 5;
     options.threads = 1;
