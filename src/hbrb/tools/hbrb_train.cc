@@ -108,7 +108,7 @@ void AddOptions(CLI::App& app, Args& args, hbrb::TrainOptions& options, hbrb::Or
                        "real k-means stop: largest squared centre shift", CLI::NonNegativeNumber)
       ->group(tree);
   hbrb::tools::AddReal(app, "--relative-tolerance", options.relative_tolerance,
-                       "real k-means stop: relative decrease of the objective, 0 = off",
+                       "k-means (and consistent's Hamming polish) stop: relative decrease of the objective, 0 = off",
                        CLI::Range(0.0, 1.0))
       ->group(tree);
   AddNumber(app, "--seed", options.seed, "random seed", std::uint64_t{0},
