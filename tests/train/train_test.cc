@@ -204,6 +204,35 @@ TEST(TrainStopping, RelativeToleranceOneStopsAfterTheFirstDecrease) {
   EXPECT_FALSE(by_rule == one_more) << "a fourth iteration changes nothing on this data";
 }
 
+// Consistent's Hamming polish stops by the same rule: with relative
+// tolerance 1 it stops at its first decrease (after two assignments and
+// updates), as a cap of 2 polish iterations does, and the result is still
+// the query-time assignment.
+TEST(TrainStopping, PolishStopsAfterItsFirstDecrease) {
+  HBRB_REQUIRE_DATA(folder, "train/bsds500");
+  const TrainingSet set = RealDescriptors(folder, 12);
+  TrainOptions options;
+  options.k = 8;
+  options.L = 3;
+  options.clusterer = Clusterer::kConsistent;
+  options.tolerance = 0;
+  options.relative_tolerance = 1;
+  const TrainResult by_rule = TrainVocabulary(set, options);
+  // The real k-means of relative tolerance 1 is that of 3 iterations (see
+  // RelativeToleranceOneStopsAfterTheFirstDecrease).
+  options.relative_tolerance = 0;
+  options.max_iterations = 3;
+  options.polish_iterations = 2;
+  const TrainResult by_cap = TrainVocabulary(set, options);
+  EXPECT_TRUE(by_rule.vocabulary->NativeImage() == by_cap.vocabulary->NativeImage());
+  options.polish_iterations = 100;
+  const TrainResult polished = TrainVocabulary(set, options);
+  EXPECT_FALSE(by_rule.vocabulary->NativeImage() == polished.vocabulary->NativeImage())
+      << "the polish converges within two iterations everywhere on this data";
+  EXPECT_EQ(by_rule.stats.mismatched, 0u);
+  EXPECT_EQ(by_rule.stats.dead_words, 0u);
+}
+
 TEST(TrainStopping, EarlierStopKeepsConsistencyAndThreadIndependence) {
   HBRB_REQUIRE_DATA(folder, "train/bsds500");
   // Large enough for the root to be clustered by both threads together.
