@@ -44,6 +44,7 @@ pkg_check_modules(HBRB_TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 hbrb_add_gtest(hbrb_metrics_test
   SOURCES metrics_test.cc
   LIBS hbrb_server_lib PkgConfig::HBRB_TEST_HTTPLIB)
+add_dependencies(hbrb_metrics_test hbrb_server)
 
 # The README's Python recipe: stubs generated into the build folder, then
 # examples/python/hbrb_info.py against a real hbrb_server process.

@@ -17,6 +17,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <map>
 #include <memory>
@@ -25,8 +26,10 @@
 #include <thread>
 #include <vector>
 
+#include "child_process.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "hbrb/core/vocabulary.h"
+#include "hbrb/io/io.h"
 #include "hbrb/server/auth.h"
 #include "hbrb/server/server.h"
 #include "hbrb/util/error.h"
@@ -773,6 +776,65 @@ TEST(ReflectionTest, ListsAndDescribesTheHealthService) {
   for (const auto& method : health->method()) methods.push_back(method.name());
   EXPECT_NE(std::find(methods.begin(), methods.end(), "Check"), methods.end());
   EXPECT_NE(std::find(methods.begin(), methods.end(), "Watch"), methods.end());
+}
+
+// A real hbrb_server whose stdout nobody reads (a log shipper that stopped,
+// a pipe left full) answers every call: its lines wait in the log's queue,
+// the oldest dropped past it and counted, and it still stops cleanly.
+TEST(LogQueue, AnUnreadOutputNeverHoldsACall) {
+  testing::TempDir dir;
+  const VocabularyPtr vocabulary = Vocabulary::FromSpec(testing::RandomTreeSpec(8, 3, 5), "random");
+  const std::string vocab = (dir.path() / "vocab.hbrb").string();
+  SaveVocabulary(*vocabulary, vocab, VocabularyFormat::kNative);
+  testing::ChildProcess server({testing::ProgramPath("hbrb_server"), "--vocab", vocab, "--listen",
+                                "127.0.0.1:0", "--data-dir", (dir.path() / "data").string(),
+                                "--log-level", "info", "--access-log", "on", "--metrics-listen",
+                                "127.0.0.1:0"});
+  const std::string metrics_port = server.ReadUntil("metrics on 127.0.0.1:", " (GET");
+  const std::string port = server.ReadUntil("(port ", ")");
+  ASSERT_FALSE(metrics_port.empty());
+  ASSERT_FALSE(port.empty());
+  // From here on nothing reads the pipe. Each call writes an access line of
+  // about 100 bytes: the pipe (64 KiB) and the queue (8192 lines) fill long
+  // before the last call.
+  auto channel = grpc::CreateChannel("127.0.0.1:" + port, grpc::InsecureChannelCredentials());
+  constexpr int kThreads = 4;
+  constexpr int kCallsPerThread = 4000;
+  std::atomic<int> answered{0};
+  std::vector<std::thread> clients;
+  for (int t = 0; t < kThreads; ++t) {
+    clients.emplace_back([&, t] {
+      auto stub = v1::VocabularyService::NewStub(channel);
+      const std::vector<std::uint8_t> descriptor =
+          testing::RandomDescriptors(1, static_cast<std::uint32_t>(t));
+      v1::TransformRequest request;
+      request.set_descriptors(descriptor.data(), descriptor.size());
+      for (int i = 0; i < kCallsPerThread; ++i) {
+        grpc::ClientContext context;
+        context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+        v1::TransformResponse response;
+        const grpc::Status status = stub->Transform(&context, request, &response);
+        if (!status.ok()) {
+          ADD_FAILURE() << "call " << i << " of client " << t << ": " << status.error_message();
+          return;
+        }
+        answered.fetch_add(1);
+      }
+    });
+  }
+  for (std::thread& client : clients) client.join();
+  EXPECT_EQ(answered.load(), kThreads * kCallsPerThread);
+  int status = 0;
+  const Scrape scrape = ParseExposition(Fetch(std::stoi(metrics_port), "/metrics", &status));
+  EXPECT_EQ(status, 200);
+  ASSERT_EQ(scrape.values.count("hbrb_log_lines_dropped_total"), 1u);
+  EXPECT_GT(scrape.values.at("hbrb_log_lines_dropped_total"), 0);
+  // Still unread: the shutdown cannot write its lines and does not wait for them.
+  server.Signal(SIGTERM);
+  EXPECT_EQ(server.Wait(), 0);
+  // What was written is whole lines, the first access lines among them.
+  const std::string output = server.RestOfOutput();
+  EXPECT_NE(output.find("call Transform from "), std::string::npos);
 }
 
 }  // namespace

@@ -21,6 +21,7 @@
 #include <sstream>
 #include <thread>
 
+#include "child_process.h"
 #include "hbrb/client/client.h"
 #include "hbrb/eval/loop_eval.h"
 #include "hbrb/io/io.h"
@@ -29,7 +30,6 @@
 #include "hbrb/util/bytes.h"
 #include "hbrb/util/crc32c.h"
 #include "hbrb/util/files.h"
-#include "child_process.h"
 #include "test_support.h"
 
 extern char** environ;
@@ -70,11 +70,10 @@ class ServerProcess {
                                             const std::string& log_level,
                                             std::vector<std::string> extra) {
     // No access lines: nothing reads the output pipe once the server is up,
-    // and a full pipe would stall its calls.
-    std::vector<std::string> args = {ServerBinary(), "--vocab",     vocabulary,
-                                     "--listen",     "127.0.0.1:0", "--data-dir",
-                                     data_dir,       "--log-level", log_level,
-                                     "--access-log", "off"};
+    // so they would only be dropped (LogQueue.AnUnreadOutputNeverHoldsACall).
+    std::vector<std::string> args = {ServerBinary(), "--vocab",      vocabulary, "--listen",
+                                     "127.0.0.1:0",  "--data-dir",   data_dir,   "--log-level",
+                                     log_level,      "--access-log", "off"};
     args.insert(args.end(), extra.begin(), extra.end());
     return args;
   }
@@ -151,8 +150,7 @@ TEST_F(ProcessTest, ClientCommandsAndDatabasesSurviveARestart) {
   auto [expect_code, expect] =
       client({"--expect-vocabulary", "0000000f", "db", "create", "never-created"});
   EXPECT_EQ(expect_code, 1) << expect;
-  EXPECT_NE(expect.find(std::string("serves vocabulary ") + checksum), std::string::npos)
-      << expect;
+  EXPECT_NE(expect.find(std::string("serves vocabulary ") + checksum), std::string::npos) << expect;
   EXPECT_EQ(client({"db", "info", "never-created"}).first, 1);
 
   auto [transform_code, transform] = client({"transform", images_[0]});
@@ -563,8 +561,8 @@ TEST_F(ProcessTest, ManyDatabasesCompactingUnderWritersSurviveSigkill) {
     ServerProcess server(vocab_path_, data_dir, "info", compaction);
     ASSERT_TRUE(server.started()) << server.process().RestOfOutput();
     const std::string& startup = server.process().log();
-    for (std::size_t at = startup.find("crash interrupted was completed");
-         at != std::string::npos; at = startup.find("crash interrupted was completed", at + 1)) {
+    for (std::size_t at = startup.find("crash interrupted was completed"); at != std::string::npos;
+         at = startup.find("crash interrupted was completed", at + 1)) {
       ++compactions_seen;
     }
     client::ClientOptions options;
@@ -604,9 +602,9 @@ TEST_F(ProcessTest, ManyDatabasesCompactingUnderWritersSurviveSigkill) {
           const int d = (w + i) % kDatabases;
           try {
             const std::uint32_t tag = next_tag++;
-            const EntryId id = writer.AddEntry(
-                name(d), TaggedVector(tag, num_words),
-                EntryMetadata{1.0 * tag, "tag-" + std::to_string(tag)});
+            const EntryId id =
+                writer.AddEntry(name(d), TaggedVector(tag, num_words),
+                                EntryMetadata{1.0 * tag, "tag-" + std::to_string(tag)});
             std::lock_guard lock(mutex);
             EXPECT_TRUE(acknowledged.emplace(std::make_pair(d, id), tag).second)
                 << "id " << id << " given twice";
@@ -626,8 +624,8 @@ TEST_F(ProcessTest, ManyDatabasesCompactingUnderWritersSurviveSigkill) {
   ASSERT_TRUE(last.started());
   EXPECT_EQ(last.Stop(), 0);
   EXPECT_GT(acknowledged.size(), 100u) << "too few writes got through to test anything";
-  std::cout << acknowledged.size() << " adds acknowledged over " << kDatabases
-            << " databases and " << kRounds << " kills; " << compactions_seen
+  std::cout << acknowledged.size() << " adds acknowledged over " << kDatabases << " databases and "
+            << kRounds << " kills; " << compactions_seen
             << " interrupted compactions completed at start-up\n";
 }
 
@@ -705,8 +703,8 @@ TEST_F(ProcessTest, CraftedChecksumValidFilesAreIsolatedToTheirDatabase) {
   std::vector<UnavailableDatabase> unavailable;
   client.ListDatabases(&unavailable);
   EXPECT_EQ(unavailable.size(), 5u);
-  for (const char* name : {"huge-word", "huge-count", "past-end", "log-huge-word",
-                           "log-huge-count"}) {
+  for (const char* name :
+       {"huge-word", "huge-count", "past-end", "log-huge-word", "log-huge-count"}) {
     try {
       client.GetDatabase(name);
       ADD_FAILURE() << name << " was served";
@@ -807,9 +805,9 @@ TEST_F(ProcessTest, ThousandsOfDatabasesUnderALowDescriptorLimit) {
   drain.join();
   EXPECT_EQ(process.Wait(), 0) << process.log();
   // Every one of them is back after a restart under the same limit.
-  Process again({"/bin/sh", "-c", "ulimit -n 256 && exec \"$0\" \"$@\"", ServerBinary(),
-                 "--vocab", vocab_path_, "--listen", "127.0.0.1:0", "--data-dir", data_dir,
-                 "--log-level", "info"});
+  Process again({"/bin/sh", "-c", "ulimit -n 256 && exec \"$0\" \"$@\"", ServerBinary(), "--vocab",
+                 vocab_path_, "--listen", "127.0.0.1:0", "--data-dir", data_dir, "--log-level",
+                 "info"});
   const std::string again_port = again.ReadUntil("(port ", ")");
   ASSERT_FALSE(again_port.empty()) << again.RestOfOutput();
   options.server = "127.0.0.1:" + again_port;

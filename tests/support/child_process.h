@@ -136,16 +136,11 @@ class ServerChild {
   static std::vector<std::string> Arguments(const std::string& vocabulary,
                                             const std::string& data_dir,
                                             std::vector<std::string> extra) {
-    std::vector<std::string> args = {ProgramPath("hbrb_server"),
-                                     "--vocab",
-                                     vocabulary,
-                                     "--listen",
-                                     "127.0.0.1:0",
-                                     "--data-dir",
-                                     data_dir,
-                                     // Nothing reads the pipe once the server is up.
-                                     "--access-log",
-                                     "off"};
+    std::vector<std::string> args = {ProgramPath("hbrb_server"), "--vocab", vocabulary, "--listen",
+                                     "127.0.0.1:0", "--data-dir", data_dir,
+                                     // Nothing reads the pipe once the server is up:
+                                     // its lines would only be dropped.
+                                     "--access-log", "off"};
     args.insert(args.end(), extra.begin(), extra.end());
     return args;
   }

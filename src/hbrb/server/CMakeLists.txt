@@ -1,6 +1,7 @@
 # hbrb_server_lib: the gRPC services; hbrb_server: the daemon.
 hbrb_add_library(server
   SOURCES access_log.cc active_vocabulary.cc auth.cc call_helpers.cc database_registry.cc job_manager.cc
+          log_queue.cc
           metrics.cc place_database_service.cc served_vocabulary.cc server.cc trainer.cc
           training_service.cc vocabulary_service.cc keyframe_database_service.cc
   PUBLIC hbrb_rpc_lib hbrb_loops_lib hbrb_train_lib gRPC::grpc++ gRPC::grpc++_reflection

@@ -6,6 +6,7 @@
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <charconv>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -22,6 +23,7 @@
 
 #include "hbrb/io/io.h"
 #include "hbrb/server/active_vocabulary.h"
+#include "hbrb/server/log_queue.h"
 #include "hbrb/server/server.h"
 #include "hbrb/server/trainer.h"
 #include "hbrb/util/cli.h"
@@ -77,14 +79,13 @@ void AddOptions(CLI::App& app, Args& args) {
           "and than the snapshot",
           CLI::PositiveNumber);
   AddNumber(app, "--max-databases", options.max_databases,
-            "place databases at most (CreateDatabase beyond: RESOURCE_EXHAUSTED)",
-            std::size_t{1}, std::size_t{1} << 20);
+            "place databases at most (CreateDatabase beyond: RESOURCE_EXHAUSTED)", std::size_t{1},
+            std::size_t{1} << 20);
   AddNumber(app, "--max-entries", options.store.max_entries,
-            "entries per place database at most (adds beyond: RESOURCE_EXHAUSTED)",
-            std::size_t{1}, std::size_t{hbrb::kMaxEntryId});
+            "entries per place database at most (adds beyond: RESOURCE_EXHAUSTED)", std::size_t{1},
+            std::size_t{hbrb::kMaxEntryId});
   AddNumber(app, "--max-metadata-bytes", options.store.max_metadata_bytes,
-            "metadata bytes of one database entry at most", std::size_t{0},
-            std::size_t{32} << 20);
+            "metadata bytes of one database entry at most", std::size_t{0}, std::size_t{32} << 20);
   AddNumber(app, "--max-open-logs", options.logs.max_open_files,
             "database log files kept open at once, idle ones closed beyond (default:\n"
             "a quarter of the descriptor limit, 16..1024)",
@@ -145,6 +146,15 @@ void AddOptions(CLI::App& app, Args& args) {
       "2 on a usage error.");
 }
 
+// The exit status, once the log's queued lines are written. When stdout is
+// not being read they cannot be: the process then ends without waiting for
+// the log's writer (everything else is stopped and on disk by now), and
+// without a word, since stderr may be the same unread pipe.
+int Exit(int code) {
+  if (!hbrb::server::DrainLogQueue(std::chrono::seconds(2))) std::_Exit(code);
+  return code;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -155,8 +165,8 @@ int main(int argc, char** argv) {
   if (args.vocab.empty()) return CliUsageError(app, "--vocab FILE is required");
   hbrb::server::ServerOptions& options = args.options;
   options.store.sync = args.sync == "every-write" ? hbrb::SyncPolicy::kEveryWrite
-                            : args.sync == "none"      ? hbrb::SyncPolicy::kNone
-                                                       : hbrb::SyncPolicy::kGroupCommit;
+                       : args.sync == "none"      ? hbrb::SyncPolicy::kNone
+                                                  : hbrb::SyncPolicy::kGroupCommit;
   options.store.compact_log_bytes = static_cast<std::uint64_t>(args.compact_mb * (1 << 20));
   options.max_message_bytes = args.max_message_mb << 20;
   options.max_upload_bytes = args.max_upload_mb << 20;
@@ -172,6 +182,7 @@ int main(int argc, char** argv) {
   sigaddset(&signals, SIGINT);
   sigaddset(&signals, SIGTERM);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  hbrb::server::UseLogQueue();
 
   try {
     // Every option and input file is checked before the vocabulary, which can
@@ -224,12 +235,12 @@ int main(int argc, char** argv) {
     spdlog::info("{} received: shutting down", received == SIGINT ? "SIGINT" : "SIGTERM");
     server.Shutdown();
     spdlog::info("stopped");
-    return 0;
+    return Exit(0);
   } catch (const hbrb::Error& e) {
     std::fprintf(stderr, "hbrb_server: %s\n", e.what());
-    return 1;
+    return Exit(1);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "hbrb_server: unexpected error: %s\n", e.what());
-    return 1;
+    return Exit(1);
   }
 }

@@ -34,6 +34,7 @@
 #include "hbrb/io/io.h"
 #include "hbrb/rpc/convert.h"
 #include "hbrb/server/access_log.h"
+#include "hbrb/server/log_queue.h"
 #include "hbrb/server/services.h"
 #include "hbrb/util/error.h"
 
@@ -527,6 +528,11 @@ std::string Server::RenderMetrics() const {
     out.Family("hbrb_log_open_files", "gauge", "Database log files open now.");
     out.Sample("hbrb_log_open_files", {}, static_cast<double>(logs.open_files()));
   }
+
+  out.Family("hbrb_log_lines_dropped_total", "counter",
+             "Log lines dropped because stdout was not read fast enough (the log's queue was "
+             "full); 0 for a server without a log queue.");
+  out.Sample("hbrb_log_lines_dropped_total", {}, static_cast<double>(DroppedLogLines()));
 
   std::map<JobState, std::uint64_t> jobs;
   for (JobState state : {JobState::kQueued, JobState::kRunning, JobState::kSucceeded,
