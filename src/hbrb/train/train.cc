@@ -41,6 +41,13 @@ constexpr std::size_t kByteTableMin = 2048;
 // exceed the work on the members themselves.
 constexpr std::size_t kGramMax = 128;
 
+// The relative stopping rule: an iteration that lowered the objective from
+// `previous` (negative before the first) to `current` by at most `tolerance`
+// of it settles the clustering; tolerance 0 never does.
+bool Settled(double previous, double current, double tolerance) {
+  return tolerance > 0 && previous >= 0 && previous - current <= tolerance * previous;
+}
+
 std::uint64_t Mix(std::uint64_t z) {
   z += 0x9E3779B97F4A7C15ull;
   z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
@@ -448,8 +455,7 @@ class NodeClusterer {
       const bool fixed = FixEmptyClusters(node, false, nullptr);
       const double objective = Objective();
       const bool settled =
-          options_.relative_tolerance > 0 && !fixed && previous_objective >= 0 &&
-          previous_objective - objective <= options_.relative_tolerance * previous_objective;
+          !fixed && Settled(previous_objective, objective, options_.relative_tolerance);
       previous_objective = objective;
       previous.swap(centroids_);
       centroids_.resize(static_cast<std::size_t>(k_) * 256);
@@ -515,8 +521,8 @@ class NodeClusterer {
       t[c] = gram_[seeds[c] * m + seeds[c]];
       n[c] = 1;
     }
-    // The same for the clusters of the current labels.
-    std::vector<std::int64_t> s_now(m * k), t_now(k), n_now(k);
+    // The same for the clusters of the current labels, and their set bits.
+    std::vector<std::int64_t> s_now(m * k), t_now(k), n_now(k), ones_now(k);
     const auto assign = [&] {
       for (std::size_t i = 0; i < m; ++i) {
         const std::int64_t own = gram_[i * m + i];
@@ -538,6 +544,7 @@ class NodeClusterer {
       std::fill(s_now.begin(), s_now.end(), 0);
       std::fill(t_now.begin(), t_now.end(), 0);
       std::fill(n_now.begin(), n_now.end(), 0);
+      std::fill(ones_now.begin(), ones_now.end(), 0);
       for (std::size_t i = 0; i < m; ++i) {
         const std::uint16_t* row = gram_.data() + i * m;
         std::int64_t* out = s_now.data() + i * k;
@@ -546,6 +553,7 @@ class NodeClusterer {
       for (std::size_t j = 0; j < m; ++j) {
         t_now[node.labels[j]] += s_now[j * k + node.labels[j]];
         ++n_now[node.labels[j]];
+        ones_now[node.labels[j]] += gram_[j * m + j];
       }
     };
     const int max_iterations = std::max(options_.max_iterations, 2);
@@ -560,16 +568,11 @@ class NodeClusterer {
       double objective = 0;
       for (std::size_t c = 0; c < k; ++c) {
         if (n_now[c] == 0) continue;
-        std::int64_t ones = 0;
-        for (std::size_t j = 0; j < m; ++j) {
-          if (node.labels[j] == c) ones += gram_[j * m + j];
-        }
-        objective += static_cast<double>(ones) -
+        objective += static_cast<double>(ones_now[c]) -
                      static_cast<double>(t_now[c]) / static_cast<double>(n_now[c]);
       }
       const bool settled =
-          options_.relative_tolerance > 0 && !fixed && previous_objective >= 0 &&
-          previous_objective - objective <= options_.relative_tolerance * previous_objective;
+          !fixed && Settled(previous_objective, objective, options_.relative_tolerance);
       previous_objective = objective;
       // Squared shift of each centroid, from the sets before and after.
       double max_shift = 0;
@@ -730,8 +733,7 @@ class NodeClusterer {
         // An integer sum, so the same whatever the chunks' threads.
         const double objective = static_cast<double>(
             std::accumulate(node.distances, node.distances + node.m, std::uint64_t{0}));
-        settled = previous_objective >= 0 &&
-                  previous_objective - objective <= relative_tolerance * previous_objective;
+        settled = Settled(previous_objective, objective, relative_tolerance);
         previous_objective = objective;
       }
       for (int c = 0; c < k_; ++c) {
