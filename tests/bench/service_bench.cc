@@ -15,16 +15,22 @@
 // Run: service_bench --benchmark_repetitions=3 --benchmark_report_aggregates_only=true
 //      service_bench --benchmark_filter='Durable|InProcess' --benchmark_repetitions=3 ...
 // Counters p50_us / p99_us are the per-call latency percentiles of a run.
+#include <arpa/inet.h>
 #include <benchmark/benchmark.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <sys/socket.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cstring>
 #include <filesystem>
 #include <map>
 #include <mutex>
 #include <random>
+#include <stdexcept>
 #include <thread>
 
 #include "hbrb/client/client.h"
@@ -260,6 +266,162 @@ void BM_Transform1000Breakdown(benchmark::State& state) {
   state.counters["transport_and_handoffs_us"] = state.counters["rpc_us"] - in_process;
 }
 BENCHMARK(BM_Transform1000Breakdown)->UseRealTime();
+
+// The floor of any transport on this machine: the same transforms through a
+// plain loopback TCP socket (TCP_NODELAY, blocking reads, one thread on each
+// side), with no framing beyond a count and no serialisation beyond copying
+// words and values; the request and the answer are about the sizes of
+// BM_Transform1000's. The argument is the number of descriptors per call (1:
+// the round trip alone); server_transform_us is the median transform on the
+// serving thread. What BM_Transform1000 takes above this is gRPC's; what this
+// takes above BM_Transform1000InProcess is the loopback's and the two wake-ups
+// of a round trip.
+class RawSocketTransformServer {
+ public:
+  explicit RawSocketTransformServer(const Vocabulary& vocabulary) : vocabulary_(vocabulary) {
+    listener_ = socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in address{};
+    address.sin_family = AF_INET;
+    address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    socklen_t length = sizeof(address);
+    if (listener_ < 0 || bind(listener_, reinterpret_cast<sockaddr*>(&address), length) != 0 ||
+        listen(listener_, 1) != 0 ||
+        getsockname(listener_, reinterpret_cast<sockaddr*>(&address), &length) != 0) {
+      if (listener_ >= 0) close(listener_);
+      throw std::runtime_error("raw socket server: cannot listen on 127.0.0.1");
+    }
+    port_ = ntohs(address.sin_port);
+    thread_ = std::thread([this] { Serve(); });
+  }
+  ~RawSocketTransformServer() {
+    shutdown(listener_, SHUT_RDWR);  // Ends an accept that no client answered.
+    if (thread_.joinable()) thread_.join();
+    close(listener_);
+  }
+  int port() const { return port_; }
+  // The median time of the transforms themselves on the serving thread; call
+  // after the client has closed its socket.
+  double MedianTransformMicros() {
+    thread_.join();
+    if (transform_micros_.empty()) return 0;
+    std::sort(transform_micros_.begin(), transform_micros_.end());
+    return transform_micros_[transform_micros_.size() / 2];
+  }
+
+  // Reads or writes exactly `bytes`; false once the peer has gone.
+  static bool ReadAll(int fd, void* data, std::size_t bytes) {
+    auto* at = static_cast<std::uint8_t*>(data);
+    while (bytes > 0) {
+      const ssize_t got = read(fd, at, bytes);
+      if (got <= 0) return false;
+      at += got;
+      bytes -= static_cast<std::size_t>(got);
+    }
+    return true;
+  }
+  static bool WriteAll(int fd, const void* data, std::size_t bytes) {
+    const auto* at = static_cast<const std::uint8_t*>(data);
+    while (bytes > 0) {
+      const ssize_t put = write(fd, at, bytes);
+      if (put <= 0) return false;
+      at += put;
+      bytes -= static_cast<std::size_t>(put);
+    }
+    return true;
+  }
+  static void NoDelay(int fd) {
+    const int one = 1;
+    setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
+  }
+
+ private:
+  void Serve() {
+    const int fd = accept(listener_, nullptr, nullptr);
+    if (fd < 0) return;
+    NoDelay(fd);
+    std::vector<std::uint8_t> descriptors;
+    std::vector<std::uint8_t> answer;
+    BowVector bow;
+    std::uint32_t n = 0;
+    while (ReadAll(fd, &n, sizeof(n)) && n <= 100000) {
+      descriptors.resize(std::size_t{n} * kDescriptorBytes);
+      if (!ReadAll(fd, descriptors.data(), descriptors.size())) break;
+      const auto start = Clock::now();
+      vocabulary_.Transform(descriptors.data(), n, &bow);
+      transform_micros_.push_back(
+          std::chrono::duration<double, std::micro>(Clock::now() - start).count());
+      const auto m = static_cast<std::uint32_t>(bow.size());
+      answer.resize(sizeof(m) + bow.size() * 12);
+      std::memcpy(answer.data(), &m, sizeof(m));
+      for (std::size_t i = 0; i < bow.size(); ++i) {
+        std::memcpy(answer.data() + 4 + i * 12, &bow[i].word, 4);
+        std::memcpy(answer.data() + 8 + i * 12, &bow[i].value, 8);
+      }
+      if (!WriteAll(fd, answer.data(), answer.size())) break;
+    }
+    close(fd);
+  }
+
+  const Vocabulary& vocabulary_;
+  std::vector<double> transform_micros_;  // Of the serving thread.
+  int listener_ = -1;
+  int port_ = 0;
+  std::thread thread_;
+};
+
+void BM_TransformRawSocket(benchmark::State& state) {
+  Fixture& fixture = Shared();
+  RawSocketTransformServer server(*fixture.vocabulary);
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in address{};
+  address.sin_family = AF_INET;
+  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  address.sin_port = htons(static_cast<std::uint16_t>(server.port()));
+  if (fd < 0 || connect(fd, reinterpret_cast<sockaddr*>(&address), sizeof(address)) != 0) {
+    state.SkipWithError("cannot connect to the raw socket server");
+    if (fd >= 0) close(fd);
+    return;
+  }
+  RawSocketTransformServer::NoDelay(fd);
+  const auto n = static_cast<std::uint32_t>(state.range(0));
+  std::vector<std::uint8_t> request;
+  std::vector<std::uint8_t> answer;
+  BowVector bow;
+  std::vector<double> micros;
+  std::size_t next = 0;
+  for (auto _ : state) {
+    const std::vector<std::uint8_t>& input = fixture.inputs[next++ % fixture.inputs.size()];
+    const auto start = Clock::now();
+    request.resize(sizeof(n) + n * kDescriptorBytes);
+    std::memcpy(request.data(), &n, sizeof(n));
+    std::memcpy(request.data() + sizeof(n), input.data(), n * kDescriptorBytes);
+    std::uint32_t m = 0;
+    if (!RawSocketTransformServer::WriteAll(fd, request.data(), request.size()) ||
+        !RawSocketTransformServer::ReadAll(fd, &m, sizeof(m))) {
+      state.SkipWithError("the raw socket server went away");
+      break;
+    }
+    answer.resize(std::size_t{m} * 12);
+    if (!RawSocketTransformServer::ReadAll(fd, answer.data(), answer.size())) {
+      state.SkipWithError("the raw socket server went away");
+      break;
+    }
+    bow.resize(m);
+    for (std::size_t i = 0; i < m; ++i) {
+      std::memcpy(&bow[i].word, answer.data() + i * 12, 4);
+      std::memcpy(&bow[i].value, answer.data() + 4 + i * 12, 8);
+    }
+    micros.push_back(std::chrono::duration<double, std::micro>(Clock::now() - start).count());
+    benchmark::DoNotOptimize(bow.data());
+  }
+  close(fd);  // The server thread sees the end and returns.
+  state.counters["server_transform_us"] = server.MedianTransformMicros();
+  Latencies latencies;
+  latencies.Add(micros);
+  latencies.Report(state);
+  state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations()));
+}
+BENCHMARK(BM_TransformRawSocket)->UseRealTime()->Arg(1000)->Arg(1);
 
 // Times one Query RPC per iteration, cycling through `queries`, and reports
 // the latency percentiles.
