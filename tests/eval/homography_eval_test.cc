@@ -262,6 +262,20 @@ TEST(HomographyMatcher, MutualNearestWithinRadiusAndScale) {
       {0, 0}, {2, 2}, {3, 4}, {5, 5}};
   EXPECT_EQ(loose, loose_expected);
 
+  // By default the scale rule follows the pyramid: 1.25 x the ORB scale
+  // factor, 1.5 at 1.2 (the strict pairs above), 2 at 1.6 (the loose ones).
+  HomographyEvalOptions following;
+  EXPECT_EQ(following.max_scale_ratio, 0);
+  EXPECT_NEAR(following.ScaleRatio(), 1.5, 1e-6);  // scale_factor is a float.
+  EXPECT_EQ(MatchUnderHomography(a, b, twice, 400, 100, following), expected);
+  following.orb.scale_factor = 1.6f;
+  EXPECT_NEAR(following.ScaleRatio(), 2.0, 1e-6);
+  following.orb.scale_factor = 1.61f;  // Just past 2, so the ratio 0.5 of a2 and b2 passes.
+  EXPECT_EQ(MatchUnderHomography(a, b, twice, 400, 100, following), loose_expected);
+  following.max_scale_ratio = 1.5;  // A ratio given is kept, whatever the pyramid.
+  EXPECT_EQ(following.ScaleRatio(), 1.5);
+  EXPECT_EQ(MatchUnderHomography(a, b, twice, 400, 100, following), expected);
+
   // A larger radius reaches b1 for a1.
   options.max_scale_ratio = 1.5;
   options.match_radius = 3.5;

@@ -254,14 +254,20 @@ HomographySequence ReadHomographySequence(const std::string& folder) {
   return sequence;
 }
 
+double HomographyEvalOptions::ScaleRatio() const {
+  return max_scale_ratio == 0 ? 1.25 * static_cast<double>(orb.scale_factor) : max_scale_ratio;
+}
+
 void HomographyEvalOptions::Check() const {
   if (!(match_radius >= 0.1) || !(match_radius <= 1000)) {
     throw Error(ErrorCode::kInvalidArgument, "match_radius " + std::to_string(match_radius) +
                                                  " out of range [0.1, 1000] pixels");
   }
-  if (!(max_scale_ratio >= 1) || !std::isfinite(max_scale_ratio) || max_scale_ratio > 100) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "max_scale_ratio " + std::to_string(max_scale_ratio) + " out of range [1, 100]");
+  if (max_scale_ratio != 0 &&
+      (!(max_scale_ratio >= 1) || !std::isfinite(max_scale_ratio) || max_scale_ratio > 100)) {
+    throw Error(ErrorCode::kInvalidArgument, "max_scale_ratio " + std::to_string(max_scale_ratio) +
+                                                 " out of range: 0 (follow the ORB scale "
+                                                 "factor) or [1, 100]");
   }
   if (random_pairs < 1 || random_pairs > (std::size_t{1} << 32)) {
     throw Error(ErrorCode::kInvalidArgument,
@@ -287,13 +293,14 @@ std::vector<std::pair<std::uint32_t, std::uint32_t>> MatchUnderHomography(
   std::vector<cv::Point2d> targets(b.size());
   for (std::size_t j = 0; j < b.size(); ++j) targets[j] = {b[j].x, b[j].y};
   const double radius = options.match_radius;
+  const double scale_ratio = options.ScaleRatio();
   const PointGrid target_grid(targets, std::vector<bool>(b.size(), true), radius);
   const PointGrid source_grid(mapped, inside, radius);
   auto consistent = [&](std::size_t i, std::size_t j) {
     const double expected = a[i].size * scale[i];
     if (!(expected > 0) || !(b[j].size > 0)) return false;
     const double ratio = b[j].size / expected;
-    return ratio <= options.max_scale_ratio && ratio * options.max_scale_ratio >= 1;
+    return ratio <= scale_ratio && ratio * scale_ratio >= 1;
   };
   std::vector<std::pair<std::uint32_t, std::uint32_t>> pairs;
   for (std::size_t i = 0; i < a.size(); ++i) {

@@ -69,13 +69,18 @@ struct HomographyEvalOptions {
   std::uint64_t seed = 1;     // Seed of the random pairs.
   double match_radius = 2.5;  // Pixels (0.1..1000) within which a keypoint may correspond.
   // Scale rule: keypoints a (image 1) and b (image k) may correspond when
-  // size(b) / (size(a) * s) lies in [1 / max_scale_ratio, max_scale_ratio], s
-  // being the homography's local scale sqrt(|det J|) at a. 1.5 allows about
-  // two ORB pyramid levels of 1.2 either way.
-  double max_scale_ratio = 1.5;
+  // size(b) / (size(a) * s) lies in [1 / r, r], s being the homography's local
+  // scale sqrt(|det J|) at a and r = ScaleRatio(). 0 (the default) follows the
+  // pyramid: r = 1.25 x orb.scale_factor, one level of detection either way
+  // with a quarter of slack (1.5 at ORB's 1.2); otherwise 1..100.
+  double max_scale_ratio = 0;
   // Random pairs (a keypoint of image 1, a keypoint of image k) per sequence,
   // shared equally among its views (at least one each).
   std::size_t random_pairs = 100000;
+
+  // The r of the scale rule: max_scale_ratio, or 1.25 x orb.scale_factor
+  // when it is 0.
+  double ScaleRatio() const;
 
   // Throws Error (kInvalidArgument) naming the field out of range.
   void Check() const;

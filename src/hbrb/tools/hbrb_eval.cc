@@ -92,8 +92,9 @@ void AddOptions(CLI::App& app, Args& args) {
           CLI::Range(0.1, 1000.0));
   AddReal(app, "--max-scale-ratio", args.homography.max_scale_ratio,
           "--homographies: corresponding keypoint sizes (after the homography's local\n"
-          "scale) differ by at most this factor",
-          CLI::Range(1.0, 100.0));
+          "scale) differ by at most this factor (1..100); 0 follows the pyramid:\n"
+          "1.25 x --scale-factor, 1.5 at ORB's 1.2",
+          CLI::Range(0.0, 100.0));
   app.add_option("--distractors", args.distractors, "extra database images");
   AddNumber(app, "--limit", args.limit, "use at most N held-out images, 0 = all", std::size_t{0},
             std::numeric_limits<std::size_t>::max());
@@ -389,7 +390,7 @@ void PrintHomographyTables(const std::vector<HomographyRow>& rows,
   }
   std::cout << "rep: true correspondences (image 1 keypoints mapped by the homography, mutual "
                "nearest within "
-            << options.match_radius << " px, sizes within a factor " << options.max_scale_ratio
+            << options.match_radius << " px, sizes within a factor " << options.ScaleRatio()
             << ") whose descriptors reach the same node; coll: the same for random pairs.\n";
 }
 
@@ -436,7 +437,7 @@ void PrintHomographyJson(const std::vector<HomographyRow>& rows,
                             {"overall", AgreementJson(row.result.total, L)}});
   }
   const nlohmann::json document = {{"match_radius", options.match_radius},
-                                   {"max_scale_ratio", options.max_scale_ratio},
+                                   {"max_scale_ratio", options.ScaleRatio()},
                                    {"seed", options.seed},
                                    {"vocabularies", vocabularies}};
   std::cout << document.dump(2) << "\n";
@@ -520,6 +521,7 @@ int main(int argc, char** argv) {
   if (const int code = hbrb::tools::ParseCli(app, argc, argv); code >= 0) return code;
   try {
     args.options.orb.Check();
+    args.homography.Check();  // --max-scale-ratio: 0 or 1..100.
   } catch (const hbrb::Error& e) {
     return hbrb::tools::CliUsageError(app, e.what());
   }
