@@ -132,8 +132,8 @@ void EvictFromPageCache(const fs::path& path) {
 
 double Percentile(std::vector<double> values, double fraction) {
   if (values.empty()) return 0;
-  const std::size_t rank = std::min(values.size() - 1,
-                                    static_cast<std::size_t>(fraction * (values.size() - 1) + 0.5));
+  const std::size_t rank =
+      std::min(values.size() - 1, static_cast<std::size_t>(fraction * (values.size() - 1) + 0.5));
   std::nth_element(values.begin(), values.begin() + rank, values.end());
   return values[rank];
 }
@@ -310,7 +310,8 @@ std::vector<double> TimedAdds(PlaceStore& store, const std::vector<PreparedEntry
   }
   for (std::thread& writer : writers) writer.join();
   std::vector<double> all;
-  for (const auto& latencies : per_thread) all.insert(all.end(), latencies.begin(), latencies.end());
+  for (const auto& latencies : per_thread)
+    all.insert(all.end(), latencies.begin(), latencies.end());
   return all;
 }
 
@@ -391,7 +392,8 @@ void BM_AddLatencyDuringCompaction(benchmark::State& state) {
   state.counters["compacting_adds"] = static_cast<double>(compacting.size());
   state.counters["compactions"] = static_cast<double>(compactions);
   state.counters["compaction_s"] = compaction_seconds;
-  state.SetLabel(std::to_string(kWriterThreads) + " writers, 48 KB geometry per add; compaction at " +
+  state.SetLabel(std::to_string(kWriterThreads) +
+                 " writers, 48 KB geometry per add; compaction at " +
                  RetainedBigStore().resources->priority());
 }
 BENCHMARK(BM_AddLatencyDuringCompaction)

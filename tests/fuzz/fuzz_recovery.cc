@@ -188,8 +188,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   Check(!(torn || bad_crc) || payloads.empty() || recovery.log.dropped_bytes > 0);
   std::vector<std::uint8_t> recovered = Serialized(durable);
   // The recovered state is itself a snapshot that reads back the same.
-  Check(hbrb::PlaceStore::Deserialize(recovered.data(), recovered.size(), "recovered")->Serialize() ==
-        recovered);
+  Check(
+      hbrb::PlaceStore::Deserialize(recovered.data(), recovered.size(), "recovered")->Serialize() ==
+      recovered);
 
   if (mutate) {
     const auto database = durable;

@@ -95,8 +95,7 @@ void Frame(const v1::Frame& message) {
     // As the detector stores it.
     if (frame.keypoints.size() == n) {
       const std::string geometry = hbrb::EncodeFrameGeometry(frame);
-      Check(hbrb::EncodeFrameGeometry(hbrb::DecodeFrameGeometry(geometry, "geometry")) ==
-            geometry);
+      Check(hbrb::EncodeFrameGeometry(hbrb::DecodeFrameGeometry(geometry, "geometry")) == geometry);
     }
   });
 }

@@ -361,7 +361,7 @@ TEST_F(RealData, DeferredDetectionAnswersAsDetectOnceTheFrameIsDurable) {
   ASSERT_GE(frames.size(), 60u);
   testing::TempDir dir;
   auto durable = PlaceStore::Create(dir.path().string(), "walk", vocabulary_->checksum(),
-                                         vocabulary_->scoring());
+                                    vocabulary_->scoring());
   LoopDetector deferred(vocabulary_, {}, durable);
   LoopDetector plain(vocabulary_);
   std::size_t loops = 0;

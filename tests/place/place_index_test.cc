@@ -1,7 +1,5 @@
 // The place database on its own: inverted index queries against a brute-force
 // scan with hbrb::Score, erasure, max_id, min_score, snapshots, concurrency.
-#include "hbrb/place/place_store.h"
-
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -11,9 +9,10 @@
 
 #include "hbrb/core/scoring.h"
 #include "hbrb/core/vocabulary.h"
+#include "hbrb/place/place_store.h"
 #include "hbrb/util/crc32c.h"
-#include "hbrb/util/limits.h"
 #include "hbrb/util/error.h"
+#include "hbrb/util/limits.h"
 #include "test_support.h"
 
 namespace hbrb {
@@ -312,7 +311,9 @@ TEST(DatabaseWordIds, CraftedHugeWordIdIsCorruptNotAnAllocation) {
     EXPECT_NE(message.find("beyond"), std::string::npos) << message;
   }
   PlaceStore database(7, ScoringType::kL1);
-  EXPECT_EQ(testing::ErrorCodeOf([&] { database.Add({{0xFFFFFFF0u, 1.0}}); }),
+  EXPECT_EQ(testing::ErrorCodeOf([&] {
+              database.Add({{0xFFFFFFF0u, 1.0}});
+            }),
             ErrorCode::kInvalidArgument);
   EXPECT_EQ(database.size(), 0u);
 }

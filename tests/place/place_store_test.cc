@@ -6,14 +6,14 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <random>
 #include <thread>
-#include <atomic>
-#include <iostream>
 
 #include "hbrb/io/io.h"
 #include "hbrb/util/error.h"
@@ -345,7 +345,7 @@ TEST_F(PlaceStoreTest, WordIdsBeyondTheVocabularysWordsAreCorruptNamingFileOffse
     auto durable = PlaceStore::Create(dir(), "map", kChecksum, ScoringType::kL1);
     durable->Add({{1, 0.5}, {10, 0.25}, {500, 0.25}});
     durable->Add({{3, 1.0}});
-    durable->Compact();  // Word 500 in the snapshot...
+    durable->Compact();                    // Word 500 in the snapshot...
     durable->Add({{2, 0.5}, {700, 0.5}});  // ... and 700 in the log.
     durable->Add({{4, 1.0}});
   }
@@ -361,7 +361,9 @@ TEST_F(PlaceStoreTest, WordIdsBeyondTheVocabularysWordsAreCorruptNamingFileOffse
         << opened->largest_stored_word()->where;
     // Adds are held to the same word count.
     EXPECT_NO_THROW(opened->Add({{700, 1.0}}));
-    EXPECT_EQ(testing::ErrorCodeOf([&] { opened->Add({{701, 1.0}}); }),
+    EXPECT_EQ(testing::ErrorCodeOf([&] {
+                opened->Add({{701, 1.0}});
+              }),
               ErrorCode::kInvalidArgument);
   }
   // Beyond it, in the log, then in the snapshot: kCorrupt naming the file,
@@ -388,15 +390,14 @@ TEST_F(PlaceStoreTest, WordIdsBeyondTheVocabularysWordsAreCorruptNamingFileOffse
     EXPECT_EQ(WordAtReportedOffset(message, c.file), c.id) << message;
   }
   // Another vocabulary's word count does not apply to this database.
-  EXPECT_NO_THROW(PlaceStore::Open(dir(), "map", {}, nullptr, nullptr,
-                                   VocabularyWords{kChecksum + 1, 5}));
+  EXPECT_NO_THROW(
+      PlaceStore::Open(dir(), "map", {}, nullptr, nullptr, VocabularyWords{kChecksum + 1, 5}));
 }
 
 TEST_F(PlaceStoreTest, CreateRefusesAnExistingDatabaseAndReplacesAnOrphanLog) {
   Populate(4);
-  EXPECT_EQ(
-      testing::ErrorCodeOf([&] { PlaceStore::Create(dir(), "map", 99, ScoringType::kL1); }),
-      ErrorCode::kAlreadyExists);
+  EXPECT_EQ(testing::ErrorCodeOf([&] { PlaceStore::Create(dir(), "map", 99, ScoringType::kL1); }),
+            ErrorCode::kAlreadyExists);
   // A drop interrupted after the snapshot went leaves the log alone.
   fs::remove(snapshot());
   auto fresh = PlaceStore::Create(dir(), "map", 99, ScoringType::kL1);

@@ -223,10 +223,9 @@ TEST(RecordLogTest, ManyLogsShareACappedSetOfOpenFiles) {
       if (i % 2 == 0) {
         logs[i]->AppendDurable(record);
       } else {
-        logs[i]->WhenDurable(logs[i]->Append(record),
-                             [&](std::exception_ptr failure) {
-                               if (!failure) acknowledged.fetch_add(1);
-                             });
+        logs[i]->WhenDurable(logs[i]->Append(record), [&](std::exception_ptr failure) {
+          if (!failure) acknowledged.fetch_add(1);
+        });
       }
     }
   }
@@ -254,7 +253,8 @@ TEST(RecordLogTest, RenameKeepsAppendingToTheRenamedFile) {
   const std::string first = (dir.path() / "first").string();
   const std::string second = (dir.path() / "second").string();
   {
-    auto log = RecordLog::Open(first, {}, [](std::string_view) {}, nullptr);
+    auto log = RecordLog::Open(
+        first, {}, [](std::string_view) {}, nullptr);
     log->AppendDurable("a");
     log->RenameTo(second);
     EXPECT_EQ(log->path(), second);

@@ -5,9 +5,9 @@
 // reads the resident memory and thread count from /proc before and after and
 // checks they stay bounded.
 #include <fcntl.h>
-#include <malloc.h>
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
+#include <malloc.h>
 #include <signal.h>
 #include <spawn.h>
 #include <sys/stat.h>

@@ -148,14 +148,21 @@ TEST(DatabaseRegistry, LimitsAreResourceExhaustedNamingTheLimit) {
   EXPECT_NO_THROW(registry.Create("d", 7, ScoringType::kL1));
 
   const std::shared_ptr<PlaceStore> store = registry.Get("a");
-  EXPECT_EQ(testing::ErrorCodeOf([&] { store->Add({{1, 1.0}}, {0, std::string(17, 'm')}); },
-                                 &message),
+  EXPECT_EQ(testing::ErrorCodeOf(
+                [&] {
+                  store->Add({{1, 1.0}}, {0, std::string(17, 'm')});
+                },
+                &message),
             ErrorCode::kResourceExhausted);
   EXPECT_NE(message.find("max_metadata_bytes"), std::string::npos) << message;
   EXPECT_EQ(store->size(), 0u);
   store->Add({{1, 1.0}}, {0, std::string(16, 'm')});
   store->Add({{2, 1.0}});
-  EXPECT_EQ(testing::ErrorCodeOf([&] { store->Add({{3, 1.0}}); }, &message),
+  EXPECT_EQ(testing::ErrorCodeOf(
+                [&] {
+                  store->Add({{3, 1.0}});
+                },
+                &message),
             ErrorCode::kResourceExhausted);
   EXPECT_NE(message.find("max_entries 2"), std::string::npos) << message;
   EXPECT_EQ(store->next_id(), 2u);  // The refused add took no id.

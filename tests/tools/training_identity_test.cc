@@ -42,13 +42,19 @@ class TrainingIdentityTest : public ::testing::Test {
       const ServerChild& server, const std::string& name, const std::vector<std::string>& options) {
     const std::string local = (dir_.path() / (name + "-local.hbrb")).string();
     const std::string network = (dir_.path() / (name + "-network.hbrb")).string();
-    std::vector<std::string> train = {ProgramPath("hbrb_train"), "--images", list_, "-o", local,
-                                      "--quiet"};
+    std::vector<std::string> train = {
+        ProgramPath("hbrb_train"), "--images", list_, "-o", local, "--quiet"};
     train.insert(train.end(), options.begin(), options.end());
     const CommandResult trained = RunCommand(train);
     EXPECT_EQ(trained.exit_code, 0) << trained.output;
-    std::vector<std::string> client = {ProgramPath("hbrb_client"), "--server", server.address(),
-                                       "train", "--images", list_, "--out", network};
+    std::vector<std::string> client = {ProgramPath("hbrb_client"),
+                                       "--server",
+                                       server.address(),
+                                       "train",
+                                       "--images",
+                                       list_,
+                                       "--out",
+                                       network};
     client.insert(client.end(), options.begin(), options.end());
     const CommandResult uploaded = RunCommand(client);
     EXPECT_EQ(uploaded.exit_code, 0) << uploaded.output;

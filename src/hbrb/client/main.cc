@@ -72,7 +72,7 @@ struct Args {
   int k = 10, L = 6;                    // train.
   std::string clusterer = "hbrb";       // train.
   std::uint64_t seed = 0;               // train.
-  hbrb::OrbOptions extraction;             // ORB extraction of every command that reads images.
+  hbrb::OrbOptions extraction;          // ORB extraction of every command that reads images.
   bool activate = false, no_wait = false;  // train.
   std::string folder;                      // loops --images.
   std::string database;                    // loops --database.

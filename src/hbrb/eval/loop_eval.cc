@@ -368,7 +368,7 @@ void DrawOperatingPoint(cv::Mat& image, cv::Point p, const cv::Scalar& fill) {
 const std::vector<cv::Scalar>& Palette() {
   // BGR; no grey, which antialiased black text would be taken for.
   static const std::vector<cv::Scalar> colors = {
-      {200, 60, 20}, {20, 20, 210}, {30, 150, 30}, {160, 30, 160},  {0, 140, 230},
+      {200, 60, 20},  {20, 20, 210}, {30, 150, 30}, {160, 30, 160},  {0, 140, 230},
       {20, 160, 200}, {180, 170, 0}, {60, 60, 140}, {140, 100, 255}, {0, 90, 40}};
   return colors;
 }

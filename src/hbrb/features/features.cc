@@ -248,8 +248,8 @@ ImageFeatures ExtractFromMat(const cv::Mat& source, const OrbOptions& options) {
     if (options.upscale == 1.0) {
       features.keypoints.push_back({kp.pt.x, kp.pt.y, kp.size, kp.angle, kp.response, kp.octave});
     } else {
-      features.keypoints.push_back({kp.pt.x * to_source, kp.pt.y * to_source,
-                                    kp.size * to_source, kp.angle, kp.response, kp.octave});
+      features.keypoints.push_back({kp.pt.x * to_source, kp.pt.y * to_source, kp.size * to_source,
+                                    kp.angle, kp.response, kp.octave});
     }
   }
   return features;

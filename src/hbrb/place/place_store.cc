@@ -90,14 +90,14 @@ void CompactionOptions::Check() const {
                                                  " out of range 4096..1073741824");
   }
   if (max_yield_ms > 10'000) {
-    throw Error(ErrorCode::kInvalidArgument, "compaction max_yield_ms " +
-                                                 std::to_string(max_yield_ms) +
-                                                 " out of range 0..10000");
+    throw Error(
+        ErrorCode::kInvalidArgument,
+        "compaction max_yield_ms " + std::to_string(max_yield_ms) + " out of range 0..10000");
   }
   if (max_bytes_per_second != 0 && max_bytes_per_second < (1u << 20)) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "compaction max_bytes_per_second " + std::to_string(max_bytes_per_second) +
-                    " out of range: 0 (no limit) or at least 1048576");
+    throw Error(ErrorCode::kInvalidArgument, "compaction max_bytes_per_second " +
+                                                 std::to_string(max_bytes_per_second) +
+                                                 " out of range: 0 (no limit) or at least 1048576");
   }
 }
 
@@ -122,8 +122,8 @@ std::string LowerThisThreadsPriority() {
   constexpr int kClassBestEffort = 2;  // IOPRIO_CLASS_BE.
   constexpr int kClassShift = 13;
   constexpr int kLowestLevel = 7;
-  if (::syscall(SYS_ioprio_set, kWhoProcess, tid, (kClassBestEffort << kClassShift) | kLowestLevel) ==
-      0) {
+  if (::syscall(SYS_ioprio_set, kWhoProcess, tid,
+                (kClassBestEffort << kClassShift) | kLowestLevel) == 0) {
     got += ", best-effort I/O level 7";
   } else {
     got += std::string(", process's I/O priority (ioprio_set: ") + std::strerror(errno) + ")";
@@ -281,9 +281,8 @@ std::shared_ptr<PlaceStore> PlaceStore::Create(const std::string& dir, const std
   // never be replayed into this database.
   RemoveFile(NextLogPath(dir, name));
   RemoveFile(LogPath(dir, name));
-  std::shared_ptr<PlaceStore> store(
-      new PlaceStore(std::make_unique<PlaceIndex>(vocabulary_checksum, scoring), dir, name,
-                     options, resources));
+  std::shared_ptr<PlaceStore> store(new PlaceStore(
+      std::make_unique<PlaceIndex>(vocabulary_checksum, scoring), dir, name, options, resources));
   store->log_ = RecordLog::Open(
       LogPath(dir, name), LogOptions(options), [](std::string_view) {}, nullptr, resources->logs());
   store->WriteSnapshot(0);
@@ -420,8 +419,8 @@ std::shared_ptr<PlaceStore> PlaceStore::Open(const std::string& dir, const std::
 }
 
 void PlaceStore::Remove(const std::string& dir, const std::string& name) {
-  for (const std::string& path : {SnapshotPath(dir, name), LogPath(dir, name),
-                                  NextLogPath(dir, name)}) {
+  for (const std::string& path :
+       {SnapshotPath(dir, name), LogPath(dir, name), NextLogPath(dir, name)}) {
     RemoveFile(path);
   }
 }
@@ -474,10 +473,10 @@ EntryId PlaceStore::ApplyAdd(BowVector bow, EntryMetadata metadata, std::string 
     std::lock_guard lock(write_mutex_);
     CheckOpenLocked();
     if (index_->size() >= options_.max_entries) {
-      throw Error(ErrorCode::kResourceExhausted,
-                  "database '" + name_ + "' holds " + std::to_string(index_->size()) +
-                      " entries, the limit (max_entries " +
-                      std::to_string(options_.max_entries) + ")");
+      throw Error(ErrorCode::kResourceExhausted, "database '" + name_ + "' holds " +
+                                                     std::to_string(index_->size()) +
+                                                     " entries, the limit (max_entries " +
+                                                     std::to_string(options_.max_entries) + ")");
     }
     id = next_id_;
     if (id > kMaxEntryId) {
@@ -497,8 +496,7 @@ EntryId PlaceStore::ApplyAdd(BowVector bow, EntryMetadata metadata, std::string 
   return id;
 }
 
-void PlaceStore::ApplyErase(EntryId id, std::shared_ptr<RecordLog>* log,
-                            std::uint64_t* sequence) {
+void PlaceStore::ApplyErase(EntryId id, std::shared_ptr<RecordLog>* log, std::uint64_t* sequence) {
   {
     std::lock_guard lock(write_mutex_);
     CheckOpenLocked();

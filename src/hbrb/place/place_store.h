@@ -31,8 +31,8 @@ struct PlaceStoreOptions {
   // longer than this and than the snapshot, so that recovery replays at most
   // about one snapshot.
   std::uint64_t compact_log_bytes = 64u << 20;
-  std::size_t max_record_bytes = 64u << 20;  // Largest mutation record (one add).
-  std::size_t max_entries = 10'000'000;      // Live entries at most (adds beyond are refused).
+  std::size_t max_record_bytes = 64u << 20;    // Largest mutation record (one add).
+  std::size_t max_entries = 10'000'000;        // Live entries at most (adds beyond are refused).
   std::size_t max_metadata_bytes = 64u << 10;  // Metadata bytes of one entry at most.
   // Throws Error (kInvalidArgument) naming the field out of range.
   void Check() const;
@@ -145,8 +145,7 @@ class PlaceStore : public std::enable_shared_from_this<PlaceStore> {
   // snapshot). Throws Error: kAlreadyExists when the snapshot exists, kIo /
   // kResourceExhausted when the files cannot be written.
   static std::shared_ptr<PlaceStore> Create(const std::string& dir, const std::string& name,
-                                            std::uint32_t vocabulary_checksum,
-                                            ScoringType scoring,
+                                            std::uint32_t vocabulary_checksum, ScoringType scoring,
                                             const PlaceStoreOptions& options = {},
                                             std::shared_ptr<StoreResources> resources = nullptr);
   // Recovers a durable store: the snapshot and the log are read through
@@ -260,12 +259,12 @@ class PlaceStore : public std::enable_shared_from_this<PlaceStore> {
   void IndexReplayedAdds();
 
   const std::unique_ptr<PlaceIndex> index_;
-  const std::string dir_;   // Empty in memory.
+  const std::string dir_;  // Empty in memory.
   const std::string name_;
   const PlaceStoreOptions options_;
   const std::shared_ptr<StoreResources> resources_;  // Null in memory.
-  std::uint32_t word_limit_ = kMaxWords;  // Word ids of adds are below this.
-  std::optional<StoredWord> largest_stored_word_;  // Set by Open only.
+  std::uint32_t word_limit_ = kMaxWords;             // Word ids of adds are below this.
+  std::optional<StoredWord> largest_stored_word_;    // Set by Open only.
   // Adds replayed by Open, indexed in batches (before an erase and at the end
   // of each log segment).
   std::vector<std::pair<EntryId, PlaceEntryPtr>> replayed_adds_;

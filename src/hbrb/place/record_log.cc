@@ -62,9 +62,9 @@ void LogResourcesOptions::Check() const {
                 "log sync threads " + std::to_string(sync_threads) + " out of range 1..64");
   }
   if (max_open_files > (1u << 20)) {
-    throw Error(ErrorCode::kInvalidArgument, "log max open files " +
-                                                 std::to_string(max_open_files) +
-                                                 " out of range 0..1048576");
+    throw Error(
+        ErrorCode::kInvalidArgument,
+        "log max open files " + std::to_string(max_open_files) + " out of range 0..1048576");
   }
 }
 
@@ -207,8 +207,7 @@ void LogResources::TrimLocked(RecordLog* keep) {
   }
 }
 
-std::shared_ptr<RecordLog> RecordLog::Open(const std::string& path,
-                                           const RecordLogOptions& options,
+std::shared_ptr<RecordLog> RecordLog::Open(const std::string& path, const RecordLogOptions& options,
                                            const ReplayFn& replay, RecoveryReport* report,
                                            std::shared_ptr<LogResources> resources) {
   if (!resources) resources = LogResources::Default();

@@ -51,7 +51,7 @@ struct RecoveryReport {
 // histograms.
 inline constexpr std::array<double, 14> kSyncSecondsBounds = {
     0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5};
-inline constexpr std::array<double, 12> kSyncBatchBounds = {0,  1,   2,   4,   8,    16,
+inline constexpr std::array<double, 12> kSyncBatchBounds = {0,  1,  2,   4,   8,    16,
                                                             32, 64, 128, 256, 1024, 4096};
 
 struct LogResourcesOptions {
@@ -213,11 +213,11 @@ class RecordLog : public std::enable_shared_from_this<RecordLog> {
   int fd_ = -1;                          // -1 while closed.
   LogResources::LruList::iterator lru_;  // Its place in resources_->open_ while open.
   std::uint64_t size_ = 0;
-  std::uint64_t appended_ = 0;  // Last sequence written.
-  std::uint64_t durable_ = 0;   // Last sequence on disk.
-  bool syncing_ = false;        // A leader is in fdatasync.
+  std::uint64_t appended_ = 0;   // Last sequence written.
+  std::uint64_t durable_ = 0;    // Last sequence on disk.
+  bool syncing_ = false;         // A leader is in fdatasync.
   bool sync_scheduled_ = false;  // Queued on (or running in) a sync thread.
-  std::string failure_;         // Set once a write or sync failed.
+  std::string failure_;          // Set once a write or sync failed.
   ErrorCode failure_code_ = ErrorCode::kIo;
   std::vector<std::pair<std::uint64_t, DurableCallback>> waiting_;
 };

@@ -29,7 +29,8 @@ std::string PersistActiveVocabulary(const std::string& data_dir, const Vocabular
   char name[32];
   std::snprintf(name, sizeof(name), "%08x.hbrb", vocabulary.checksum());
   const fs::path file = directory / name;
-  const std::vector<std::uint8_t> bytes = SerializeVocabulary(vocabulary, VocabularyFormat::kNative);
+  const std::vector<std::uint8_t> bytes =
+      SerializeVocabulary(vocabulary, VocabularyFormat::kNative);
   WriteFileAtomically(file.string(), bytes.data(), bytes.size());
   const std::string record = std::string(kDirectoryName) + "/" + name + "\n";
   WriteFileAtomically((fs::path(data_dir) / kRecordName).string(), record.data(), record.size());
@@ -46,8 +47,8 @@ std::optional<std::string> ActiveVocabularyFile(const std::string& data_dir) {
   while (!line.empty() && (line.back() == '\n' || line.back() == '\r')) line.pop_back();
   static const std::regex kLine(R"(^vocabularies/[0-9a-f]{8}\.hbrb$)");
   if (!std::regex_match(line, kLine)) {
-    throw Error(ErrorCode::kCorrupt, record_path.string() +
-                                         ": does not name a file vocabularies/<checksum>.hbrb");
+    throw Error(ErrorCode::kCorrupt,
+                record_path.string() + ": does not name a file vocabularies/<checksum>.hbrb");
   }
   return (fs::path(data_dir) / line).string();
 }

@@ -1,8 +1,7 @@
 #include "hbrb/server/database_registry.h"
 
-#include <spdlog/spdlog.h>
-
 #include <fcntl.h>
+#include <spdlog/spdlog.h>
 #include <sys/file.h>
 #include <unistd.h>
 
@@ -25,8 +24,8 @@ void DatabaseRegistryOptions::Check() const {
   logs.Check();
   compaction.Check();
   if (max_databases < 1 || max_databases > (1u << 20)) {
-    throw Error(ErrorCode::kInvalidArgument, "max_databases " + std::to_string(max_databases) +
-                                                 " out of range 1..1048576");
+    throw Error(ErrorCode::kInvalidArgument,
+                "max_databases " + std::to_string(max_databases) + " out of range 1..1048576");
   }
 }
 
@@ -57,7 +56,8 @@ void DatabaseRegistry::Release() {
 bool DatabaseRegistry::IsInterruptedSnapshot(const std::string& filename) {
   // Exactly the temporary name WriteFileAtomically gives a snapshot:
   // NAME.hbrbdb.tmp.<pid>.<counter>, NAME a valid database name.
-  static const std::regex kPattern(R"(^[A-Za-z0-9_-][A-Za-z0-9_.-]*\.hbrbdb\.tmp\.[0-9]+\.[0-9]+$)");
+  static const std::regex kPattern(
+      R"(^[A-Za-z0-9_-][A-Za-z0-9_.-]*\.hbrbdb\.tmp\.[0-9]+\.[0-9]+$)");
   return std::regex_match(filename, kPattern);
 }
 
@@ -92,17 +92,17 @@ std::shared_ptr<PlaceStore> DatabaseRegistry::Create(const std::string& name,
                 "database '" + proto::Abbreviate(name) + "' already exists");
   }
   if (databases_.size() >= options_.max_databases) {
-    throw Error(ErrorCode::kResourceExhausted,
-                "the server holds " + std::to_string(databases_.size()) +
-                    " databases, the limit (--max-databases " +
-                    std::to_string(options_.max_databases) + ")");
+    throw Error(ErrorCode::kResourceExhausted, "the server holds " +
+                                                   std::to_string(databases_.size()) +
+                                                   " databases, the limit (--max-databases " +
+                                                   std::to_string(options_.max_databases) + ")");
   }
   Slot slot;
   if (data_dir().empty()) {
     slot.store = std::make_shared<PlaceStore>(vocabulary_checksum, scoring, options_.store);
   } else {
-    slot.store = PlaceStore::Create(data_dir(), name, vocabulary_checksum, scoring,
-                                    options_.store, resources_);
+    slot.store = PlaceStore::Create(data_dir(), name, vocabulary_checksum, scoring, options_.store,
+                                    resources_);
   }
   auto store = slot.store;
   databases_.emplace(name, std::move(slot));
@@ -156,9 +156,9 @@ std::shared_ptr<PlaceStore> DatabaseRegistry::Get(const std::string& name) const
     throw Error(ErrorCode::kNotFound, "database '" + proto::Abbreviate(name) + "' does not exist");
   }
   if (!it->second.store) {
-    throw Error(ErrorCode::kDataLoss, "database '" + proto::Abbreviate(name) +
-                                          "' is unavailable: it failed recovery: " +
-                                          it->second.error);
+    throw Error(ErrorCode::kDataLoss,
+                "database '" + proto::Abbreviate(name) +
+                    "' is unavailable: it failed recovery: " + it->second.error);
   }
   return it->second.store;
 }
@@ -167,8 +167,7 @@ std::shared_ptr<PlaceStore> DatabaseRegistry::Get(const std::string& name,
                                                   const VocabularyWords& served) {
   std::shared_ptr<PlaceStore> store = Get(name);
   const std::optional<StoredWord>& largest = store->largest_stored_word();
-  if (store->vocabulary_checksum() != served.checksum || !largest ||
-      largest->id < served.words) {
+  if (store->vocabulary_checksum() != served.checksum || !largest || largest->id < served.words) {
     return store;
   }
   char vocabulary[16];

@@ -18,21 +18,21 @@
 namespace hbrb::server {
 
 struct DatabaseRegistryOptions {
-  std::string data_dir;            // Durable databases here; empty = memory only.
-  PlaceStoreOptions store;         // Every database's limits, sync policy and compaction.
-  LogResourcesOptions logs;        // Sync threads and open log files shared by all databases.
+  std::string data_dir;              // Durable databases here; empty = memory only.
+  PlaceStoreOptions store;           // Every database's limits, sync policy and compaction.
+  LogResourcesOptions logs;          // Sync threads and open log files shared by all databases.
   std::size_t max_databases = 1000;  // Databases at most, unavailable ones included.
-  CompactionOptions compaction;    // How the shared compaction thread writes snapshots.
+  CompactionOptions compaction;      // How the shared compaction thread writes snapshots.
   // Throws Error (kInvalidArgument) naming the field out of range.
   void Check() const;
 };
 
 // What recovery found for one database.
 struct DatabaseRecoveryOutcome {
-  std::string name;          // Database name.
-  bool recovered = false;    // False: unavailable, see `error`.
-  StoreRecovery recovery;    // When recovered.
-  std::string error;         // When not: the error, naming the file at fault.
+  std::string name;        // Database name.
+  bool recovered = false;  // False: unavailable, see `error`.
+  StoreRecovery recovery;  // When recovered.
+  std::string error;       // When not: the error, naming the file at fault.
 };
 
 // Thread-safe. With a data directory every database is a durable PlaceStore
@@ -115,8 +115,8 @@ class DatabaseRegistry {
 
  private:
   struct Slot {
-    std::shared_ptr<PlaceStore> store;      // Null when unavailable.
-    std::string error;                      // Why it is unavailable.
+    std::shared_ptr<PlaceStore> store;       // Null when unavailable.
+    std::string error;                       // Why it is unavailable.
     std::shared_ptr<LoopDetector> detector;  // DetectLoop's, once used.
     VocabularyPtr detector_vocabulary;       // The vocabulary it was made with.
   };

@@ -143,9 +143,8 @@ void WriteCallMetrics(const CallCounters& calls, PrometheusText* out) {
   out->Family("hbrb_call_seconds", "histogram",
               "Time from a call's start to its status, by method and gRPC status code.");
   for (const auto& s : series) {
-    out->Histogram<kCallSecondsBounds>("hbrb_call_seconds",
-                                       {{"method", s.method}, {"code", StatusCodeName(s.code)}},
-                                       s.seconds);
+    out->Histogram<kCallSecondsBounds>(
+        "hbrb_call_seconds", {{"method", s.method}, {"code", StatusCodeName(s.code)}}, s.seconds);
   }
 }
 

@@ -34,7 +34,9 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadTrainingRequest> 
         record_(env.stats, "UploadTraining", context) {
     grpc::Status status = env_.authorizer->Check(*context, Role::kTrain);
     if (status.ok() && !env_.jobs->has_trainer()) {
-      status = grpc::Status(grpc::StatusCode::UNIMPLEMENTED, "this server does not train (started with --no-training): send training to a replica that does");
+      status = grpc::Status(grpc::StatusCode::UNIMPLEMENTED,
+                            "this server does not train (started with --no-training): send "
+                            "training to a replica that does");
     }
     if (status.ok())
       status = Guarded([&] {

@@ -107,9 +107,10 @@ void AddOptions(CLI::App& app, Args& args, hbrb::TrainOptions& options, hbrb::Or
   hbrb::tools::AddReal(app, "--tolerance", options.tolerance,
                        "real k-means stop: largest squared centre shift", CLI::NonNegativeNumber)
       ->group(tree);
-  hbrb::tools::AddReal(app, "--relative-tolerance", options.relative_tolerance,
-                       "k-means (and consistent's Hamming polish) stop: relative decrease of the objective, 0 = off",
-                       CLI::Range(0.0, 1.0))
+  hbrb::tools::AddReal(
+      app, "--relative-tolerance", options.relative_tolerance,
+      "k-means (and consistent's Hamming polish) stop: relative decrease of the objective, 0 = off",
+      CLI::Range(0.0, 1.0))
       ->group(tree);
   AddNumber(app, "--seed", options.seed, "random seed", std::uint64_t{0},
             std::numeric_limits<std::uint64_t>::max())

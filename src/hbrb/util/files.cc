@@ -5,8 +5,8 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include <atomic>
 #include <algorithm>
+#include <atomic>
 #include <cerrno>
 #include <string>
 
@@ -103,10 +103,9 @@ void AtomicFileWriter::Append(const void* data, std::size_t size) {
   // for the final fsync, which would hold up every other fsync of the disk
   // (other databases' acknowledgements) meanwhile.
   if (written_ - written_back_ >= write_back_bytes_) {
-    ::sync_file_range(fd_, static_cast<off_t>(written_back_),
-                      static_cast<off_t>(written_ - written_back_),
-                      SYNC_FILE_RANGE_WAIT_BEFORE | SYNC_FILE_RANGE_WRITE |
-                          SYNC_FILE_RANGE_WAIT_AFTER);
+    ::sync_file_range(
+        fd_, static_cast<off_t>(written_back_), static_cast<off_t>(written_ - written_back_),
+        SYNC_FILE_RANGE_WAIT_BEFORE | SYNC_FILE_RANGE_WRITE | SYNC_FILE_RANGE_WAIT_AFTER);
     written_back_ = written_;
   }
 }

@@ -29,12 +29,11 @@ void WriteFileAtomically(const std::string& path, const void* data, std::size_t 
                          FileAccess access = FileAccess::kOwnerOnly);
 
 // A file written in pieces and made visible whole: bytes go to the temporary
-// "<path>.tmp.<pid>.<n>" (0600, or 0666 less the umask), Commit fsyncs it, renames it over `path` and
-// fsyncs the directory. Destroyed without Commit (or after a failure), it
-// removes the temporary: `path` is never half-written. Errors as
-// WriteFileAtomically. Written bytes are handed to the disk (and waited for)
-// every `write_back_bytes`, so that a large file never leaves a mass of dirty
-// pages for the final fsync.
+// "<path>.tmp.<pid>.<n>" (0600, or 0666 less the umask), Commit fsyncs it, renames it over `path`
+// and fsyncs the directory. Destroyed without Commit (or after a failure), it removes the
+// temporary: `path` is never half-written. Errors as WriteFileAtomically. Written bytes are handed
+// to the disk (and waited for) every `write_back_bytes`, so that a large file never leaves a mass
+// of dirty pages for the final fsync.
 class AtomicFileWriter {
  public:
   explicit AtomicFileWriter(std::string path, std::uint64_t write_back_bytes = 1u << 20,
