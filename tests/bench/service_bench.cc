@@ -135,34 +135,25 @@ BENCHMARK(BM_Transform1000)->UseRealTime()->Threads(1);
 BENCHMARK(BM_Transform1000)->UseRealTime()->Threads(4);
 BENCHMARK(BM_Transform1000)->UseRealTime()->Threads(8);
 
-// One client sending its transforms as messages of one TransformStream: the
-// latency of a 1000-descriptor transform without a call's own setup (headers,
-// stream creation, deadline), against BM_Transform1000's unary calls.
+// One client sending its transforms as messages of one TransformStream
+// (client::TransformSession): the latency of a 1000-descriptor transform
+// without a call's own setup (headers, stream creation, deadline), against
+// BM_Transform1000's unary calls.
 void BM_Transform1000Stream(benchmark::State& state) {
   Fixture& fixture = Shared();
   client::Client client(fixture.Options());
-  auto stub = v1::VocabularyService::NewStub(client.channel());
-  grpc::ClientContext context;
-  auto stream = stub->TransformStream(&context);
-  v1::TransformRequest request;
-  v1::TransformResponse response;
+  client::TransformSession session(client);
+  session.Transform(fixture.inputs[0]);  // Open the stream outside the timing.
   std::vector<double> micros;
   std::size_t next = 0;
   for (auto _ : state) {
     const std::vector<std::uint8_t>& input = fixture.inputs[next++ % fixture.inputs.size()];
     const auto start = Clock::now();
-    request.set_descriptors(input.data(), input.size());
-    if (!stream->Write(request) || !stream->Read(&response)) {
-      state.SkipWithError("the stream ended");
-      break;
-    }
-    TransformResult result = proto::FromProto(response);
+    TransformResult result = session.Transform(input);
     micros.push_back(std::chrono::duration<double, std::micro>(Clock::now() - start).count());
     benchmark::DoNotOptimize(result);
   }
-  stream->WritesDone();
-  const grpc::Status status = stream->Finish();
-  if (!status.ok()) state.SkipWithError(status.error_message().c_str());
+  session.Close();
   Latencies latencies;
   latencies.Add(micros);
   latencies.Report(state);

@@ -1,8 +1,12 @@
 // The service end to end: a real server on a loopback port and the C++
 // client (or raw stubs where a test needs to misbehave), compared with the
 // library's own results.
+#include <arpa/inet.h>
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
 #include <atomic>
 #include <cstdlib>
@@ -11,6 +15,7 @@
 #include <thread>
 
 #include "hbrb/client/client.h"
+#include "hbrb/client/connection.h"
 #include "hbrb/core/scoring.h"
 #include "hbrb/io/io.h"
 #include "hbrb/place/place_store.h"
@@ -197,6 +202,104 @@ TEST_F(ServiceTest, TransformBatchAndStreamEqualSingleTransforms) {
   }
   stream->WritesDone();
   EXPECT_TRUE(stream->Finish().ok());
+}
+
+// A TransformSession's transforms are the unary call's, all on one stream,
+// which ends OK when the session closes.
+TEST_F(ServiceTest, TransformSessionEqualsUnaryCallsOnOneStream) {
+  client::TransformSession session(*client_);
+  EXPECT_FALSE(session.open());
+  for (std::uint32_t i = 0; i < 12; ++i) {
+    const std::vector<std::uint8_t> descriptors = testing::RandomDescriptors(50 + 40 * i, 300 + i);
+    const bool with_features = i % 2 == 1;
+    const int levelsup = static_cast<int>(i % 3);
+    const client::TransformResult streamed =
+        session.Transform(descriptors, with_features, levelsup);
+    const client::TransformResult unary = client_->Transform(descriptors, with_features, levelsup);
+    EXPECT_EQ(streamed.bow, LibraryTransform(descriptors));
+    EXPECT_EQ(streamed.bow, unary.bow);
+    EXPECT_EQ(streamed.features, unary.features);
+    EXPECT_EQ(streamed.features.empty(), !with_features);
+    EXPECT_EQ(streamed.vocabulary_checksum, vocabulary_->checksum());
+    EXPECT_TRUE(session.open());
+  }
+  session.Close();
+  EXPECT_FALSE(session.open());
+  Eventually([&] {
+    return (*server_)->RenderMetrics().find(
+               "hbrb_calls_total{method=\"TransformStream\",code=\"OK\"} 1\n") != std::string::npos;
+  });
+}
+
+// A failure ends the session's stream with the unary call's error; the next
+// transform opens a new one, with the expectation the client has then.
+TEST_F(ServiceTest, TransformSessionReopensAfterAFailure) {
+  client::TransformSession session(*client_);
+  const std::vector<std::uint8_t> good = testing::RandomDescriptors(100, 5);
+  EXPECT_EQ(session.Transform(good).bow, LibraryTransform(good));
+  try {
+    session.Transform(std::vector<std::uint8_t>(33, 1));  // Not whole descriptors.
+    ADD_FAILURE() << "33 bytes were transformed";
+  } catch (const RpcError& e) {
+    EXPECT_EQ(e.status_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_EQ(std::string(e.what()).rfind("TransformStream: ", 0), 0u) << e.what();
+  }
+  EXPECT_FALSE(session.open());
+  EXPECT_EQ(session.Transform(good).bow, LibraryTransform(good));
+  // The open stream expected nothing; expecting another vocabulary now opens
+  // a stream that the server refuses by its checksum ...
+  client_->ExpectVocabulary(vocabulary_->checksum() ^ 1u);
+  try {
+    session.Transform(good);
+    ADD_FAILURE() << "a foreign vocabulary's words were accepted";
+  } catch (const client::VocabularyChangedError& e) {
+    EXPECT_EQ(e.answered_checksum(), vocabulary_->checksum()) << e.what();
+    EXPECT_EQ(e.pinned_checksum(), vocabulary_->checksum() ^ 1u) << e.what();
+  }
+  // ... and the served one works again.
+  client_->ExpectVocabulary(vocabulary_->checksum());
+  EXPECT_EQ(session.Transform(good).bow, LibraryTransform(good));
+  EXPECT_TRUE(session.open());
+}
+
+// A server that never answers: the session's transform fails once the
+// client's deadline has passed, not later and not never.
+TEST(TransformSessionDeadline, AnUnansweredMessageFailsAtTheDeadline) {
+  // A loopback socket that takes connections (the kernel's backlog) and never
+  // speaks: the HTTP/2 handshake never ends.
+  const int listener = socket(AF_INET, SOCK_STREAM, 0);
+  ASSERT_GE(listener, 0);
+  sockaddr_in address{};
+  address.sin_family = AF_INET;
+  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  socklen_t length = sizeof(address);
+  ASSERT_EQ(bind(listener, reinterpret_cast<sockaddr*>(&address), length), 0);
+  ASSERT_EQ(listen(listener, 8), 0);
+  ASSERT_EQ(getsockname(listener, reinterpret_cast<sockaddr*>(&address), &length), 0);
+  ClientOptions options;
+  options.server = "127.0.0.1:" + std::to_string(ntohs(address.sin_port));
+  options.deadline = std::chrono::milliseconds(400);
+  options.wait_for_ready = true;
+  Client client(options);
+  {
+    client::TransformSession session(client);
+    for (int attempt = 0; attempt < 2; ++attempt) {
+      const auto start = std::chrono::steady_clock::now();
+      try {
+        session.Transform(testing::RandomDescriptors(10, 1));
+        ADD_FAILURE() << "a silent server answered";
+      } catch (const RpcError& e) {
+        EXPECT_EQ(e.status_code(), grpc::StatusCode::DEADLINE_EXCEEDED) << e.what();
+        EXPECT_NE(std::string(e.what()).find("no answer within 400 ms"), std::string::npos)
+            << e.what();
+      }
+      const auto took = std::chrono::steady_clock::now() - start;
+      EXPECT_GE(took, std::chrono::milliseconds(400));
+      EXPECT_LT(took, std::chrono::seconds(10));
+      EXPECT_FALSE(session.open());
+    }
+  }  // Closing a session whose stream failed waits for nothing.
+  close(listener);
 }
 
 TEST_F(ServiceTest, ScoreEqualsTheLibrary) {

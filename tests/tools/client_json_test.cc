@@ -105,6 +105,8 @@ TEST_F(ClientJsonTest, EveryCommandPrintsTheLibrarysValues) {
       EXPECT_EQ(image["bow"][j]["value"].get<double>(), bow[j].value);
     }
   }
+  // --stream: the same answers as messages of one stream.
+  EXPECT_EQ(Client(server, {"transform", "--stream", images_[0], images_[1]}), transform);
 
   json score = Client(server, {"score", images_[0], images_[0]});
   EXPECT_NEAR(score["score"].get<double>(), 1.0, 1e-12);

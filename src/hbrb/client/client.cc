@@ -6,7 +6,9 @@
 #include <algorithm>
 #include <array>
 #include <atomic>
+#include <condition_variable>
 #include <cstdio>
+#include <mutex>
 #include <opencv2/core/mat.hpp>
 
 #include "grpc/health/v1/health.grpc.pb.h"
@@ -147,6 +149,40 @@ struct Client::Stubs {
     return vocabulary_channels;
   }
 
+  // Sets a call's metadata: this client's token, `database` as x-hbrb-database
+  // when it is not empty and, when `with_expected`, the expected vocabulary.
+  // Returns what the call expects (bit 32 set: the low 32 bits), 0 for none.
+  std::uint64_t Prepare(const ClientOptions& options, grpc::ClientContext& context,
+                        const std::string& database, bool with_expected) const {
+    context.set_wait_for_ready(options.wait_for_ready);
+    if (!options.token.empty()) context.AddMetadata("authorization", "Bearer " + options.token);
+    if (!database.empty()) context.AddMetadata(proto::kDatabaseKey, database);
+    const std::uint64_t expected_now = with_expected ? ExpectedToSend() : 0;
+    if (expected_now == 0) return 0;
+    context.AddMetadata(proto::kExpectedVocabularyKey,
+                        proto::ChecksumHex(static_cast<std::uint32_t>(expected_now)));
+    return expected_now;
+  }
+
+  // The error of a failed call that expected `sent_expected` (see Prepare):
+  // VocabularyChangedError when the server serves another vocabulary, else
+  // RpcError naming `method`.
+  [[noreturn]] static void Throw(const char* method, const grpc::Status& status,
+                                 std::uint64_t sent_expected) {
+    if (sent_expected != 0 && status.error_code() == grpc::StatusCode::FAILED_PRECONDITION) {
+      if (const auto served = proto::ServedChecksumOfMismatch(status.error_message())) {
+        throw VocabularyChangedError(static_cast<std::uint32_t>(sent_expected), *served, method);
+      }
+    }
+    throw RpcError(method, status);
+  }
+
+  // What Prepare(..., with_expected = true) would return now.
+  std::uint64_t ExpectedToSend() const {
+    const std::uint64_t expected_now = expected.load(std::memory_order_acquire);
+    return (expected_now >> 32) == 0 ? 0 : expected_now;
+  }
+
   // Runs one call (gRPC retries it when the channel's policy says so).
   template <typename Call>
   void Run(const ClientOptions& options, const char* method, Call&& call,
@@ -154,23 +190,9 @@ struct Client::Stubs {
            bool with_expected = true) {
     grpc::ClientContext context;
     if (with_deadline) context.set_deadline(std::chrono::system_clock::now() + options.deadline);
-    context.set_wait_for_ready(options.wait_for_ready);
-    if (!options.token.empty()) context.AddMetadata("authorization", "Bearer " + options.token);
-    if (!database.empty()) context.AddMetadata(proto::kDatabaseKey, database);
-    const std::uint64_t expected_now = expected.load(std::memory_order_acquire);
-    const bool sends_expected = with_expected && (expected_now >> 32) != 0;
-    if (sends_expected) {
-      context.AddMetadata(proto::kExpectedVocabularyKey,
-                          proto::ChecksumHex(static_cast<std::uint32_t>(expected_now)));
-    }
+    const std::uint64_t sent_expected = Prepare(options, context, database, with_expected);
     const grpc::Status status = call(context);
-    if (status.ok()) return;
-    if (sends_expected && status.error_code() == grpc::StatusCode::FAILED_PRECONDITION) {
-      if (const auto served = proto::ServedChecksumOfMismatch(status.error_message())) {
-        throw VocabularyChangedError(static_cast<std::uint32_t>(expected_now), *served, method);
-      }
-    }
-    throw RpcError(method, status);
+    if (!status.ok()) Throw(method, status, sent_expected);
   }
 };
 
@@ -403,10 +425,10 @@ std::vector<DatabaseInfo> Client::ListDatabases(std::vector<UnavailableDatabase>
       return stubs_->databases->ListDatabases(&context, request, &responses.emplace_back());
     });
   } else {
-    for (const auto& [address, stub] : stubs_->shards) {
-      const std::string method = "ListDatabases on shard " + address;
+    for (const auto& shard : stubs_->shards) {
+      const std::string method = "ListDatabases on shard " + shard.first;
       stubs_->Run(options_, method.c_str(), [&](grpc::ClientContext& context) {
-        return stub->ListDatabases(&context, request, &responses.emplace_back());
+        return shard.second->ListDatabases(&context, request, &responses.emplace_back());
       });
     }
   }
@@ -673,6 +695,174 @@ VocabularyInfo Client::ActivateVocabulary(const std::string& job_id) {
     return stubs_->training->ActivateVocabulary(&context, request, &response);
   });
   return proto::FromProto(response);
+}
+
+// ---------------------------------------------------------------------------
+// TransformSession.
+
+// One TransformStream call as a callback reactor: Exchange() starts one read
+// and one write and waits, with a time limit, for both; gRPC's threads only
+// record what completed.
+class TransformSession::Stream final
+    : public grpc::ClientBidiReactor<v1::TransformRequest, v1::TransformResponse> {
+ public:
+  Stream(Client::Stubs& stubs, const ClientOptions& options) {
+    sent_expected_ = stubs.Prepare(options, context_, std::string(), /*with_expected=*/true);
+    stubs.vocabulary->async()->TransformStream(&context_, this);
+    StartCall();
+  }
+  // Waits for the end of the call (cancelled first when it is still open):
+  // gRPC calls OnDone once, and this object must outlive it.
+  ~Stream() {
+    std::unique_lock lock(mutex_);
+    if (!done_) {
+      lock.unlock();
+      context_.TryCancel();
+      lock.lock();
+      changed_.wait(lock, [&] { return done_; });
+    }
+  }
+
+  std::uint64_t sent_expected() const { return sent_expected_; }
+
+  // Sends `request` and waits up to `deadline` for its answer. OK with the
+  // answer in `response`; otherwise the status the stream ended with (this
+  // stream is then over).
+  grpc::Status Exchange(v1::TransformRequest* request, v1::TransformResponse* response,
+                        std::chrono::milliseconds deadline) {
+    {
+      std::lock_guard lock(mutex_);
+      if (done_) return Ended();
+      wrote_ = read_ = false;
+    }
+    request_.Swap(request);
+    StartRead(&response_);
+    StartWrite(&request_);
+    std::unique_lock lock(mutex_);
+    const bool answered =
+        changed_.wait_for(lock, deadline, [&] { return done_ || (wrote_ && read_); });
+    if (answered && !done_ && write_ok_ && read_ok_) {
+      response->Swap(&response_);
+      return grpc::Status::OK;
+    }
+    if (!answered) {
+      lock.unlock();
+      context_.TryCancel();
+      lock.lock();
+      changed_.wait(lock, [&] { return done_; });
+      return grpc::Status(
+          grpc::StatusCode::DEADLINE_EXCEEDED,
+          "no answer within " + std::to_string(deadline.count()) + " ms (ClientOptions::deadline)");
+    }
+    // A read or write that failed: the call is ending; its status says why.
+    changed_.wait(lock, [&] { return done_; });
+    return Ended();
+  }
+
+  // Half-closes the stream and waits up to `deadline` for its end (cancels it
+  // past that). The status it ended with.
+  grpc::Status Close(std::chrono::milliseconds deadline) {
+    {
+      std::lock_guard lock(mutex_);
+      if (done_) return status_;
+    }
+    StartWritesDone();
+    std::unique_lock lock(mutex_);
+    if (!changed_.wait_for(lock, deadline, [&] { return done_; })) {
+      lock.unlock();
+      context_.TryCancel();
+      lock.lock();
+      changed_.wait(lock, [&] { return done_; });
+      return grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED,
+                          "the stream did not end within " + std::to_string(deadline.count()) +
+                              " ms (ClientOptions::deadline)");
+    }
+    return status_;
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::lock_guard lock(mutex_);
+    wrote_ = true;
+    write_ok_ = ok;
+    changed_.notify_all();
+  }
+  void OnReadDone(bool ok) override {
+    std::lock_guard lock(mutex_);
+    read_ = true;
+    read_ok_ = ok;
+    changed_.notify_all();
+  }
+  void OnDone(const grpc::Status& status) override {
+    std::lock_guard lock(mutex_);
+    done_ = true;
+    status_ = status;
+    changed_.notify_all();
+  }
+
+ private:
+  // The status of a stream that ended before an answer; a server that ends it
+  // with OK there has not answered either.
+  grpc::Status Ended() const {
+    if (!status_.ok()) return status_;
+    return grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server ended the stream unanswered");
+  }
+
+  grpc::ClientContext context_;
+  std::uint64_t sent_expected_ = 0;
+  v1::TransformRequest request_;
+  v1::TransformResponse response_;
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  bool wrote_ = false, write_ok_ = false;
+  bool read_ = false, read_ok_ = false;
+  bool done_ = false;
+  grpc::Status status_;
+};
+
+TransformSession::TransformSession(Client& client) : client_(client) {}
+
+TransformSession::~TransformSession() {
+  try {
+    Close();
+  } catch (const Error&) {
+    // Closing is best effort here; Close() reports it to a caller who asks.
+  }
+}
+
+TransformResult TransformSession::Transform(const std::vector<std::uint8_t>& descriptors,
+                                            bool with_features, int levelsup) {
+  v1::TransformRequest request;
+  request.set_descriptors(descriptors.data(), descriptors.size());
+  request.set_with_features(with_features);
+  request.set_levelsup(static_cast<std::uint32_t>(levelsup));
+  // A stream carries the expectation it opened with: one made before the
+  // client's changed is closed first.
+  if (stream_ && stream_->sent_expected() != client_.stubs_->ExpectedToSend()) {
+    stream_->Close(client_.options_.deadline);
+    stream_.reset();
+  }
+  if (!stream_) stream_ = std::make_unique<Stream>(*client_.stubs_, client_.options_);
+  v1::TransformResponse response;
+  const grpc::Status status = stream_->Exchange(&request, &response, client_.options_.deadline);
+  if (!status.ok()) {
+    const std::uint64_t sent_expected = stream_->sent_expected();
+    stream_.reset();
+    Client::Stubs::Throw("TransformStream", status, sent_expected);
+  }
+  return proto::FromProto(response);
+}
+
+TransformResult TransformSession::Transform(const cv::Mat& descriptors, bool with_features,
+                                            int levelsup) {
+  return Transform(DescriptorsFromMat(descriptors), with_features, levelsup);
+}
+
+void TransformSession::Close() {
+  if (!stream_) return;
+  const grpc::Status status = stream_->Close(client_.options_.deadline);
+  const std::uint64_t sent_expected = stream_->sent_expected();
+  stream_.reset();
+  if (!status.ok()) Client::Stubs::Throw("TransformStream", status, sent_expected);
 }
 
 }  // namespace hbrb::client

@@ -154,10 +154,44 @@ class Client {
             const std::string& database = std::string());
 
  private:
+  friend class TransformSession;
   struct Channels;
   struct Stubs;
   ClientOptions options_;
   std::unique_ptr<Stubs> stubs_;
+};
+
+// One TransformStream call kept open for a sequence of transforms (a robot's
+// frames): each Transform sends one message and waits for its answer, so a
+// frame does not pay for the setup of a call of its own (BM_Transform1000Stream
+// against BM_Transform1000 in service_bench). The stream carries the client's
+// token and expected vocabulary (a stream opened before ExpectVocabulary
+// changed it is closed and opened again); ClientOptions::deadline bounds each
+// answer, not the stream. A failure throws as Client::Transform
+// does (RpcError, VocabularyChangedError; DEADLINE_EXCEEDED for an answer that
+// does not come in time) and ends the stream: the next Transform opens a new
+// one. Never retried. One thread at a time; the Client outlives the session.
+class TransformSession {
+ public:
+  explicit TransformSession(Client& client);
+  ~TransformSession();  // Close(), errors ignored.
+  TransformSession(const TransformSession&) = delete;
+  TransformSession& operator=(const TransformSession&) = delete;
+
+  TransformResult Transform(const std::vector<std::uint8_t>& descriptors,
+                            bool with_features = false, int levelsup = 0);
+  TransformResult Transform(const cv::Mat& descriptors, bool with_features = false,
+                            int levelsup = 0);
+  // Ends the open stream, if any: the server's end of it within the deadline,
+  // else it is cancelled. Throws RpcError when the server ends it with an error.
+  void Close();
+  // Whether a stream is open (the next Transform reuses it).
+  bool open() const { return stream_ != nullptr; }
+
+ private:
+  class Stream;
+  Client& client_;
+  std::unique_ptr<Stream> stream_;
 };
 
 }  // namespace hbrb::client

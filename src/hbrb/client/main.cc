@@ -67,6 +67,7 @@ struct Args {
   hbrb::EntryId max_id = 0;             // db query --max-id.
   double min_score = 0;                 // db query --min-score.
   bool words = false;                   // transform --words.
+  bool stream = false;                  // transform --stream.
   std::string job;                      // job/cancel/activate JOB, download --job.
   std::string out = "vocabulary.hbrb";  // train/download --out.
   int k = 10, L = 6;                    // train.
@@ -178,10 +179,12 @@ int RunInfo(Client& client, const Args& args) {
 
 int RunTransform(Client& client, const Args& args) {
   json images = json::array();
+  hbrb::client::TransformSession session(client);
   for (const std::string& path : hbrb::ListImages(args.images)) {
     const std::vector<std::uint8_t> descriptors =
         hbrb::client::ImageDescriptors(path, args.extraction);
-    const hbrb::client::TransformResult result = client.Transform(descriptors);
+    const hbrb::client::TransformResult result =
+        args.stream ? session.Transform(descriptors) : client.Transform(descriptors);
     if (args.json) {
       json bow = json::array();
       for (const hbrb::BowEntry& entry : result.bow) {
@@ -202,6 +205,7 @@ int RunTransform(Client& client, const Args& args) {
       }
     }
   }
+  session.Close();
   if (args.json) PrintJson({{"images", images}});
   return 0;
 }
@@ -582,6 +586,9 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
   CLI::App* transform = app.add_subcommand("transform", "bag-of-words vector of each image");
   transform->add_option("IMAGE", args.images, "images, folders or list files")->required();
   transform->add_flag("--words", args.words, "print every word and its value");
+  transform->add_flag("--stream", args.stream,
+                      "send the images as messages of one TransformStream (no per-call setup;\n"
+                      "--deadline bounds each answer; not retried)");
   CLI::App* score = app.add_subcommand("score", "similarity of two images");
   score->add_option("A", args.image_a, "first image")->required();
   score->add_option("B", args.image_b, "second image")->required();
