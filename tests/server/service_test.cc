@@ -302,6 +302,33 @@ TEST(TransformSessionDeadline, AnUnansweredMessageFailsAtTheDeadline) {
   close(listener);
 }
 
+// A server that goes away with the session's stream open: the next transform
+// fails at once with the stream's status, not a crash or a wait, and the one
+// after that with the channel's.
+TEST(TransformSessionServerGone, AStreamTheServerEndedFailsAtOnce) {
+  auto server = std::make_unique<TestServer>(RandomVocabulary(3));
+  ClientOptions options = server->Options();
+  options.deadline = std::chrono::milliseconds(5000);
+  Client client(options);
+  client::TransformSession session(client);
+  const std::vector<std::uint8_t> descriptors = testing::RandomDescriptors(64, 2);
+  EXPECT_FALSE(session.Transform(descriptors).bow.empty());
+  server.reset();  // Shuts down at once, cancelling the open stream.
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    const auto start = std::chrono::steady_clock::now();
+    try {
+      session.Transform(descriptors);
+      ADD_FAILURE() << "a stopped server answered";
+    } catch (const RpcError& e) {
+      EXPECT_NE(e.status_code(), grpc::StatusCode::OK);
+      EXPECT_NE(e.status_code(), grpc::StatusCode::DEADLINE_EXCEEDED) << e.what();
+    }
+    EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::milliseconds(4000));
+    EXPECT_FALSE(session.open());
+  }
+}
+
 TEST_F(ServiceTest, ScoreEqualsTheLibrary) {
   const auto a = testing::RandomDescriptors(400, 1);
   const auto b = testing::RandomDescriptors(400, 2);

@@ -702,82 +702,79 @@ VocabularyInfo Client::ActivateVocabulary(const std::string& job_id) {
 
 // One TransformStream call as a callback reactor: Exchange() starts one read
 // and one write and waits, with a time limit, for both; gRPC's threads only
-// record what completed.
+// record what completed. A hold keeps the call from ending (OnDone) while
+// this object may still start operations: the server may end the stream at
+// any time, and an operation started after OnDone would touch a freed call.
+// The hold goes once the stream is over for us (a failure, Close, the
+// destructor); only then can OnDone come, which everything waits for.
 class TransformSession::Stream final
     : public grpc::ClientBidiReactor<v1::TransformRequest, v1::TransformResponse> {
  public:
   Stream(Client::Stubs& stubs, const ClientOptions& options) {
     sent_expected_ = stubs.Prepare(options, context_, std::string(), /*with_expected=*/true);
     stubs.vocabulary->async()->TransformStream(&context_, this);
+    AddHold();
     StartCall();
   }
-  // Waits for the end of the call (cancelled first when it is still open):
-  // gRPC calls OnDone once, and this object must outlive it.
+  // Cancels the call if it is still ours and waits for its end: this object
+  // must outlive OnDone.
   ~Stream() {
-    std::unique_lock lock(mutex_);
-    if (!done_) {
-      lock.unlock();
-      context_.TryCancel();
-      lock.lock();
-      changed_.wait(lock, [&] { return done_; });
-    }
+    if (held_) Release(/*cancel=*/true);
   }
 
   std::uint64_t sent_expected() const { return sent_expected_; }
 
   // Sends `request` and waits up to `deadline` for its answer. OK with the
-  // answer in `response`; otherwise the status the stream ended with (this
-  // stream is then over).
+  // answer in `response`; otherwise the status the stream ended with, and
+  // this stream is over.
   grpc::Status Exchange(v1::TransformRequest* request, v1::TransformResponse* response,
                         std::chrono::milliseconds deadline) {
+    if (!held_) return Ended();
     {
       std::lock_guard lock(mutex_);
-      if (done_) return Ended();
       wrote_ = read_ = false;
     }
     request_.Swap(request);
     StartRead(&response_);
     StartWrite(&request_);
-    std::unique_lock lock(mutex_);
-    const bool answered =
-        changed_.wait_for(lock, deadline, [&] { return done_ || (wrote_ && read_); });
-    if (answered && !done_ && write_ok_ && read_ok_) {
+    bool answered = false;
+    bool ok = false;
+    {
+      std::unique_lock lock(mutex_);
+      answered = changed_.wait_for(lock, deadline, [&] { return wrote_ && read_; });
+      ok = answered && write_ok_ && read_ok_;
+    }
+    if (ok) {
       response->Swap(&response_);
       return grpc::Status::OK;
     }
+    // Unanswered in time: cancelled. A read or write that failed: the call
+    // is ending, and its status says why.
+    Release(/*cancel=*/!answered);
     if (!answered) {
-      lock.unlock();
-      context_.TryCancel();
-      lock.lock();
-      changed_.wait(lock, [&] { return done_; });
       return grpc::Status(
           grpc::StatusCode::DEADLINE_EXCEEDED,
           "no answer within " + std::to_string(deadline.count()) + " ms (ClientOptions::deadline)");
     }
-    // A read or write that failed: the call is ending; its status says why.
-    changed_.wait(lock, [&] { return done_; });
     return Ended();
   }
 
   // Half-closes the stream and waits up to `deadline` for its end (cancels it
   // past that). The status it ended with.
   grpc::Status Close(std::chrono::milliseconds deadline) {
-    {
-      std::lock_guard lock(mutex_);
-      if (done_) return status_;
-    }
+    if (!held_) return Ended();
     StartWritesDone();
+    held_ = false;
+    RemoveHold();
     std::unique_lock lock(mutex_);
-    if (!changed_.wait_for(lock, deadline, [&] { return done_; })) {
-      lock.unlock();
-      context_.TryCancel();
-      lock.lock();
-      changed_.wait(lock, [&] { return done_; });
-      return grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED,
-                          "the stream did not end within " + std::to_string(deadline.count()) +
-                              " ms (ClientOptions::deadline)");
-    }
-    return status_;
+    if (changed_.wait_for(lock, deadline, [&] { return done_; })) return status_;
+    lock.unlock();
+    context_.TryCancel();
+    lock.lock();
+    changed_.wait(lock, [&] { return done_; });
+    return grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "the stream did not end within " +
+                                                                 std::to_string(deadline.count()) +
+                                                                 " ms (ClientOptions::deadline)");
   }
 
   void OnWriteDone(bool ok) override {
@@ -800,18 +797,30 @@ class TransformSession::Stream final
   }
 
  private:
-  // The status of a stream that ended before an answer; a server that ends it
-  // with OK there has not answered either.
+  // Gives up the hold (cancelling the call first when `cancel`) and waits
+  // for OnDone.
+  void Release(bool cancel) {
+    if (cancel) context_.TryCancel();
+    held_ = false;
+    RemoveHold();
+    std::unique_lock lock(mutex_);
+    changed_.wait(lock, [&] { return done_; });
+  }
+
+  // The status of a stream that is over (OnDone has come); a server that
+  // ended it with OK before answering has not answered either.
   grpc::Status Ended() const {
+    std::lock_guard lock(mutex_);
     if (!status_.ok()) return status_;
     return grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server ended the stream unanswered");
   }
 
   grpc::ClientContext context_;
   std::uint64_t sent_expected_ = 0;
+  bool held_ = true;  // Touched by the owner's thread only.
   v1::TransformRequest request_;
   v1::TransformResponse response_;
-  std::mutex mutex_;
+  mutable std::mutex mutex_;
   std::condition_variable changed_;
   bool wrote_ = false, write_ok_ = false;
   bool read_ = false, read_ok_ = false;
