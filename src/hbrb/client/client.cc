@@ -331,12 +331,23 @@ TransformResult Client::Transform(const std::uint8_t* descriptors, std::size_t n
                    with_features, levelsup);
 }
 
-TransformResult Client::Transform(const std::vector<std::uint8_t>& descriptors, bool with_features,
-                                  int levelsup) {
+namespace {
+
+// The request of one transform, unary or a message of a stream.
+v1::TransformRequest TransformRequestOf(const std::vector<std::uint8_t>& descriptors,
+                                        bool with_features, int levelsup) {
   v1::TransformRequest request;
   request.set_descriptors(descriptors.data(), descriptors.size());
   request.set_with_features(with_features);
   request.set_levelsup(static_cast<std::uint32_t>(levelsup));
+  return request;
+}
+
+}  // namespace
+
+TransformResult Client::Transform(const std::vector<std::uint8_t>& descriptors, bool with_features,
+                                  int levelsup) {
+  const v1::TransformRequest request = TransformRequestOf(descriptors, with_features, levelsup);
   v1::TransformResponse response;
   stubs_->Run(options_, "Transform", [&](grpc::ClientContext& context) {
     return stubs_->vocabulary->Transform(&context, request, &response);
@@ -762,16 +773,13 @@ class TransformSession::Stream final
   // Half-closes the stream and waits up to `deadline` for its end (cancels it
   // past that). The status it ended with.
   grpc::Status Close(std::chrono::milliseconds deadline) {
-    if (!held_) return Ended();
+    if (!held_) return FinalStatus();
     StartWritesDone();
     held_ = false;
     RemoveHold();
-    std::unique_lock lock(mutex_);
-    if (changed_.wait_for(lock, deadline, [&] { return done_; })) return status_;
-    lock.unlock();
+    if (AwaitDone(deadline)) return FinalStatus();
     context_.TryCancel();
-    lock.lock();
-    changed_.wait(lock, [&] { return done_; });
+    AwaitDone(std::chrono::milliseconds::max());
     return grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "the stream did not end within " +
                                                                  std::to_string(deadline.count()) +
                                                                  " ms (ClientOptions::deadline)");
@@ -803,15 +811,30 @@ class TransformSession::Stream final
     if (cancel) context_.TryCancel();
     held_ = false;
     RemoveHold();
-    std::unique_lock lock(mutex_);
-    changed_.wait(lock, [&] { return done_; });
+    AwaitDone(std::chrono::milliseconds::max());
   }
 
-  // The status of a stream that is over (OnDone has come); a server that
-  // ended it with OK before answering has not answered either.
-  grpc::Status Ended() const {
+  // Waits up to `deadline` for OnDone; whether it came.
+  bool AwaitDone(std::chrono::milliseconds deadline) {
+    std::unique_lock lock(mutex_);
+    if (deadline == std::chrono::milliseconds::max()) {
+      changed_.wait(lock, [&] { return done_; });
+      return true;
+    }
+    return changed_.wait_for(lock, deadline, [&] { return done_; });
+  }
+
+  // The status the call ended with (once OnDone has come).
+  grpc::Status FinalStatus() const {
     std::lock_guard lock(mutex_);
-    if (!status_.ok()) return status_;
+    return status_;
+  }
+
+  // The status of a stream that is over before an answer; a server that
+  // ended it with OK has not answered either.
+  grpc::Status Ended() const {
+    grpc::Status status = FinalStatus();
+    if (!status.ok()) return status;
     return grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server ended the stream unanswered");
   }
 
@@ -840,10 +863,7 @@ TransformSession::~TransformSession() {
 
 TransformResult TransformSession::Transform(const std::vector<std::uint8_t>& descriptors,
                                             bool with_features, int levelsup) {
-  v1::TransformRequest request;
-  request.set_descriptors(descriptors.data(), descriptors.size());
-  request.set_with_features(with_features);
-  request.set_levelsup(static_cast<std::uint32_t>(levelsup));
+  v1::TransformRequest request = TransformRequestOf(descriptors, with_features, levelsup);
   // A stream carries the expectation it opened with: one made before the
   // client's changed is closed first.
   if (stream_ && stream_->sent_expected() != client_.stubs_->ExpectedToSend()) {
