@@ -13,6 +13,8 @@
 //    whose paths then stay in L2: the compute floor. The model counter is
 //    lines_below_l2 x the best ns_per_load + the floor; cold_lines the cache
 //    lines one descriptor's descent touches below the levels that fit in L2.
+//    sections:1 descends over the native file's sections instead of the
+//    descent records: the baseline kernel, in the same run.
 //  - BM_RealTreeTransformBatch/threads:t: t threads each transforming 8
 //    images of 1000 descriptors per TransformBatch call.
 #include <benchmark/benchmark.h>
@@ -24,6 +26,7 @@
 #include <filesystem>
 #include <numeric>
 #include <random>
+#include <string>
 
 #include "bench_support.h"
 #include "hbrb/core/scoring.h"
@@ -63,20 +66,24 @@ void BM_Transform1000(benchmark::State& state) {
   FeatureVector fv;
   std::size_t next = 0;
   const bool with_fv = state.range(1) != 0;
+  const Descent descent = state.range(2) != 0 ? Descent::kSections : Descent::kRecords;
   for (auto _ : state) {
     const auto& input = inputs[next++ % inputs.size()];
-    vocabulary->Transform(input.data(), 1000, &bow, with_fv ? &fv : nullptr, 4, level);
+    vocabulary->Transform(input.data(), 1000, &bow, with_fv ? &fv : nullptr, 4, level, descent);
     benchmark::DoNotOptimize(bow.data());
   }
-  state.SetLabel(SimdLevelName(level));
+  state.SetLabel(std::string(SimdLevelName(level)) +
+                 (descent == Descent::kSections ? " sections (baseline)" : " records"));
   state.SetItemsProcessed(state.iterations() * 1000);
 }
 BENCHMARK(BM_Transform1000)
-    ->ArgNames({"simd", "fv"})
-    ->Args({0, 0})
-    ->Args({1, 0})
-    ->Args({2, 0})
-    ->Args({2, 1})
+    ->ArgNames({"simd", "fv", "sections"})
+    ->Args({0, 0, 0})
+    ->Args({1, 0, 0})
+    ->Args({2, 0, 0})
+    ->Args({2, 0, 1})
+    ->Args({2, 1, 0})
+    ->Args({2, 1, 1})
     ->Unit(benchmark::kMicrosecond);
 
 std::filesystem::path TempFile(const std::string& name) {
@@ -198,14 +205,16 @@ const std::vector<std::uint8_t>* HeldOutDescriptors() {
 }
 
 // Cache lines one descent touches below the levels that fit in L2, averaged
-// over the held-out descriptors: per level, the children's descriptors, their
-// refs and the block record of the next level.
+// over the held-out descriptors. Per level below them, for a node of c
+// children: over the records, the c descriptors and the table (ceil(c / 2)
+// + ceil((4 + 5c) / 64) lines); over the sections, the c descriptors, one
+// refs line and the next block record (ceil(c / 2) + 2 lines).
 double ColdLinesPerDescriptor(const Vocabulary& vocabulary,
-                              const std::vector<std::uint8_t>& descriptors) {
+                              const std::vector<std::uint8_t>& descriptors, Descent descent) {
   const long l2 = sysconf(_SC_LEVEL2_CACHE_SIZE) > 0 ? sysconf(_SC_LEVEL2_CACHE_SIZE) : 1 << 20;
   const TreeSpec spec = vocabulary.ToSpec();
-  // Bytes of each depth's nodes: 32 descriptor bytes, 4 ref bytes, 4 node-id
-  // bytes, and a block record (16 bytes) per internal node.
+  // Bytes of each depth's nodes: 32 descriptor bytes and 8 bytes of links and
+  // node ids per node, and 16 bytes of block record per internal node.
   std::vector<double> bytes_at_depth(vocabulary.L() + 2, 0);
   std::vector<int> depth(spec.nodes.size() + 1, 0);
   for (const NodeRecord& node : spec.nodes) {
@@ -219,9 +228,6 @@ double ColdLinesPerDescriptor(const Vocabulary& vocabulary,
     if (cumulative > static_cast<double>(l2) / 2) break;
     cached_depth = d;
   }
-  // Per descriptor: depths of its path below cached_depth, each costing the
-  // lines of a sibling block (k children x 32 bytes), one refs line and one
-  // block line.
   const std::size_t n = descriptors.size() / 32;
   std::vector<WordId> words(n);
   std::vector<NodeId> leaves(n);
@@ -234,8 +240,8 @@ double ColdLinesPerDescriptor(const Vocabulary& vocabulary,
   for (std::size_t i = 0; i < n; ++i) {
     for (NodeId node = leaves[i]; node != 0; node = parent[node]) {
       if (depth[node] <= cached_depth) break;
-      const double block_bytes = 32.0 * static_cast<double>(children_of[parent[node]]);
-      lines += std::ceil(block_bytes / 64) + 2;
+      const double c = static_cast<double>(children_of[parent[node]]);
+      lines += std::ceil(c / 2) + (descent == Descent::kRecords ? std::ceil((4 + 5 * c) / 64) : 2);
     }
   }
   return lines / static_cast<double>(n);
@@ -297,6 +303,7 @@ void BM_RealTreeTransform1000(benchmark::State& state) {
   }
   const bool with_fv = state.range(0) != 0;
   const bool warm = state.range(1) != 0;
+  const Descent descent = state.range(2) != 0 ? Descent::kSections : Descent::kRecords;
   const std::size_t n = held_out->size() / 32;
   const std::size_t batch = warm ? 100 : 1000;
   BowVector bow;
@@ -304,22 +311,28 @@ void BM_RealTreeTransform1000(benchmark::State& state) {
   std::size_t next = 0;
   for (auto _ : state) {
     const std::size_t first = warm ? 0 : (next++ * batch) % (n - batch);
-    tree->Transform(held_out->data() + first * 32, batch, &bow, with_fv ? &fv : nullptr, 4);
+    tree->Transform(held_out->data() + first * 32, batch, &bow, with_fv ? &fv : nullptr, 4,
+                    SimdLevel::kBest, descent);
     benchmark::DoNotOptimize(bow.data());
   }
   state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations() * batch));
-  const double cold_lines = ColdLinesPerDescriptor(*tree, *held_out);
+  state.SetLabel(descent == Descent::kSections ? "sections (baseline)" : "records");
+  const double cold_lines = ColdLinesPerDescriptor(*tree, *held_out, descent);
   state.counters["cold_lines"] = cold_lines;
   state.counters["words"] = static_cast<double>(tree->num_words());
   state.counters["best_ns_per_load"] = best_ns_per_load.load();
   state.counters["model_us_per_1000"] = warm ? 0.0 : cold_lines * best_ns_per_load.load();
 }
+// sections:1 is the baseline: the same transform descending over the native
+// file's sections, as every transform did before the descent records.
 BENCHMARK(BM_RealTreeTransform1000)
-    ->ArgNames({"fv", "warm"})
-    ->Args({0, 1})
-    ->Args({1, 1})
-    ->Args({0, 0})
-    ->Args({1, 0})
+    ->ArgNames({"fv", "warm", "sections"})
+    ->Args({0, 1, 0})
+    ->Args({1, 1, 0})
+    ->Args({0, 0, 0})
+    ->Args({0, 0, 1})
+    ->Args({1, 0, 0})
+    ->Args({1, 0, 1})
     ->Unit(benchmark::kMicrosecond);
 
 void BM_RealTreeTransformBatch(benchmark::State& state) {

@@ -51,6 +51,43 @@ TEST(NativeFormatTest, RoundTripKeepsEveryNode) {
   }
 }
 
+// The loaded tree keeps its descriptors only in its descent records, and puts
+// the file back together from them: byte for byte, padding between sections
+// included, whatever bytes the padding held.
+TEST(NativeFormatTest, TheImageIsGivenBackByteForByte) {
+  // A ragged tree of an odd number of slots, so that its descriptors section
+  // ends half way through a line.
+  std::vector<std::uint8_t> image;
+  std::uint32_t num_slots = 0;
+  for (std::uint32_t seed = 12; num_slots % 2 == 0; ++seed) {
+    image =
+        Vocabulary::FromSpec(RandomTreeSpec(5, 3, seed, /*ragged=*/true, 1), "spec")->NativeImage();
+    std::memcpy(&num_slots, image.data() + 36, 4);
+  }
+  std::uint64_t descriptors_offset, node_ids_offset;
+  std::memcpy(&descriptors_offset, image.data() + 56, 8);
+  std::memcpy(&node_ids_offset, image.data() + 64, 8);
+  const std::uint64_t padding = descriptors_offset + 32ull * num_slots;
+  ASSERT_LT(padding, node_ids_offset) << "the tree's slot count leaves no padding to test";
+  for (std::uint64_t at = padding; at < node_ids_offset; ++at) image[at] = 0xA5;
+  Reseal(&image);
+  const VocabularyPtr loaded = Vocabulary::FromNativeImage(ToBuffer(image), "padded.hbrb");
+  EXPECT_EQ(loaded->NativeImage(), image);
+  // One copy of the descriptors: on a full k = 10 tree the records cost the
+  // image's descriptors section plus a table line per block, well under a
+  // second copy of the descriptors.
+  const VocabularyPtr full = Vocabulary::FromSpec(testing::FullTreeSpec(10, 3, 14), "full");
+  const std::size_t descriptor_bytes = 32 * (full->num_nodes() - 1);
+  EXPECT_LT(full->memory_bytes(), full->NativeImage().size() + descriptor_bytes / 2);
+  // The sections descent, which rebuilds the image for itself, agrees.
+  const std::vector<std::uint8_t> queries = testing::RandomDescriptors(300, 13);
+  std::vector<WordId> words(300), section_words(300);
+  loaded->Quantize(queries.data(), 300, words.data());
+  loaded->Quantize(queries.data(), 300, section_words.data(), nullptr, 0, SimdLevel::kBest,
+                   Descent::kSections);
+  EXPECT_EQ(words, section_words);
+}
+
 // The header's payload_crc and the identity (docs/formats.md, sections 2.1
 // and 2.6), each recomputed from the image with the bitwise CRC.
 TEST(NativeFormatTest, ChecksumsMatchAnIndependentCrc32c) {
@@ -148,6 +185,68 @@ TEST(NativeFormatTest, StructuralDamageBehindAValidChecksumIsRejected) {
   }
   // Nearly every such edit breaks an invariant (a few land in padding).
   EXPECT_GT(rejected, 200);
+}
+
+// A native image, by the layout of docs/formats.md section 2, of a root with
+// `children` leaf children (word j at slot j, node id j + 1, weight 1).
+std::vector<std::uint8_t> FlatRootImage(std::uint32_t children) {
+  const auto align = [](std::uint64_t v) { return (v + 63) / 64 * 64; };
+  const std::uint64_t blocks = 128;
+  const std::uint64_t descriptors = align(blocks + 16);
+  const std::uint64_t node_ids = align(descriptors + 32ull * children);
+  const std::uint64_t refs = align(node_ids + 4ull * children);
+  const std::uint64_t weights = align(refs + 4ull * children);
+  const std::uint64_t file_size = align(weights + 8ull * children);
+  std::vector<std::uint8_t> image(file_size, 0);
+  const auto put32 = [&](std::uint64_t at, std::uint32_t v) { std::memcpy(&image[at], &v, 4); };
+  const auto put64 = [&](std::uint64_t at, std::uint64_t v) { std::memcpy(&image[at], &v, 8); };
+  put64(0, 0x00434F5642524248ull);
+  put32(8, 1);
+  put32(12, 128);
+  put32(16, 255);  // k
+  put32(20, 1);    // L
+  put32(32, 1);    // num_blocks
+  put32(36, children);
+  put32(40, children);
+  put64(48, blocks);
+  put64(56, descriptors);
+  put64(64, node_ids);
+  put64(72, refs);
+  put64(80, weights);
+  put64(88, file_size);
+  put32(blocks, 0);                // first_slot
+  put32(blocks + 4, children);     // num_children
+  put32(blocks + 8, 0xFFFFFFFFu);  // owner_slot: none
+  for (std::uint32_t j = 0; j < children; ++j) {
+    image[descriptors + 32ull * j + j % 32] = static_cast<std::uint8_t>(1u << (j / 32 % 8));
+    put32(node_ids + 4ull * j, j + 1);
+    put32(refs + 4ull * j, 0x80000000u | j);
+    const double weight = 1;
+    std::memcpy(&image[weights + 8ull * j], &weight, 8);
+  }
+  Reseal(&image);
+  return image;
+}
+
+TEST(NativeFormatTest, ANodeOfMoreChildrenThanAnyKIsRejected) {
+  const VocabularyPtr widest = Vocabulary::FromNativeImage(ToBuffer(FlatRootImage(255)), "w.hbrb");
+  EXPECT_EQ(widest->num_words(), 255u);
+  // Every child is its own word: the descent finds each child's descriptor.
+  const std::vector<std::uint8_t> image = FlatRootImage(255);
+  for (std::uint32_t j = 0; j < 255; ++j) {
+    WordId word = 0;
+    widest->Quantize(image.data() + 192 + 32ull * j, 1, &word);
+    EXPECT_EQ(word, j);
+  }
+  try {
+    Vocabulary::FromNativeImage(ToBuffer(FlatRootImage(256)), "wide.hbrb");
+    FAIL() << "a root of 256 children was accepted";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kCorrupt);
+    EXPECT_NE(std::string(e.what()).find("wide.hbrb: block 0: 256 children, beyond the limit"),
+              std::string::npos)
+        << e.what();
+  }
 }
 
 TEST(NativeFormatTest, WrongMagicAndVersionAreNamed) {

@@ -98,6 +98,46 @@ TEST(QuantizeTest, EverySimdLevelEqualsScalarOnManyDescriptors) {
   }
 }
 
+// The descent records and the sections give the brute-force oracle's words
+// and FeatureVector nodes at every SIMD level, on trees whose blocks take one
+// table line (k = 10), a record of odd children (k = 17, 3) and tables of
+// many lines (k = 255).
+TEST(QuantizeTest, RecordsAndSectionsEqualTheOracleAtEverySimdLevel) {
+  for (const Shape shape : {Shape{10, 5, true, 1}, Shape{17, 3, true, 1}, Shape{3, 6, true, 2},
+                            Shape{255, 2, true, 1}}) {
+    const TreeSpec spec =
+        RandomTreeSpec(shape.k, shape.L, 31u * shape.k + shape.L, shape.ragged, shape.min_children);
+    const VocabularyPtr vocabulary = Vocabulary::FromSpec(spec, "random tree");
+    const OracleTree oracle(spec);
+    std::vector<std::uint8_t> descriptors = DescriptorsNearNodes(spec, 700, shape.k);
+    const std::vector<std::uint8_t> random = RandomDescriptors(100, shape.k + 1);
+    descriptors.insert(descriptors.end(), random.begin(), random.end());
+    const std::size_t n = descriptors.size() / kDescriptorBytes;
+    for (int levelsup : {0, 1, shape.L - 1, shape.L + 2}) {
+      std::vector<WordId> expected_words(n);
+      std::vector<NodeId> expected_nodes(n);
+      for (std::size_t i = 0; i < n; ++i) {
+        oracle.Descend(descriptors.data() + i * kDescriptorBytes, std::min(levelsup, shape.L),
+                       &expected_words[i], &expected_nodes[i]);
+      }
+      for (SimdLevel level : {SimdLevel::kScalar, SimdLevel::kAvx2, SimdLevel::kAvx512}) {
+        if (!CpuSupports(level)) continue;
+        SCOPED_TRACE(::testing::Message() << "k=" << shape.k << " L=" << shape.L << " levelsup="
+                                          << levelsup << " simd=" << SimdLevelName(level));
+        std::vector<WordId> words(n), section_words(n);
+        std::vector<NodeId> nodes(n), section_nodes(n);
+        vocabulary->Quantize(descriptors.data(), n, words.data(), nodes.data(), levelsup, level);
+        vocabulary->Quantize(descriptors.data(), n, section_words.data(), section_nodes.data(),
+                             levelsup, level, Descent::kSections);
+        EXPECT_EQ(words, expected_words);
+        EXPECT_EQ(nodes, expected_nodes);
+        EXPECT_EQ(section_words, expected_words);
+        EXPECT_EQ(section_nodes, expected_nodes);
+      }
+    }
+  }
+}
+
 TEST(QuantizeTest, BatchedEqualsOneByOne) {
   const TreeSpec spec = RandomTreeSpec(8, 4, 5, /*ragged=*/true, 1);
   const VocabularyPtr vocabulary = Vocabulary::FromSpec(spec, "random tree");

@@ -138,6 +138,28 @@ TEST(VocabularyTest, RejectsInvalidTrees) {
   spec = good;
   spec.scoring = static_cast<ScoringType>(7);
   ExpectRejected(spec, "scoring");
+
+  // No node has more children than any tree's k may be (kMaxBranching); 255
+  // are a tree, 256 are not.
+  for (int children : {255, 256}) {
+    spec = TreeSpec{};
+    spec.k = 255;
+    spec.L = 1;
+    for (int c = 0; c < children; ++c) {
+      NodeRecord leaf;
+      leaf.id = static_cast<NodeId>(c + 1);
+      leaf.is_leaf = true;
+      leaf.word = static_cast<WordId>(c);
+      leaf.weight = 1;
+      leaf.descriptor[c % 32] = static_cast<std::uint8_t>(1u << (c / 32));
+      spec.nodes.push_back(leaf);
+    }
+    if (children == 255) {
+      EXPECT_EQ(Vocabulary::FromSpec(spec, "test.txt")->num_words(), 255u);
+    } else {
+      ExpectRejected(spec, "256 children, beyond the limit of 255");
+    }
+  }
 }
 
 TEST(VocabularyTest, SharedAcrossThreadsWithoutLocks) {

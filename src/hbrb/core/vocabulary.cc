@@ -4,6 +4,7 @@
 #include <bit>
 #include <cmath>
 #include <cstring>
+#include <mutex>
 #include <string>
 
 #include "hbrb/core/kernels.h"
@@ -85,27 +86,152 @@ NativeHeader LayoutFor(std::uint32_t num_blocks, std::uint32_t num_slots, std::u
   throw Error(ErrorCode::kCorrupt, source + ": " + what);
 }
 
+// The sections of a native file image, as pointers into it.
+struct Sections {
+  const Block* blocks = nullptr;
+  const std::uint8_t* descriptors = nullptr;  // Null once the image is compacted.
+  const NodeId* node_ids = nullptr;
+  const std::uint32_t* refs = nullptr;
+  const double* weights = nullptr;
+};
+
 }  // namespace
 
 class Vocabulary::Impl {
  public:
-  AlignedBuffer image;  // The whole native file image.
+  // The native file image; once compacted (Compact), without its descriptors
+  // section, whose bytes the descent records then hold.
+  AlignedBuffer image;
+  bool compacted = false;
   NativeHeader header{};
   const Block* blocks = nullptr;
-  const std::uint8_t* descriptors = nullptr;
+  const std::uint8_t* descriptors = nullptr;  // Null once compacted.
   const NodeId* node_ids = nullptr;
   const std::uint32_t* refs = nullptr;
   const double* weights = nullptr;
   std::uint32_t identity = 0;  // Vocabulary::checksum(), set by ComputeIdentity.
+  // The descent records (BuildDescentRecords): the root's record is at line 0.
+  AlignedBuffer records;
+  std::uint32_t root_children = 0;
+  // The whole file image again, made on the first Descent::kSections descent.
+  mutable std::once_flag full_image_once;
+  mutable AlignedBuffer full_image;
+  mutable Sections full_sections;
+
+  // The descent's own layout, derived from the sections: one record of 64-byte
+  // lines per block, in block order, holding the children's descriptors
+  // (DescriptorLines) and then a table (TableLines) of
+  //   u32 first_slot; u32 link[c]; u8 children[c];
+  // where link[j] is kLeafBit | word for a leaf and otherwise the child's
+  // record as a line offset, and children[j] the child's number of children.
+  // A descent reads one record per level and learns from it where the next
+  // one is and how long it is: one run of lines and one dependent miss per
+  // level, where the sections take three runs and two misses (block record,
+  // then descriptors and refs).
+  static std::uint32_t DescriptorLines(std::uint32_t c) { return (c + 1) / 2; }
+  static std::uint32_t TableLines(std::uint32_t c) { return (4 + 5 * c + 63) / 64; }
+  void BuildDescentRecords() {
+    const std::uint32_t num_blocks = header.num_blocks;
+    std::vector<std::uint32_t> first_line(num_blocks);
+    std::uint64_t lines = 0;
+    for (std::uint32_t b = 0; b < num_blocks; ++b) {
+      first_line[b] = static_cast<std::uint32_t>(lines);
+      lines += DescriptorLines(blocks[b].num_children) + TableLines(blocks[b].num_children);
+    }
+    // Validate bounds slots below 2^31 and children per block by
+    // kMaxBranching, so lines stay far below kLeafBit.
+    records = AlignedBuffer(lines * 64);
+    std::memset(records.data(), 0, records.size());
+    for (std::uint32_t b = 0; b < num_blocks; ++b) {
+      const Block& block = blocks[b];
+      const std::uint32_t c = block.num_children;
+      std::uint8_t* record = records.data() + std::size_t{first_line[b]} * 64;
+      std::memcpy(record, descriptors + std::size_t{block.first_slot} * kDescriptorBytes,
+                  std::size_t{c} * kDescriptorBytes);
+      std::uint8_t* table = record + std::size_t{DescriptorLines(c)} * 64;
+      std::memcpy(table, &block.first_slot, 4);
+      for (std::uint32_t j = 0; j < c; ++j) {
+        const std::uint32_t ref = refs[block.first_slot + j];
+        const bool leaf = (ref & kLeafBit) != 0;
+        const std::uint32_t link = leaf ? ref : first_line[ref];
+        std::memcpy(table + 4 + 4 * j, &link, 4);
+        table[4 + 4 * c + j] = leaf ? 0 : static_cast<std::uint8_t>(blocks[ref].num_children);
+      }
+    }
+    root_children = blocks[0].num_children;
+  }
+
+  std::uint64_t DescriptorBytes() const {
+    return std::uint64_t{header.num_slots} * kDescriptorBytes;
+  }
+
+  static Sections SectionsOf(const NativeHeader& h, const std::uint8_t* base, bool compacted) {
+    // A compacted image lacks the descriptors section: what followed it moved
+    // back by its size (a multiple of 32, so every section stays aligned).
+    const std::uint64_t cut = compacted ? std::uint64_t{h.num_slots} * kDescriptorBytes : 0;
+    Sections s;
+    s.blocks = reinterpret_cast<const Block*>(base + h.blocks_offset);
+    s.descriptors = compacted ? nullptr : base + h.descriptors_offset;
+    s.node_ids = reinterpret_cast<const NodeId*>(base + h.node_ids_offset - cut);
+    s.refs = reinterpret_cast<const std::uint32_t*>(base + h.refs_offset - cut);
+    s.weights = reinterpret_cast<const double*>(base + h.weights_offset - cut);
+    return s;
+  }
 
   void BindSections() {
-    std::memcpy(&header, image.data(), sizeof(header));
-    const std::uint8_t* base = image.data();
-    blocks = reinterpret_cast<const Block*>(base + header.blocks_offset);
-    descriptors = base + header.descriptors_offset;
-    node_ids = reinterpret_cast<const NodeId*>(base + header.node_ids_offset);
-    refs = reinterpret_cast<const std::uint32_t*>(base + header.refs_offset);
-    weights = reinterpret_cast<const double*>(base + header.weights_offset);
+    if (!compacted) std::memcpy(&header, image.data(), sizeof(header));
+    const Sections s = SectionsOf(header, image.data(), compacted);
+    blocks = s.blocks;
+    descriptors = s.descriptors;
+    node_ids = s.node_ids;
+    refs = s.refs;
+    weights = s.weights;
+  }
+
+  // Cuts the descriptors section out of the image once the records hold its
+  // bytes, so that the tree keeps one copy of its descriptors.
+  void Compact() {
+    const std::uint64_t cut_at = header.descriptors_offset;
+    const std::uint64_t cut = DescriptorBytes();
+    AlignedBuffer compact(image.size() - cut);
+    std::memcpy(compact.data(), image.data(), cut_at);
+    std::memcpy(compact.data() + cut_at, image.data() + cut_at + cut, image.size() - cut_at - cut);
+    image = std::move(compact);
+    compacted = true;
+    BindSections();
+  }
+
+  // Calls f(block, record) for every block and its descent record.
+  template <typename F>
+  void ForEachRecord(F f) const {
+    std::uint64_t line = 0;
+    for (std::uint32_t b = 0; b < header.num_blocks; ++b) {
+      const std::uint32_t c = blocks[b].num_children;
+      f(blocks[b], records.data() + line * 64);
+      line += DescriptorLines(c) + TableLines(c);
+    }
+  }
+
+  // The whole native file image, byte for byte the one the tree was made
+  // from: the compacted image with the descriptors put back from the records.
+  void WriteFullImage(std::uint8_t* out) const {
+    const std::uint64_t cut_at = header.descriptors_offset;
+    const std::uint64_t cut = DescriptorBytes();
+    std::memcpy(out, image.data(), cut_at);
+    std::memcpy(out + cut_at + cut, image.data() + cut_at, image.size() - cut_at);
+    ForEachRecord([&](const Block& block, const std::uint8_t* record) {
+      std::memcpy(out + cut_at + std::uint64_t{block.first_slot} * kDescriptorBytes, record,
+                  std::size_t{block.num_children} * kDescriptorBytes);
+    });
+  }
+
+  const Sections& FullSections() const {
+    std::call_once(full_image_once, [this] {
+      full_image = AlignedBuffer(image.size() + DescriptorBytes());
+      WriteFullImage(full_image.data());
+      full_sections = SectionsOf(header, full_image.data(), false);
+    });
+    return full_sections;
   }
 
   // Checks every structural invariant the descent and the writers rely on.
@@ -168,6 +294,10 @@ void Vocabulary::Impl::Validate(const std::string& source) const {
         block.num_children > h.num_slots - next_slot) {
       Corrupt(source, where + "children out of order or out of range");
     }
+    if (block.num_children > static_cast<std::uint32_t>(kMaxBranching)) {
+      Corrupt(source, where + std::to_string(block.num_children) +
+                          " children, beyond the limit of " + std::to_string(kMaxBranching));
+    }
     if (b == 0 ? (block.owner_slot != kNoSlot || block.depth != 0) : !seen_block[b]) {
       Corrupt(source, where + "not reached from the root");
     }
@@ -221,10 +351,12 @@ double Vocabulary::word_weight(WordId word) const {
 }
 const double* Vocabulary::word_weights() const { return impl_->weights; }
 std::uint32_t Vocabulary::checksum() const { return impl_->identity; }
-std::size_t Vocabulary::memory_bytes() const { return impl_->image.size(); }
+std::size_t Vocabulary::memory_bytes() const { return impl_->image.size() + impl_->records.size(); }
 
 std::vector<std::uint8_t> Vocabulary::NativeImage() const {
-  return std::vector<std::uint8_t>(impl_->image.data(), impl_->image.data() + impl_->image.size());
+  std::vector<std::uint8_t> out(impl_->image.size() + impl_->DescriptorBytes());
+  impl_->WriteFullImage(out.data());
+  return out;
 }
 
 TreeStats Vocabulary::Stats() const {
@@ -267,20 +399,20 @@ TreeSpec Vocabulary::ToSpec() const {
       }
     }
   }
-  for (std::uint32_t b = 0; b < v.header.num_blocks; ++b) {
-    const Block& block = v.blocks[b];
+  v.ForEachRecord([&](const Block& block, const std::uint8_t* descent_record) {
     const NodeId parent = block.owner_slot == kNoSlot ? 0 : v.node_ids[block.owner_slot];
     for (std::uint32_t s = block.first_slot; s < block.first_slot + block.num_children; ++s) {
       NodeRecord& record = spec.nodes[id_order_keeps_siblings ? v.node_ids[s] - 1 : s];
       record.id = v.node_ids[s];
       record.parent = parent;
-      std::memcpy(record.descriptor.data(), v.descriptors + std::size_t{s} * kDescriptorBytes,
+      std::memcpy(record.descriptor.data(),
+                  descent_record + std::size_t{s - block.first_slot} * kDescriptorBytes,
                   kDescriptorBytes);
       record.is_leaf = (v.refs[s] & kLeafBit) != 0;
       record.word = record.is_leaf ? (v.refs[s] & ~kLeafBit) : 0;
       record.weight = record.is_leaf ? v.weights[record.word] : 0.0;
     }
-  }
+  });
   return spec;
 }
 
@@ -395,6 +527,10 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
     Block& block = blocks[b];
     block.first_slot = next_slot;
     block.num_children = child_begin[owner + 1] - child_begin[owner];
+    if (block.num_children > static_cast<std::uint32_t>(kMaxBranching)) {
+      Corrupt(source, "node " + std::to_string(owner) + ": " + std::to_string(block.num_children) +
+                          " children, beyond the limit of " + std::to_string(kMaxBranching));
+    }
     if (b == 0) {
       block.owner_slot = kNoSlot;
       block.depth = 0;
@@ -441,6 +577,8 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
   std::memcpy(base, &layout, sizeof(layout));
   impl->BindSections();
   impl->ComputeIdentity();
+  impl->BuildDescentRecords();
+  impl->Compact();
   return std::shared_ptr<const Vocabulary>(new Vocabulary(std::move(impl)));
 }
 
@@ -482,19 +620,78 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromNativeImage(AlignedBuffer file
   impl->BindSections();
   impl->Validate(source);
   impl->ComputeIdentity();
+  impl->BuildDescentRecords();
+  impl->Compact();
   return std::shared_ptr<const Vocabulary>(new Vocabulary(std::move(impl)));
 }
 
 // ---------------------------------------------------------------------------
 // Quantisation.
 
-void Vocabulary::Quantize(const std::uint8_t* descriptors, std::size_t n, WordId* words,
-                          NodeId* fv_nodes, int levelsup, SimdLevel level) const {
-  const Impl& v = *impl_;
-  const kernels::NearestFn nearest = kernels::NearestFor(level);
-  // Depth of the FeatureVector node; 0 means the root. Any int is safe:
-  // levelsup >= L gives the root, a negative one the leaves (as 0).
-  const int fv_depth = levelsup >= L() ? 0 : L() - std::max(levelsup, 0);
+namespace {
+
+// Descent::kRecords. fv_depth: depth of the FeatureVector node (0 = the root).
+void QuantizeOverRecords(const Vocabulary::Impl& v, const kernels::NearestFn nearest,
+                         const std::uint8_t* descriptors, std::size_t n, WordId* words,
+                         NodeId* fv_nodes, int fv_depth) {
+  const std::uint8_t* records = v.records.data();
+  // Descriptors descend in groups, one level at a time: each descriptor's next
+  // record is prefetched as soon as its nearest child is known, so that the
+  // misses of the whole group are in flight while the others compute.
+  constexpr std::size_t kGroup = 32;
+  for (std::size_t base = 0; base < n; base += kGroup) {
+    const std::size_t m = std::min(kGroup, n - base);
+    std::uint32_t line_of[kGroup];
+    std::uint32_t children_of[kGroup];
+    std::uint32_t pending[kGroup];
+    std::size_t num_pending = m;
+    for (std::size_t i = 0; i < m; ++i) {
+      line_of[i] = 0;
+      children_of[i] = v.root_children;
+      pending[i] = static_cast<std::uint32_t>(i);
+      if (fv_nodes) fv_nodes[base + i] = 0;
+    }
+    for (int child_depth = 1; num_pending > 0; ++child_depth) {
+      std::size_t still_pending = 0;
+      for (std::size_t p = 0; p < num_pending; ++p) {
+        const std::uint32_t i = pending[p];
+        const std::uint8_t* record = records + std::size_t{line_of[i]} * 64;
+        const std::uint32_t c = children_of[i];
+        const std::uint32_t j = nearest(descriptors + (base + i) * kDescriptorBytes, record, c);
+        const std::uint8_t* table = record + std::size_t{Vocabulary::Impl::DescriptorLines(c)} * 64;
+        std::uint32_t link;
+        std::memcpy(&link, table + 4 + 4 * j, 4);
+        const bool leaf = (link & kLeafBit) != 0;
+        if (fv_nodes && (child_depth == fv_depth || (leaf && child_depth < fv_depth))) {
+          std::uint32_t first_slot;
+          std::memcpy(&first_slot, table, 4);
+          fv_nodes[base + i] = v.node_ids[first_slot + j];
+        }
+        if (leaf) {
+          words[base + i] = link & ~kLeafBit;
+          // Transform reads the weight next; fetch it while the others descend.
+          __builtin_prefetch(v.weights + (link & ~kLeafBit));
+          continue;
+        }
+        const std::uint32_t next_children = table[4 + 4 * c + j];
+        line_of[i] = link;
+        children_of[i] = next_children;
+        const std::uint8_t* next = records + std::size_t{link} * 64;
+        const std::uint32_t next_lines = Vocabulary::Impl::DescriptorLines(next_children) +
+                                         Vocabulary::Impl::TableLines(next_children);
+        for (std::uint32_t line = 0; line < next_lines; ++line)
+          __builtin_prefetch(next + 64 * line);
+        pending[still_pending++] = i;
+      }
+      num_pending = still_pending;
+    }
+  }
+}
+
+// Descent::kSections.
+void QuantizeOverSections(const Sections& v, const kernels::NearestFn nearest,
+                          const std::uint8_t* descriptors, std::size_t n, WordId* words,
+                          NodeId* fv_nodes, int fv_depth) {
   // Descriptors descend in groups, one level at a time, so that the memory
   // loads of one group's next level overlap (prefetched) with the Hamming work
   // of the others.
@@ -547,6 +744,21 @@ void Vocabulary::Quantize(const std::uint8_t* descriptors, std::size_t n, WordId
         __builtin_prefetch(v.refs + next.first_slot + next.num_children - 1);
       }
     }
+  }
+}
+
+}  // namespace
+
+void Vocabulary::Quantize(const std::uint8_t* descriptors, std::size_t n, WordId* words,
+                          NodeId* fv_nodes, int levelsup, SimdLevel level, Descent descent) const {
+  const kernels::NearestFn nearest = kernels::NearestFor(level);
+  // Depth of the FeatureVector node; 0 means the root. Any int is safe:
+  // levelsup >= L gives the root, a negative one the leaves (as 0).
+  const int fv_depth = levelsup >= L() ? 0 : L() - std::max(levelsup, 0);
+  if (descent == Descent::kSections) {
+    QuantizeOverSections(impl_->FullSections(), nearest, descriptors, n, words, fv_nodes, fv_depth);
+  } else {
+    QuantizeOverRecords(*impl_, nearest, descriptors, n, words, fv_nodes, fv_depth);
   }
 }
 
@@ -617,10 +829,11 @@ void BuildBowVector(const Vocabulary& vocabulary, const WordId* words, std::size
 }
 
 void Vocabulary::Transform(const std::uint8_t* descriptors, std::size_t n, BowVector* bow,
-                           FeatureVector* fv, int levelsup, SimdLevel level) const {
+                           FeatureVector* fv, int levelsup, SimdLevel level,
+                           Descent descent) const {
   std::vector<WordId> words(n);
   std::vector<NodeId> nodes(fv ? n : 0);
-  Quantize(descriptors, n, words.data(), fv ? nodes.data() : nullptr, levelsup, level);
+  Quantize(descriptors, n, words.data(), fv ? nodes.data() : nullptr, levelsup, level, descent);
   if (bow) BuildBowVector(*this, words.data(), n, bow);
   if (fv) {
     fv->clear();

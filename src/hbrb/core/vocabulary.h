@@ -46,12 +46,27 @@ struct TreeStats {
   std::size_t dead_words = 0;               // Words whose weight is 0.
 };
 
+// The memory a descent walks. Both give identical results.
+enum class Descent {
+  // The descent records built at load (the default): per level one run of
+  // lines holding the children's descriptors and where each child's own
+  // record is, so one dependent miss per level.
+  kRecords,
+  // The sections of the native file: a block record, then the children's
+  // descriptors and refs, so two dependent misses per level. The layout the
+  // records replaced, kept as the benchmarks' baseline and the tests'
+  // second descent.
+  kSections,
+};
+
 // A loaded or trained vocabulary tree.
 //
 // Layout: internal nodes are "blocks" numbered breadth first (block 0 is the
 // root); the children of one block occupy a contiguous run of "slots", so a
 // descent reads one run of descriptors per level. Everything lives in one
 // 64-byte aligned buffer, which is also the payload of the native file.
+// Beside it, the descent reads records of its own (Descent::kRecords), built
+// at load from those sections.
 class Vocabulary {
  public:
   // Builds the flat tree from a spec. Throws Error (kCorrupt) naming `source`
@@ -100,16 +115,16 @@ class Vocabulary {
   // shallower than that depth). This is the batched fast path; every SIMD
   // level gives identical results.
   void Quantize(const std::uint8_t* descriptors, std::size_t n, WordId* words,
-                NodeId* fv_nodes = nullptr, int levelsup = 0,
-                SimdLevel level = SimdLevel::kBest) const;
+                NodeId* fv_nodes = nullptr, int levelsup = 0, SimdLevel level = SimdLevel::kBest,
+                Descent descent = Descent::kRecords) const;
 
   // DBoW2 transform of one image's n descriptors: accumulates word weights
   // (TF, TF-IDF: once per feature; IDF, BINARY: once per word), drops words of
   // weight 0, normalises by the scoring type's norm. `fv` (optional) receives
   // the features grouped by the node at `levelsup` levels above the leaves.
   void Transform(const std::uint8_t* descriptors, std::size_t n, BowVector* bow,
-                 FeatureVector* fv = nullptr, int levelsup = 0,
-                 SimdLevel level = SimdLevel::kBest) const;
+                 FeatureVector* fv = nullptr, int levelsup = 0, SimdLevel level = SimdLevel::kBest,
+                 Descent descent = Descent::kRecords) const;
 
   // Transform of many images in one call (the server's batch path): results
   // identical to one Transform per image. `fvs` may be null.
