@@ -23,4 +23,30 @@ std::uint32_t NearestAvx512(const std::uint8_t* query, const std::uint8_t* child
 // The kernel for a level (kBest resolved; a level the CPU lacks is lowered).
 NearestFn NearestFor(SimdLevel level);
 
+// A tree's descent records (descent_records.h) as a descent reads them.
+struct DescentRecords {
+  const std::uint8_t* records = nullptr;    // The root's record at line 0.
+  std::uint32_t root_children = 0;          // The root's number of children.
+  const std::uint32_t* node_ids = nullptr;  // Node id by slot.
+  const double* weights = nullptr;          // Weight by word id (prefetched for the transform).
+};
+
+// Quantises n packed descriptors over the records: words[i] the word of
+// descriptor i and, when fv_nodes is not null, fv_nodes[i] its node at depth
+// fv_depth (0: the root; the leaf where the leaf is shallower). One
+// implementation (DescendRecords) with each level's NearestFn inlined.
+using DescendFn = void (*)(const DescentRecords& tree, const std::uint8_t* descriptors,
+                           std::size_t n, std::uint32_t* words, std::uint32_t* fv_nodes,
+                           int fv_depth);
+
+void DescendScalar(const DescentRecords& tree, const std::uint8_t* descriptors, std::size_t n,
+                   std::uint32_t* words, std::uint32_t* fv_nodes, int fv_depth);
+void DescendAvx2(const DescentRecords& tree, const std::uint8_t* descriptors, std::size_t n,
+                 std::uint32_t* words, std::uint32_t* fv_nodes, int fv_depth);
+void DescendAvx512(const DescentRecords& tree, const std::uint8_t* descriptors, std::size_t n,
+                   std::uint32_t* words, std::uint32_t* fv_nodes, int fv_depth);
+
+// The descent for a level, resolved as NearestFor resolves it.
+DescendFn DescendFor(SimdLevel level);
+
 }  // namespace hbrb::kernels

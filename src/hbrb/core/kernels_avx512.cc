@@ -10,6 +10,7 @@
 #pragma GCC diagnostic pop
 #endif
 
+#include "hbrb/core/descent_records.h"
 #include "hbrb/core/kernels.h"
 
 namespace hbrb::kernels {
@@ -17,8 +18,12 @@ namespace hbrb::kernels {
 // Two children per 512-bit register. Each child's distance is formed in
 // lanes 0 and 4 as a key (distance << 32 | index); the minimum key is the
 // nearest child with ties to the lowest index, found without branches.
-std::uint32_t NearestAvx512(const std::uint8_t* query, const std::uint8_t* children,
-                            std::uint32_t count) {
+namespace {
+
+// Inlined into the descent (DescendRecords) and called alone.
+[[gnu::always_inline]] inline std::uint32_t NearestAvx512Inline(const std::uint8_t* query,
+                                                                const std::uint8_t* children,
+                                                                std::uint32_t count) {
   const __m256i q = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(query));
   const __m512i query2 = _mm512_inserti64x4(_mm512_castsi256_si512(q), q, 1);
   // Index of the first child of the pair in lane 0, of the second in lane 4.
@@ -40,6 +45,18 @@ std::uint32_t NearestAvx512(const std::uint8_t* query, const std::uint8_t* child
     index = _mm512_add_epi64(index, step);
   }
   return static_cast<std::uint32_t>(_mm512_reduce_min_epu64(best) & 0xFFFFFFFFu);
+}
+
+}  // namespace
+
+std::uint32_t NearestAvx512(const std::uint8_t* query, const std::uint8_t* children,
+                            std::uint32_t count) {
+  return NearestAvx512Inline(query, children, count);
+}
+
+void DescendAvx512(const DescentRecords& tree, const std::uint8_t* descriptors, std::size_t n,
+                   std::uint32_t* words, std::uint32_t* fv_nodes, int fv_depth) {
+  DescendRecords<NearestAvx512Inline>(tree, descriptors, n, words, fv_nodes, fv_depth);
 }
 
 }  // namespace hbrb::kernels

@@ -2,13 +2,18 @@
 #include <bit>
 #include <cstring>
 
+#include "hbrb/core/descent_records.h"
 #include "hbrb/core/kernels.h"
 #include "hbrb/core/types.h"
 
 namespace hbrb::kernels {
 
-std::uint32_t NearestScalar(const std::uint8_t* query, const std::uint8_t* children,
-                            std::uint32_t count) {
+namespace {
+
+// Inlined into the descent (DescendRecords) and called alone.
+[[gnu::always_inline]] inline std::uint32_t NearestScalarInline(const std::uint8_t* query,
+                                                                const std::uint8_t* children,
+                                                                std::uint32_t count) {
   std::uint32_t best = 0;
   int best_distance = 257;
   for (std::uint32_t i = 0; i < count; ++i) {
@@ -21,6 +26,18 @@ std::uint32_t NearestScalar(const std::uint8_t* query, const std::uint8_t* child
   return best;
 }
 
+}  // namespace
+
+std::uint32_t NearestScalar(const std::uint8_t* query, const std::uint8_t* children,
+                            std::uint32_t count) {
+  return NearestScalarInline(query, children, count);
+}
+
+void DescendScalar(const DescentRecords& tree, const std::uint8_t* descriptors, std::size_t n,
+                   std::uint32_t* words, std::uint32_t* fv_nodes, int fv_depth) {
+  DescendRecords<NearestScalarInline>(tree, descriptors, n, words, fv_nodes, fv_depth);
+}
+
 NearestFn NearestFor(SimdLevel level) {
   switch (ResolveSimdLevel(level)) {
     case SimdLevel::kAvx512:
@@ -29,6 +46,17 @@ NearestFn NearestFor(SimdLevel level) {
       return NearestAvx2;
     default:
       return NearestScalar;
+  }
+}
+
+DescendFn DescendFor(SimdLevel level) {
+  switch (ResolveSimdLevel(level)) {
+    case SimdLevel::kAvx512:
+      return DescendAvx512;
+    case SimdLevel::kAvx2:
+      return DescendAvx2;
+    default:
+      return DescendScalar;
   }
 }
 

@@ -7,6 +7,7 @@
 #include <mutex>
 #include <string>
 
+#include "hbrb/core/descent_records.h"
 #include "hbrb/core/kernels.h"
 #include "hbrb/core/scoring.h"
 #include "hbrb/util/crc32c.h"
@@ -21,7 +22,7 @@ namespace hbrb {
 namespace {
 
 constexpr std::uint32_t kNoSlot = 0xFFFFFFFFu;
-constexpr std::uint32_t kLeafBit = 0x80000000u;
+using kernels::kLeafBit;  // The leaf flag of refs and of the records' links.
 constexpr std::uint64_t kNativeMagic = 0x00434F5642524248ull;  // "HBRBVOC\0" as read LE.
 constexpr std::uint32_t kNativeVersion = 1;
 constexpr std::size_t kHeaderSize = 128;
@@ -118,18 +119,14 @@ class Vocabulary::Impl {
   mutable AlignedBuffer full_image;
   mutable Sections full_sections;
 
-  // The descent's own layout, derived from the sections: one record of 64-byte
-  // lines per block, in block order, holding the children's descriptors
-  // (DescriptorLines) and then a table (TableLines) of
-  //   u32 first_slot; u32 link[c]; u8 children[c];
-  // where link[j] is kLeafBit | word for a leaf and otherwise the child's
-  // record as a line offset, and children[j] the child's number of children.
-  // A descent reads one record per level and learns from it where the next
-  // one is and how long it is: one run of lines and one dependent miss per
-  // level, where the sections take three runs and two misses (block record,
-  // then descriptors and refs).
-  static std::uint32_t DescriptorLines(std::uint32_t c) { return (c + 1) / 2; }
-  static std::uint32_t TableLines(std::uint32_t c) { return (4 + 5 * c + 63) / 64; }
+  // The descent records (kernels/descent_records.h), derived from the
+  // sections: one record of 64-byte lines per block, in block order. A
+  // descent reads one record per level and learns from it where the next one
+  // is and how long it is: one run of lines and one dependent miss per level,
+  // where the sections take three runs and two misses (block record, then
+  // descriptors and refs).
+  static std::uint32_t DescriptorLines(std::uint32_t c) { return kernels::DescriptorLines(c); }
+  static std::uint32_t TableLines(std::uint32_t c) { return kernels::TableLines(c); }
   void BuildDescentRecords() {
     const std::uint32_t num_blocks = header.num_blocks;
     std::vector<std::uint32_t> first_line(num_blocks);
@@ -630,64 +627,6 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromNativeImage(AlignedBuffer file
 
 namespace {
 
-// Descent::kRecords. fv_depth: depth of the FeatureVector node (0 = the root).
-void QuantizeOverRecords(const Vocabulary::Impl& v, const kernels::NearestFn nearest,
-                         const std::uint8_t* descriptors, std::size_t n, WordId* words,
-                         NodeId* fv_nodes, int fv_depth) {
-  const std::uint8_t* records = v.records.data();
-  // Descriptors descend in groups, one level at a time: each descriptor's next
-  // record is prefetched as soon as its nearest child is known, so that the
-  // misses of the whole group are in flight while the others compute.
-  constexpr std::size_t kGroup = 32;
-  for (std::size_t base = 0; base < n; base += kGroup) {
-    const std::size_t m = std::min(kGroup, n - base);
-    std::uint32_t line_of[kGroup];
-    std::uint32_t children_of[kGroup];
-    std::uint32_t pending[kGroup];
-    std::size_t num_pending = m;
-    for (std::size_t i = 0; i < m; ++i) {
-      line_of[i] = 0;
-      children_of[i] = v.root_children;
-      pending[i] = static_cast<std::uint32_t>(i);
-      if (fv_nodes) fv_nodes[base + i] = 0;
-    }
-    for (int child_depth = 1; num_pending > 0; ++child_depth) {
-      std::size_t still_pending = 0;
-      for (std::size_t p = 0; p < num_pending; ++p) {
-        const std::uint32_t i = pending[p];
-        const std::uint8_t* record = records + std::size_t{line_of[i]} * 64;
-        const std::uint32_t c = children_of[i];
-        const std::uint32_t j = nearest(descriptors + (base + i) * kDescriptorBytes, record, c);
-        const std::uint8_t* table = record + std::size_t{Vocabulary::Impl::DescriptorLines(c)} * 64;
-        std::uint32_t link;
-        std::memcpy(&link, table + 4 + 4 * j, 4);
-        const bool leaf = (link & kLeafBit) != 0;
-        if (fv_nodes && (child_depth == fv_depth || (leaf && child_depth < fv_depth))) {
-          std::uint32_t first_slot;
-          std::memcpy(&first_slot, table, 4);
-          fv_nodes[base + i] = v.node_ids[first_slot + j];
-        }
-        if (leaf) {
-          words[base + i] = link & ~kLeafBit;
-          // Transform reads the weight next; fetch it while the others descend.
-          __builtin_prefetch(v.weights + (link & ~kLeafBit));
-          continue;
-        }
-        const std::uint32_t next_children = table[4 + 4 * c + j];
-        line_of[i] = link;
-        children_of[i] = next_children;
-        const std::uint8_t* next = records + std::size_t{link} * 64;
-        const std::uint32_t next_lines = Vocabulary::Impl::DescriptorLines(next_children) +
-                                         Vocabulary::Impl::TableLines(next_children);
-        for (std::uint32_t line = 0; line < next_lines; ++line)
-          __builtin_prefetch(next + 64 * line);
-        pending[still_pending++] = i;
-      }
-      num_pending = still_pending;
-    }
-  }
-}
-
 // Descent::kSections.
 void QuantizeOverSections(const Sections& v, const kernels::NearestFn nearest,
                           const std::uint8_t* descriptors, std::size_t n, WordId* words,
@@ -751,14 +690,16 @@ void QuantizeOverSections(const Sections& v, const kernels::NearestFn nearest,
 
 void Vocabulary::Quantize(const std::uint8_t* descriptors, std::size_t n, WordId* words,
                           NodeId* fv_nodes, int levelsup, SimdLevel level, Descent descent) const {
-  const kernels::NearestFn nearest = kernels::NearestFor(level);
   // Depth of the FeatureVector node; 0 means the root. Any int is safe:
   // levelsup >= L gives the root, a negative one the leaves (as 0).
   const int fv_depth = levelsup >= L() ? 0 : L() - std::max(levelsup, 0);
   if (descent == Descent::kSections) {
-    QuantizeOverSections(impl_->FullSections(), nearest, descriptors, n, words, fv_nodes, fv_depth);
+    QuantizeOverSections(impl_->FullSections(), kernels::NearestFor(level), descriptors, n, words,
+                         fv_nodes, fv_depth);
   } else {
-    QuantizeOverRecords(*impl_, nearest, descriptors, n, words, fv_nodes, fv_depth);
+    const kernels::DescentRecords tree{impl_->records.data(), impl_->root_children, impl_->node_ids,
+                                       impl_->weights};
+    kernels::DescendFor(level)(tree, descriptors, n, words, fv_nodes, fv_depth);
   }
 }
 
