@@ -15,17 +15,14 @@
 
 namespace hbrb::kernels {
 
-// Two children per 512-bit register. Each child's distance is formed in
-// lanes 0 and 4 as a key (distance << 32 | index); the minimum key is the
-// nearest child with ties to the lowest index, found without branches.
 namespace {
 
-// Inlined into the descent (DescendRecords) and called alone.
-[[gnu::always_inline]] inline std::uint32_t NearestAvx512Inline(const std::uint8_t* query,
-                                                                const std::uint8_t* children,
-                                                                std::uint32_t count) {
-  const __m256i q = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(query));
-  const __m512i query2 = _mm512_inserti64x4(_mm512_castsi256_si512(q), q, 1);
+// Any number of children, two per 512-bit register. Each child's distance is
+// formed in lanes 0 and 4 as a key (distance << 32 | index); the minimum key
+// is the nearest child with ties to the lowest index, found without branches.
+[[gnu::always_inline]] inline std::uint32_t NearestByPairs(__m512i query2,
+                                                           const std::uint8_t* children,
+                                                           std::uint32_t count) {
   // Index of the first child of the pair in lane 0, of the second in lane 4.
   __m512i index = _mm512_set_epi64(0, 0, 0, 1, 0, 0, 0, 0);
   const __m512i step = _mm512_set1_epi64(2);
@@ -45,6 +42,66 @@ namespace {
     index = _mm512_add_epi64(index, step);
   }
   return static_cast<std::uint32_t>(_mm512_reduce_min_epu64(best) & 0xFFFFFFFFu);
+}
+
+// Sums each half (lanes 0-3, lanes 4-7) of a register into every lane of it.
+[[gnu::always_inline]] inline __m512i SumHalves(__m512i v) {
+  v = _mm512_add_epi64(v, _mm512_shuffle_epi32(v, _MM_PERM_BADC));
+  return _mm512_add_epi64(v, _mm512_shuffle_i64x2(v, v, _MM_SHUFFLE(2, 3, 0, 1)));
+}
+
+// At most 16 children, the usual node. The popcounts of four pairs share one
+// register as 16-bit fields (a child's distance is at most 256, so no field
+// overflows), so that one pair of shuffle-adds sums eight children; the
+// distances are then gathered in child order as 16-bit keys
+// (distance << 4 | index), whose minimum is the nearest child with ties to the
+// lowest index.
+[[gnu::always_inline]] inline std::uint32_t NearestUpTo16(__m512i query2,
+                                                          const std::uint8_t* children,
+                                                          std::uint32_t count) {
+  const std::uint32_t pairs = (count + 1) / 2;
+  __m512i x[8];
+  for (std::uint32_t p = 0; p < 8; ++p) {
+    if (p < pairs) {
+      const std::uint8_t* pair = children + 64 * static_cast<std::size_t>(p);
+      const __m512i c =
+          2 * p + 1 < count ? _mm512_loadu_si512(pair) : _mm512_maskz_loadu_epi64(0x0F, pair);
+      x[p] = _mm512_popcnt_epi64(_mm512_xor_si512(query2, c));
+    } else {
+      x[p] = _mm512_setzero_si512();
+    }
+  }
+  // Word w of qword 0 of packed[h] is the distance of child 8h + 2w, of qword 4
+  // that of child 8h + 2w + 1.
+  const __m512i low = SumHalves(
+      _mm512_or_si512(_mm512_or_si512(x[0], _mm512_slli_epi64(x[1], 16)),
+                      _mm512_or_si512(_mm512_slli_epi64(x[2], 32), _mm512_slli_epi64(x[3], 48))));
+  const __m512i high = SumHalves(
+      _mm512_or_si512(_mm512_or_si512(x[4], _mm512_slli_epi64(x[5], 16)),
+                      _mm512_or_si512(_mm512_slli_epi64(x[6], 32), _mm512_slli_epi64(x[7], 48))));
+  // Word i of the result: child i's distance (indices 32.. name `high`).
+  const __m512i order = _mm512_set_epi16(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 51, 35, 50,
+                                         34, 49, 33, 48, 32, 19, 3, 18, 2, 17, 1, 16, 0);
+  const __m512i distances = _mm512_permutex2var_epi16(low, order, high);
+  const __m512i lanes = _mm512_set_epi16(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 15, 14, 13,
+                                         12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0);
+  const __m512i keys = _mm512_or_si512(_mm512_slli_epi16(distances, 4), lanes);
+  const __mmask32 valid = (__mmask32{1} << count) - 1;
+  const __m256i live =
+      _mm512_castsi512_si256(_mm512_mask_mov_epi16(_mm512_set1_epi16(-1), valid, keys));
+  const __m128i eight =
+      _mm_min_epu16(_mm256_castsi256_si128(live), _mm256_extracti128_si256(live, 1));
+  return static_cast<std::uint32_t>(_mm_cvtsi128_si32(_mm_minpos_epu16(eight))) & 15u;
+}
+
+// Inlined into the descent (DescendRecords) and called alone.
+[[gnu::always_inline]] inline std::uint32_t NearestAvx512Inline(const std::uint8_t* query,
+                                                                const std::uint8_t* children,
+                                                                std::uint32_t count) {
+  const __m256i q = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(query));
+  const __m512i query2 = _mm512_inserti64x4(_mm512_castsi256_si512(q), q, 1);
+  return count <= 16 ? NearestUpTo16(query2, children, count)
+                     : NearestByPairs(query2, children, count);
 }
 
 }  // namespace
