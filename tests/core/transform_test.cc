@@ -1,7 +1,10 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <random>
 #include <tuple>
 
+#include "hbrb/core/kernels.h"
 #include "hbrb/core/scoring.h"
 #include "hbrb/core/vocabulary.h"
 #include "oracle.h"
@@ -133,6 +136,34 @@ TEST(QuantizeTest, RecordsAndSectionsEqualTheOracleAtEverySimdLevel) {
         EXPECT_EQ(nodes, expected_nodes);
         EXPECT_EQ(section_words, expected_words);
         EXPECT_EQ(section_nodes, expected_nodes);
+      }
+    }
+  }
+}
+
+// Each level's nearest-child kernel, and the baseline's, against the scalar
+// one for every count from 1 to 40 (the packed AVX-512 path ends at 16), with
+// children repeated so that ties are common.
+TEST(KernelTest, EveryNearestKernelEqualsScalarForEveryCount) {
+  std::mt19937 rng(41);
+  const std::vector<std::uint8_t> pool = RandomDescriptors(6, 42);
+  for (std::uint32_t count = 1; count <= 40; ++count) {
+    for (int trial = 0; trial < 200; ++trial) {
+      std::vector<std::uint8_t> children(count * kDescriptorBytes);
+      for (std::uint32_t c = 0; c < count; ++c) {
+        std::copy_n(pool.begin() + (rng() % 6) * kDescriptorBytes, kDescriptorBytes,
+                    children.begin() + c * kDescriptorBytes);
+        if (rng() % 2) children[c * kDescriptorBytes + rng() % 32] ^= 1u << (rng() % 8);
+      }
+      const std::vector<std::uint8_t> query = RandomDescriptors(1, rng());
+      const std::uint32_t expected = kernels::NearestScalar(query.data(), children.data(), count);
+      SCOPED_TRACE(::testing::Message() << "count=" << count << " trial=" << trial);
+      if (CpuSupports(SimdLevel::kAvx2)) {
+        ASSERT_EQ(kernels::NearestAvx2(query.data(), children.data(), count), expected);
+      }
+      if (CpuSupports(SimdLevel::kAvx512)) {
+        ASSERT_EQ(kernels::NearestAvx512(query.data(), children.data(), count), expected);
+        ASSERT_EQ(kernels::NearestAvx512ByPairs(query.data(), children.data(), count), expected);
       }
     }
   }

@@ -20,8 +20,16 @@ std::uint32_t NearestAvx2(const std::uint8_t* query, const std::uint8_t* childre
 std::uint32_t NearestAvx512(const std::uint8_t* query, const std::uint8_t* children,
                             std::uint32_t count);
 
+// The AVX-512 kernel before NearestAvx512 packed the distances of up to 16
+// children (two children per register for any count): the baseline's kernel.
+std::uint32_t NearestAvx512ByPairs(const std::uint8_t* query, const std::uint8_t* children,
+                                   std::uint32_t count);
+
 // The kernel for a level (kBest resolved; a level the CPU lacks is lowered).
 NearestFn NearestFor(SimdLevel level);
+// The same for the baseline (Descent::kSections): NearestAvx512ByPairs at
+// the AVX-512 level, NearestFor's kernel at the others.
+NearestFn BaselineNearestFor(SimdLevel level);
 
 // A tree's descent records (descent_records.h) as a descent reads them.
 struct DescentRecords {

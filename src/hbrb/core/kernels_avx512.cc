@@ -111,6 +111,12 @@ std::uint32_t NearestAvx512(const std::uint8_t* query, const std::uint8_t* child
   return NearestAvx512Inline(query, children, count);
 }
 
+std::uint32_t NearestAvx512ByPairs(const std::uint8_t* query, const std::uint8_t* children,
+                                   std::uint32_t count) {
+  const __m256i q = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(query));
+  return NearestByPairs(_mm512_inserti64x4(_mm512_castsi256_si512(q), q, 1), children, count);
+}
+
 void DescendAvx512(const DescentRecords& tree, const std::uint8_t* descriptors, std::size_t n,
                    std::uint32_t* words, std::uint32_t* fv_nodes, int fv_depth) {
   DescendRecords<NearestAvx512Inline>(tree, descriptors, n, words, fv_nodes, fv_depth);

@@ -49,6 +49,10 @@ NearestFn NearestFor(SimdLevel level) {
   }
 }
 
+NearestFn BaselineNearestFor(SimdLevel level) {
+  return ResolveSimdLevel(level) == SimdLevel::kAvx512 ? NearestAvx512ByPairs : NearestFor(level);
+}
+
 DescendFn DescendFor(SimdLevel level) {
   switch (ResolveSimdLevel(level)) {
     case SimdLevel::kAvx512:

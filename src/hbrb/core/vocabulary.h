@@ -53,9 +53,10 @@ enum class Descent {
   // record is, so one dependent miss per level.
   kRecords,
   // The sections of the native file: a block record, then the children's
-  // descriptors and refs, so two dependent misses per level. The layout the
-  // records replaced, kept as the benchmarks' baseline and the tests'
-  // second descent.
+  // descriptors and refs, so two dependent misses per level. The descent the
+  // records replaced, with its kernels (at AVX-512, two children per register
+  // for any number of children), kept as the benchmarks' baseline and the
+  // tests' second descent.
   kSections,
 };
 
