@@ -29,6 +29,7 @@
 #include <string>
 
 #include "bench_support.h"
+#include "hbrb/core/kernels.h"
 #include "hbrb/core/scoring.h"
 #include "hbrb/core/vocabulary.h"
 #include "hbrb/features/features.h"
@@ -85,6 +86,34 @@ BENCHMARK(BM_Transform1000)
     ->Args({2, 1, 0})
     ->Args({2, 1, 1})
     ->Unit(benchmark::kMicrosecond);
+
+// One nearest-child search among 10 children held in L1, per kernel:
+// kernel:0 scalar, 1 AVX2, 2 AVX-512, 3 the baseline's AVX-512 (two children
+// per register). 4096 queries over 64 blocks, each search independent.
+void BM_NearestOf10(benchmark::State& state) {
+  const int which = static_cast<int>(state.range(0));
+  const SimdLevel level = which == 0   ? SimdLevel::kScalar
+                          : which == 1 ? SimdLevel::kAvx2
+                                       : SimdLevel::kAvx512;
+  if (!CpuSupports(level)) {
+    state.SkipWithError("CPU lacks this SIMD level");
+    return;
+  }
+  const kernels::NearestFn nearest =
+      which == 3 ? kernels::NearestAvx512ByPairs : kernels::NearestFor(level);
+  const std::vector<std::uint8_t> blocks = testing::RandomDescriptors(64 * 10, 7);
+  const std::vector<std::uint8_t> queries = testing::RandomDescriptors(4096, 8);
+  for (auto _ : state) {
+    std::uint32_t sum = 0;
+    for (std::size_t i = 0; i < 4096; ++i) {
+      sum += nearest(queries.data() + 32 * i, blocks.data() + 320 * (i % 64), 10);
+    }
+    benchmark::DoNotOptimize(sum);
+  }
+  state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations() * 4096));
+  state.SetLabel(which == 3 ? "avx512 by pairs (baseline)" : SimdLevelName(level));
+}
+BENCHMARK(BM_NearestOf10)->ArgName("kernel")->DenseRange(0, 3)->Unit(benchmark::kMicrosecond);
 
 std::filesystem::path TempFile(const std::string& name) {
   return std::filesystem::temp_directory_path() / ("hbrb-bench-" + name);
