@@ -1,4 +1,4 @@
-// The vocabulary tree: immutable, one flat block of memory, shared by any
+// The vocabulary tree: immutable, two flat blocks of memory, shared by any
 // number of threads without locks.
 #pragma once
 
@@ -63,11 +63,12 @@ enum class Descent {
 // A loaded or trained vocabulary tree.
 //
 // Layout: internal nodes are "blocks" numbered breadth first (block 0 is the
-// root); the children of one block occupy a contiguous run of "slots", so a
-// descent reads one run of descriptors per level. Everything lives in one
-// 64-byte aligned buffer, which is also the payload of the native file.
-// Beside it, the descent reads records of its own (Descent::kRecords), built
-// at load from those sections.
+// root); the children of one block occupy a contiguous run of "slots". Two
+// 64-byte aligned buffers hold the tree: the native file's sections but its
+// descriptors (blocks, node ids, refs, weights), and the descent records, one
+// per block, of the children's descriptors and where each child's own record
+// is (docs/algorithms.md, section 1). A descent reads one record per level;
+// NativeImage() puts the file back together from both.
 class Vocabulary {
  public:
   // Builds the flat tree from a spec. Throws Error (kCorrupt) naming `source`
