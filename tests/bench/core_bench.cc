@@ -100,7 +100,7 @@ void BM_NearestOf10(benchmark::State& state) {
     return;
   }
   const kernels::NearestFn nearest =
-      which == 3 ? kernels::NearestAvx512ByPairs : kernels::NearestFor(level);
+      which == 3 ? kernels::NearestAvx512ByPairs : kernels::KernelsFor(level).nearest;
   const std::vector<std::uint8_t> blocks = testing::RandomDescriptors(64 * 10, 7);
   const std::vector<std::uint8_t> queries = testing::RandomDescriptors(4096, 8);
   for (auto _ : state) {

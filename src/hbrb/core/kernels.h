@@ -25,12 +25,6 @@ std::uint32_t NearestAvx512(const std::uint8_t* query, const std::uint8_t* child
 std::uint32_t NearestAvx512ByPairs(const std::uint8_t* query, const std::uint8_t* children,
                                    std::uint32_t count);
 
-// The kernel for a level (kBest resolved; a level the CPU lacks is lowered).
-NearestFn NearestFor(SimdLevel level);
-// The same for the baseline (Descent::kSections): NearestAvx512ByPairs at
-// the AVX-512 level, NearestFor's kernel at the others.
-NearestFn BaselineNearestFor(SimdLevel level);
-
 // A tree's descent records (descent_records.h) as a descent reads them.
 struct DescentRecords {
   const std::uint8_t* records = nullptr;    // The root's record at line 0.
@@ -54,7 +48,15 @@ void DescendAvx2(const DescentRecords& tree, const std::uint8_t* descriptors, st
 void DescendAvx512(const DescentRecords& tree, const std::uint8_t* descriptors, std::size_t n,
                    std::uint32_t* words, std::uint32_t* fv_nodes, int fv_depth);
 
-// The descent for a level, resolved as NearestFor resolves it.
-DescendFn DescendFor(SimdLevel level);
+// One level's kernels.
+struct KernelSet {
+  NearestFn nearest = nullptr;           // Nearest child.
+  DescendFn descend = nullptr;           // The records descent, `nearest` inlined.
+  NearestFn baseline_nearest = nullptr;  // Descent::kSections's kernel.
+};
+
+// The one dispatch: the kernels of a level (kBest resolved; a level the CPU
+// lacks is lowered).
+KernelSet KernelsFor(SimdLevel level);
 
 }  // namespace hbrb::kernels

@@ -38,29 +38,14 @@ void DescendScalar(const DescentRecords& tree, const std::uint8_t* descriptors, 
   DescendRecords<NearestScalarInline>(tree, descriptors, n, words, fv_nodes, fv_depth);
 }
 
-NearestFn NearestFor(SimdLevel level) {
+KernelSet KernelsFor(SimdLevel level) {
   switch (ResolveSimdLevel(level)) {
     case SimdLevel::kAvx512:
-      return NearestAvx512;
+      return {NearestAvx512, DescendAvx512, NearestAvx512ByPairs};
     case SimdLevel::kAvx2:
-      return NearestAvx2;
+      return {NearestAvx2, DescendAvx2, NearestAvx2};
     default:
-      return NearestScalar;
-  }
-}
-
-NearestFn BaselineNearestFor(SimdLevel level) {
-  return ResolveSimdLevel(level) == SimdLevel::kAvx512 ? NearestAvx512ByPairs : NearestFor(level);
-}
-
-DescendFn DescendFor(SimdLevel level) {
-  switch (ResolveSimdLevel(level)) {
-    case SimdLevel::kAvx512:
-      return DescendAvx512;
-    case SimdLevel::kAvx2:
-      return DescendAvx2;
-    default:
-      return DescendScalar;
+      return {NearestScalar, DescendScalar, NearestScalar};
   }
 }
 

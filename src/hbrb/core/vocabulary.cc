@@ -694,12 +694,12 @@ void Vocabulary::Quantize(const std::uint8_t* descriptors, std::size_t n, WordId
   // levelsup >= L gives the root, a negative one the leaves (as 0).
   const int fv_depth = levelsup >= L() ? 0 : L() - std::max(levelsup, 0);
   if (descent == Descent::kSections) {
-    QuantizeOverSections(impl_->FullSections(), kernels::BaselineNearestFor(level), descriptors, n,
-                         words, fv_nodes, fv_depth);
+    QuantizeOverSections(impl_->FullSections(), kernels::KernelsFor(level).baseline_nearest,
+                         descriptors, n, words, fv_nodes, fv_depth);
   } else {
     const kernels::DescentRecords tree{impl_->records.data(), impl_->root_children, impl_->node_ids,
                                        impl_->weights};
-    kernels::DescendFor(level)(tree, descriptors, n, words, fv_nodes, fv_depth);
+    kernels::KernelsFor(level).descend(tree, descriptors, n, words, fv_nodes, fv_depth);
   }
 }
 
