@@ -119,7 +119,7 @@ class Vocabulary::Impl {
   mutable AlignedBuffer full_image;
   mutable Sections full_sections;
 
-  // The descent records (kernels/descent_records.h), derived from the
+  // The descent records (core/descent_records.h), derived from the
   // sections: one record of 64-byte lines per block, in block order. A
   // descent reads one record per level and learns from it where the next one
   // is and how long it is: one run of lines and one dependent miss per level,
@@ -135,8 +135,9 @@ class Vocabulary::Impl {
       first_line[b] = static_cast<std::uint32_t>(lines);
       lines += DescriptorLines(blocks[b].num_children) + TableLines(blocks[b].num_children);
     }
-    // Validate bounds slots below 2^31 and children per block by
-    // kMaxBranching, so lines stay far below kLeafBit.
+    // At most 2^24 words at depths of at most 10 bound the blocks by 2^24 x 10
+    // and the lines by about 3.6 per slot: far below kLeafBit, and linear in
+    // the size of the file that holds them.
     records = AlignedBuffer(lines * 64);
     std::memset(records.data(), 0, records.size());
     for (std::uint32_t b = 0; b < num_blocks; ++b) {
