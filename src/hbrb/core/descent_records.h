@@ -22,6 +22,12 @@ inline constexpr std::uint32_t kLeafBit = 0x80000000u;
 // child's own record, and children[j] the child's number of children.
 inline std::uint32_t DescriptorLines(std::uint32_t c) { return (c + 1) / 2; }
 inline std::uint32_t TableLines(std::uint32_t c) { return (4 + 5 * c + 63) / 64; }
+inline std::uint32_t RecordLines(std::uint32_t c) { return DescriptorLines(c) + TableLines(c); }
+// Byte offsets in the table of a block of c children.
+inline std::size_t LinkOffset(std::uint32_t j) { return 4 + 4 * std::size_t{j}; }
+inline std::size_t ChildrenOffset(std::uint32_t c, std::uint32_t j) {
+  return 4 + 4 * std::size_t{c} + j;
+}
 
 // Descriptors descend in groups, one level at a time: each descriptor's next
 // record is prefetched as soon as its nearest child is known, so that the
@@ -52,7 +58,7 @@ inline void DescendRecords(const DescentRecords& tree, const std::uint8_t* descr
         const std::uint32_t j = Nearest(descriptors + (base + i) * 32, record, c);
         const std::uint8_t* table = record + std::size_t{DescriptorLines(c)} * 64;
         std::uint32_t link;
-        std::memcpy(&link, table + 4 + 4 * j, 4);
+        std::memcpy(&link, table + LinkOffset(j), 4);
         const bool leaf = (link & kLeafBit) != 0;
         if (fv_nodes && (child_depth == fv_depth || (leaf && child_depth < fv_depth))) {
           std::uint32_t first_slot;
@@ -65,11 +71,11 @@ inline void DescendRecords(const DescentRecords& tree, const std::uint8_t* descr
           __builtin_prefetch(tree.weights + (link & ~kLeafBit));
           continue;
         }
-        const std::uint32_t next_children = table[4 + 4 * c + j];
+        const std::uint32_t next_children = table[ChildrenOffset(c, j)];
         line_of[i] = link;
         children_of[i] = next_children;
         const std::uint8_t* next = tree.records + std::size_t{link} * 64;
-        const std::uint32_t next_lines = DescriptorLines(next_children) + TableLines(next_children);
+        const std::uint32_t next_lines = RecordLines(next_children);
         for (std::uint32_t line = 0; line < next_lines; ++line)
           __builtin_prefetch(next + 64 * line);
         pending[still_pending++] = i;

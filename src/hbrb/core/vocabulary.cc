@@ -125,15 +125,13 @@ class Vocabulary::Impl {
   // is and how long it is: one run of lines and one dependent miss per level,
   // where the sections take three runs and two misses (block record, then
   // descriptors and refs).
-  static std::uint32_t DescriptorLines(std::uint32_t c) { return kernels::DescriptorLines(c); }
-  static std::uint32_t TableLines(std::uint32_t c) { return kernels::TableLines(c); }
   void BuildDescentRecords() {
     const std::uint32_t num_blocks = header.num_blocks;
     std::vector<std::uint32_t> first_line(num_blocks);
     std::uint64_t lines = 0;
     for (std::uint32_t b = 0; b < num_blocks; ++b) {
       first_line[b] = static_cast<std::uint32_t>(lines);
-      lines += DescriptorLines(blocks[b].num_children) + TableLines(blocks[b].num_children);
+      lines += kernels::RecordLines(blocks[b].num_children);
     }
     // At most 2^24 words at depths of at most 10 bound the blocks by 2^24 x 10
     // and the lines by about 3.6 per slot: far below kLeafBit, and linear in
@@ -146,14 +144,15 @@ class Vocabulary::Impl {
       std::uint8_t* record = records.data() + std::size_t{first_line[b]} * 64;
       std::memcpy(record, descriptors + std::size_t{block.first_slot} * kDescriptorBytes,
                   std::size_t{c} * kDescriptorBytes);
-      std::uint8_t* table = record + std::size_t{DescriptorLines(c)} * 64;
+      std::uint8_t* table = record + std::size_t{kernels::DescriptorLines(c)} * 64;
       std::memcpy(table, &block.first_slot, 4);
       for (std::uint32_t j = 0; j < c; ++j) {
         const std::uint32_t ref = refs[block.first_slot + j];
         const bool leaf = (ref & kLeafBit) != 0;
         const std::uint32_t link = leaf ? ref : first_line[ref];
-        std::memcpy(table + 4 + 4 * j, &link, 4);
-        table[4 + 4 * c + j] = leaf ? 0 : static_cast<std::uint8_t>(blocks[ref].num_children);
+        std::memcpy(table + kernels::LinkOffset(j), &link, 4);
+        table[kernels::ChildrenOffset(c, j)] =
+            leaf ? 0 : static_cast<std::uint8_t>(blocks[ref].num_children);
       }
     }
     root_children = blocks[0].num_children;
@@ -186,6 +185,15 @@ class Vocabulary::Impl {
     weights = s.weights;
   }
 
+  // The last steps of every construction, once the sections are bound and
+  // valid: the identity, the descent records, then the image without the
+  // descriptors the records now hold.
+  void Finish() {
+    ComputeIdentity();
+    BuildDescentRecords();
+    Compact();
+  }
+
   // Cuts the descriptors section out of the image once the records hold its
   // bytes, so that the tree keeps one copy of its descriptors.
   void Compact() {
@@ -206,7 +214,7 @@ class Vocabulary::Impl {
     for (std::uint32_t b = 0; b < header.num_blocks; ++b) {
       const std::uint32_t c = blocks[b].num_children;
       f(blocks[b], records.data() + line * 64);
-      line += DescriptorLines(c) + TableLines(c);
+      line += kernels::RecordLines(c);
     }
   }
 
@@ -574,9 +582,7 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromSpec(const TreeSpec& spec,
   layout.header_crc = Crc32c(&layout, offsetof(NativeHeader, header_crc));
   std::memcpy(base, &layout, sizeof(layout));
   impl->BindSections();
-  impl->ComputeIdentity();
-  impl->BuildDescentRecords();
-  impl->Compact();
+  impl->Finish();
   return std::shared_ptr<const Vocabulary>(new Vocabulary(std::move(impl)));
 }
 
@@ -617,9 +623,7 @@ std::shared_ptr<const Vocabulary> Vocabulary::FromNativeImage(AlignedBuffer file
   impl->image = std::move(file);
   impl->BindSections();
   impl->Validate(source);
-  impl->ComputeIdentity();
-  impl->BuildDescentRecords();
-  impl->Compact();
+  impl->Finish();
   return std::shared_ptr<const Vocabulary>(new Vocabulary(std::move(impl)));
 }
 
