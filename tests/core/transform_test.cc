@@ -6,6 +6,7 @@
 
 #include "hbrb/core/kernels.h"
 #include "hbrb/core/scoring.h"
+#include "hbrb/core/sort_keys.h"
 #include "hbrb/core/vocabulary.h"
 #include "oracle.h"
 #include "test_support.h"
@@ -252,6 +253,54 @@ TEST(TransformTest, EmptyInputGivesEmptyVectors) {
   vocabulary->Transform(nullptr, 0, &bow, &fv, 2);
   EXPECT_TRUE(bow.empty());
   EXPECT_TRUE(fv.empty());
+}
+
+// The radix sort equals a stable sort by the high halves for every width of
+// high part (one, two and three passes, and the pass skipped when every key
+// has the same digit), below and above the size where it hands over to
+// std::sort.
+TEST(SortKeysTest, EqualsAStableSortByTheHighHalfForEveryWidth) {
+  std::mt19937 rng(5);
+  for (int bits = 0; bits <= 32; ++bits) {
+    const std::uint32_t max_high = bits == 0 ? 0 : 0xFFFFFFFFu >> (32 - bits);
+    for (std::size_t n : {0, 1, 63, 64, 1000, 5000}) {
+      for (int pattern = 0; pattern < 3; ++pattern) {
+        std::vector<std::uint64_t> keys(n);
+        for (std::size_t i = 0; i < n; ++i) {
+          // 0: any high; 1: one high for all (every pass skipped); 2: highs
+          // that differ in the top bit only (the lower passes skipped).
+          std::uint32_t high = static_cast<std::uint32_t>(rng()) & max_high;
+          if (pattern == 1) high = max_high;
+          if (pattern == 2) high = bits == 0 || rng() % 2 == 0 ? 0 : std::uint32_t{1} << (bits - 1);
+          keys[i] = (std::uint64_t{high} << 32) | i;
+        }
+        std::vector<std::uint64_t> expected = keys;
+        std::stable_sort(expected.begin(), expected.end(),
+                         [](std::uint64_t a, std::uint64_t b) { return (a >> 32) < (b >> 32); });
+        std::vector<std::uint64_t> scratch;
+        SortKeys(max_high, &keys, &scratch);
+        ASSERT_EQ(keys, expected) << "bits=" << bits << " n=" << n << " pattern=" << pattern;
+      }
+    }
+  }
+}
+
+// A FeatureVector that held another image's nodes, more or fewer of them,
+// comes out as a fresh one would.
+TEST(TransformTest, AReusedFeatureVectorEqualsAFreshOne) {
+  const TreeSpec spec = RandomTreeSpec(10, 4, 12, /*ragged=*/true, 1);
+  const VocabularyPtr vocabulary = Vocabulary::FromSpec(spec, "tree");
+  BowVector reused_bow;
+  FeatureVector reused_fv;
+  for (std::size_t n : {900, 40, 2000, 0, 300}) {
+    const std::vector<std::uint8_t> descriptors = DescriptorsNearNodes(spec, n, 13 + n);
+    BowVector bow;
+    FeatureVector fv;
+    vocabulary->Transform(descriptors.data(), n, &bow, &fv, 1);
+    vocabulary->Transform(descriptors.data(), n, &reused_bow, &reused_fv, 1);
+    EXPECT_EQ(reused_bow, bow) << n;
+    EXPECT_EQ(reused_fv, fv) << n;
+  }
 }
 
 TEST(TransformTest, NormalisedVectorsHaveUnitNorm) {

@@ -10,6 +10,7 @@
 #include "hbrb/core/descent_records.h"
 #include "hbrb/core/kernels.h"
 #include "hbrb/core/scoring.h"
+#include "hbrb/core/sort_keys.h"
 #include "hbrb/util/crc32c.h"
 #include "hbrb/util/error.h"
 #include "hbrb/util/limits.h"
@@ -708,42 +709,15 @@ void Vocabulary::Quantize(const std::uint8_t* descriptors, std::size_t n, WordId
   }
 }
 
-namespace {
-
-// Sorts (word << 32 | feature) keys; a two-pass radix sort on the word bits.
-void SortKeys(std::vector<std::uint64_t>* keys, std::vector<std::uint64_t>* scratch) {
-  if (keys->size() < 64) {
-    std::sort(keys->begin(), keys->end());
-    return;
-  }
-  scratch->resize(keys->size());
-  // Keys are already in feature order, so a stable sort by word suffices:
-  // three 11-bit passes over bits 32..64.
-  std::vector<std::uint64_t>* from = keys;
-  std::vector<std::uint64_t>* to = scratch;
-  for (int shift = 32; shift < 64; shift += 11) {
-    std::uint32_t count[2049] = {};
-    bool all_zero = true;
-    for (std::uint64_t key : *from) {
-      const std::uint32_t digit = (key >> shift) & 2047u;
-      all_zero &= digit == 0;
-      ++count[digit + 1];
-    }
-    if (all_zero) continue;
-    for (int d = 0; d < 2048; ++d) count[d + 1] += count[d];
-    for (std::uint64_t key : *from) (*to)[count[(key >> shift) & 2047u]++] = key;
-    std::swap(from, to);
-  }
-  if (from != keys) keys->swap(*from);
-}
-
-}  // namespace
-
 void BuildBowVector(const Vocabulary& vocabulary, const WordId* words, std::size_t n,
                     BowVector* bow) {
   std::vector<std::uint64_t> keys(n), scratch;
-  for (std::size_t i = 0; i < n; ++i) keys[i] = (std::uint64_t{words[i]} << 32) | i;
-  SortKeys(&keys, &scratch);
+  std::uint32_t max_word = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    keys[i] = (std::uint64_t{words[i]} << 32) | i;
+    max_word = std::max(max_word, words[i]);
+  }
+  SortKeys(max_word, &keys, &scratch);
   bow->clear();
   const WeightingType weighting = vocabulary.weighting();
   const double* weights = vocabulary.word_weights();
@@ -782,18 +756,33 @@ void Vocabulary::Transform(const std::uint8_t* descriptors, std::size_t n, BowVe
   Quantize(descriptors, n, words.data(), fv ? nodes.data() : nullptr, levelsup, level, descent);
   if (bow) BuildBowVector(*this, words.data(), n, bow);
   if (fv) {
-    fv->clear();
     std::vector<std::uint64_t> keys, scratch;
     keys.reserve(n);
+    std::uint32_t max_node = 0;
     for (std::size_t i = 0; i < n; ++i) {
-      if (impl_->weights[words[i]] > 0) keys.push_back((std::uint64_t{nodes[i]} << 32) | i);
+      if (impl_->weights[words[i]] > 0) {
+        keys.push_back((std::uint64_t{nodes[i]} << 32) | i);
+        max_node = std::max(max_node, nodes[i]);
+      }
     }
-    SortKeys(&keys, &scratch);
-    for (std::uint64_t key : keys) {
-      const auto node = static_cast<NodeId>(key >> 32);
-      if (fv->empty() || fv->back().node != node) fv->push_back({node, {}});
-      fv->back().features.push_back(static_cast<std::uint32_t>(key & 0xFFFFFFFFu));
+    SortKeys(max_node, &keys, &scratch);
+    // One FeatureNode per run of a node; the nodes already in *fv keep their
+    // features' storage, so a reused FeatureVector allocates nothing.
+    std::size_t num_nodes = 0;
+    for (std::size_t i = 0; i < keys.size();) {
+      const auto node = static_cast<NodeId>(keys[i] >> 32);
+      std::size_t end = i + 1;
+      while (end < keys.size() && (keys[end] >> 32) == node) ++end;
+      if (num_nodes == fv->size()) fv->emplace_back();
+      FeatureNode& out = (*fv)[num_nodes++];
+      out.node = node;
+      out.features.resize(end - i);
+      for (std::size_t r = i; r < end; ++r) {
+        out.features[r - i] = static_cast<std::uint32_t>(keys[r] & 0xFFFFFFFFu);
+      }
+      i = end;
     }
+    fv->resize(num_nodes);
   }
 }
 

@@ -1,0 +1,53 @@
+// The one sort of a transform's (high << 32 | feature) keys, by word for the
+// bag of words and by node for the FeatureVector.
+#pragma once
+
+#include <algorithm>
+#include <bit>
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+namespace hbrb {
+
+// Sorts (high << 32 | feature) keys, whose high parts are at most max_high
+// and which are already in feature order, by their high parts: an LSD radix
+// sort of as few passes of at most 11 bits as max_high needs, every pass's
+// histogram counted in one scan. Stable, so features stay ascending within a
+// high part; a pass whose digit is the same for every key is skipped.
+inline void SortKeys(std::uint32_t max_high, std::vector<std::uint64_t>* keys,
+                     std::vector<std::uint64_t>* scratch) {
+  const std::size_t n = keys->size();
+  if (n < 64) {
+    // The keys are distinct (their low halves are), so any sort is stable.
+    std::sort(keys->begin(), keys->end());
+    return;
+  }
+  constexpr int kMaxDigitBits = 11;
+  const int bits = std::bit_width(max_high);
+  if (bits == 0) return;
+  const int passes = (bits + kMaxDigitBits - 1) / kMaxDigitBits;
+  const int digit_bits = (bits + passes - 1) / passes;
+  const std::uint32_t buckets = 1u << digit_bits;
+  const std::uint32_t mask = buckets - 1;
+  std::uint32_t count[3][(1u << kMaxDigitBits) + 1];
+  for (int p = 0; p < passes; ++p) std::fill_n(count[p], buckets + 1, 0u);
+  for (std::uint64_t key : *keys) {
+    const auto high = static_cast<std::uint32_t>(key >> 32);
+    for (int p = 0; p < passes; ++p) ++count[p][((high >> (p * digit_bits)) & mask) + 1];
+  }
+  scratch->resize(n);
+  std::vector<std::uint64_t>* from = keys;
+  std::vector<std::uint64_t>* to = scratch;
+  for (int p = 0; p < passes; ++p) {
+    std::uint32_t* offset = count[p];
+    if (std::find(offset + 1, offset + buckets + 1, n) != offset + buckets + 1) continue;
+    for (std::uint32_t d = 0; d < buckets; ++d) offset[d + 1] += offset[d];
+    const int shift = 32 + p * digit_bits;
+    for (std::uint64_t key : *from) (*to)[offset[(key >> shift) & mask]++] = key;
+    std::swap(from, to);
+  }
+  if (from != keys) keys->swap(*from);
+}
+
+}  // namespace hbrb
