@@ -89,18 +89,20 @@ BENCHMARK(BM_Transform1000)
 
 // One nearest-child search among 10 children held in L1, per kernel:
 // kernel:0 scalar, 1 AVX2, 2 AVX-512, 3 the baseline's AVX-512 (two children
-// per register). 4096 queries over 64 blocks, each search independent.
+// per register), 4 the baseline's AVX2 (one child at a time). 4096 queries
+// over 64 blocks, each search independent.
 void BM_NearestOf10(benchmark::State& state) {
   const int which = static_cast<int>(state.range(0));
-  const SimdLevel level = which == 0   ? SimdLevel::kScalar
-                          : which == 1 ? SimdLevel::kAvx2
-                                       : SimdLevel::kAvx512;
+  const SimdLevel level = which == 0                 ? SimdLevel::kScalar
+                          : which == 1 || which == 4 ? SimdLevel::kAvx2
+                                                     : SimdLevel::kAvx512;
   if (!CpuSupports(level)) {
     state.SkipWithError("CPU lacks this SIMD level");
     return;
   }
-  const kernels::NearestFn nearest =
-      which == 3 ? kernels::NearestAvx512ByPairs : kernels::KernelsFor(level).nearest;
+  const kernels::NearestFn nearest = which == 3   ? kernels::NearestAvx512ByPairs
+                                     : which == 4 ? kernels::NearestAvx2ByChild
+                                                  : kernels::KernelsFor(level).nearest;
   const std::vector<std::uint8_t> blocks = testing::RandomDescriptors(64 * 10, 7);
   const std::vector<std::uint8_t> queries = testing::RandomDescriptors(4096, 8);
   for (auto _ : state) {
@@ -111,9 +113,11 @@ void BM_NearestOf10(benchmark::State& state) {
     benchmark::DoNotOptimize(sum);
   }
   state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations() * 4096));
-  state.SetLabel(which == 3 ? "avx512 by pairs (baseline)" : SimdLevelName(level));
+  state.SetLabel(which == 3   ? "avx512 by pairs (baseline)"
+                 : which == 4 ? "avx2 by child (baseline)"
+                              : SimdLevelName(level));
 }
-BENCHMARK(BM_NearestOf10)->ArgName("kernel")->DenseRange(0, 3)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_NearestOf10)->ArgName("kernel")->DenseRange(0, 4)->Unit(benchmark::kMicrosecond);
 
 std::filesystem::path TempFile(const std::string& name) {
   return std::filesystem::temp_directory_path() / ("hbrb-bench-" + name);

@@ -161,6 +161,7 @@ TEST(KernelTest, EveryNearestKernelEqualsScalarForEveryCount) {
       SCOPED_TRACE(::testing::Message() << "count=" << count << " trial=" << trial);
       if (CpuSupports(SimdLevel::kAvx2)) {
         ASSERT_EQ(kernels::NearestAvx2(query.data(), children.data(), count), expected);
+        ASSERT_EQ(kernels::NearestAvx2ByChild(query.data(), children.data(), count), expected);
       }
       if (CpuSupports(SimdLevel::kAvx512)) {
         ASSERT_EQ(kernels::NearestAvx512(query.data(), children.data(), count), expected);

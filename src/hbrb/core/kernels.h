@@ -20,10 +20,13 @@ std::uint32_t NearestAvx2(const std::uint8_t* query, const std::uint8_t* childre
 std::uint32_t NearestAvx512(const std::uint8_t* query, const std::uint8_t* children,
                             std::uint32_t count);
 
-// The AVX-512 kernel before NearestAvx512 packed the distances of up to 16
-// children (two children per register for any count): the baseline's kernel.
+// The kernels before NearestAvx512 and NearestAvx2 packed the distances of up
+// to 16 children: the baseline's kernels. Two children per 512-bit register,
+// and one child at a time; both for any count.
 std::uint32_t NearestAvx512ByPairs(const std::uint8_t* query, const std::uint8_t* children,
                                    std::uint32_t count);
+std::uint32_t NearestAvx2ByChild(const std::uint8_t* query, const std::uint8_t* children,
+                                 std::uint32_t count);
 
 // A tree's descent records (descent_records.h) as a descent reads them.
 struct DescentRecords {

@@ -43,7 +43,7 @@ KernelSet KernelsFor(SimdLevel level) {
     case SimdLevel::kAvx512:
       return {NearestAvx512, DescendAvx512, NearestAvx512ByPairs};
     case SimdLevel::kAvx2:
-      return {NearestAvx2, DescendAvx2, NearestAvx2};
+      return {NearestAvx2, DescendAvx2, NearestAvx2ByChild};
     default:
       return {NearestScalar, DescendScalar, NearestScalar};
   }
