@@ -546,6 +546,14 @@ TEST(HomographyEvalTool, ReportsBadSequencesBeforeAnyWork) {
         RunEval(vocab + " " + bad + " --homographies " + (dir.path() / "fine").string(), out, err),
         2)
         << bad;
+    // The flag is named, as the user wrote it.
+    const std::string flag = std::string(bad).substr(0, std::string(bad).find(' '));
+    EXPECT_NE(Slurp(err).find(flag), std::string::npos) << bad << ": " << Slurp(err);
+  }
+  for (const char* good : {"--max-scale-ratio 0", "--max-scale-ratio 1", "--max-scale-ratio 100"}) {
+    RunEval(vocab + " " + good + " --homographies " + (dir.path() / "absent").string(), out, err);
+    EXPECT_EQ(Slurp(err).find("--max-scale-ratio"), std::string::npos)
+        << good << ": " << Slurp(err);
   }
   // A vocabulary that cannot be read is found before the extraction too.
   EXPECT_EQ(RunEval("--vocab " + (dir.path() / "absent.bin").string() + " --homographies " +

@@ -94,7 +94,14 @@ void AddOptions(CLI::App& app, Args& args) {
           "--homographies: corresponding keypoint sizes (after the homography's local\n"
           "scale) differ by at most this factor (1..100); 0 follows the pyramid:\n"
           "1.25 x --scale-factor, 1.5 at ORB's 1.2",
-          CLI::Range(0.0, 100.0));
+          CLI::Validator(
+              [](std::string& text) -> std::string {
+                double ratio = 0;
+                CLI::detail::lexical_cast(text, ratio);  // AddReal's check: finite.
+                if (ratio == 0 || (ratio >= 1 && ratio <= 100)) return {};
+                return "expects 0 or a ratio from 1 to 100, got " + text;
+              },
+              "0 or 1..100", "SCALE_RATIO"));
   app.add_option("--distractors", args.distractors, "extra database images");
   AddNumber(app, "--limit", args.limit, "use at most N held-out images, 0 = all", std::size_t{0},
             std::numeric_limits<std::size_t>::max());
@@ -521,7 +528,7 @@ int main(int argc, char** argv) {
   if (const int code = hbrb::tools::ParseCli(app, argc, argv); code >= 0) return code;
   try {
     args.options.orb.Check();
-    args.homography.Check();  // --max-scale-ratio: 0 or 1..100.
+    args.homography.Check();  // What the flags' own checks do not cover.
   } catch (const hbrb::Error& e) {
     return hbrb::tools::CliUsageError(app, e.what());
   }
