@@ -8,6 +8,7 @@
 #include "hbrb/core/scoring.h"
 #include "hbrb/core/sort_keys.h"
 #include "hbrb/core/vocabulary.h"
+#include "hbrb/util/error.h"
 #include "oracle.h"
 #include "test_support.h"
 
@@ -302,6 +303,23 @@ TEST(TransformTest, AReusedFeatureVectorEqualsAFreshOne) {
     EXPECT_EQ(reused_bow, bow) << n;
     EXPECT_EQ(reused_fv, fv) << n;
   }
+}
+
+// A count past what 32-bit feature numbers hold is refused before any
+// descriptor is read or any memory is taken.
+TEST(TransformTest, MoreDescriptorsThanFeatureNumbersAreRefused) {
+  const VocabularyPtr vocabulary = Vocabulary::FromSpec(RandomTreeSpec(5, 3, 1), "tree");
+  const std::size_t too_many = std::size_t{1} << 32;
+  BowVector bow;
+  FeatureVector fv;
+  try {
+    vocabulary->Transform(nullptr, too_many, &bow, &fv, 2);
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
+    EXPECT_NE(std::string(e.what()).find("4294967296 descriptors"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(BuildBowVector(*vocabulary, nullptr, too_many, &bow), Error);
 }
 
 TEST(TransformTest, NormalisedVectorsHaveUnitNorm) {

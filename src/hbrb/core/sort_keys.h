@@ -14,7 +14,8 @@ namespace hbrb {
 // and which are already in feature order, by their high parts: an LSD radix
 // sort of as few passes of at most 11 bits as max_high needs, every pass's
 // histogram counted in one scan. Stable, so features stay ascending within a
-// high part; a pass whose digit is the same for every key is skipped.
+// high part; a pass whose digit is the same for every key is skipped. At
+// most 2^32 - 1 keys (features are numbered in 32 bits; the counts are too).
 inline void SortKeys(std::uint32_t max_high, std::vector<std::uint64_t>* keys,
                      std::vector<std::uint64_t>* scratch) {
   const std::size_t n = keys->size();

@@ -4,6 +4,7 @@
 #include <bit>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <mutex>
 #include <string>
 
@@ -709,8 +710,21 @@ void Vocabulary::Quantize(const std::uint8_t* descriptors, std::size_t n, WordId
   }
 }
 
+namespace {
+
+// Features are numbered in 32 bits (FeatureNode::features, the sort keys).
+void CheckFeatureCount(std::size_t n, const char* what) {
+  if (n > std::numeric_limits<std::uint32_t>::max()) {
+    throw Error(ErrorCode::kInvalidArgument, std::string(what) + ": " + std::to_string(n) +
+                                                 " descriptors; at most 4294967295 per call");
+  }
+}
+
+}  // namespace
+
 void BuildBowVector(const Vocabulary& vocabulary, const WordId* words, std::size_t n,
                     BowVector* bow) {
+  CheckFeatureCount(n, "BuildBowVector");
   std::vector<std::uint64_t> keys(n), scratch;
   std::uint32_t max_word = 0;
   for (std::size_t i = 0; i < n; ++i) {
@@ -751,6 +765,7 @@ void BuildBowVector(const Vocabulary& vocabulary, const WordId* words, std::size
 void Vocabulary::Transform(const std::uint8_t* descriptors, std::size_t n, BowVector* bow,
                            FeatureVector* fv, int levelsup, SimdLevel level,
                            Descent descent) const {
+  CheckFeatureCount(n, "Transform");
   std::vector<WordId> words(n);
   std::vector<NodeId> nodes(fv ? n : 0);
   Quantize(descriptors, n, words.data(), fv ? nodes.data() : nullptr, levelsup, level, descent);

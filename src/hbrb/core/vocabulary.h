@@ -124,6 +124,8 @@ class Vocabulary {
   // (TF, TF-IDF: once per feature; IDF, BINARY: once per word), drops words of
   // weight 0, normalises by the scoring type's norm. `fv` (optional) receives
   // the features grouped by the node at `levelsup` levels above the leaves.
+  // Features are numbered in 32 bits: more than 2^32 - 1 descriptors throw
+  // Error (kInvalidArgument).
   void Transform(const std::uint8_t* descriptors, std::size_t n, BowVector* bow,
                  FeatureVector* fv = nullptr, int levelsup = 0, SimdLevel level = SimdLevel::kBest,
                  Descent descent = Descent::kRecords) const;
