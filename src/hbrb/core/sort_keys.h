@@ -12,10 +12,11 @@ namespace hbrb {
 
 // Sorts (high << 32 | feature) keys, whose high parts are at most max_high
 // and which are already in feature order, by their high parts: an LSD radix
-// sort of as few passes of at most 11 bits as max_high needs, every pass's
-// histogram counted in one scan. Stable, so features stay ascending within a
-// high part; a pass whose digit is the same for every key is skipped. At
-// most 2^32 - 1 keys (features are numbered in 32 bits; the counts are too).
+// sort of digits of at most 11 bits, as few passes as max_high needs or, for
+// few keys, more passes of fewer buckets; every pass's histogram counted in
+// one scan. Stable, so features stay ascending within a high part; a pass
+// whose digit is the same for every key is skipped. At most 2^32 - 1 keys
+// (features are numbered in 32 bits; the counts are too).
 inline void SortKeys(std::uint32_t max_high, std::vector<std::uint64_t>* keys,
                      std::vector<std::uint64_t>* scratch) {
   const std::size_t n = keys->size();
@@ -25,13 +26,25 @@ inline void SortKeys(std::uint32_t max_high, std::vector<std::uint64_t>* keys,
     return;
   }
   constexpr int kMaxDigitBits = 11;
+  constexpr int kMaxPasses = 4;
   const int bits = std::bit_width(max_high);
   if (bits == 0) return;
-  const int passes = (bits + kMaxDigitBits - 1) / kMaxDigitBits;
+  // A pass costs about two touches per key and one per bucket (clearing
+  // aside): few keys take more passes of fewer buckets.
+  int passes = 0;
+  std::size_t best_cost = 0;
+  for (int p = (bits + kMaxDigitBits - 1) / kMaxDigitBits; p <= std::min(kMaxPasses, bits); ++p) {
+    const std::size_t cost =
+        static_cast<std::size_t>(p) * (2 * n + (std::size_t{1} << ((bits + p - 1) / p)));
+    if (passes == 0 || cost < best_cost) {
+      passes = p;
+      best_cost = cost;
+    }
+  }
   const int digit_bits = (bits + passes - 1) / passes;
   const std::uint32_t buckets = 1u << digit_bits;
   const std::uint32_t mask = buckets - 1;
-  std::uint32_t count[3][(1u << kMaxDigitBits) + 1];
+  std::uint32_t count[kMaxPasses][(1u << kMaxDigitBits) + 1];
   for (int p = 0; p < passes; ++p) std::fill_n(count[p], buckets + 1, 0u);
   for (std::uint64_t key : *keys) {
     const auto high = static_cast<std::uint32_t>(key >> 32);
