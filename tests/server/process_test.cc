@@ -16,6 +16,7 @@
 #include <mutex>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 #include <random>
 #include <set>
 #include <sstream>
@@ -212,130 +213,160 @@ TEST_F(ProcessTest, AcknowledgedWritesSurviveSigkill) {
     // Odd rounds compact every few dozen adds: kills land in compactions too.
     const std::vector<std::string> compaction =
         round % 2 ? std::vector<std::string>{"--compact-mb", "0.04"} : std::vector<std::string>{};
-    ServerProcess server(vocab_path_, data_dir, "info", compaction);
-    ASSERT_TRUE(server.started()) << server.process().RestOfOutput();
-    client::ClientOptions options;
-    options.server = server.address();
-    options.deadline = std::chrono::milliseconds(5000);
-    client::Client client(options);
-    if (round == 0) {
-      client.CreateDatabase("map");
-    } else {
-      // Every acknowledged entry is back, exactly once; the database may also
-      // hold adds that reached the log just before a kill, unacknowledged.
-      const DatabaseInfo info = client.GetDatabase("map");
-      const std::size_t live = acknowledged.size() - erased.size();
-      const std::size_t pending_erases = erase_attempted.size() - erased.size();
-      EXPECT_GE(info.entries + pending_erases, live);
-      EXPECT_LE(info.entries, live + static_cast<std::size_t>(kWriters * round));
-      for (const auto& [id, tag] : acknowledged) {
-        DatabaseQueryOptions query;
-        query.max_results = 3;
-        const std::vector<client::QueryHit> hits =
-            client.Query("map", TaggedVector(tag, num_words), query, true);
-        if (erased.count(id) != 0) {
-          for (const auto& hit : hits) EXPECT_NE(hit.entry, id) << "erased entry " << id;
-          continue;
-        }
-        if (erase_attempted.count(id) != 0) continue;  // Either outcome is right.
-        ASSERT_FALSE(hits.empty()) << "entry " << id << " lost";
-        EXPECT_EQ(hits[0].entry, id) << "entry " << id << " lost";
-        EXPECT_EQ(hits[0].metadata, "tag-" + std::to_string(tag));
-        if (hits.size() > 1) {
-          EXPECT_LT(hits[1].score, hits[0].score) << "entry " << id << " twice";
-        }
-      }
-    }
-
+    // The servers of the round and what the test was doing: a call that
+    // fails names them, with what the servers wrote.
+    std::optional<ServerProcess> server;
+    std::optional<ServerProcess> restarted;
+    std::string phase = "start";
+    // The writers' state outlives the try block, so that the writers can be
+    // stopped and joined when a call of the test fails.
     std::atomic<bool> stop{false};
     std::atomic<bool> pause_erases{false};
     std::mutex erase_mutex;  // Held by an erase in flight.
+    client::ClientOptions options;
     std::vector<std::thread> writers;
-    for (int w = 0; w < kWriters; ++w) {
-      writers.emplace_back([&, w] {
-        client::Client writer(options);
-        for (int i = 0; !stop; ++i) {
-          try {
-            if (w == 0 && i % 7 == 6 && !pause_erases) {
-              std::lock_guard in_flight(erase_mutex);
-              EntryId victim = 0;
-              {
-                std::lock_guard lock(mutex);
-                if (acknowledged.empty()) continue;
-                victim = acknowledged.rbegin()->first;
-                if (!erase_attempted.insert(victim).second) continue;
-              }
-              writer.EraseEntry("map", victim);
-              std::lock_guard lock(mutex);
-              erased.insert(victim);
-              continue;
-            }
-            const std::uint32_t tag = next_tag++;
-            const EntryId id =
-                writer.AddEntry("map", TaggedVector(tag, num_words),
-                                EntryMetadata{1.0 * tag, "tag-" + std::to_string(tag)});
-            std::lock_guard lock(mutex);
-            EXPECT_TRUE(acknowledged.emplace(id, tag).second) << "id " << id << " given twice";
-          } catch (const Error&) {
-            return;  // The server went away mid-call: that write was not acknowledged.
+    try {
+      server.emplace(vocab_path_, data_dir, "info", compaction);
+      ASSERT_TRUE(server->started()) << server->process().RestOfOutput();
+      options.server = server->address();
+      options.deadline = std::chrono::milliseconds(5000);
+      client::Client client(options);
+      if (round == 0) {
+        phase = "create";
+        client.CreateDatabase("map");
+      } else {
+        phase = "check after the restart";
+        // Every acknowledged entry is back, exactly once; the database may also
+        // hold adds that reached the log just before a kill, unacknowledged.
+        const DatabaseInfo info = client.GetDatabase("map");
+        const std::size_t live = acknowledged.size() - erased.size();
+        const std::size_t pending_erases = erase_attempted.size() - erased.size();
+        EXPECT_GE(info.entries + pending_erases, live);
+        EXPECT_LE(info.entries, live + static_cast<std::size_t>(kWriters * round));
+        for (const auto& [id, tag] : acknowledged) {
+          DatabaseQueryOptions query;
+          query.max_results = 3;
+          const std::vector<client::QueryHit> hits =
+              client.Query("map", TaggedVector(tag, num_words), query, true);
+          if (erased.count(id) != 0) {
+            for (const auto& hit : hits) EXPECT_NE(hit.entry, id) << "erased entry " << id;
+            continue;
+          }
+          if (erase_attempted.count(id) != 0) continue;  // Either outcome is right.
+          ASSERT_FALSE(hits.empty()) << "entry " << id << " lost";
+          EXPECT_EQ(hits[0].entry, id) << "entry " << id << " lost";
+          EXPECT_EQ(hits[0].metadata, "tag-" + std::to_string(tag));
+          if (hits.size() > 1) {
+            EXPECT_LT(hits[1].score, hits[0].score) << "entry " << id << " twice";
           }
         }
-      });
-    }
-    std::this_thread::sleep_for(std::chrono::milliseconds(150 + rng() % 250));
-    // Reference answers, over entries whose fate is settled: every id up to
-    // the highest acknowledged one is durable (the log is written in id
-    // order), and no erase is in flight.
-    pause_erases = true;
-    std::vector<std::pair<BowVector, std::vector<client::QueryHit>>> reference;
-    EntryId horizon = 0;
-    {
-      std::lock_guard no_erase(erase_mutex);
-      {
-        std::lock_guard lock(mutex);
-        horizon = acknowledged.empty() ? 0 : acknowledged.rbegin()->first + 1;
       }
-      for (std::uint32_t q = 0; q < 5; ++q) {
+
+      for (int w = 0; w < kWriters; ++w) {
+        writers.emplace_back([&, w] {
+          client::Client writer(options);
+          for (int i = 0; !stop; ++i) {
+            try {
+              if (w == 0 && i % 7 == 6 && !pause_erases) {
+                std::lock_guard in_flight(erase_mutex);
+                EntryId victim = 0;
+                {
+                  std::lock_guard lock(mutex);
+                  if (acknowledged.empty()) continue;
+                  victim = acknowledged.rbegin()->first;
+                  if (!erase_attempted.insert(victim).second) continue;
+                }
+                writer.EraseEntry("map", victim);
+                std::lock_guard lock(mutex);
+                erased.insert(victim);
+                continue;
+              }
+              const std::uint32_t tag = next_tag++;
+              const EntryId id =
+                  writer.AddEntry("map", TaggedVector(tag, num_words),
+                                  EntryMetadata{1.0 * tag, "tag-" + std::to_string(tag)});
+              std::lock_guard lock(mutex);
+              EXPECT_TRUE(acknowledged.emplace(id, tag).second) << "id " << id << " given twice";
+            } catch (const Error&) {
+              return;  // The server went away mid-call: that write was not acknowledged.
+            }
+          }
+        });
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(150 + rng() % 250));
+      // Reference answers, over entries whose fate is settled: every id up to
+      // the highest acknowledged one is durable (the log is written in id
+      // order), and no erase is in flight.
+      pause_erases = true;
+      phase = "reference queries";
+      std::vector<std::pair<BowVector, std::vector<client::QueryHit>>> reference;
+      EntryId horizon = 0;
+      {
+        std::lock_guard no_erase(erase_mutex);
+        {
+          std::lock_guard lock(mutex);
+          horizon = acknowledged.empty() ? 0 : acknowledged.rbegin()->first + 1;
+        }
+        for (std::uint32_t q = 0; q < 5; ++q) {
+          DatabaseQueryOptions query;
+          query.max_results = 10;
+          query.max_id = horizon;
+          BowVector probe =
+              TaggedVector(1000000 + q + 10 * static_cast<std::uint32_t>(round), num_words);
+          reference.emplace_back(probe, client.Query("map", probe, query, true));
+        }
+      }
+      // Kill at a random moment while the adds go on.
+      std::this_thread::sleep_for(std::chrono::milliseconds(rng() % 100));
+      phase = "kill";
+      server->process().Signal(SIGKILL);
+      EXPECT_EQ(server->process().Wait(), 128 + SIGKILL);
+      stop = true;
+      for (auto& writer : writers) writer.join();
+
+      phase = "restart";
+      restarted.emplace(vocab_path_, data_dir, "info", compaction);
+      ASSERT_TRUE(restarted->started()) << restarted->process().RestOfOutput();
+      EXPECT_NE(restarted->process().log().find("database 'map' recovered"), std::string::npos)
+          << restarted->process().log();
+      for (const auto& file : std::filesystem::directory_iterator(data_dir)) {
+        EXPECT_EQ(file.path().string().find(".tmp."), std::string::npos)
+            << "an interrupted snapshot was left behind: " << file.path();
+      }
+      client::ClientOptions again_options = options;
+      again_options.server = restarted->address();
+      phase = "reference queries after the restart";
+      client::Client again(again_options);
+      for (const auto& [probe, before] : reference) {
         DatabaseQueryOptions query;
         query.max_results = 10;
         query.max_id = horizon;
-        BowVector probe =
-            TaggedVector(1000000 + q + 10 * static_cast<std::uint32_t>(round), num_words);
-        reference.emplace_back(probe, client.Query("map", probe, query, true));
+        const std::vector<client::QueryHit> after = again.Query("map", probe, query, true);
+        ASSERT_EQ(after.size(), before.size());
+        for (std::size_t i = 0; i < after.size(); ++i) {
+          EXPECT_EQ(after[i].entry, before[i].entry);
+          EXPECT_EQ(after[i].score, before[i].score);
+          EXPECT_EQ(after[i].metadata, before[i].metadata);
+        }
       }
-    }
-    // Kill at a random moment while the adds go on.
-    std::this_thread::sleep_for(std::chrono::milliseconds(rng() % 100));
-    server.process().Signal(SIGKILL);
-    EXPECT_EQ(server.process().Wait(), 128 + SIGKILL);
-    stop = true;
-    for (auto& writer : writers) writer.join();
-
-    ServerProcess restarted(vocab_path_, data_dir, "info", compaction);
-    ASSERT_TRUE(restarted.started()) << restarted.process().RestOfOutput();
-    EXPECT_NE(restarted.process().log().find("database 'map' recovered"), std::string::npos)
-        << restarted.process().log();
-    for (const auto& file : std::filesystem::directory_iterator(data_dir)) {
-      EXPECT_EQ(file.path().string().find(".tmp."), std::string::npos)
-          << "an interrupted snapshot was left behind: " << file.path();
-    }
-    client::ClientOptions again_options = options;
-    again_options.server = restarted.address();
-    client::Client again(again_options);
-    for (const auto& [probe, before] : reference) {
-      DatabaseQueryOptions query;
-      query.max_results = 10;
-      query.max_id = horizon;
-      const std::vector<client::QueryHit> after = again.Query("map", probe, query, true);
-      ASSERT_EQ(after.size(), before.size());
-      for (std::size_t i = 0; i < after.size(); ++i) {
-        EXPECT_EQ(after[i].entry, before[i].entry);
-        EXPECT_EQ(after[i].score, before[i].score);
-        EXPECT_EQ(after[i].metadata, before[i].metadata);
+      restarted->process().Signal(SIGKILL);
+      restarted->process().Wait();
+    } catch (const Error& e) {
+      stop = true;
+      for (auto& writer : writers) {
+        if (writer.joinable()) writer.join();
       }
+      std::string logs;
+      for (auto* process : {&server, &restarted}) {
+        if (!process->has_value()) continue;
+        (*process)->process().Signal(SIGKILL);
+        (*process)->process().Wait();
+        const std::string log = (*process)->process().RestOfOutput();
+        logs += "\n--- " + (*process)->address() + ":\n" +
+                log.substr(log.size() > 6000 ? log.size() - 6000 : 0);
+      }
+      FAIL() << "round " << round << ", " << phase << ": " << e.what() << logs;
     }
-    restarted.process().Signal(SIGKILL);
-    restarted.process().Wait();
   }
   EXPECT_GT(acknowledged.size(), 20u) << "too few writes got through to test anything";
   std::cout << acknowledged.size() << " adds and " << erased.size() << " erases acknowledged over "

@@ -87,18 +87,27 @@ class ChildProcess {
     while ((n = fread(buffer, 1, sizeof(buffer), output_)) > 0) log_.append(buffer, n);
     return log_;
   }
-  void Signal(int signal) { kill(pid_, signal); }
+  // Signals the child while it has not been waited for (never pid -1, which
+  // would signal every process of the user).
+  void Signal(int signal) {
+    if (pid_ > 0) kill(pid_, signal);
+  }
   const std::string& log() const { return log_; }
-  // Waits for the exit; the exit status, or 128 + the signal.
+  // Waits for the exit; the exit status, or 128 + the signal. Once waited
+  // for, the same status again.
   int Wait() {
-    int status = 0;
-    waitpid(pid_, &status, 0);
-    pid_ = -1;
-    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    if (pid_ > 0) {
+      int status = 0;
+      waitpid(pid_, &status, 0);
+      pid_ = -1;
+      exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    }
+    return exit_code_;
   }
 
  private:
   pid_t pid_ = -1;
+  int exit_code_ = -1;
   FILE* output_ = nullptr;
   std::string log_;
 };
