@@ -130,7 +130,9 @@ TEST_F(FleetTest, TransformsSpreadOverEveryReplicaAndADatabaseStaysOnItsShard) {
   }
   const auto placement = Placement(3);
   for (std::size_t i = 0; i < 3; ++i) {
-    EXPECT_GE(placement[i].size(), 5u) << "shard " << i << " holds almost nothing";
+    EXPECT_GE(placement[i].size(), 5u)
+        << "shard " << i << " holds almost nothing; the router's log:\n"
+        << router_->AccessLog();
   }
   // Every call for a database lands on its shard, from a new client too.
   for (int restart = 0; restart < 2; ++restart) {
@@ -176,9 +178,18 @@ TEST_F(FleetTest, AKilledShardLosesNothingAndVocabularyCallsGoOn) {
       }
     }
   }
+  // Every acknowledged database is on exactly one shard. The victim is the
+  // shard that holds the most (the hash of names and ports decides how many
+  // each holds).
   const auto placement = Placement(3);
-  const std::size_t victim = 1;
-  ASSERT_FALSE(placement[victim].empty());
+  std::size_t victim = 0;
+  for (std::size_t i = 0; i < 3; ++i) {
+    if (placement[i].size() > placement[victim].size()) victim = i;
+  }
+  for (const auto& [name, entries] : acknowledged) {
+    ASSERT_NE(ShardOf(placement, name), -1) << name << " is on no shard; the router's log:\n"
+                                            << router_->AccessLog();
+  }
 
   // Vocabulary calls from two robots the whole time.
   std::atomic<bool> stop{false};
@@ -295,6 +306,30 @@ TEST_F(FleetTest, AFourthShardTakesOverOnlyItsShareOfTheDatabases) {
   for (std::size_t i = 0; i < 3; ++i) {
     for (const std::string& name : after[i]) EXPECT_EQ(before[i].count(name), 1u) << name;
   }
+}
+
+// The router's start-up check: a port that another process took while the
+// router was down is not mistaken for the router's own.
+TEST_F(FleetTest, TheRouterMovesOffAPortAnotherProcessTook) {
+  AddServer();
+  Route(1);
+  const std::string first = router_->address();
+  router_->Stop();
+  const int taken = std::stoi(first.substr(first.rfind(':') + 1));
+  const int listener = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in address{};
+  address.sin_family = AF_INET;
+  address.sin_port = htons(static_cast<std::uint16_t>(taken));
+  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  const int yes = 1;
+  setsockopt(listener, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof(yes));
+  ASSERT_EQ(bind(listener, reinterpret_cast<sockaddr*>(&address), sizeof(address)), 0);
+  ASSERT_EQ(listen(listener, 4), 0);
+  Route(1);
+  EXPECT_NE(router_->address(), first);
+  EXPECT_EQ(Client(ThroughRouter()).Transform(RandomDescriptors(10, 3)).bow,
+            Client(Direct(*servers_[0])).Transform(RandomDescriptors(10, 3)).bow);
+  close(listener);
 }
 
 }  // namespace

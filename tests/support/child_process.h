@@ -93,6 +93,16 @@ class ChildProcess {
     if (pid_ > 0) kill(pid_, signal);
   }
   const std::string& log() const { return log_; }
+  // Whether the child has exited (reaped now if so; Wait() then gives its
+  // status).
+  bool Exited() {
+    if (pid_ <= 0) return true;
+    int status = 0;
+    if (waitpid(pid_, &status, WNOHANG) != pid_) return false;
+    pid_ = -1;
+    exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    return true;
+  }
   // Waits for the exit; the exit status, or 128 + the signal. Once waited
   // for, the same status again.
   int Wait() {
