@@ -6,10 +6,12 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
 #include <memory>
 #include <mutex>
 #include <set>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "client_test_server.h"
@@ -111,15 +113,18 @@ class ScriptedDatabaseService final : public v1::PlaceDatabaseService::CallbackS
 // A gRPC server on a loopback port whose answers the test scripts.
 class ScriptedServer {
  public:
-  ScriptedServer() : vocabulary_(&seen), databases_(&seen) {
+  // On `port`, or any free one (port() is 0 when `port` is taken).
+  explicit ScriptedServer(int port = 0) : vocabulary_(&seen), databases_(&seen) {
     grpc::ServerBuilder builder;
-    builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port_);
+    builder.AddListeningPort("127.0.0.1:" + std::to_string(port), grpc::InsecureServerCredentials(),
+                             &port_);
     builder.RegisterService(&vocabulary_);
     builder.RegisterService(&databases_);
     server_ = builder.BuildAndStart();
   }
   ~ScriptedServer() { server_->Shutdown(); }
   std::string address() const { return "127.0.0.1:" + std::to_string(port_); }
+  int port() const { return port_; }
 
   Seen seen;
 
@@ -172,6 +177,14 @@ TEST(ClientRouting, AddressListsAndTargetsAreCheckedBeforeAnyCall) {
   EXPECT_NO_THROW(options.Check());
   options.max_attempts = 6;
   EXPECT_THROW(options.Check(), Error);
+  options.max_attempts = 3;
+  options.retry_backoff = std::chrono::milliseconds(300);
+  options.max_reconnect_backoff = std::chrono::milliseconds(299);
+  EXPECT_THROW(options.Check(), Error);
+  options.max_reconnect_backoff = std::chrono::seconds(121);
+  EXPECT_THROW(options.Check(), Error);
+  options.max_reconnect_backoff = std::chrono::seconds(120);
+  EXPECT_NO_THROW(options.Check());
 }
 
 TEST(ClientRouting, IdempotentCallsAreRetriedByTheChannelAndWritesNever) {
@@ -211,6 +224,58 @@ TEST(ClientRouting, IdempotentCallsAreRetriedByTheChannelAndWritesNever) {
   server.seen.failures_left = 1;
   EXPECT_THROW(once.Transform(RandomDescriptors(4, 1)), RpcError);
   EXPECT_EQ(server.seen.Count("Transform"), 4);
+}
+
+// A server that could not be reached is tried again after retry_backoff,
+// not after gRPC's own first reconnect wait (1 s, jittered by 20%, then 1.6
+// times longer each time up to 120 s), which outlasts every retry.
+TEST(ClientRouting, AServerThatIsBackIsReachedWithinTheReconnectBackoff) {
+  int port = 0;
+  {
+    ScriptedServer first;
+    port = first.port();
+  }
+  ClientOptions options;
+  options.server = "127.0.0.1:" + std::to_string(port);
+  options.max_attempts = 1;
+  options.retry_backoff = std::chrono::milliseconds(20);
+  options.max_reconnect_backoff = std::chrono::milliseconds(200);
+  options.deadline = std::chrono::milliseconds(5000);
+  Client client(options);
+  const std::vector<std::uint8_t> descriptors = RandomDescriptors(4, 5);
+  try {
+    client.Transform(descriptors);
+    ADD_FAILURE() << "a call succeeded with no server";
+  } catch (const RpcError& e) {
+    EXPECT_EQ(e.status_code(), grpc::StatusCode::UNAVAILABLE) << e.what();
+  }
+  const auto refused_at = std::chrono::steady_clock::now();
+
+  ScriptedServer back(port);
+  ASSERT_EQ(back.port(), port) << "another process took port " << port << " meanwhile";
+  const auto back_at = std::chrono::steady_clock::now();
+  bool reached = false;
+  while (!reached && std::chrono::steady_clock::now() - back_at < std::chrono::seconds(4)) {
+    try {
+      client.Transform(descriptors);
+      reached = true;
+    } catch (const RpcError& e) {
+      EXPECT_EQ(e.status_code(), grpc::StatusCode::UNAVAILABLE) << e.what();
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+  }
+  const auto since = [](std::chrono::steady_clock::time_point start) {
+    return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() -
+                                                                 start)
+        .count();
+  };
+  ASSERT_TRUE(reached);
+  // 20 ms of backoff (24 with its jitter) and a connection; with gRPC's own
+  // backoff, 800 ms at least from the first try (the server's start-up
+  // included).
+  EXPECT_LT(since(back_at), 400) << "the client reached its server " << since(back_at)
+                                 << " ms after it was back, " << since(refused_at)
+                                 << " ms after its first try";
 }
 
 TEST(ClientRouting, DatabaseCallsCarryTheirDatabaseAndTheExpectedVocabulary) {

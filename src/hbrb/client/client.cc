@@ -7,6 +7,7 @@
 #include <array>
 #include <atomic>
 #include <condition_variable>
+#include <cstdint>
 #include <cstdio>
 #include <mutex>
 #include <opencv2/core/mat.hpp>
@@ -217,6 +218,13 @@ Client::Client(ClientOptions options) : options_(std::move(options)), stubs_(new
       arguments.SetSslTargetNameOverride(options_.tls_server_name);
     }
     arguments.SetServiceConfigJSON(ServiceConfig(options_, retried));
+    // gRPC's default first reconnect waits 1 s, longer than a few retries
+    // of retry_backoff: the retries would all fail on a channel still
+    // waiting to reconnect to a server that is back.
+    arguments.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS,
+                     static_cast<int>(std::max<std::int64_t>(options_.retry_backoff.count(), 1)));
+    arguments.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS,
+                     static_cast<int>(options_.max_reconnect_backoff.count()));
     return grpc::CreateCustomChannel(ChannelTarget(address, field), credentials, arguments);
   };
   const auto make_channels = [&](const std::string& address, const std::string& field) {
@@ -293,6 +301,11 @@ void ClientOptions::Check() const {
     fail("max_attempts: " + std::to_string(max_attempts) + " (must be 1 to 5)");
   }
   if (retry_backoff.count() < 0) fail("retry_backoff: negative");
+  if (max_reconnect_backoff.count() < std::max<std::int64_t>(retry_backoff.count(), 1) ||
+      max_reconnect_backoff > std::chrono::seconds(120)) {
+    fail("max_reconnect_backoff: " + std::to_string(max_reconnect_backoff.count()) +
+         " ms (must be retry_backoff, at least 1 ms, to 120000 ms)");
+  }
   if (!tls &&
       (!tls_ca.empty() || !tls_cert.empty() || !tls_key.empty() || !tls_server_name.empty())) {
     fail("tls_ca, tls_cert, tls_key and tls_server_name need tls");

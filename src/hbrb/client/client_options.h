@@ -41,8 +41,14 @@ struct ClientOptions {
   bool wait_for_ready = false;
   std::chrono::milliseconds retry_backoff{200};  // Upper bound of the first retry delay
                                                  // (jittered), doubled each time up to 5 s.
-  std::string token;                             // Bearer token; empty = none sent.
-  bool tls = false;                              // Connect over TLS.
+  // A server that cannot be reached is tried again after retry_backoff, then
+  // after waits 1.6 times longer each (jittered by 20%) up to this: a client
+  // whose server restarts is connected again within about this long of the
+  // server being back (gRPC's own default waits up to 120 s). 1 ms to 120 s,
+  // and at least retry_backoff.
+  std::chrono::milliseconds max_reconnect_backoff{1000};
+  std::string token;                          // Bearer token; empty = none sent.
+  bool tls = false;                           // Connect over TLS.
   std::string tls_ca;                         // PEM CA file for the server; empty = system roots.
   std::string tls_cert;                       // PEM client certificate (mTLS).
   std::string tls_key;                        // PEM key of tls_cert.
@@ -52,7 +58,8 @@ struct ClientOptions {
   // Throws Error (kInvalidArgument) naming the field: an empty server, an
   // address list that is not IP literals of one family, an
   // expected_vocabulary that is not 8 hex digits, a deadline below 1 ms,
-  // max_attempts outside 1 to 5, a negative backoff, TLS files without tls,
+  // max_attempts outside 1 to 5, a negative backoff, a max_reconnect_backoff
+  // outside retry_backoff (at least 1 ms) to 120 s, TLS files without tls,
   // max_message_bytes outside 4 KiB to 2 GiB - 1.
   void Check() const;
 };
