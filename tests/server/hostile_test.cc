@@ -9,9 +9,7 @@
 #include <gtest/gtest.h>
 #include <malloc.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/stat.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -29,6 +27,7 @@
 #include <thread>
 #include <vector>
 
+#include "child_process.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "hbrb/client/client.h"
 #include "hbrb/io/io.h"
@@ -38,8 +37,6 @@
 #include "hbrb/v1/hbrb.grpc.pb.h"
 #include "service_test_util.h"
 #include "test_support.h"
-
-extern char** environ;
 
 namespace hbrb {
 namespace {
@@ -646,49 +643,6 @@ TEST_F(HostileTest, EchoedInputIsCut) {
 // 8. With tokens, unauthenticated calls are refused while their metadata
 // arrives: 8 unauthenticated 60 MiB transforms to a real server process are
 // UNAUTHENTICATED and its memory does not grow by their size.
-class ServerChild {
- public:
-  ServerChild(const std::vector<std::string>& extra, const std::filesystem::path& dir) {
-    log_ = (dir / "server.log").string();
-    std::vector<std::string> args = {(testing::BinaryDir() / "bin" / "hbrb_server").string(),
-                                     "--listen", "127.0.0.1:0"};
-    args.insert(args.end(), extra.begin(), extra.end());
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, 1, log_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
-    posix_spawn_file_actions_adddup2(&actions, 1, 2);
-    std::vector<char*> argv;
-    for (auto& arg : args) argv.push_back(arg.data());
-    argv.push_back(nullptr);
-    if (posix_spawn(&pid_, argv[0], &actions, nullptr, argv.data(), environ) != 0) pid_ = -1;
-    posix_spawn_file_actions_destroy(&actions);
-    const auto until = Clock::now() + std::chrono::seconds(20);
-    while (pid_ > 0 && port_ == 0 && Clock::now() < until) {
-      std::ifstream in(log_);
-      std::stringstream text;
-      text << in.rdbuf();
-      const std::string log = text.str();
-      const std::size_t at = log.find("(port ");
-      if (at != std::string::npos) port_ = std::atoi(log.c_str() + at + 6);
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    }
-  }
-  ~ServerChild() {
-    if (pid_ > 0) {
-      kill(pid_, SIGTERM);
-      int status = 0;
-      waitpid(pid_, &status, 0);
-    }
-  }
-  int port() const { return port_; }
-  std::string pid() const { return std::to_string(pid_); }
-
- private:
-  pid_t pid_ = -1;
-  int port_ = 0;
-  std::string log_;
-};
-
 TEST_F(HostileTest, UnauthenticatedHugeRequestsAreRefusedBeforeTheBody) {
   testing::TempDir dir;
   auto vocabulary = Vocabulary::FromSpec(testing::RandomTreeSpec(5, 2, 3), "random");
@@ -697,10 +651,12 @@ TEST_F(HostileTest, UnauthenticatedHugeRequestsAreRefusedBeforeTheBody) {
   const std::string tokens = (dir.path() / "tokens").string();
   std::ofstream(tokens) << "secret-reader read\n";
   ::chmod(tokens.c_str(), 0600);
-  ServerChild child({"--vocab", vocab, "--tokens", tokens, "--max-message-mb", "64"}, dir.path());
-  ASSERT_GT(child.port(), 0) << "hbrb_server did not start";
+  testing::ServerChild child(vocab, (dir.path() / "data").string(),
+                             {"--tokens", tokens, "--max-message-mb", "64"});
+  ASSERT_TRUE(child.started()) << "hbrb_server did not start:\n" << child.process().RestOfOutput();
   ASSERT_TRUE(Answers(child.port(), "secret-reader"));
-  const ProcFigures start = ReadProc(child.pid());
+  const std::string pid = std::to_string(child.process().pid());
+  const ProcFigures start = ReadProc(pid);
   Print("hbrb_server before", start);
 
   v1::TransformRequest request;  // One 60 MiB request, shared by the clients.
@@ -719,7 +675,7 @@ TEST_F(HostileTest, UnauthenticatedHugeRequestsAreRefusedBeforeTheBody) {
     });
   }
   for (std::thread& t : clients) t.join();
-  const ProcFigures end = ReadProc(child.pid());
+  const ProcFigures end = ReadProc(pid);
   Print("hbrb_server after 8 unauthenticated 60 MiB transforms", end);
   EXPECT_EQ(unauthenticated.load(), 8);
   // Parsing one of them would take 60 MiB, all of them 480 MiB.

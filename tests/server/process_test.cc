@@ -33,8 +33,6 @@
 #include "hbrb/util/files.h"
 #include "test_support.h"
 
-extern char** environ;
-
 namespace hbrb {
 namespace {
 
@@ -50,38 +48,9 @@ std::pair<int, std::string> RunCommand(std::vector<std::string> args) {
   return {result.exit_code, std::move(result.output)};
 }
 
-class ServerProcess {
- public:
-  ServerProcess(const std::string& vocabulary, const std::string& data_dir,
-                const std::string& log_level = "debug", std::vector<std::string> extra = {})
-      : process_(Arguments(vocabulary, data_dir, log_level, std::move(extra))) {
-    port_ = process_.ReadUntil("(port ", ")");
-  }
-  std::string address() const { return "127.0.0.1:" + port_; }
-  bool started() const { return !port_.empty(); }
-  int Stop() {
-    process_.Signal(SIGTERM);
-    return process_.Wait();
-  }
-  Process& process() { return process_; }
-
- private:
-  static std::vector<std::string> Arguments(const std::string& vocabulary,
-                                            const std::string& data_dir,
-                                            const std::string& log_level,
-                                            std::vector<std::string> extra) {
-    // No access lines: nothing reads the output pipe once the server is up,
-    // so they would only be dropped (LogQueue.AnUnreadOutputNeverHoldsACall).
-    std::vector<std::string> args = {ServerBinary(), "--vocab",      vocabulary, "--listen",
-                                     "127.0.0.1:0",  "--data-dir",   data_dir,   "--log-level",
-                                     log_level,      "--access-log", "off"};
-    args.insert(args.end(), extra.begin(), extra.end());
-    return args;
-  }
-
-  Process process_;
-  std::string port_;
-};
+// hbrb_server on a free port; "--log-level", "debug" unless `extra` sets it.
+using testing::ServerChild;
+std::vector<std::string> Debug() { return {"--log-level", "debug"}; }
 
 class ProcessTest : public ::testing::Test {
  protected:
@@ -132,7 +101,7 @@ TEST_F(ProcessTest, HelpAndStartupErrors) {
 
 TEST_F(ProcessTest, ClientCommandsAndDatabasesSurviveARestart) {
   const std::string data_dir = (dir_.path() / "data").string();
-  ServerProcess server(vocab_path_, data_dir);
+  ServerChild server(vocab_path_, data_dir, Debug());
   ASSERT_TRUE(server.started());
   const std::string address = server.address();
   auto client = [&](std::vector<std::string> args) {
@@ -175,7 +144,7 @@ TEST_F(ProcessTest, ClientCommandsAndDatabasesSurviveARestart) {
 
   EXPECT_EQ(server.Stop(), 0);
 
-  ServerProcess restarted(vocab_path_, data_dir);
+  ServerChild restarted(vocab_path_, data_dir, Debug());
   ASSERT_TRUE(restarted.started());
   client::ClientOptions options;
   options.server = restarted.address();
@@ -215,8 +184,8 @@ TEST_F(ProcessTest, AcknowledgedWritesSurviveSigkill) {
         round % 2 ? std::vector<std::string>{"--compact-mb", "0.04"} : std::vector<std::string>{};
     // The servers of the round and what the test was doing: a call that
     // fails names them, with what the servers wrote.
-    std::optional<ServerProcess> server;
-    std::optional<ServerProcess> restarted;
+    std::optional<ServerChild> server;
+    std::optional<ServerChild> restarted;
     std::string phase = "start";
     // The writers' state outlives the try block, so that the writers can be
     // stopped and joined when a call of the test fails.
@@ -226,7 +195,7 @@ TEST_F(ProcessTest, AcknowledgedWritesSurviveSigkill) {
     client::ClientOptions options;
     std::vector<std::thread> writers;
     try {
-      server.emplace(vocab_path_, data_dir, "info", compaction);
+      server.emplace(vocab_path_, data_dir, compaction);
       ASSERT_TRUE(server->started()) << server->process().RestOfOutput();
       options.server = server->address();
       options.deadline = std::chrono::milliseconds(5000);
@@ -325,7 +294,7 @@ TEST_F(ProcessTest, AcknowledgedWritesSurviveSigkill) {
       for (auto& writer : writers) writer.join();
 
       phase = "restart";
-      restarted.emplace(vocab_path_, data_dir, "info", compaction);
+      restarted.emplace(vocab_path_, data_dir, compaction);
       ASSERT_TRUE(restarted->started()) << restarted->process().RestOfOutput();
       EXPECT_NE(restarted->process().log().find("database 'map' recovered"), std::string::npos)
           << restarted->process().log();
@@ -404,7 +373,7 @@ TEST_F(ProcessTest, LoopsCommandPrintsTheServersLoops) {
   const VocabularyPtr vocabulary = LoadVocabulary(vocabulary_path.string()).vocabulary;
   const std::vector<std::string> paths = ListImages({images.string()});
   const std::vector<Frame> frames = ExtractFrames(paths, OrbOptions{}, 0);
-  ServerProcess server(vocabulary_path.string(), (dir_.path() / "data").string());
+  ServerChild server(vocabulary_path.string(), (dir_.path() / "data").string(), Debug());
   ASSERT_TRUE(server.started());
   auto loops = [&](std::vector<std::string> args) {
     args.insert(args.begin(), {ClientBinary(), "--server", server.address(), "loops", "--images",
@@ -589,7 +558,7 @@ TEST_F(ProcessTest, ManyDatabasesCompactingUnderWritersSurviveSigkill) {
   const std::vector<std::string> compaction = {"--compact-mb", "0.01"};
   std::size_t compactions_seen = 0;
   for (int round = 0; round < kRounds; ++round) {
-    ServerProcess server(vocab_path_, data_dir, "info", compaction);
+    ServerChild server(vocab_path_, data_dir, compaction);
     ASSERT_TRUE(server.started()) << server.process().RestOfOutput();
     const std::string& startup = server.process().log();
     for (std::size_t at = startup.find("crash interrupted was completed"); at != std::string::npos;
@@ -651,7 +620,7 @@ TEST_F(ProcessTest, ManyDatabasesCompactingUnderWritersSurviveSigkill) {
     stop = true;
     for (auto& writer : writers) writer.join();
   }
-  ServerProcess last(vocab_path_, data_dir, "info", compaction);
+  ServerChild last(vocab_path_, data_dir, compaction);
   ASSERT_TRUE(last.started());
   EXPECT_EQ(last.Stop(), 0);
   EXPECT_GT(acknowledged.size(), 100u) << "too few writes got through to test anything";
@@ -666,7 +635,7 @@ TEST_F(ProcessTest, ManyDatabasesCompactingUnderWritersSurviveSigkill) {
 TEST_F(ProcessTest, CraftedChecksumValidFilesAreIsolatedToTheirDatabase) {
   const std::string data_dir = (dir_.path() / "data").string();
   {
-    ServerProcess server(vocab_path_, data_dir, "info");
+    ServerChild server(vocab_path_, data_dir);
     ASSERT_TRUE(server.started());
     client::ClientOptions options;
     options.server = server.address();
@@ -724,7 +693,7 @@ TEST_F(ProcessTest, CraftedChecksumValidFilesAreIsolatedToTheirDatabase) {
   };
   write_log_record("log-huge-word", 1, 0xFFFFFFF0u);
   write_log_record("log-huge-count", 0xFFFFFFF0u, 3);
-  ServerProcess server(vocab_path_, data_dir, "info");
+  ServerChild server(vocab_path_, data_dir);
   ASSERT_TRUE(server.started()) << server.process().RestOfOutput();
   client::ClientOptions options;
   options.server = server.address();
@@ -753,7 +722,7 @@ TEST_F(ProcessTest, CraftedChecksumValidFilesAreIsolatedToTheirDatabase) {
   EXPECT_EQ(server.Stop(), 0);
   const auto words = static_cast<std::uint32_t>(vocabulary_->num_words());
   {
-    ServerProcess writer(vocab_path_, data_dir, "info");
+    ServerChild writer(vocab_path_, data_dir);
     ASSERT_TRUE(writer.started());
     client::ClientOptions writer_options;
     writer_options.server = writer.address();
@@ -761,7 +730,7 @@ TEST_F(ProcessTest, CraftedChecksumValidFilesAreIsolatedToTheirDatabase) {
     EXPECT_EQ(writer.Stop(), 0);
   }
   write_log_record("log-beyond-vocabulary", 1, words);
-  ServerProcess restarted(vocab_path_, data_dir, "info");
+  ServerChild restarted(vocab_path_, data_dir);
   ASSERT_TRUE(restarted.started()) << restarted.process().RestOfOutput();
   client::ClientOptions restarted_options;
   restarted_options.server = restarted.address();
@@ -857,7 +826,7 @@ TEST_F(ProcessTest, ActivationSurvivesARestart) {
   const std::string data_dir = (dir_.path() / "data").string();
   std::uint32_t trained = 0;
   {
-    ServerProcess server(vocab_path_, data_dir, "info");
+    ServerChild server(vocab_path_, data_dir);
     ASSERT_TRUE(server.started());
     client::ClientOptions options;
     options.server = server.address();
@@ -877,7 +846,7 @@ TEST_F(ProcessTest, ActivationSurvivesARestart) {
     client.AddEntry("after", testing::RandomDescriptors(50, 99), EntryMetadata{5, "late"});
     EXPECT_EQ(server.Stop(), 0);
   }
-  ServerProcess restarted(vocab_path_, data_dir, "info");
+  ServerChild restarted(vocab_path_, data_dir);
   ASSERT_TRUE(restarted.started()) << restarted.process().RestOfOutput();
   EXPECT_NE(restarted.process().log().find("serving the activated vocabulary"), std::string::npos)
       << restarted.process().log();

@@ -93,6 +93,8 @@ class ChildProcess {
     if (pid_ > 0) kill(pid_, signal);
   }
   const std::string& log() const { return log_; }
+  // The child's pid while it has not been waited for, else -1.
+  pid_t pid() const { return pid_; }
   // Whether the child has exited (reaped now if so; Wait() then gives its
   // status).
   bool Exited() {
@@ -144,6 +146,7 @@ class ServerChild {
   }
   bool started() const { return !port_.empty(); }
   std::string address() const { return "127.0.0.1:" + port_; }
+  int port() const { return port_.empty() ? 0 : std::stoi(port_); }
   // SIGTERM, then the exit status.
   int Stop() {
     process_.Signal(SIGTERM);
