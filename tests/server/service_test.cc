@@ -303,8 +303,8 @@ TEST(TransformSessionDeadline, AnUnansweredMessageFailsAtTheDeadline) {
 }
 
 // A server that goes away with the session's stream open: the next transform
-// fails at once with the stream's status, not a crash or a wait, and the one
-// after that with the channel's.
+// opens a new stream, whose tries fail with the channel's status, and fails
+// soon after, not a crash or a wait for the deadline; so does the one after.
 TEST(TransformSessionServerGone, AStreamTheServerEndedFailsAtOnce) {
   auto server = std::make_unique<TestServer>(RandomVocabulary(3));
   ClientOptions options = server->Options();
@@ -327,6 +327,46 @@ TEST(TransformSessionServerGone, AStreamTheServerEndedFailsAtOnce) {
     EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::milliseconds(4000));
     EXPECT_FALSE(session.open());
   }
+}
+
+// A server restarted on its port while a session's stream is open: the
+// session's next transform opens a stream to it and is answered, as a
+// unary call would be retried.
+TEST(TransformSessionServerRestart, AStreamARestartEndedIsOpenedAgain) {
+  const VocabularyPtr vocabulary = RandomVocabulary(3);
+  auto server = std::make_unique<TestServer>(vocabulary);
+  ClientOptions options = server->Options();
+  options.deadline = std::chrono::milliseconds(10000);
+  options.retry_backoff = std::chrono::milliseconds(50);
+  Client client(options);
+  client::TransformSession session(client);
+  const std::vector<std::uint8_t> descriptors = testing::RandomDescriptors(64, 2);
+  BowVector expected;
+  vocabulary->Transform(descriptors.data(), 64, &expected);
+  EXPECT_EQ(session.Transform(descriptors).bow, expected);
+  ServerOptions same_port;
+  same_port.listen = server->address();
+  server.reset();
+  server = std::make_unique<TestServer>(vocabulary, same_port);
+  ASSERT_EQ(server->address(), options.server);
+  EXPECT_EQ(session.Transform(descriptors).bow, expected);
+  EXPECT_TRUE(session.open());
+
+  // With one try, the stream the restart ended fails the transform.
+  client::ClientOptions once = options;
+  once.max_attempts = 1;
+  Client once_client(once);
+  client::TransformSession once_session(once_client);
+  EXPECT_EQ(once_session.Transform(descriptors).bow, expected);
+  server.reset();
+  server = std::make_unique<TestServer>(vocabulary, same_port);
+  try {
+    once_session.Transform(descriptors);
+    ADD_FAILURE() << "a stream that the restart ended answered";
+  } catch (const RpcError& e) {
+    EXPECT_EQ(e.status_code(), grpc::StatusCode::UNAVAILABLE) << e.what();
+  }
+  EXPECT_FALSE(once_session.open());
 }
 
 TEST_F(ServiceTest, ScoreEqualsTheLibrary) {

@@ -748,10 +748,12 @@ class TransformSession::Stream final
 
   std::uint64_t sent_expected() const { return sent_expected_; }
 
-  // Sends `request` and waits up to `deadline` for its answer. OK with the
-  // answer in `response`; otherwise the status the stream ended with, and
-  // this stream is over.
+  // Sends `request` and waits until `give_up` for its answer (`deadline`,
+  // the option that set it, names it in the error). OK with the
+  // answer in `response`; otherwise the status the stream ended with, this
+  // stream is over and `request` is given back.
   grpc::Status Exchange(v1::TransformRequest* request, v1::TransformResponse* response,
+                        std::chrono::steady_clock::time_point give_up,
                         std::chrono::milliseconds deadline) {
     if (!held_) return Ended();
     {
@@ -765,7 +767,7 @@ class TransformSession::Stream final
     bool ok = false;
     {
       std::unique_lock lock(mutex_);
-      answered = changed_.wait_for(lock, deadline, [&] { return wrote_ && read_; });
+      answered = changed_.wait_until(lock, give_up, [&] { return wrote_ && read_; });
       ok = answered && write_ok_ && read_ok_;
     }
     if (ok) {
@@ -775,6 +777,7 @@ class TransformSession::Stream final
     // Unanswered in time: cancelled. A read or write that failed: the call
     // is ending, and its status says why.
     Release(/*cancel=*/!answered);
+    request->Swap(&request_);  // The call is over: gRPC holds it no longer.
     if (!answered) {
       return grpc::Status(
           grpc::StatusCode::DEADLINE_EXCEEDED,
@@ -883,15 +886,26 @@ TransformResult TransformSession::Transform(const std::vector<std::uint8_t>& des
     stream_->Close(client_.options_.deadline);
     stream_.reset();
   }
-  if (!stream_) stream_ = std::make_unique<Stream>(*client_.stubs_, client_.options_);
+  // The channel's retry policy (max_attempts) repeats the opening of a
+  // stream, as it repeats unary calls, but not a stream that has answered:
+  // one that ends UNAVAILABLE after earlier answers (a server restarting,
+  // a connection lost) is opened again once, within the deadline.
+  const ClientOptions& options = client_.options_;
+  const auto give_up = std::chrono::steady_clock::now() + options.deadline;
+  bool answered_before = stream_ != nullptr;
   v1::TransformResponse response;
-  const grpc::Status status = stream_->Exchange(&request, &response, client_.options_.deadline);
-  if (!status.ok()) {
+  for (;;) {
+    if (!stream_) stream_ = std::make_unique<Stream>(*client_.stubs_, options);
+    const grpc::Status status = stream_->Exchange(&request, &response, give_up, options.deadline);
+    if (status.ok()) return proto::FromProto(response);
     const std::uint64_t sent_expected = stream_->sent_expected();
     stream_.reset();
-    Client::Stubs::Throw("TransformStream", status, sent_expected);
+    if (!answered_before || status.error_code() != grpc::StatusCode::UNAVAILABLE ||
+        options.max_attempts < 2 || std::chrono::steady_clock::now() >= give_up) {
+      Client::Stubs::Throw("TransformStream", status, sent_expected);
+    }
+    answered_before = false;
   }
-  return proto::FromProto(response);
 }
 
 TransformResult TransformSession::Transform(const cv::Mat& descriptors, bool with_features,

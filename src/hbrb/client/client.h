@@ -170,7 +170,11 @@ class Client {
 // answer, not the stream. A failure throws as Client::Transform
 // does (RpcError, VocabularyChangedError; DEADLINE_EXCEEDED for an answer that
 // does not come in time) and ends the stream: the next Transform opens a new
-// one. Never retried. One thread at a time; the Client outlives the session.
+// one. The opening of a stream is retried as unary calls are
+// (ClientOptions::max_attempts); a stream that ends UNAVAILABLE after earlier
+// answers (the server restarting, the connection lost) is opened again once
+// and the message sent on the new one, all within one deadline. One thread at a time; the Client
+// outlives the session.
 class TransformSession {
  public:
   explicit TransformSession(Client& client);
