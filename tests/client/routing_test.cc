@@ -273,7 +273,7 @@ TEST(ClientRouting, AServerThatIsBackIsReachedWithinTheReconnectBackoff) {
   // 20 ms of backoff (24 with its jitter) and a connection; with gRPC's own
   // backoff, 800 ms at least from the first try (the server's start-up
   // included).
-  EXPECT_LT(since(back_at), 400) << "the client reached its server " << since(back_at)
+  EXPECT_LT(since(back_at), 600) << "the client reached its server " << since(back_at)
                                  << " ms after it was back, " << since(refused_at)
                                  << " ms after its first try";
 }

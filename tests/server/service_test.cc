@@ -337,7 +337,9 @@ TEST(TransformSessionServerRestart, AStreamARestartEndedIsOpenedAgain) {
   auto server = std::make_unique<TestServer>(vocabulary);
   ClientOptions options = server->Options();
   options.deadline = std::chrono::milliseconds(10000);
-  options.retry_backoff = std::chrono::milliseconds(50);
+  // A new stream waits for the channel to connect to the restarted server
+  // (however gRPC's reconnect and retry waits fall).
+  options.wait_for_ready = true;
   Client client(options);
   client::TransformSession session(client);
   const std::vector<std::uint8_t> descriptors = testing::RandomDescriptors(64, 2);
