@@ -178,8 +178,9 @@ TEST(ClientRouting, AddressListsAndTargetsAreCheckedBeforeAnyCall) {
   options.max_attempts = 6;
   EXPECT_THROW(options.Check(), Error);
   options.max_attempts = 3;
-  options.retry_backoff = std::chrono::milliseconds(300);
-  options.max_reconnect_backoff = std::chrono::milliseconds(299);
+  options.retry_backoff = std::chrono::milliseconds(3000);  // Longer than the reconnect bound.
+  EXPECT_NO_THROW(options.Check());
+  options.max_reconnect_backoff = std::chrono::milliseconds(0);
   EXPECT_THROW(options.Check(), Error);
   options.max_reconnect_backoff = std::chrono::seconds(121);
   EXPECT_THROW(options.Check(), Error);

@@ -221,10 +221,11 @@ Client::Client(ClientOptions options) : options_(std::move(options)), stubs_(new
     // gRPC's default first reconnect waits 1 s, longer than a few retries
     // of retry_backoff: the retries would all fail on a channel still
     // waiting to reconnect to a server that is back.
+    const std::int64_t max_reconnect = options_.max_reconnect_backoff.count();
     arguments.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS,
-                     static_cast<int>(std::max<std::int64_t>(options_.retry_backoff.count(), 1)));
-    arguments.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS,
-                     static_cast<int>(options_.max_reconnect_backoff.count()));
+                     static_cast<int>(std::clamp<std::int64_t>(options_.retry_backoff.count(), 1,
+                                                               max_reconnect)));
+    arguments.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, static_cast<int>(max_reconnect));
     return grpc::CreateCustomChannel(ChannelTarget(address, field), credentials, arguments);
   };
   const auto make_channels = [&](const std::string& address, const std::string& field) {
@@ -301,10 +302,9 @@ void ClientOptions::Check() const {
     fail("max_attempts: " + std::to_string(max_attempts) + " (must be 1 to 5)");
   }
   if (retry_backoff.count() < 0) fail("retry_backoff: negative");
-  if (max_reconnect_backoff.count() < std::max<std::int64_t>(retry_backoff.count(), 1) ||
-      max_reconnect_backoff > std::chrono::seconds(120)) {
+  if (max_reconnect_backoff.count() < 1 || max_reconnect_backoff > std::chrono::seconds(120)) {
     fail("max_reconnect_backoff: " + std::to_string(max_reconnect_backoff.count()) +
-         " ms (must be retry_backoff, at least 1 ms, to 120000 ms)");
+         " ms (must be 1 to 120000 ms)");
   }
   if (!tls &&
       (!tls_ca.empty() || !tls_cert.empty() || !tls_key.empty() || !tls_server_name.empty())) {

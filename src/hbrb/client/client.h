@@ -173,8 +173,8 @@ class Client {
 // one. The opening of a stream is retried as unary calls are
 // (ClientOptions::max_attempts); a stream that ends UNAVAILABLE after earlier
 // answers (the server restarting, the connection lost) is opened again once
-// and the message sent on the new one, all within one deadline. One thread at a time; the Client
-// outlives the session.
+// and the message sent on the new one, all within one deadline. One thread
+// at a time; the Client outlives the session.
 class TransformSession {
  public:
   explicit TransformSession(Client& client);

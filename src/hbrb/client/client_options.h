@@ -41,11 +41,11 @@ struct ClientOptions {
   bool wait_for_ready = false;
   std::chrono::milliseconds retry_backoff{200};  // Upper bound of the first retry delay
                                                  // (jittered), doubled each time up to 5 s.
-  // A server that cannot be reached is tried again after retry_backoff, then
-  // after waits 1.6 times longer each (jittered by 20%) up to this: a client
-  // whose server restarts is connected again within about this long of the
-  // server being back (gRPC's own default waits up to 120 s). 1 ms to 120 s,
-  // and at least retry_backoff.
+  // A server that cannot be reached is tried again after retry_backoff (or
+  // this, if shorter), then after waits 1.6 times longer each (jittered by
+  // 20%) up to this: a client whose server restarts is connected again
+  // within about this long of the server being back (gRPC's own default
+  // waits up to 120 s). 1 ms to 120 s.
   std::chrono::milliseconds max_reconnect_backoff{1000};
   std::string token;                          // Bearer token; empty = none sent.
   bool tls = false;                           // Connect over TLS.
@@ -59,7 +59,7 @@ struct ClientOptions {
   // address list that is not IP literals of one family, an
   // expected_vocabulary that is not 8 hex digits, a deadline below 1 ms,
   // max_attempts outside 1 to 5, a negative backoff, a max_reconnect_backoff
-  // outside retry_backoff (at least 1 ms) to 120 s, TLS files without tls,
+  // outside 1 ms to 120 s, TLS files without tls,
   // max_message_bytes outside 4 KiB to 2 GiB - 1.
   void Check() const;
 };
