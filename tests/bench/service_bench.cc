@@ -24,6 +24,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <cstring>
 #include <filesystem>
@@ -262,14 +263,17 @@ BENCHMARK(BM_Transform1000Breakdown)->UseRealTime();
 // plain loopback TCP socket (TCP_NODELAY, blocking reads, one thread on each
 // side), with no framing beyond a count and no serialisation beyond copying
 // words and values; the request and the answer are about the sizes of
-// BM_Transform1000's. The argument is the number of descriptors per call (1:
-// the round trip alone); server_transform_us is the median transform on the
-// serving thread. What BM_Transform1000 takes above this is gRPC's; what this
-// takes above BM_Transform1000InProcess is the loopback's and the two wake-ups
-// of a round trip.
+// BM_Transform1000's. descriptors is the number per call (1: the round trip
+// alone); spin:1 makes both sides poll their socket without sleeping, so that
+// no thread is woken: what spin:0 takes above spin:1 is the wake-ups.
+// server_transform_us is the median transform on the serving thread. What
+// BM_Transform1000 takes above this is gRPC's; what this takes above
+// BM_Transform1000InProcess is the loopback's and the two wake-ups of a round
+// trip.
 class RawSocketTransformServer {
  public:
-  explicit RawSocketTransformServer(const Vocabulary& vocabulary) : vocabulary_(vocabulary) {
+  RawSocketTransformServer(const Vocabulary& vocabulary, bool spin)
+      : vocabulary_(vocabulary), spin_(spin) {
     listener_ = socket(AF_INET, SOCK_STREAM, 0);
     sockaddr_in address{};
     address.sin_family = AF_INET;
@@ -299,11 +303,13 @@ class RawSocketTransformServer {
     return transform_micros_[transform_micros_.size() / 2];
   }
 
-  // Reads or writes exactly `bytes`; false once the peer has gone.
-  static bool ReadAll(int fd, void* data, std::size_t bytes) {
+  // Reads or writes exactly `bytes`; false once the peer has gone. A spinning
+  // read polls the socket until the bytes are there instead of sleeping.
+  static bool ReadAll(int fd, void* data, std::size_t bytes, bool spin = false) {
     auto* at = static_cast<std::uint8_t*>(data);
     while (bytes > 0) {
-      const ssize_t got = read(fd, at, bytes);
+      const ssize_t got = recv(fd, at, bytes, spin ? MSG_DONTWAIT : 0);
+      if (got < 0 && spin && (errno == EAGAIN || errno == EWOULDBLOCK)) continue;
       if (got <= 0) return false;
       at += got;
       bytes -= static_cast<std::size_t>(got);
@@ -334,9 +340,9 @@ class RawSocketTransformServer {
     std::vector<std::uint8_t> answer;
     BowVector bow;
     std::uint32_t n = 0;
-    while (ReadAll(fd, &n, sizeof(n)) && n <= 100000) {
+    while (ReadAll(fd, &n, sizeof(n), spin_) && n <= 100000) {
       descriptors.resize(std::size_t{n} * kDescriptorBytes);
-      if (!ReadAll(fd, descriptors.data(), descriptors.size())) break;
+      if (!ReadAll(fd, descriptors.data(), descriptors.size(), spin_)) break;
       const auto start = Clock::now();
       vocabulary_.Transform(descriptors.data(), n, &bow);
       transform_micros_.push_back(
@@ -354,6 +360,7 @@ class RawSocketTransformServer {
   }
 
   const Vocabulary& vocabulary_;
+  const bool spin_;
   std::vector<double> transform_micros_;  // Of the serving thread.
   int listener_ = -1;
   int port_ = 0;
@@ -362,7 +369,8 @@ class RawSocketTransformServer {
 
 void BM_TransformRawSocket(benchmark::State& state) {
   Fixture& fixture = Shared();
-  RawSocketTransformServer server(*fixture.vocabulary);
+  const bool spin = state.range(1) != 0;
+  RawSocketTransformServer server(*fixture.vocabulary, spin);
   const int fd = socket(AF_INET, SOCK_STREAM, 0);
   sockaddr_in address{};
   address.sin_family = AF_INET;
@@ -388,12 +396,12 @@ void BM_TransformRawSocket(benchmark::State& state) {
     std::memcpy(request.data() + sizeof(n), input.data(), n * kDescriptorBytes);
     std::uint32_t m = 0;
     if (!RawSocketTransformServer::WriteAll(fd, request.data(), request.size()) ||
-        !RawSocketTransformServer::ReadAll(fd, &m, sizeof(m))) {
+        !RawSocketTransformServer::ReadAll(fd, &m, sizeof(m), spin)) {
       state.SkipWithError("the raw socket server went away");
       break;
     }
     answer.resize(std::size_t{m} * 12);
-    if (!RawSocketTransformServer::ReadAll(fd, answer.data(), answer.size())) {
+    if (!RawSocketTransformServer::ReadAll(fd, answer.data(), answer.size(), spin)) {
       state.SkipWithError("the raw socket server went away");
       break;
     }
@@ -412,7 +420,10 @@ void BM_TransformRawSocket(benchmark::State& state) {
   latencies.Report(state);
   state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations()));
 }
-BENCHMARK(BM_TransformRawSocket)->UseRealTime()->Arg(1000)->Arg(1);
+BENCHMARK(BM_TransformRawSocket)
+    ->UseRealTime()
+    ->ArgNames({"descriptors", "spin"})
+    ->ArgsProduct({{1000, 1}, {0, 1}});
 
 // Times one Query RPC per iteration, cycling through `queries`, and reports
 // the latency percentiles.
