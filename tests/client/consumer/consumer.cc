@@ -1,18 +1,17 @@
 // A C++11 program built against the installed hbrb package. It starts the
-// installed hbrb_server on a loopback port, then uses what a DBoW2-based SLAM
+// installed hbrb_server on a loopback port the kernel picks, then uses what a DBoW2-based SLAM
 // system uses: DBoW2-typed transforms (local file and remote server, which
 // must agree), score(), size(), and the keyframe database.
 //
 // Usage: hbrb_consumer SERVER_BINARY VOCABULARY
-#include <netinet/in.h>
 #include <signal.h>
-#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
+#include <fstream>
 #include <iostream>
 #include <opencv2/core.hpp>
 #include <sstream>
@@ -27,21 +26,29 @@
 
 namespace {
 
-int FreeLoopbackPort() {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in address = sockaddr_in();
-  address.sin_family = AF_INET;
-  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  address.sin_port = 0;
-  socklen_t length = sizeof(address);
-  if (fd < 0 || ::bind(fd, reinterpret_cast<sockaddr*>(&address), sizeof(address)) != 0 ||
-      ::getsockname(fd, reinterpret_cast<sockaddr*>(&address), &length) != 0) {
-    std::perror("socket");
-    std::exit(1);
+// The whole of a file; empty when it cannot be read.
+std::string ReadFile(const std::string& path) {
+  std::ifstream in(path.c_str());
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+// The port the server names in its start-up line ("... (port N)") in its log
+// `log_path`; 0 when `server` exits first or 120 s pass without it.
+int WaitForPort(pid_t server, const std::string& log_path) {
+  for (int tick = 0; tick < 1200; ++tick) {
+    const std::string log = ReadFile(log_path);
+    const std::string::size_type at = log.find("(port ");
+    if (at != std::string::npos) {
+      const int port = std::atoi(log.c_str() + at + 6);
+      if (port > 0) return port;
+    }
+    int status = 0;
+    if (::waitpid(server, &status, WNOHANG) == server) return 0;
+    ::usleep(100000);
   }
-  const int port = ntohs(address.sin_port);
-  ::close(fd);
-  return port;
+  return 0;
 }
 
 // Descriptors as ORB-SLAM hands them to DBoW2: one 1 x 32 CV_8U row each.
@@ -71,15 +78,34 @@ int main(int argc, char** argv) {
   }
   const std::string server_binary = argv[1];
   const std::string vocabulary_path = argv[2];
-  std::ostringstream listen;
-  listen << "127.0.0.1:" << FreeLoopbackPort();
+  // The server takes the kernel's port and names it in its start-up line; its
+  // log goes to a file, which nothing has to keep draining.
+  char log_path[] = "/tmp/hbrb_consumer_server_XXXXXX";
+  const int log_fd = ::mkstemp(log_path);
+  if (log_fd < 0) {
+    std::perror("mkstemp");
+    return 1;
+  }
   const pid_t server = ::fork();
   if (server == 0) {
+    ::dup2(log_fd, 1);
+    ::dup2(log_fd, 2);
     ::execl(server_binary.c_str(), server_binary.c_str(), "--vocab", vocabulary_path.c_str(),
-            "--listen", listen.str().c_str(), static_cast<char*>(0));
+            "--listen", "127.0.0.1:0", static_cast<char*>(0));
     std::perror("exec");
     ::_exit(127);
   }
+  ::close(log_fd);
+  const int port = WaitForPort(server, log_path);
+  if (port == 0) {
+    std::cerr << "FAILED: the server named no port; its log:\n" << ReadFile(log_path);
+    ::kill(server, SIGKILL);
+    ::waitpid(server, 0, 0);
+    ::unlink(log_path);
+    return 1;
+  }
+  std::ostringstream listen;
+  listen << "127.0.0.1:" << port;
 
   int status = 0;
   try {
@@ -126,5 +152,7 @@ int main(int argc, char** argv) {
   }
   ::kill(server, SIGTERM);
   ::waitpid(server, &status, 0);
+  if (failures != 0) std::cerr << "the server's log:\n" << ReadFile(log_path);
+  ::unlink(log_path);
   return failures == 0 ? 0 : 1;
 }
