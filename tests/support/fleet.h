@@ -284,6 +284,8 @@ class FleetRouter {
       return false;
     }
     shards_ = shards.size();
+    // The pid file follows the binds, so this returns at the first look; it
+    // stays as a check of the order, which nginx does not document.
     for (int i = 0; i < 400 && !Accepts(port_); ++i) {
       std::this_thread::sleep_for(std::chrono::milliseconds(25));
     }
