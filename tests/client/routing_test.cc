@@ -186,6 +186,12 @@ TEST(ClientRouting, AddressListsAndTargetsAreCheckedBeforeAnyCall) {
   EXPECT_THROW(options.Check(), Error);
   options.max_reconnect_backoff = std::chrono::seconds(120);
   EXPECT_NO_THROW(options.Check());
+  options.retry_backoff = std::chrono::milliseconds(-1);
+  EXPECT_THROW(options.Check(), Error);
+  options.retry_backoff = std::chrono::milliseconds(60001);
+  EXPECT_THROW(options.Check(), Error);
+  options.retry_backoff = std::chrono::seconds(60);
+  EXPECT_NO_THROW(options.Check());
 }
 
 TEST(ClientRouting, IdempotentCallsAreRetriedByTheChannelAndWritesNever) {

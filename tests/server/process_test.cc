@@ -466,6 +466,9 @@ TEST_F(ProcessTest, CommandLinesAreChecked) {
           "--train-queue");
   refused({ClientBinary(), "--deadline-ms", "0", "info"}, "--deadline-ms");
   refused({ClientBinary(), "--max-attempts", "6", "info"}, "--max-attempts");
+  refused({ClientBinary(), "--retry-backoff-ms", "60001", "info"}, "--retry-backoff-ms");
+  refused({ClientBinary(), "--max-reconnect-backoff-ms", "0", "info"},
+          "--max-reconnect-backoff-ms");
   refused({ClientBinary(), "--server", "replica-a:1,replica-b:1", "info"}, "not an IP address");
   refused({ClientBinary(), "--expect-vocabulary", "xyz", "info"}, "8 hex digits");
   refused({ClientBinary(), "train", "--images", dir_.path().string(), "--k", "1"}, "--k");

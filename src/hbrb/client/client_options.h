@@ -40,7 +40,8 @@ struct ClientOptions {
   // together with its server.
   bool wait_for_ready = false;
   std::chrono::milliseconds retry_backoff{200};  // Upper bound of the first retry delay
-                                                 // (jittered), doubled each time up to 5 s.
+                                                 // (jittered), doubled each time up to 5 s
+                                                 // (or itself if longer). 0 to 60 s.
   // A server that cannot be reached is tried again after retry_backoff (or
   // this, if shorter), then after waits 1.6 times longer each (jittered by
   // 20%) up to this: a client whose server restarts is connected again
@@ -58,8 +59,8 @@ struct ClientOptions {
   // Throws Error (kInvalidArgument) naming the field: an empty server, an
   // address list that is not IP literals of one family, an
   // expected_vocabulary that is not 8 hex digits, a deadline below 1 ms,
-  // max_attempts outside 1 to 5, a negative backoff, a max_reconnect_backoff
-  // outside 1 ms to 120 s, TLS files without tls,
+  // max_attempts outside 1 to 5, a retry_backoff outside 0 to 60 s, a
+  // max_reconnect_backoff outside 1 ms to 120 s, TLS files without tls,
   // max_message_bytes outside 4 KiB to 2 GiB - 1.
   void Check() const;
 };

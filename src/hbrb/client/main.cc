@@ -533,8 +533,25 @@ constexpr char kFooter[] =
     "Exit codes: 0 success, 1 the server refused the request, 2 usage error,\n"
     "3 server unreachable or too slow, 4 not authorised, 5 a local file problem.";
 
+// ClientOptions' durations as the whole milliseconds the command line gives.
+struct Milliseconds {
+  long long deadline;
+  long long retry_backoff;
+  long long max_reconnect_backoff;
+
+  explicit Milliseconds(const ClientOptions& options)
+      : deadline(options.deadline.count()),
+        retry_backoff(options.retry_backoff.count()),
+        max_reconnect_backoff(options.max_reconnect_backoff.count()) {}
+  void ApplyTo(ClientOptions& options) const {
+    options.deadline = std::chrono::milliseconds(deadline);
+    options.retry_backoff = std::chrono::milliseconds(retry_backoff);
+    options.max_reconnect_backoff = std::chrono::milliseconds(max_reconnect_backoff);
+  }
+};
+
 // The whole command line: global options and every command.
-void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, Args& args) {
+void AddCommands(CLI::App& app, ClientOptions& options, Milliseconds& ms, Args& args) {
   app.formatter(std::make_shared<UsageFormatter>(
       "usage: hbrb_client [global options] COMMAND [arguments] [global options]"));
   app.description(kDescription);
@@ -567,6 +584,13 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
   AddNumber(app, "--max-attempts", options.max_attempts,
             "tries of a call that may be repeated, when the server is unavailable", 1, 5)
       ->group(global);
+  AddNumber(app, "--retry-backoff-ms", ms.retry_backoff,
+            "longest wait before the first retry (jittered), doubled each retry", 0LL, 60000LL)
+      ->group(global);
+  AddNumber(app, "--max-reconnect-backoff-ms", ms.max_reconnect_backoff,
+            "longest wait between tries to reach a server that cannot be reached", 1LL,
+            120000LL)
+      ->group(global);
   app.add_option("--token", options.token, "bearer token")->envname("HBRB_TOKEN")->group(global);
   app.add_flag("--tls", options.tls, "connect over TLS")->group(global);
   app.add_option("--tls-ca", options.tls_ca, "PEM CA to verify the server (implies --tls)")
@@ -577,7 +601,7 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
   app.add_option("--tls-server-name", options.tls_server_name,
                  "name to verify in the server certificate")
       ->group(global);
-  AddNumber(app, "--deadline-ms", deadline_ms, "per-call deadline", 1LL, 1LL << 40)->group(global);
+  AddNumber(app, "--deadline-ms", ms.deadline, "per-call deadline", 1LL, 1LL << 40)->group(global);
   app.add_flag("--json", args.json, "print one JSON document (enum names as in the text output)")
       ->group(global);
 
@@ -588,7 +612,8 @@ void AddCommands(CLI::App& app, ClientOptions& options, long long& deadline_ms, 
   transform->add_flag("--words", args.words, "print every word and its value");
   transform->add_flag("--stream", args.stream,
                       "send the images as messages of one TransformStream (no per-call setup;\n"
-                      "--deadline bounds each answer; not retried)");
+                      "--deadline-ms bounds each answer; a stream a server restart ends is\n"
+                      "opened again once)");
   CLI::App* score = app.add_subcommand("score", "similarity of two images");
   score->add_option("A", args.image_a, "first image")->required();
   score->add_option("B", args.image_b, "second image")->required();
@@ -739,12 +764,12 @@ int Dispatch(Client& client, const CLI::App& app, const Args& args) {
 
 int main(int argc, char** argv) {
   ClientOptions options;
-  long long deadline_ms = options.deadline.count();
+  Milliseconds ms(options);
   Args args;
   CLI::App app(std::string(), "hbrb_client");
-  AddCommands(app, options, deadline_ms, args);
+  AddCommands(app, options, ms, args);
   if (const int code = ParseCli(app, argc, argv); code >= 0) return code;
-  options.deadline = std::chrono::milliseconds(deadline_ms);
+  ms.ApplyTo(options);
   if (!options.tls_ca.empty() || !options.tls_cert.empty() || !options.tls_key.empty()) {
     options.tls = true;
   }
