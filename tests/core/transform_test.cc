@@ -1,7 +1,9 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <ostream>
 #include <random>
+#include <string>
 #include <tuple>
 
 #include "hbrb/core/kernels.h"
@@ -43,6 +45,14 @@ struct Shape {
   bool ragged;
   int min_children;
 };
+
+// How test names and failures show a shape: "k10_L3_full_min10" (the default
+// would print its bytes, padding included).
+std::string ShapeName(const Shape& shape) {
+  return "k" + std::to_string(shape.k) + "_L" + std::to_string(shape.L) +
+         (shape.ragged ? "_ragged" : "_full") + "_min" + std::to_string(shape.min_children);
+}
+void PrintTo(const Shape& shape, std::ostream* out) { *out << ShapeName(shape); }
 
 class TransformOracleTest : public ::testing::TestWithParam<std::tuple<Shape, int>> {};
 
