@@ -45,9 +45,10 @@ using Clock = std::chrono::steady_clock;
 using server::Server;
 using server::ServerOptions;
 
-// VmRSS (KiB) and Threads of /proc/<pid>/status ("self" for this process).
+// VmRSS, VmHWM (KiB) and Threads of /proc/<pid>/status ("self" for this process).
 struct ProcFigures {
   long rss_kib = 0;
+  long peak_rss_kib = 0;  // VmHWM: the most resident since the process started.
   long threads = 0;
 };
 
@@ -64,6 +65,7 @@ ProcFigures ReadProc(const std::string& pid = "self") {
     long value = 0;
     fields >> key >> value;
     if (key == "VmRSS:") figures.rss_kib = value;
+    if (key == "VmHWM:") figures.peak_rss_kib = value;
     if (key == "Threads:") figures.threads = value;
   }
   return figures;
@@ -693,6 +695,111 @@ TEST_F(HostileTest, UnauthenticatedHugeRequestsAreRefusedBeforeTheBody) {
     const grpc::Status health_status = health->Check(&context, health_request, &health_response);
     EXPECT_TRUE(health_status.ok()) << health_status.error_message();
   }
+}
+
+// 9. 48 concurrent 30 MiB transforms offer a server 1.4 GiB at once. gRPC's
+// memory quota (--max-transport-memory-mb)
+// bounds what a real server process holds for them: calls beyond it are
+// refused (RESOURCE_EXHAUSTED, or UNAVAILABLE for a connection gRPC closes to
+// reclaim), none fails otherwise, every answer is right, and a largest
+// request alone is still served.
+TEST_F(HostileTest, ConcurrentHugeRequestsStayWithinTheTransportMemory) {
+  testing::TempDir dir;
+  auto vocabulary = Vocabulary::FromSpec(testing::RandomTreeSpec(10, 4, 3), "random");
+  const std::string vocab = (dir.path() / "vocab.hbrb").string();
+  SaveVocabulary(*vocabulary, vocab, VocabularyFormat::kNative);
+  // In a sanitized build, AddressSanitizer would keep up to 256 MiB the server
+  // freed (its quarantine) resident: that is the sanitizer's, not the server's.
+  const char* asan_options = std::getenv("ASAN_OPTIONS");
+  const std::string sanitizer_options =
+      std::string(asan_options ? asan_options : "") + ":quarantine_size_mb=16";
+  ::setenv("ASAN_OPTIONS", sanitizer_options.c_str(), 1);
+  testing::ServerChild child(vocab, (dir.path() / "data").string(),
+                             {"--max-message-mb", "32", "--max-transport-memory-mb", "64"});
+  if (asan_options) {
+    ::setenv("ASAN_OPTIONS", asan_options, 1);
+  } else {
+    ::unsetenv("ASAN_OPTIONS");
+  }
+  ASSERT_TRUE(child.started()) << "hbrb_server did not start:\n" << child.process().RestOfOutput();
+  ASSERT_TRUE(Answers(child.port()));
+  const std::string pid = std::to_string(child.process().pid());
+  const ProcFigures start = ReadProc(pid);
+  Print("hbrb_server before", start);
+
+  constexpr int kCalls = 48;
+  constexpr std::size_t kDescriptors = (30u << 20) / 32;
+  v1::TransformRequest request;  // Shared by the calls.
+  request.mutable_descriptors()->assign(kDescriptors * 32, '\x5a');
+  std::vector<std::unique_ptr<v1::VocabularyService::Stub>> stubs;
+  for (int c = 0; c < 4; ++c) {  // Four clients' connections.
+    stubs.push_back(v1::VocabularyService::NewStub(ChannelTo(child.port())));
+  }
+  grpc::CompletionQueue queue;
+  std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
+  std::vector<std::unique_ptr<grpc::ClientAsyncResponseReader<v1::TransformResponse>>> calls;
+  std::vector<v1::TransformResponse> responses(kCalls);
+  std::vector<grpc::Status> statuses(kCalls);
+  for (int i = 0; i < kCalls; ++i) {
+    contexts.push_back(std::make_unique<grpc::ClientContext>());
+    SetDeadline(contexts.back().get(), std::chrono::milliseconds(60000));
+    calls.push_back(
+        stubs[i % stubs.size()]->AsyncTransform(contexts.back().get(), request, &queue));
+    calls.back()->Finish(&responses[i], &statuses[i], reinterpret_cast<void*>(std::intptr_t{i}));
+  }
+  int answered = 0, refused = 0;
+  for (int done = 0; done < kCalls; ++done) {
+    void* tag = nullptr;
+    bool ok = false;
+    ASSERT_TRUE(queue.Next(&tag, &ok));
+    const auto i = static_cast<std::size_t>(reinterpret_cast<std::intptr_t>(tag));
+    const grpc::Status& status = statuses[i];
+    if (status.ok()) {
+      ++answered;
+      EXPECT_EQ(responses[i].num_descriptors(), kDescriptors);
+    } else if (status.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED ||
+               status.error_code() == grpc::StatusCode::UNAVAILABLE) {
+      ++refused;
+    } else {
+      ADD_FAILURE() << "call " << i << ": " << status.error_code() << " " << status.error_message();
+    }
+  }
+  responses.clear();
+  const ProcFigures end = ReadProc(pid);
+  Print("hbrb_server after 48 concurrent 30 MiB transforms (peak " +
+            std::to_string(end.peak_rss_kib / 1024) + " MiB; " + std::to_string(answered) +
+            " answered, " + std::to_string(refused) + " refused)",
+        end);
+  EXPECT_GT(refused, 0);
+  // 48 x 30 MiB were offered at once. The quota is 64 MiB, and what a call
+  // holds beyond gRPC's buffers (its parsed request, its answer) comes on top:
+  // about 170 MiB here, against about 620 MiB without the quota.
+  EXPECT_LT(end.peak_rss_kib - start.rss_kib, 400 * 1024);
+  // A largest request alone fits the quota.
+  {
+    grpc::ClientContext context;
+    SetDeadline(&context, std::chrono::milliseconds(30000));
+    v1::TransformResponse response;
+    const grpc::Status status = stubs[0]->Transform(&context, request, &response);
+    EXPECT_TRUE(status.ok()) << status.error_code() << " " << status.error_message();
+    EXPECT_EQ(response.num_descriptors(), kDescriptors);
+  }
+  EXPECT_TRUE(Answers(child.port()));
+}
+
+TEST_F(HostileTest, ATransportMemoryBelowTwoLargestMessagesIsRefused) {
+  ServerOptions options;
+  options.max_message_bytes = std::size_t{64} << 20;
+  options.max_transport_memory_bytes = std::size_t{100} << 20;
+  try {
+    options.Check();
+    ADD_FAILURE() << "a 100 MiB quota for 64 MiB messages was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("max_transport_memory_bytes"), std::string::npos)
+        << e.what();
+  }
+  options.max_transport_memory_bytes = std::size_t{128} << 20;
+  EXPECT_NO_THROW(options.Check());
 }
 
 }  // namespace

@@ -459,6 +459,8 @@ TEST_F(ProcessTest, CommandLinesAreChecked) {
   // Ranges and values.
   refused({ServerBinary(), "--vocab", vocab_path_, "--threads", "0"}, "--threads");
   refused({ServerBinary(), "--vocab", vocab_path_, "--max-message-mb", "4096"}, "--max-message-mb");
+  refused({ServerBinary(), "--vocab", vocab_path_, "--max-message-mb", "600"},
+          "--max-transport-memory-mb 1024 must be at least twice --max-message-mb 600");
   refused({ServerBinary(), "--vocab", vocab_path_, "--compact-mb", "-1"}, "--compact-mb");
   refused({ServerBinary(), "--vocab", vocab_path_, "--sync", "sometimes"}, "--sync");
   refused({ServerBinary(), "--vocab", vocab_path_, "--tls-key", "key.pem"}, "--tls-cert");

@@ -302,8 +302,7 @@ void ClientOptions::Check() const {
     fail("max_attempts: " + std::to_string(max_attempts) + " (must be 1 to 5)");
   }
   if (retry_backoff.count() < 0 || retry_backoff > std::chrono::seconds(60)) {
-    fail("retry_backoff: " + std::to_string(retry_backoff.count()) +
-         " ms (must be 0 to 60000 ms)");
+    fail("retry_backoff: " + std::to_string(retry_backoff.count()) + " ms (must be 0 to 60000 ms)");
   }
   if (max_reconnect_backoff.count() < 1 || max_reconnect_backoff > std::chrono::seconds(120)) {
     fail("max_reconnect_backoff: " + std::to_string(max_reconnect_backoff.count()) +

@@ -588,8 +588,7 @@ void AddCommands(CLI::App& app, ClientOptions& options, Milliseconds& ms, Args& 
             "longest wait before the first retry (jittered), doubled each retry", 0LL, 60000LL)
       ->group(global);
   AddNumber(app, "--max-reconnect-backoff-ms", ms.max_reconnect_backoff,
-            "longest wait between tries to reach a server that cannot be reached", 1LL,
-            120000LL)
+            "longest wait between tries to reach a server that cannot be reached", 1LL, 120000LL)
       ->group(global);
   app.add_option("--token", options.token, "bearer token")->envname("HBRB_TOKEN")->group(global);
   app.add_flag("--tls", options.tls, "connect over TLS")->group(global);

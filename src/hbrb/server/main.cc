@@ -42,6 +42,7 @@ struct Args {
   std::string sync = "group-commit";
   double compact_mb = 64;
   std::size_t max_message_mb = 64;
+  std::size_t max_transport_memory_mb = 1024;
   std::size_t max_upload_mb = 1024;
   std::size_t train_memory_mb = 2048;
   int train_threads = 1;
@@ -96,6 +97,10 @@ void AddOptions(CLI::App& app, Args& args) {
             4096);
   AddNumber(app, "--max-message-mb", args.max_message_mb,
             "largest request or response message, MiB", std::size_t{1}, std::size_t{2047});
+  AddNumber(app, "--max-transport-memory-mb", args.max_transport_memory_mb,
+            "memory gRPC may hold for the calls of every client at once, MiB (beyond:\n"
+            "new calls RESOURCE_EXHAUSTED); at least twice --max-message-mb",
+            std::size_t{2}, std::size_t{1} << 24);
   AddNumber(app, "--max-upload-mb", args.max_upload_mb, "largest training upload, MiB",
             std::size_t{1}, std::size_t{1} << 24);
   AddNumber(app, "--train-memory-mb", args.train_memory_mb,
@@ -163,12 +168,18 @@ int main(int argc, char** argv) {
   AddOptions(app, args);
   if (const int code = ParseCli(app, argc, argv); code >= 0) return code;
   if (args.vocab.empty()) return CliUsageError(app, "--vocab FILE is required");
+  if (args.max_transport_memory_mb / 2 < args.max_message_mb) {
+    return CliUsageError(
+        app, "--max-transport-memory-mb " + std::to_string(args.max_transport_memory_mb) +
+                 " must be at least twice --max-message-mb " + std::to_string(args.max_message_mb));
+  }
   hbrb::server::ServerOptions& options = args.options;
   options.store.sync = args.sync == "every-write" ? hbrb::SyncPolicy::kEveryWrite
                        : args.sync == "none"      ? hbrb::SyncPolicy::kNone
                                                   : hbrb::SyncPolicy::kGroupCommit;
   options.store.compact_log_bytes = static_cast<std::uint64_t>(args.compact_mb * (1 << 20));
   options.max_message_bytes = args.max_message_mb << 20;
+  options.max_transport_memory_bytes = args.max_transport_memory_mb << 20;
   options.max_upload_bytes = args.max_upload_mb << 20;
   options.jobs.memory_limit_bytes = args.train_memory_mb << 20;
   options.summary_interval = std::chrono::seconds(args.summary_seconds);

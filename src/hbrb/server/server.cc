@@ -310,6 +310,13 @@ void ServerOptions::Check() const {
     throw Error(ErrorCode::kInvalidArgument, "summary_interval must be positive");
   }
   if (!metrics_listen.empty()) SplitHostPort(metrics_listen, "--metrics-listen");
+  if (max_transport_memory_bytes / 2 < max_message_bytes) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "max_transport_memory_bytes (--max-transport-memory-mb " +
+                    std::to_string(max_transport_memory_bytes >> 20) +
+                    ") must be at least twice max_message_bytes (--max-message-mb " +
+                    std::to_string(max_message_bytes >> 20) + ")");
+  }
 }
 
 void ServerStats::Record(const char* method, const grpc::ServerContextBase& /*context*/,
@@ -432,11 +439,10 @@ void Server::Start() {
     creators.push_back(MakeAccessLogFactory());
     builder.experimental().SetInterceptorCreators(std::move(creators));
   }
-  if (options_.threads > 0) {
-    grpc::ResourceQuota quota("hbrb_server");
-    quota.SetMaxThreads(options_.threads);
-    builder.SetResourceQuota(quota);
-  }
+  grpc::ResourceQuota quota("hbrb_server");
+  quota.Resize(options_.max_transport_memory_bytes);
+  if (options_.threads > 0) quota.SetMaxThreads(options_.threads);
+  builder.SetResourceQuota(quota);
   vocabulary_service_ = MakeVocabularyService(context_);
   database_service_ = MakePlaceDatabaseService(context_);
   training_service_ = MakeTrainingService(context_);

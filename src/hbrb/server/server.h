@@ -30,8 +30,15 @@ struct ServerOptions {
   std::string listen = "127.0.0.1:50051";     // host:port; port 0 picks a free one.
   int threads = 0;                            // Cap on gRPC threads; 0 = gRPC's default.
   std::size_t max_message_bytes = 64u << 20;  // Largest message received or sent.
-  std::size_t max_upload_bytes = 1u << 30;    // Largest training upload: descriptor bytes plus
-                                              // kUploadImageOverheadBytes per image.
+  // gRPC's memory quota: what its transport may hold at once for the calls of
+  // every client (messages being received or sent). Beyond it gRPC refuses
+  // calls RESOURCE_EXHAUSTED (or closes a connection to reclaim memory), so
+  // that no number of concurrent large requests exhausts the machine; a
+  // call's parsed request and answer come on top. At least twice
+  // max_message_bytes, so that a largest request alone is always served.
+  std::size_t max_transport_memory_bytes = std::size_t{1} << 30;
+  std::size_t max_upload_bytes = 1u << 30;  // Largest training upload: descriptor bytes plus
+                                            // kUploadImageOverheadBytes per image.
   // Largest TrainOptions.threads a client may ask for (larger: INVALID_ARGUMENT);
   // 0 = the machine's hardware threads (at least 1).
   int max_train_threads = 0;
