@@ -697,13 +697,31 @@ TEST_F(HostileTest, UnauthenticatedHugeRequestsAreRefusedBeforeTheBody) {
   }
 }
 
+TEST_F(HostileTest, ATransportMemoryBelowTwoLargestMessagesIsRefused) {
+  ServerOptions options;
+  options.max_message_bytes = std::size_t{64} << 20;
+  options.max_transport_memory_bytes = std::size_t{100} << 20;
+  try {
+    options.Check();
+    ADD_FAILURE() << "a 100 MiB quota for 64 MiB messages was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("max_transport_memory_bytes"), std::string::npos)
+        << e.what();
+  }
+  options.max_transport_memory_bytes = std::size_t{128} << 20;
+  EXPECT_NO_THROW(options.Check());
+}
+
 // 9. 48 concurrent 30 MiB transforms offer a server 1.4 GiB at once. gRPC's
 // memory quota (--max-transport-memory-mb)
 // bounds what a real server process holds for them: calls beyond it are
 // refused (RESOURCE_EXHAUSTED, or UNAVAILABLE for a connection gRPC closes to
 // reclaim), none fails otherwise, every answer is right, and a largest
-// request alone is still served.
-TEST_F(HostileTest, ConcurrentHugeRequestsStayWithinTheTransportMemory) {
+// request alone is still served. The clients are this process's, with the
+// gRPC threads 48 concurrent calls take: not a HostileTest, whose checks of
+// this process are for servers in it.
+TEST(HostileClientsTest, ConcurrentHugeRequestsStayWithinTheTransportMemory) {
+  const ProcFigures client_start = ReadProc();
   testing::TempDir dir;
   auto vocabulary = Vocabulary::FromSpec(testing::RandomTreeSpec(10, 4, 3), "random");
   const std::string vocab = (dir.path() / "vocab.hbrb").string();
@@ -785,21 +803,18 @@ TEST_F(HostileTest, ConcurrentHugeRequestsStayWithinTheTransportMemory) {
     EXPECT_EQ(response.num_descriptors(), kDescriptors);
   }
   EXPECT_TRUE(Answers(child.port()));
-}
-
-TEST_F(HostileTest, ATransportMemoryBelowTwoLargestMessagesIsRefused) {
-  ServerOptions options;
-  options.max_message_bytes = std::size_t{64} << 20;
-  options.max_transport_memory_bytes = std::size_t{100} << 20;
-  try {
-    options.Check();
-    ADD_FAILURE() << "a 100 MiB quota for 64 MiB messages was accepted";
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("max_transport_memory_bytes"), std::string::npos)
-        << e.what();
+  // This process sent the 1.4 GiB: gRPC frees its buffers once the channels
+  // are torn down, on its own threads, a little after the last reference goes.
+  calls.clear();
+  contexts.clear();
+  stubs.clear();
+  request.Clear();
+  for (int i = 0; i < 200 && ReadProc().rss_kib > client_start.rss_kib + 256 * 1024; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
   }
-  options.max_transport_memory_bytes = std::size_t{128} << 20;
-  EXPECT_NO_THROW(options.Check());
+  const ProcFigures client_end = ReadProc();
+  Print("this process after its channels closed", client_end);
+  EXPECT_LE(client_end.rss_kib, client_start.rss_kib + 384 * 1024);
 }
 
 }  // namespace
