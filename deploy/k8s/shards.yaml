@@ -5,7 +5,8 @@
 # Memory: about 33 KB per entry without geometry and 81 KB with 48 KB of
 # geometry (README, place_store_bench), plus recovery's peak of about 10%:
 # the 10 Gi request fits 100k entries with geometry (--max-entries bounds
-# each database).
+# each database), and the 12 Gi limit also the calls in flight (gRPC's quota,
+# --max-transport-memory-mb 1024 by default, with their parsed copies).
 apiVersion: v1
 kind: Service
 metadata:

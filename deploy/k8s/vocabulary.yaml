@@ -1,8 +1,10 @@
 # Stateless vocabulary replicas: every one serves the same vocabulary file
 # (baked into the image, or mounted), holds no database and trains nothing.
 # Memory: the served tree (the default k=10 L=4 one is a few MiB; a k=10 L=6
-# tree of 10^6 words about 40 MiB) plus the messages in flight
-# (--max-message-mb each, 64 MiB by default).
+# tree of 10^6 words about 40 MiB) plus the messages in flight (--max-message-mb
+# each, 64 MiB by default), which gRPC's quota bounds: --max-transport-memory-mb
+# 256 keeps them, with their parsed copies, within about 450 MiB of the 1 GiB
+# limit (the server's default, 1024, is for a machine of its own).
 apiVersion: apps/v1
 kind: Deployment
 metadata:
@@ -26,6 +28,7 @@ spec:
             - --vocab=/usr/local/share/hbrb/default_vocab.hbrb
             - --listen=0.0.0.0:50051
             - --no-training
+            - --max-transport-memory-mb=256
             - --metrics-listen=0.0.0.0:9464
           ports:
             - name: grpc
