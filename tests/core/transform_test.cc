@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <ostream>
 #include <random>
-#include <string>
 #include <tuple>
 
 #include "hbrb/core/kernels.h"
@@ -48,11 +47,10 @@ struct Shape {
 
 // How test names and failures show a shape: "k10_L3_full_min10" (the default
 // would print its bytes, padding included).
-std::string ShapeName(const Shape& shape) {
-  return "k" + std::to_string(shape.k) + "_L" + std::to_string(shape.L) +
-         (shape.ragged ? "_ragged" : "_full") + "_min" + std::to_string(shape.min_children);
+void PrintTo(const Shape& shape, std::ostream* out) {
+  *out << "k" << shape.k << "_L" << shape.L << (shape.ragged ? "_ragged" : "_full") << "_min"
+       << shape.min_children;
 }
-void PrintTo(const Shape& shape, std::ostream* out) { *out << ShapeName(shape); }
 
 class TransformOracleTest : public ::testing::TestWithParam<std::tuple<Shape, int>> {};
 

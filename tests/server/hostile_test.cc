@@ -713,13 +713,12 @@ TEST_F(HostileTest, ATransportMemoryBelowTwoLargestMessagesIsRefused) {
 }
 
 // 9. 48 concurrent 30 MiB transforms offer a server 1.4 GiB at once. gRPC's
-// memory quota (--max-transport-memory-mb)
-// bounds what a real server process holds for them: calls beyond it are
-// refused (RESOURCE_EXHAUSTED, or UNAVAILABLE for a connection gRPC closes to
-// reclaim), none fails otherwise, every answer is right, and a largest
-// request alone is still served. The clients are this process's, with the
-// gRPC threads 48 concurrent calls take: not a HostileTest, whose checks of
-// this process are for servers in it.
+// memory quota (--max-transport-memory-mb) bounds what a real server process
+// holds for them: calls beyond it are refused (RESOURCE_EXHAUSTED, or
+// UNAVAILABLE for a connection gRPC closes to reclaim), none fails otherwise,
+// every answer is right, and a largest request alone is still served. The
+// clients are this process's, with the gRPC threads 48 concurrent calls take:
+// not a HostileTest, whose checks of this process are for servers in it.
 TEST(HostileClientsTest, ConcurrentHugeRequestsStayWithinTheTransportMemory) {
   const ProcFigures client_start = ReadProc();
   testing::TempDir dir;

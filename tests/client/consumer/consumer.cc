@@ -1,7 +1,7 @@
 // A C++11 program built against the installed hbrb package. It starts the
-// installed hbrb_server on a loopback port the kernel picks, then uses what a DBoW2-based SLAM
-// system uses: DBoW2-typed transforms (local file and remote server, which
-// must agree), score(), size(), and the keyframe database.
+// installed hbrb_server on a loopback port the kernel picks, then uses what a
+// DBoW2-based SLAM system uses: DBoW2-typed transforms (local file and remote
+// server, which must agree), score(), size(), and the keyframe database.
 //
 // Usage: hbrb_consumer SERVER_BINARY VOCABULARY
 #include <signal.h>
