@@ -29,6 +29,24 @@ inline std::size_t ChildrenOffset(std::uint32_t c, std::uint32_t j) {
   return 4 + 4 * std::size_t{c} + j;
 }
 
+// Fetches the lines of a record ahead of its use. The record of a node of 9
+// or 10 children (6 lines), nearly every node of a k = 10 tree, takes a run of
+// prefetches without a branch; a loop's exit, whose trip count varies from
+// node to node, cost a fifth of a cached descent in mispredictions, and a jump
+// table into such a run was no better than the loop.
+[[gnu::always_inline]] inline void PrefetchRecord(const std::uint8_t* record, std::uint32_t lines) {
+  if (lines == 6) {
+    __builtin_prefetch(record);
+    __builtin_prefetch(record + 64);
+    __builtin_prefetch(record + 2 * 64);
+    __builtin_prefetch(record + 3 * 64);
+    __builtin_prefetch(record + 4 * 64);
+    __builtin_prefetch(record + 5 * 64);
+  } else {
+    for (std::uint32_t line = 0; line < lines; ++line) __builtin_prefetch(record + 64 * line);
+  }
+}
+
 // Descriptors descend in groups, one level at a time: each descriptor's next
 // record is prefetched as soon as its nearest child is known, so that the
 // misses of the whole group are in flight while the others compute.
@@ -74,10 +92,7 @@ inline void DescendRecords(const DescentRecords& tree, const std::uint8_t* descr
         const std::uint32_t next_children = table[ChildrenOffset(c, j)];
         line_of[i] = link;
         children_of[i] = next_children;
-        const std::uint8_t* next = tree.records + std::size_t{link} * 64;
-        const std::uint32_t next_lines = RecordLines(next_children);
-        for (std::uint32_t line = 0; line < next_lines; ++line)
-          __builtin_prefetch(next + 64 * line);
+        PrefetchRecord(tree.records + std::size_t{link} * 64, RecordLines(next_children));
         pending[still_pending++] = i;
       }
       num_pending = still_pending;

@@ -50,23 +50,28 @@ namespace {
   return _mm512_add_epi64(v, _mm512_shuffle_i64x2(v, v, _MM_SHUFFLE(2, 3, 0, 1)));
 }
 
-// At most 16 children, the usual node. The popcounts of four pairs share one
-// register as 16-bit fields (a child's distance is at most 256, so no field
-// overflows), so that one pair of shuffle-adds sums eight children; the
-// distances are then gathered in child order as 16-bit keys
-// (distance << 4 | index), whose minimum is the nearest child with ties to the
-// lowest index.
-[[gnu::always_inline]] inline std::uint32_t NearestUpTo16(__m512i query2,
-                                                          const std::uint8_t* children,
-                                                          std::uint32_t count) {
-  const std::uint32_t pairs = (count + 1) / 2;
+// At most 16 children, the usual node, in kPairs = ceil(count / 2) registers
+// of two children each (the last one half empty for an odd count). The
+// popcounts of four pairs share one register as 16-bit fields (a child's
+// distance is at most 256, so no field overflows), so that one pair of
+// shuffle-adds sums eight children; the distances are then gathered in child
+// order as 16-bit keys (distance << 4 | index), whose minimum is the nearest
+// child with ties to the lowest index. kPairs is a constant so that the loads
+// and sums of a node are straight-line code.
+template <std::uint32_t kPairs>
+[[gnu::always_inline]] inline std::uint32_t NearestOfPairs(__m512i query2,
+                                                           const std::uint8_t* children,
+                                                           std::uint32_t count) {
+  static_assert(kPairs >= 1 && kPairs <= 8);
   __m512i x[8];
   for (std::uint32_t p = 0; p < 8; ++p) {
-    if (p < pairs) {
-      const std::uint8_t* pair = children + 64 * static_cast<std::size_t>(p);
-      const __m512i c =
-          2 * p + 1 < count ? _mm512_loadu_si512(pair) : _mm512_maskz_loadu_epi64(0x0F, pair);
-      x[p] = _mm512_popcnt_epi64(_mm512_xor_si512(query2, c));
+    if (p + 1 < kPairs) {
+      x[p] = _mm512_popcnt_epi64(
+          _mm512_xor_si512(query2, _mm512_loadu_si512(children + 64 * std::size_t{p})));
+    } else if (p + 1 == kPairs) {
+      const __mmask8 lanes = (count & 1) != 0 ? 0x0F : 0xFF;
+      x[p] = _mm512_popcnt_epi64(_mm512_xor_si512(
+          query2, _mm512_maskz_loadu_epi64(lanes, children + 64 * std::size_t{p})));
     } else {
       x[p] = _mm512_setzero_si512();
     }
@@ -76,9 +81,11 @@ namespace {
   const __m512i low = SumHalves(
       _mm512_or_si512(_mm512_or_si512(x[0], _mm512_slli_epi64(x[1], 16)),
                       _mm512_or_si512(_mm512_slli_epi64(x[2], 32), _mm512_slli_epi64(x[3], 48))));
-  const __m512i high = SumHalves(
-      _mm512_or_si512(_mm512_or_si512(x[4], _mm512_slli_epi64(x[5], 16)),
-                      _mm512_or_si512(_mm512_slli_epi64(x[6], 32), _mm512_slli_epi64(x[7], 48))));
+  const __m512i high =
+      kPairs <= 4 ? _mm512_setzero_si512()
+                  : SumHalves(_mm512_or_si512(
+                        _mm512_or_si512(x[4], _mm512_slli_epi64(x[5], 16)),
+                        _mm512_or_si512(_mm512_slli_epi64(x[6], 32), _mm512_slli_epi64(x[7], 48))));
   // Word i of the result: child i's distance (indices 32.. name `high`).
   const __m512i order = _mm512_set_epi16(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 51, 35, 50,
                                          34, 49, 33, 48, 32, 19, 3, 18, 2, 17, 1, 16, 0);
@@ -92,6 +99,29 @@ namespace {
   const __m128i eight =
       _mm_min_epu16(_mm256_castsi256_si128(live), _mm256_extracti128_si256(live, 1));
   return static_cast<std::uint32_t>(_mm_cvtsi128_si32(_mm_minpos_epu16(eight))) & 15u;
+}
+
+[[gnu::always_inline]] inline std::uint32_t NearestUpTo16(__m512i query2,
+                                                          const std::uint8_t* children,
+                                                          std::uint32_t count) {
+  switch ((count + 1) / 2) {
+    case 1:
+      return NearestOfPairs<1>(query2, children, count);
+    case 2:
+      return NearestOfPairs<2>(query2, children, count);
+    case 3:
+      return NearestOfPairs<3>(query2, children, count);
+    case 4:
+      return NearestOfPairs<4>(query2, children, count);
+    case 5:
+      return NearestOfPairs<5>(query2, children, count);
+    case 6:
+      return NearestOfPairs<6>(query2, children, count);
+    case 7:
+      return NearestOfPairs<7>(query2, children, count);
+    default:
+      return NearestOfPairs<8>(query2, children, count);
+  }
 }
 
 // Inlined into the descent (DescendRecords) and called alone.
