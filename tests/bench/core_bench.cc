@@ -2,28 +2,31 @@
 // k=10, L=6 tree (1,111,110 nodes, 10^6 words; synthetic descriptors), and
 // transform on a real trained k=10, L=6 tree with real descriptors beside a
 // limit model measured in the same run (BM_RealTree*, BM_PointerChase):
-//  - BM_PointerChase/chains:c: c independent dependent-load chains through a
-//    random cyclic permutation of cache lines over a buffer as large as the
-//    real tree; ns_per_load is the time per load, so chains:1 is the latency
-//    of a random access at the tree's footprint and the smallest ns_per_load
-//    over c the best the machine does with c misses in flight.
+//  - BM_PointerChase/chains:c/pages:p: c independent dependent-load chains
+//    through a random cyclic permutation of cache lines over a buffer as
+//    large as the real tree (pages:1 allocated as the tree is, on huge pages;
+//    pages:0 on 4 KiB pages); ns_per_load is the time per load, so chains:1 is
+//    the latency of a random access at the tree's footprint and chains:32 the
+//    cost of a line when the machine overlaps as many misses as it can.
 //  - BM_RealTreeTransform1000/fv:f/warm:w: Transform of 1000 held-out
 //    descriptors (eval/ images) on the tree trained on all of train/
 //    (k-majority, cached in the temp folder). warm:1 repeats 100 descriptors
-//    whose paths then stay in L2: the compute floor. The model counter is
-//    lines_below_l2 x the best ns_per_load + the floor; cold_lines the cache
-//    lines one descriptor's descent touches below the levels that fit in L2.
+//    whose paths then stay in L2. Cold runs carry the limit model (LimitModel):
+//    the larger of the memory floor (the lines a descent reads from L3 and
+//    from DRAM, each at the 32-chain cost measured then at that footprint) and
+//    the compute floor (the same transform on 100 descriptors whose paths are
+//    cached, measured then), since the descent overlaps the two.
 //    sections:1 descends over the native file's sections instead of the
 //    descent records: the baseline kernel, in the same run.
 //  - BM_RealTreeTransformBatch/threads:t: t threads each transforming 8
 //    images of 1000 descriptors per TransformBatch call.
 #include <benchmark/benchmark.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <filesystem>
+#include <fstream>
 #include <numeric>
 #include <random>
 #include <string>
@@ -36,6 +39,7 @@
 #include "hbrb/io/io.h"
 #include "hbrb/train/descriptor_file.h"
 #include "hbrb/train/train.h"
+#include "hbrb/util/aligned_buffer.h"
 #include "hbrb/util/error.h"
 #include "test_support.h"
 
@@ -237,14 +241,33 @@ const std::vector<std::uint8_t>* HeldOutDescriptors() {
   return descriptors;
 }
 
-// Cache lines one descent touches below the levels that fit in L2, averaged
-// over the held-out descriptors. Per level below them, for a node of c
-// children: over the records, the c descriptors and the table (ceil(c / 2)
-// + ceil((4 + 5c) / 64) lines); over the sections, the c descriptors, one
-// refs line and the next block record (ceil(c / 2) + 2 lines).
-double ColdLinesPerDescriptor(const Vocabulary& vocabulary,
-                              const std::vector<std::uint8_t>& descriptors, Descent descent) {
-  const long l2 = sysconf(_SC_LEVEL2_CACHE_SIZE) > 0 ? sysconf(_SC_LEVEL2_CACHE_SIZE) : 1 << 20;
+// Cache's size in bytes from sysfs (index3 is the L3), 0 where unknown;
+// sysconf's L3 figure is not the guest's on every virtual machine.
+std::size_t CacheBytes(int index) {
+  std::ifstream in("/sys/devices/system/cpu/cpu0/cache/index" + std::to_string(index) + "/size");
+  std::size_t value = 0;
+  char unit = 0;
+  if (!(in >> value)) return 0;
+  in >> unit;
+  return unit == 'K' ? value << 10 : unit == 'M' ? value << 20 : value;
+}
+
+// Lines one descent reads, averaged over the held-out descriptors, by where
+// they come from: the levels whose nodes fit in half the L2 are cached; the
+// next ones, up to half the L3, come from L3; the rest from DRAM. Per level,
+// for a node of c children: over the records, the c descriptors and the table
+// (ceil(c / 2) + ceil((4 + 5c) / 64) lines); over the sections, the c
+// descriptors, one refs line and the next block record (ceil(c / 2) + 2).
+struct ColdLines {
+  double l3 = 0;
+  double dram = 0;
+  double total() const { return l3 + dram; }
+};
+
+ColdLines ColdLinesPerDescriptor(const Vocabulary& vocabulary,
+                                 const std::vector<std::uint8_t>& descriptors, Descent descent) {
+  const std::size_t l2 = CacheBytes(2) > 0 ? CacheBytes(2) : std::size_t{1} << 20;
+  const std::size_t l3 = std::max(CacheBytes(3), l2);
   const TreeSpec spec = vocabulary.ToSpec();
   // Bytes of each depth's nodes: 32 descriptor bytes and 8 bytes of links and
   // node ids per node, and 16 bytes of block record per internal node.
@@ -254,12 +277,13 @@ double ColdLinesPerDescriptor(const Vocabulary& vocabulary,
     depth[node.id] = depth[node.parent] + 1;  // Parents come first in id order.
     bytes_at_depth[depth[node.id]] += 40 + (node.is_leaf ? 0 : 16);
   }
-  int cached_depth = 0;
+  int l2_depth = 0;
+  int l3_depth = 0;
   double cumulative = 0;
   for (int d = 1; d <= vocabulary.L(); ++d) {
     cumulative += bytes_at_depth[d];
-    if (cumulative > static_cast<double>(l2) / 2) break;
-    cached_depth = d;
+    if (cumulative <= static_cast<double>(l2) / 2) l2_depth = d;
+    if (cumulative <= static_cast<double>(l3) / 2) l3_depth = d;
   }
   const std::size_t n = descriptors.size() / 32;
   std::vector<WordId> words(n);
@@ -269,63 +293,149 @@ double ColdLinesPerDescriptor(const Vocabulary& vocabulary,
   for (const NodeRecord& node : spec.nodes) ++children_of[node.parent];
   std::vector<NodeId> parent(spec.nodes.size() + 1, 0);
   for (const NodeRecord& node : spec.nodes) parent[node.id] = node.parent;
-  double lines = 0;
+  ColdLines lines;
   for (std::size_t i = 0; i < n; ++i) {
     for (NodeId node = leaves[i]; node != 0; node = parent[node]) {
-      if (depth[node] <= cached_depth) break;
+      if (depth[node] <= l2_depth) break;
       const double c = static_cast<double>(children_of[parent[node]]);
-      lines += std::ceil(c / 2) + (descent == Descent::kRecords ? std::ceil((4 + 5 * c) / 64) : 2);
+      const double level =
+          std::ceil(c / 2) + (descent == Descent::kRecords ? std::ceil((4 + 5 * c) / 64) : 2);
+      (depth[node] <= l3_depth ? lines.l3 : lines.dram) += level;
     }
   }
-  return lines / static_cast<double>(n);
+  lines.l3 /= static_cast<double>(n);
+  lines.dram /= static_cast<double>(n);
+  return lines;
 }
 
-// Best (smallest) ns per load of the pointer chase, filled by BM_PointerChase.
-std::atomic<double> best_ns_per_load{0};
+// One random cycle through every 64-byte line of a buffer, walked by
+// independent chains that start evenly spaced on it.
+class ChaseCycle {
+ public:
+  // tree_pages: allocated as the tree is (AlignedBuffer, huge pages), else on
+  // a std::vector's 4 KiB pages.
+  ChaseCycle(std::size_t bytes, bool tree_pages) : lines_(bytes / 64) {
+    std::vector<std::uint32_t> order(lines_);
+    std::iota(order.begin(), order.end(), 0u);
+    std::shuffle(order.begin() + 1, order.end(), std::mt19937(99));
+    if (tree_pages) {
+      huge_pages_ = AlignedBuffer(lines_ * sizeof(Line));
+      buffer_ = reinterpret_cast<Line*>(huge_pages_.data());
+    } else {
+      small_pages_.resize(lines_);
+      buffer_ = small_pages_.data();
+    }
+    for (std::size_t i = 0; i < lines_; ++i) buffer_[order[i]].next = order[(i + 1) % lines_];
+    for (int c = 0; c < kMaxChains; ++c) position_[c] = order[c * (lines_ / kMaxChains)];
+  }
 
-void BM_PointerChase(benchmark::State& state) {
-  const VocabularyPtr& tree = RealTree();
-  const std::size_t bytes = tree ? tree->memory_bytes() : std::size_t{64} << 20;
-  const std::size_t lines = bytes / 64;
-  const int chains = static_cast<int>(state.range(0));
-  // One random cycle through every line; the chains start evenly spaced on it.
-  std::vector<std::uint32_t> order(lines);
-  std::iota(order.begin(), order.end(), 0u);
-  std::shuffle(order.begin() + 1, order.end(), std::mt19937(99));
+  static constexpr int kMaxChains = 32;
+
+  // Walks `steps` loads on each of `chains` chains, each chain going on from
+  // where the last walk left it (so that no walk finds its lines cached by
+  // the one before); returns a value that depends on every load.
+  std::uint64_t Walk(int chains, int steps) {
+    std::uint64_t position[kMaxChains];
+    for (int c = 0; c < chains; ++c) position[c] = position_[c];
+    for (int s = 0; s < steps; ++s) {
+      for (int c = 0; c < chains; ++c) position[c] = buffer_[position[c]].next;
+    }
+    std::uint64_t sum = 0;
+    for (int c = 0; c < chains; ++c) {
+      position_[c] = position[c];
+      sum += position[c];
+    }
+    return sum;
+  }
+
+  // The best of three walks, in ns per load.
+  double NsPerLoad(int chains, int steps) {
+    double best = 0;
+    for (int round = 0; round < 3; ++round) {
+      const auto start = std::chrono::steady_clock::now();
+      benchmark::DoNotOptimize(Walk(chains, steps));
+      const double ns =
+          std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start)
+              .count() /
+          (static_cast<double>(chains) * steps);
+      if (round == 0 || ns < best) best = ns;
+    }
+    return best;
+  }
+
+ private:
   struct alignas(64) Line {
     std::uint64_t next;
     std::uint64_t pad[7];
   };
-  std::vector<Line> buffer(lines);
-  for (std::size_t i = 0; i < lines; ++i) buffer[order[i]].next = order[(i + 1) % lines];
-  std::uint64_t position[32];
-  for (int c = 0; c < chains; ++c) position[c] = order[c * (lines / chains)];
+  std::size_t lines_;
+  std::vector<Line> small_pages_;
+  AlignedBuffer huge_pages_;
+  Line* buffer_ = nullptr;
+  std::uint64_t position_[kMaxChains] = {};
+};
+
+std::size_t TreeFootprint() {
+  const VocabularyPtr& tree = RealTree();
+  return tree ? tree->memory_bytes() : std::size_t{64} << 20;
+}
+
+void BM_PointerChase(benchmark::State& state) {
+  const int chains = static_cast<int>(state.range(0));
+  ChaseCycle cycle(TreeFootprint(), state.range(1) != 0);
   constexpr int kSteps = 1 << 16;
   const auto start = std::chrono::steady_clock::now();
-  for (auto _ : state) {
-    for (int s = 0; s < kSteps; ++s) {
-      for (int c = 0; c < chains; ++c) position[c] = buffer[position[c]].next;
-    }
-    benchmark::DoNotOptimize(position);
-  }
+  for (auto _ : state) benchmark::DoNotOptimize(cycle.Walk(chains, kSteps));
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   const double loads = static_cast<double>(state.iterations()) * kSteps * chains;
-  const double ns = 1e9 * seconds / loads;
-  state.counters["ns_per_load"] = ns;
-  const double best = best_ns_per_load.load();
-  if (best == 0 || ns < best) best_ns_per_load.store(ns);
-  state.counters["footprint_MB"] = static_cast<double>(bytes) / 1048576.0;
+  state.counters["ns_per_load"] = 1e9 * seconds / loads;
+  state.counters["footprint_MB"] = static_cast<double>(TreeFootprint()) / 1048576.0;
 }
 BENCHMARK(BM_PointerChase)
-    ->ArgName("chains")
-    ->Arg(1)
-    ->Arg(2)
-    ->Arg(4)
-    ->Arg(8)
-    ->Arg(16)
-    ->Arg(32)
+    ->ArgNames({"chains", "pages"})
+    ->ArgsProduct({{1, 2, 4, 8, 16, 32}, {1, 0}})
     ->Unit(benchmark::kMillisecond);
+
+// The limit of a cold transform of 1000 descriptors, measured when it is
+// asked for: the memory floor is the lines from L3 and from DRAM, each at the
+// cost of a line with 32 misses in flight over a footprint of that kind (a
+// quarter of the L3; the tree's size), and the compute floor the transform of
+// 100 descriptors whose paths are cached. The descent overlaps the two, so
+// the limit is the larger.
+struct LimitModel {
+  ColdLines lines;
+  double l3_ns_per_line = 0;
+  double dram_ns_per_line = 0;
+  double compute_us_per_1000 = 0;
+  double memory_us_per_1000() const {
+    return lines.l3 * l3_ns_per_line + lines.dram * dram_ns_per_line;
+  }
+  double us_per_1000() const { return std::max(memory_us_per_1000(), compute_us_per_1000); }
+};
+
+LimitModel MeasureLimitModel(const Vocabulary& tree, const std::vector<std::uint8_t>& held_out,
+                             Descent descent, bool with_fv) {
+  static ChaseCycle dram(TreeFootprint(), true);
+  static ChaseCycle l3(std::max(CacheBytes(3), CacheBytes(2) * 4) / 4, true);
+  LimitModel model;
+  model.lines = ColdLinesPerDescriptor(tree, held_out, descent);
+  model.dram_ns_per_line = dram.NsPerLoad(ChaseCycle::kMaxChains, 1 << 12);
+  model.l3_ns_per_line = l3.NsPerLoad(ChaseCycle::kMaxChains, 1 << 12);
+  BowVector bow;
+  FeatureVector fv;
+  double best = 0;
+  for (int round = 0; round < 200; ++round) {
+    const auto start = std::chrono::steady_clock::now();
+    tree.Transform(held_out.data(), 100, &bow, with_fv ? &fv : nullptr, 4, SimdLevel::kBest,
+                   descent);
+    const double us =
+        std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
+    if (round >= 10 && (round == 10 || us < best)) best = us;
+  }
+  model.compute_us_per_1000 = best * 10;
+  return model;
+}
 
 void BM_RealTreeTransform1000(benchmark::State& state) {
   const VocabularyPtr& tree = RealTree();
@@ -350,11 +460,17 @@ void BM_RealTreeTransform1000(benchmark::State& state) {
   }
   state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations() * batch));
   state.SetLabel(descent == Descent::kSections ? "sections (baseline)" : "records");
-  const double cold_lines = ColdLinesPerDescriptor(*tree, *held_out, descent);
-  state.counters["cold_lines"] = cold_lines;
   state.counters["words"] = static_cast<double>(tree->num_words());
-  state.counters["best_ns_per_load"] = best_ns_per_load.load();
-  state.counters["model_us_per_1000"] = warm ? 0.0 : cold_lines * best_ns_per_load.load();
+  if (!warm) {
+    const LimitModel model = MeasureLimitModel(*tree, *held_out, descent, with_fv);
+    state.counters["lines_l3"] = model.lines.l3;
+    state.counters["lines_dram"] = model.lines.dram;
+    state.counters["l3_ns_per_line"] = model.l3_ns_per_line;
+    state.counters["dram_ns_per_line"] = model.dram_ns_per_line;
+    state.counters["memory_us_per_1000"] = model.memory_us_per_1000();
+    state.counters["compute_us_per_1000"] = model.compute_us_per_1000;
+    state.counters["model_us_per_1000"] = model.us_per_1000();
+  }
 }
 // sections:1 is the baseline: the same transform descending over the native
 // file's sections, as every transform did before the descent records.
