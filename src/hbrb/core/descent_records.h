@@ -49,11 +49,13 @@ inline std::size_t ChildrenOffset(std::uint32_t c, std::uint32_t j) {
 
 // Descriptors descend in groups, one level at a time: each descriptor's next
 // record is prefetched as soon as its nearest child is known, so that the
-// misses of the whole group are in flight while the others compute.
-template <std::uint32_t (*Nearest)(const std::uint8_t*, const std::uint8_t*, std::uint32_t)>
-inline void DescendRecords(const DescentRecords& tree, const std::uint8_t* descriptors,
-                           std::size_t n, std::uint32_t* words, std::uint32_t* fv_nodes,
-                           int fv_depth) {
+// misses of the whole group are in flight while the others compute. kWithFv
+// is a constant so that a bag of words alone carries no FeatureVector work.
+template <std::uint32_t (*Nearest)(const std::uint8_t*, const std::uint8_t*, std::uint32_t),
+          bool kWithFv>
+inline void DescendRecordGroups(const DescentRecords& tree, const std::uint8_t* descriptors,
+                                std::size_t n, std::uint32_t* words, std::uint32_t* fv_nodes,
+                                int fv_depth) {
   constexpr std::size_t kGroup = 32;
   for (std::size_t base = 0; base < n; base += kGroup) {
     const std::size_t m = std::min(kGroup, n - base);
@@ -65,9 +67,12 @@ inline void DescendRecords(const DescentRecords& tree, const std::uint8_t* descr
       line_of[i] = 0;
       children_of[i] = tree.root_children;
       pending[i] = static_cast<std::uint32_t>(i);
-      if (fv_nodes) fv_nodes[base + i] = 0;
+      if constexpr (kWithFv) fv_nodes[base + i] = 0;
     }
     for (int child_depth = 1; num_pending > 0; ++child_depth) {
+      // The FeatureVector node is the child at fv_depth, or a leaf above it.
+      const bool fv_here = kWithFv && child_depth == fv_depth;
+      const bool fv_if_leaf = kWithFv && child_depth < fv_depth;
       std::size_t still_pending = 0;
       for (std::size_t p = 0; p < num_pending; ++p) {
         const std::uint32_t i = pending[p];
@@ -78,10 +83,12 @@ inline void DescendRecords(const DescentRecords& tree, const std::uint8_t* descr
         std::uint32_t link;
         std::memcpy(&link, table + LinkOffset(j), 4);
         const bool leaf = (link & kLeafBit) != 0;
-        if (fv_nodes && (child_depth == fv_depth || (leaf && child_depth < fv_depth))) {
-          std::uint32_t first_slot;
-          std::memcpy(&first_slot, table, 4);
-          fv_nodes[base + i] = tree.node_ids[first_slot + j];
+        if constexpr (kWithFv) {
+          if (fv_here || (leaf && fv_if_leaf)) {
+            std::uint32_t first_slot;
+            std::memcpy(&first_slot, table, 4);
+            fv_nodes[base + i] = tree.node_ids[first_slot + j];
+          }
         }
         if (leaf) {
           words[base + i] = link & ~kLeafBit;
@@ -97,6 +104,17 @@ inline void DescendRecords(const DescentRecords& tree, const std::uint8_t* descr
       }
       num_pending = still_pending;
     }
+  }
+}
+
+template <std::uint32_t (*Nearest)(const std::uint8_t*, const std::uint8_t*, std::uint32_t)>
+inline void DescendRecords(const DescentRecords& tree, const std::uint8_t* descriptors,
+                           std::size_t n, std::uint32_t* words, std::uint32_t* fv_nodes,
+                           int fv_depth) {
+  if (fv_nodes != nullptr) {
+    DescendRecordGroups<Nearest, true>(tree, descriptors, n, words, fv_nodes, fv_depth);
+  } else {
+    DescendRecordGroups<Nearest, false>(tree, descriptors, n, words, nullptr, fv_depth);
   }
 }
 

@@ -104,7 +104,11 @@ template <std::uint32_t kPairs>
 [[gnu::always_inline]] inline std::uint32_t NearestUpTo16(__m512i query2,
                                                           const std::uint8_t* children,
                                                           std::uint32_t count) {
-  switch ((count + 1) / 2) {
+  const std::uint32_t pairs = (count + 1) / 2;
+  // A node of 9 or 10 children, nearly every node of a k = 10 tree, takes a
+  // branch of its own, cheaper than the switch's indirect jump.
+  if (pairs == 5) return NearestOfPairs<5>(query2, children, count);
+  switch (pairs) {
     case 1:
       return NearestOfPairs<1>(query2, children, count);
     case 2:
@@ -128,8 +132,8 @@ template <std::uint32_t kPairs>
 [[gnu::always_inline]] inline std::uint32_t NearestAvx512Inline(const std::uint8_t* query,
                                                                 const std::uint8_t* children,
                                                                 std::uint32_t count) {
-  const __m256i q = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(query));
-  const __m512i query2 = _mm512_inserti64x4(_mm512_castsi256_si512(q), q, 1);
+  const __m512i query2 =
+      _mm512_broadcast_i64x4(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(query)));
   return count <= 16 ? NearestUpTo16(query2, children, count)
                      : NearestByPairs(query2, children, count);
 }
