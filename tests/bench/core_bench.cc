@@ -34,6 +34,7 @@
 #include "bench_support.h"
 #include "hbrb/core/kernels.h"
 #include "hbrb/core/scoring.h"
+#include "hbrb/core/sort_keys.h"
 #include "hbrb/core/vocabulary.h"
 #include "hbrb/features/features.h"
 #include "hbrb/io/io.h"
@@ -122,6 +123,31 @@ void BM_NearestOf10(benchmark::State& state) {
                               : SimdLevelName(level));
 }
 BENCHMARK(BM_NearestOf10)->ArgName("kernel")->DenseRange(0, 4)->Unit(benchmark::kMicrosecond);
+
+// The transform's radix sort (SortKeys) of n (word << 32 | feature) keys in
+// feature order, words of `bits` bits: 1000 keys of 20 bits are a bag of words
+// of the real tree, 7 bits the FeatureVector's nodes at levelsup 4.
+void BM_SortKeys(benchmark::State& state) {
+  const auto n = static_cast<std::size_t>(state.range(0));
+  const int bits = static_cast<int>(state.range(1));
+  std::mt19937 rng(3);
+  std::vector<std::uint64_t> input(n);
+  const std::uint32_t max_high = (std::uint32_t{1} << bits) - 1;
+  for (std::size_t i = 0; i < n; ++i) input[i] = (std::uint64_t{rng() & max_high} << 32) | i;
+  std::vector<std::uint64_t> keys, scratch;
+  for (auto _ : state) {
+    keys = input;
+    SortKeys(max_high, &keys, &scratch);
+    benchmark::DoNotOptimize(keys.data());
+  }
+  state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations() * n));
+}
+BENCHMARK(BM_SortKeys)
+    ->ArgNames({"keys", "bits"})
+    ->Args({1000, 20})
+    ->Args({1000, 7})
+    ->Args({100, 20})
+    ->Unit(benchmark::kMicrosecond);
 
 std::filesystem::path TempFile(const std::string& name) {
   return std::filesystem::temp_directory_path() / ("hbrb-bench-" + name);
