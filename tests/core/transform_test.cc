@@ -137,15 +137,19 @@ TEST(QuantizeTest, RecordsAndSectionsEqualTheOracleAtEverySimdLevel) {
         if (!CpuSupports(level)) continue;
         SCOPED_TRACE(::testing::Message() << "k=" << shape.k << " L=" << shape.L << " levelsup="
                                           << levelsup << " simd=" << SimdLevelName(level));
-        std::vector<WordId> words(n), section_words(n);
+        std::vector<WordId> words(n), section_words(n), bow_only_words(n);
         std::vector<NodeId> nodes(n), section_nodes(n);
         vocabulary->Quantize(descriptors.data(), n, words.data(), nodes.data(), levelsup, level);
         vocabulary->Quantize(descriptors.data(), n, section_words.data(), section_nodes.data(),
                              levelsup, level, Descent::kSections);
+        // Without nodes asked for, the records take a descent of their own.
+        vocabulary->Quantize(descriptors.data(), n, bow_only_words.data(), nullptr, levelsup,
+                             level);
         EXPECT_EQ(words, expected_words);
         EXPECT_EQ(nodes, expected_nodes);
         EXPECT_EQ(section_words, expected_words);
         EXPECT_EQ(section_nodes, expected_nodes);
+        EXPECT_EQ(bow_only_words, expected_words);
       }
     }
   }
