@@ -23,7 +23,6 @@
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
-#include <atomic>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -287,7 +286,6 @@ std::size_t CacheBytes(int index) {
 struct ColdLines {
   double l3 = 0;
   double dram = 0;
-  double total() const { return l3 + dram; }
 };
 
 ColdLines ColdLinesPerDescriptor(const Vocabulary& vocabulary,
@@ -445,7 +443,10 @@ LimitModel MeasureLimitModel(const Vocabulary& tree, const std::vector<std::uint
   static ChaseCycle dram(TreeFootprint(), true);
   static ChaseCycle l3(std::max(CacheBytes(3), CacheBytes(2) * 4) / 4, true);
   LimitModel model;
-  model.lines = ColdLinesPerDescriptor(tree, held_out, descent);
+  // The lines depend on the tree and the descent alone: counted once each.
+  static const ColdLines record_lines = ColdLinesPerDescriptor(tree, held_out, Descent::kRecords);
+  static const ColdLines section_lines = ColdLinesPerDescriptor(tree, held_out, Descent::kSections);
+  model.lines = descent == Descent::kRecords ? record_lines : section_lines;
   model.dram_ns_per_line = dram.NsPerLoad(ChaseCycle::kMaxChains, 1 << 12);
   model.l3_ns_per_line = l3.NsPerLoad(ChaseCycle::kMaxChains, 1 << 12);
   BowVector bow;
